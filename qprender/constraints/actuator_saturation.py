@@ -1,0 +1,34 @@
+"""Actuator saturation: |τ_a| ≤ limit per actuator."""
+
+from __future__ import annotations
+
+from numpy.typing import ArrayLike
+
+from ..problem import InequalityRows
+from ..state import FloatArray
+from ..validation import positive_parameter
+from .base import Constraint, RowContext, per_actuator
+
+
+class ActuatorSaturation(Constraint):
+    """−limit ≤ τ_a ≤ limit, with τ_a = M z + c.
+
+    Args:
+        limit: the largest force per actuator [N, or N·m for a rotary actuator], > 0; a
+            scalar applies to every actuator.
+    """
+
+    name = "actuator_saturation"
+
+    def __init__(self, limit: ArrayLike) -> None:
+        self.limit = positive_parameter(limit, "limit")
+
+    def actuator_limit(self, m: int) -> FloatArray:
+        return per_actuator(self.limit, m, "limit")
+
+    def rows(self, ctx: RowContext) -> InequalityRows:
+        lim = self.actuator_limit(ctx.state.m)
+        return InequalityRows.on_map(ctx.actuator_map, -lim, lim)
+
+    def __repr__(self) -> str:
+        return f"ActuatorSaturation(limit={self.limit.tolist()})"

@@ -1,0 +1,84 @@
+"""The exception hierarchy of qprender.
+
+Errors are raised only at the boundary (construction of states, strategies, constraints and
+renderers, or an unknown solver name). Numeric trouble inside :meth:`qprender.Renderer.step`
+is never an exception: it is a :class:`qprender.Status` on the returned :class:`qprender.Proxy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+class QPRenderError(Exception):
+    """Base class of every error qprender raises on purpose."""
+
+
+class InvalidStateError(QPRenderError, ValueError):
+    """A :class:`~qprender.RenderState` argument has the wrong shape or a non-finite entry.
+
+    Attributes:
+        argument: name of the offending argument (``"x"``, ``"J_a"``, ...).
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        super().__init__(f"{argument}: {message}")
+        self.argument = argument
+
+
+class ConfigurationError(QPRenderError, ValueError):
+    """A strategy, constraint or renderer was built with an invalid parameter.
+
+    Attributes:
+        field: name of the offending parameter.
+        value: the value that was given.
+    """
+
+    def __init__(self, field: str, message: str, value: object = None) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.value = value
+
+
+class SolverNotFound(QPRenderError, ValueError):
+    """The solver name is unknown or its package is not installed.
+
+    Attributes:
+        name: the requested name.
+        available: the names that work on this machine.
+    """
+
+    def __init__(self, name: str, available: Sequence[str], hint: str = "") -> None:
+        listed = ", ".join(available)
+        text = f"unknown or unavailable solver {name!r}; available here: {listed}."
+        text += " Install more QP solvers with `pip install qprender[solvers]`"
+        text += " (adds proxqp, quadprog, piqp through qpsolvers)."
+        if hint:
+            text += f" {hint}"
+        super().__init__(text)
+        self.name = name
+        self.available = tuple(available)
+
+
+class UnsupportedProblem(QPRenderError):
+    """The chosen solver cannot solve this problem exactly (e.g. ``closed-form`` with coupled
+    inequality rows). The message names the solvers that can.
+
+    Attributes:
+        solver: the solver that refused.
+        suggestions: solver names that handle the problem.
+    """
+
+    def __init__(self, solver: str, reason: str, suggestions: Sequence[str]) -> None:
+        names = ", ".join(suggestions)
+        super().__init__(f"solver {solver!r} cannot solve this problem: {reason}. Use one of: {names}")
+        self.solver = solver
+        self.suggestions = tuple(suggestions)
+
+
+class NonFiniteInput(QPRenderError):
+    """Raised inside a strategy when a per-step input (target pose, user stiffness) is NaN/inf.
+
+    :class:`~qprender.Renderer` catches it and returns a zero-force proxy with status
+    ``INVALID_INPUT``; it never escapes :meth:`~qprender.Renderer.step`.
+    """

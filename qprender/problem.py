@@ -1,0 +1,158 @@
+"""The pieces a rendering QP is built from, and the assembled problem.
+
+Every strategy's QP has the same shape in its decision variable z (size d):
+
+.. math::
+
+    \\min_z \\tfrac12 z^T P z + q^T z \\quad \\text{s.t.}\\quad A z = b,\\quad
+    l \\le G z \\le u,
+
+and the actuator command is the affine map τ_a = M z + c. Constraints on τ_a are written once
+against (M, c); see :mod:`qprender.constraints`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .state import FloatArray
+
+
+class Objective(NamedTuple):
+    """½ zᵀ P z + qᵀ z, with P symmetric positive definite (d×d)."""
+
+    P: FloatArray
+    q: FloatArray
+
+
+class Equality(NamedTuple):
+    """A z = b: the underactuation rows (p×d), p = n − m. ``A`` has 0 rows when none apply."""
+
+    A: FloatArray
+    b: FloatArray
+
+
+class AffineMap(NamedTuple):
+    """y = M z + c. Used for the actuator map τ_a(z) and the proxy-pose map x*(z)."""
+
+    M: FloatArray
+    c: FloatArray
+
+    def __call__(self, z: FloatArray) -> FloatArray:
+        return self.M @ z + self.c
+
+
+class InequalityRows(NamedTuple):
+    """lower ≤ G z ≤ upper (r×d); bounds may be ±inf."""
+
+    G: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+    @staticmethod
+    def empty(d: int) -> InequalityRows:
+        return InequalityRows(np.zeros((0, d)), np.zeros(0), np.zeros(0))
+
+    @staticmethod
+    def on_map(amap: AffineMap, lower: FloatArray, upper: FloatArray) -> InequalityRows:
+        """Rows lower ≤ M z + c ≤ upper, rewritten on z."""
+        return InequalityRows(amap.M, lower - amap.c, upper - amap.c)
+
+    @staticmethod
+    def stack(rows: list[InequalityRows], d: int) -> InequalityRows:
+        if not rows:
+            return InequalityRows.empty(d)
+        return InequalityRows(
+            np.vstack([r.G for r in rows]),
+            np.concatenate([r.lower for r in rows]),
+            np.concatenate([r.upper for r in rows]),
+        )
+
+
+@dataclass(frozen=True)
+class QP:
+    """A convex QP in the form every backend takes (see the module docstring)."""
+
+    P: FloatArray
+    q: FloatArray
+    A: FloatArray
+    b: FloatArray
+    G: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+    @property
+    def d(self) -> int:
+        """Number of decision variables."""
+        return int(self.q.shape[0])
+
+    @property
+    def has_inequalities(self) -> bool:
+        return bool(self.G.shape[0] > 0)
+
+    def is_finite(self) -> bool:
+        """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
+        return bool(
+            np.all(np.isfinite(self.P))
+            and np.all(np.isfinite(self.q))
+            and np.all(np.isfinite(self.A))
+            and np.all(np.isfinite(self.b))
+            and np.all(np.isfinite(self.G))
+            and not np.any(np.isnan(self.lower))
+            and not np.any(np.isnan(self.upper))
+        )
+
+
+@dataclass(frozen=True)
+class ClosedForm:
+    """The equality-only solution of a strategy's QP.
+
+    Attributes:
+        z: the solution.
+        rank_deficient: the underactuation rows (or J) were rank-deficient and a
+            pseudo-inverse (minimum-norm) solution was used.
+    """
+
+    z: FloatArray
+    rank_deficient: bool = False
+
+
+@dataclass(frozen=True)
+class StrategyTerms:
+    """What a strategy contributes at one state: objective, underactuation rows, maps."""
+
+    objective: Objective
+    equality: Equality
+    actuator_map: AffineMap
+    pose_map: AffineMap | None
+    closed_form: Callable[[], ClosedForm]
+
+
+@dataclass(frozen=True)
+class RenderProblem:
+    """The assembled problem of one rendering step: inspect it, or hand it to a solver.
+
+    Attributes:
+        qp: the QP on z.
+        actuator_map: τ_a = M z + c.
+        pose_map: x* = M z + c for strategies with a pose variable, else ``None``.
+        gamma_d: desired torque K_i (x_d − x) [N·m].
+        closed_form: computes the strategy's equality-only closed form (lazily).
+        actuator_limit: per-actuator |τ_a| limit from :class:`~qprender.ActuatorSaturation`,
+            or ``None``.
+    """
+
+    qp: QP
+    actuator_map: AffineMap
+    pose_map: AffineMap | None
+    gamma_d: FloatArray
+    closed_form: Callable[[], ClosedForm]
+    actuator_limit: FloatArray | None = None
+
+    @property
+    def m(self) -> int:
+        return int(self.actuator_map.c.shape[0])

@@ -1,0 +1,178 @@
+"""The rendering QP reduced to the actuator command τ_a, for exact clipping and fallbacks.
+
+For a fixed command τ, the best decision variable is the solution of the equality-constrained
+QP  min ½zᵀPz + qᵀz  s.t.  A z = b,  M z + c = τ,  which is affine in τ:
+
+    z(τ) = z₀ + W (τ − τ₀),
+
+where z₀ is the strategy's closed form and τ₀ = M z₀ + c. Along that family the objective is
+a quadratic in τ with Hessian H = WᵀPW and minimiser τ₀, and every inequality row becomes a
+row on τ. When H is diagonal and every row touches a single actuator (always true for one
+actuator; true for a block-diagonal hand of one-actuator fingers with per-actuator
+constraints), the QP separates per actuator and clipping τ₀ into its interval is the exact
+solution. Otherwise the same reduction gives a feasible, safe fallback by Euclidean
+projection of τ₀ onto the rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import ClosedForm, RenderProblem
+from .state import FloatArray
+
+#: Relative size below which an off-diagonal Hessian entry or a row coefficient counts as 0.
+SEPARABLE_RTOL = 1e-12
+#: Tolerance on row bounds when deciding feasibility of a reduced interval.
+INTERVAL_TOL = 1e-12
+
+
+@dataclass(frozen=True)
+class ActuatorReduction:
+    """The QP of one step written on τ_a (see the module docstring).
+
+    Attributes:
+        z0: equality-only closed form.
+        tau0: its command M z₀ + c.
+        W: ∂z/∂τ along the optimal family, shape (d, m).
+        hessian: WᵀPW, shape (m, m).
+        rows: inequality rows on τ: lower ≤ R τ ≤ upper.
+        exact_map: M W = I, i.e. every τ is reachable along the family.
+    """
+
+    z0: FloatArray
+    tau0: FloatArray
+    W: FloatArray
+    hessian: FloatArray
+    R: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    exact_map: bool
+
+    def z_of(self, tau: FloatArray) -> FloatArray:
+        """The decision variable that produces command ``tau`` at least cost."""
+        return self.z0 + self.W @ (tau - self.tau0)
+
+    @property
+    def separable(self) -> bool:
+        """True when clipping per actuator is the exact QP solution."""
+        m = self.tau0.shape[0]
+        if not self.exact_map:
+            return False
+        if m == 1:
+            return True
+        H = self.hessian
+        scale = float(np.max(np.abs(np.diag(H)))) or 1.0
+        off = H - np.diag(np.diag(H))
+        if np.max(np.abs(off)) > SEPARABLE_RTOL * scale:
+            return False
+        for row in self.R:
+            big = np.abs(row) > SEPARABLE_RTOL * max(float(np.max(np.abs(row))), 1e-300)
+            if np.count_nonzero(big) > 1:
+                return False
+        return True
+
+    def intervals(self) -> tuple[FloatArray, FloatArray, bool]:
+        """Per-actuator [lo, hi] from the rows that touch one actuator each.
+
+        Returns lo, hi and whether the rows that touch no actuator hold. Rows touching
+        several actuators are ignored here.
+        """
+        m = self.tau0.shape[0]
+        lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
+        consistent = True
+        for row, lb, ub in zip(self.R, self.lower, self.upper, strict=True):
+            peak = float(np.max(np.abs(row))) if row.size else 0.0
+            support = np.flatnonzero(np.abs(row) > SEPARABLE_RTOL * max(peak, 1e-300))
+            if peak == 0.0 or support.size == 0:
+                tol = INTERVAL_TOL * max(1.0, abs(lb) if np.isfinite(lb) else 1.0,
+                                         abs(ub) if np.isfinite(ub) else 1.0)
+                consistent &= bool(lb <= tol and ub >= -tol)
+                continue
+            if support.size > 1:
+                continue
+            j = int(support[0])
+            a = row[j]
+            b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
+            lo[j], hi[j] = max(lo[j], b1), min(hi[j], b2)
+        return lo, hi, consistent
+
+    def clip(self) -> FloatArray | None:
+        """The exact solution of a separable problem, or ``None`` when infeasible."""
+        lo, hi, consistent = self.intervals()
+        if not consistent or np.any(lo > hi + INTERVAL_TOL * np.maximum(1.0, np.abs(hi))):
+            return None
+        return np.minimum(np.maximum(self.tau0, lo), np.maximum(lo, hi))
+
+    def project(self) -> FloatArray | None:
+        """A feasible command near τ₀: exact Euclidean projection onto the per-actuator box
+        intersected with the rows that touch several actuators, one row at a time (exact for
+        a single such row, e.g. the energy tank). ``None`` when no feasible point is found.
+        """
+        lo, hi, consistent = self.intervals()
+        if not consistent or np.any(lo > hi):
+            return None
+        tau = np.clip(self.tau0, lo, hi)
+        coupled = [i for i, row in enumerate(self.R)
+                   if np.count_nonzero(np.abs(row) > SEPARABLE_RTOL * max(
+                       float(np.max(np.abs(row))), 1e-300)) > 1]
+        for _ in range(20 if len(coupled) > 1 else 1):
+            for i in coupled:
+                tau = _project_row_in_box(tau, self.R[i], self.lower[i], self.upper[i], lo, hi)
+        return tau
+
+
+def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
+                        lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """Projection of τ onto {lo ≤ τ ≤ hi, lb ≤ aᵀτ ≤ ub}: τ(λ) = clip(τ − λa), bisection on λ."""
+    value = float(a @ tau)
+    if lb <= value <= ub:
+        return tau
+    target, sign = (ub, 1.0) if value > ub else (lb, -1.0)
+
+    def excess(lam: float) -> float:
+        return sign * (float(a @ np.clip(tau - sign * lam * a, lo, hi)) - target)
+
+    upper = 1.0
+    for _ in range(200):
+        if excess(upper) <= 0.0:
+            break
+        upper *= 2.0
+    else:
+        return np.clip(tau - sign * upper * a, lo, hi)
+    lower = 0.0
+    for _ in range(100):
+        mid = 0.5 * (lower + upper)
+        if excess(mid) > 0.0:
+            lower = mid
+        else:
+            upper = mid
+    return np.clip(tau - sign * upper * a, lo, hi)
+
+
+def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorReduction:
+    """Write the step's QP on the actuator command (see the module docstring)."""
+    qp = problem.qp
+    M, c = problem.actuator_map
+    d, m, p = qp.d, M.shape[0], qp.A.shape[0]
+    C = np.vstack((qp.A, M))
+    kkt = np.block([[qp.P, C.T], [C, np.zeros((p + m, p + m))]])
+    rhs = np.zeros((d + p + m, m))
+    rhs[d + p:, :] = np.eye(m)
+    try:
+        sol = np.linalg.solve(kkt, rhs)
+    except np.linalg.LinAlgError:
+        sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    W = sol[:d, :]
+    z0 = closed.z
+    tau0 = M @ z0 + c
+    MW = M @ W
+    exact = bool(np.all(np.isfinite(MW)) and np.allclose(MW, np.eye(m), rtol=0.0, atol=1e-9))
+    R = qp.G @ W
+    offset = qp.G @ (z0 - W @ tau0)
+    return ActuatorReduction(
+        z0=z0, tau0=tau0, W=W, hessian=W.T @ qp.P @ W, R=R,
+        lower=qp.lower - offset, upper=qp.upper - offset, exact_map=exact,
+    )

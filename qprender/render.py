@@ -1,0 +1,230 @@
+"""The renderer: assemble a strategy's QP with its constraints, solve it, guard the answer.
+
+``Renderer.build`` is a pure function of the state, the target and what the renderer
+remembers (the previous command, the energy-tank level): call it to inspect the QP.
+``Renderer.step`` builds, solves, checks the answer with :mod:`qprender.guard` and, when the
+answer is rejected, falls back to the closed form projected onto the constraints (or to zero
+force). Numeric trouble never raises from ``step``; it shows in ``Proxy.status``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import guard
+from .constraints.base import Constraint, RowContext
+from .constraints.energy_tank import EnergyTank
+from .errors import ConfigurationError, NonFiniteInput, QPRenderError
+from .problem import QP, ClosedForm, InequalityRows, RenderProblem
+from .projection import reduce_to_actuators
+from .solvers import make_backend
+from .solvers.base import SolverResult
+from .state import FloatArray, Proxy, RenderState, Residuals, Status
+from .strategies.base import Strategy, target_vector
+
+#: The default solver: exact on these problems and the fastest QP backend measured here.
+DEFAULT_SOLVER = "daqp"
+
+
+class Renderer:
+    """A persistent renderer: one strategy, its constraints and a solver with a kept workspace.
+
+    Args:
+        strategy: a :class:`~qprender.strategies.Strategy`.
+        constraints: constraints whose rows are added to every step's QP.
+        solver: a name from :func:`~qprender.available_solvers` (default ``"daqp"``).
+        verify: also check optimality of each answer (KKT residual or distance to the closed
+            form); on in tests and benchmarks, off on the hot path.
+        solver_settings: settings passed to the backend, overriding qprender's.
+
+    Raises:
+        ConfigurationError: a constraint does not fit the strategy (e.g.
+            :class:`~qprender.ProxyJointLimits` on a strategy without a pose variable).
+        SolverNotFound: the solver name is unknown or not installed.
+    """
+
+    def __init__(
+        self,
+        strategy: Strategy,
+        constraints: Sequence[Constraint] = (),
+        solver: str = DEFAULT_SOLVER,
+        verify: bool = False,
+        **solver_settings: Any,
+    ) -> None:
+        if not isinstance(strategy, Strategy):
+            raise ConfigurationError("strategy", f"must be a Strategy, got {strategy!r}",
+                                     strategy)
+        constraints = list(constraints)
+        for i, c in enumerate(constraints):
+            if not isinstance(c, Constraint):
+                raise ConfigurationError(f"constraints[{i}]", f"must be a Constraint, got {c!r}",
+                                         c)
+            if c.requires_pose_variable and not strategy.has_pose_variable:
+                raise ConfigurationError(
+                    f"constraints[{i}]",
+                    f"{type(c).__name__} bounds the proxy pose, but {type(strategy).__name__} "
+                    "has no pose variable (only OperationalSpace does)", c)
+        self.strategy = strategy
+        self.constraints = constraints
+        self.solver = solver
+        self.verify = verify
+        self._backend = make_backend(solver, **solver_settings)
+        self._tau_prev: FloatArray | None = None
+
+    @property
+    def tau_prev(self) -> FloatArray | None:
+        """The command emitted by the last step (``None`` before the first)."""
+        return None if self._tau_prev is None else self._tau_prev.copy()
+
+    @property
+    def tank(self) -> EnergyTank | None:
+        """The energy tank among the constraints, if any (its level is ``tank.energy``)."""
+        return next((c for c in self.constraints if isinstance(c, EnergyTank)), None)
+
+    def reset(self) -> None:
+        """Forget the previous command, refill tanks and drop the solver's workspace."""
+        self._tau_prev = None
+        for c in self.constraints:
+            c.reset()
+        self._backend.reset()
+
+    def _previous_command(self, m: int) -> FloatArray:
+        if self._tau_prev is None or self._tau_prev.shape != (m,):
+            return np.zeros(m)
+        return self._tau_prev
+
+    def build(self, state: RenderState, x_d: ArrayLike) -> RenderProblem:
+        """Assemble this step's QP (pure: it does not advance any state).
+
+        Raises:
+            NonFiniteInput: ``x_d`` or the user stiffness holds NaN/inf.
+        """
+        xd = target_vector(x_d, state.n)
+        terms = self.strategy.terms(state, xd)
+        ctx = RowContext(state, terms.actuator_map, terms.pose_map,
+                         self._previous_command(state.m))
+        d = terms.objective.q.shape[0]
+        rows = InequalityRows.stack([c.rows(ctx) for c in self.constraints], d)
+        limits = [lim for c in self.constraints if (lim := c.actuator_limit(state.m)) is not None]
+        qp = QP(terms.objective.P, terms.objective.q, terms.equality.A, terms.equality.b,
+                rows.G, rows.lower, rows.upper)
+        return RenderProblem(
+            qp=qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
+            gamma_d=self.strategy.desired_torque(state, xd), closed_form=terms.closed_form,
+            actuator_limit=np.min(limits, axis=0) if limits else None,
+        )
+
+    def step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
+        """Render one control step: the best command the device can actually produce.
+
+        Never raises for numeric trouble (NaN/inf targets, degenerate Jacobians, solver
+        failures); the returned command is always finite and within the actuator limits.
+        """
+        t0 = time.perf_counter()
+        m = state.m
+        for c in self.constraints:
+            c.observe(state, self._previous_command(m))
+        try:
+            problem = self.build(state, x_d)
+        except NonFiniteInput as exc:
+            return self._emit_zero(state, Status.INVALID_INPUT, str(exc), t0, t0)
+        t1 = time.perf_counter()
+        if not problem.qp.is_finite():
+            return self._emit_zero(state, Status.INVALID_INPUT, "non-finite QP data", t0, t1)
+
+        cache: list[ClosedForm] = []
+
+        def closed_form() -> ClosedForm:
+            if not cache:
+                cache.append(problem.closed_form())
+            return cache[0]
+
+        result = self._solve(problem)
+        verdict = None
+        if result.z is not None:
+            verdict = guard.check(problem, result.z, self.verify, closed_form)
+        if verdict is not None and verdict.ok and result.z is not None:
+            deficient = (bool(cache) and cache[0].rank_deficient) or state.degenerate
+            status = Status.DEGENERATE if deficient else Status.OK
+            return self._emit(state, problem, result.z, status, result, verdict.residuals, "",
+                              t0, t1)
+        reason = verdict.reason if verdict is not None else "solver returned no solution"
+        reason = f"{result.message}: {reason}" if result.message else reason
+        return self._fallback(state, problem, closed_form(), result, reason, t0, t1)
+
+    def _solve(self, problem: RenderProblem) -> SolverResult:
+        try:
+            return self._backend.solve(problem)
+        except QPRenderError:
+            raise
+        except Exception as exc:  # a third-party solver failing on bad data is a status
+            self._backend.reset()
+            return SolverResult(None, False, None, f"{type(exc).__name__}: {exc}")
+
+    def _fallback(self, state: RenderState, problem: RenderProblem, closed: ClosedForm,
+                  result: SolverResult, reason: str, t0: float, t1: float) -> Proxy:
+        if np.all(np.isfinite(closed.z)):
+            reduction = reduce_to_actuators(problem, closed)
+            tau = reduction.project() if problem.qp.has_inequalities else reduction.tau0
+            if tau is not None:
+                z = reduction.z_of(tau)
+                verdict = guard.check(problem, z)
+                if verdict.ok:
+                    return self._emit(state, problem, z, Status.FALLBACK, result,
+                                      verdict.residuals, reason, t0, t1)
+                reason += f"; projected closed form rejected too: {verdict.reason}"
+        return self._emit_zero(state, Status.ZERO_FORCE, reason, t0, t1, problem, result)
+
+    def _emit(self, state: RenderState, problem: RenderProblem, z: FloatArray, status: Status,
+              result: SolverResult, residuals: Residuals, message: str, t0: float,
+              t1: float) -> Proxy:
+        tau = problem.actuator_map(z)
+        if problem.actuator_limit is not None:  # remove round-off beyond the limit
+            tau = np.clip(tau, -problem.actuator_limit, problem.actuator_limit)
+        gamma = state.rendered_torque(tau)
+        self._tau_prev = tau
+        pose = problem.pose_map(z) if problem.pose_map is not None else None
+        tank = self.tank
+        return Proxy(
+            z=z, tau_a=tau, gamma=gamma, gamma_d=problem.gamma_d, status=status,
+            solver=self.solver, x=pose, iterations=result.iterations, build_time=t1 - t0,
+            solve_time=time.perf_counter() - t1, residuals=residuals, message=message,
+            energy=None if tank is None else tank.energy,
+        )
+
+    def _emit_zero(self, state: RenderState, status: Status, message: str, t0: float,
+                   t1: float, problem: RenderProblem | None = None,
+                   result: SolverResult | None = None) -> Proxy:
+        n, m = state.n, state.m
+        tau = np.zeros(m)
+        self._tau_prev = tau
+        gamma_d = np.zeros(n)
+        if problem is not None and np.all(np.isfinite(problem.gamma_d)):
+            gamma_d = problem.gamma_d
+        d = n if problem is None else problem.qp.d
+        tank = self.tank
+        return Proxy(
+            z=np.zeros(d), tau_a=tau, gamma=np.zeros(n), gamma_d=gamma_d, status=status,
+            solver=self.solver, x=None, iterations=None if result is None else result.iterations,
+            build_time=t1 - t0, solve_time=time.perf_counter() - t1,
+            residuals=Residuals(np.nan, np.nan, None), message=message,
+            energy=None if tank is None else tank.energy,
+        )
+
+
+def render(
+    state: RenderState,
+    x_d: ArrayLike,
+    strategy: Strategy,
+    constraints: Sequence[Constraint] = (),
+    solver: str = DEFAULT_SOLVER,
+    verify: bool = False,
+    **solver_settings: Any,
+) -> Proxy:
+    """One-shot rendering: a fresh :class:`Renderer` and one :meth:`Renderer.step`."""
+    return Renderer(strategy, constraints, solver, verify, **solver_settings).step(state, x_d)

@@ -1,0 +1,62 @@
+"""The backend interface: one object per renderer, keeping its workspace between steps."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..problem import QP, RenderProblem
+from ..state import FloatArray
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """A backend's raw answer. ``found`` is the solver's own claim and is never trusted.
+
+    Attributes:
+        z: the returned decision variable (``None`` when the solver gave nothing).
+        found: the solver reported success.
+        iterations: iteration count where the backend reports it.
+        message: solver status text.
+    """
+
+    z: FloatArray | None
+    found: bool
+    iterations: int | None = None
+    message: str = ""
+
+
+class Backend(ABC):
+    """A QP solver behind one name. Instances are stateful (workspace, warm start)."""
+
+    #: The registry name.
+    name: ClassVar[str]
+
+    @abstractmethod
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        """Solve one step's problem. May raise for bad data; the renderer catches that."""
+
+    def reset(self) -> None:  # noqa: B027
+        """Drop the kept workspace and warm-start data (default: nothing kept)."""
+
+
+def stacked_constraints(qp: QP) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Equality and inequality rows as one two-sided block: l ≤ [A; G] z ≤ u."""
+    C = np.vstack((qp.A, qp.G))
+    return C, np.concatenate((qp.b, qp.lower)), np.concatenate((qp.b, qp.upper))
+
+
+def one_sided(qp: QP) -> tuple[FloatArray, FloatArray, tuple[bool, ...]]:
+    """Inequality rows as G' z ≤ h' keeping only finite bounds: [G_u; −G_l], [u; −l].
+
+    Also returns the finite-bound pattern (upper mask then lower mask), which changes the
+    problem's structure when it changes.
+    """
+    up = np.isfinite(qp.upper)
+    lo = np.isfinite(qp.lower)
+    G = np.vstack((qp.G[up], -qp.G[lo]))
+    h = np.concatenate((qp.upper[up], -qp.lower[lo]))
+    return G, h, tuple(up.tolist()) + tuple(lo.tolist())

@@ -1,0 +1,71 @@
+"""``clarabel``: the Clarabel interior-point solver with its workspace kept.
+
+Data updates need presolve off and structural zeros kept. Interior-point methods do not
+warm-start, so only the setup is saved. Gap and feasibility tolerances are tightened to
+1e-10 (the defaults, 1e-8, leave ~1e-4 in z with active inequality rows). Clarabel 0.11
+reports ``Solved`` with z ≈ 3e19 on NaN/inf data: the output guard rejects such answers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import clarabel
+import numpy as np
+
+from ..problem import RenderProblem
+from .base import Backend, SolverResult, one_sided
+from .sparse_pattern import DensePattern, UpperPattern
+
+#: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
+SETTINGS: dict[str, Any] = {
+    "verbose": False,
+    "presolve_enable": False,
+    "input_sparse_dropzeros": False,
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
+    "max_iter": 100,
+}
+
+
+class ClarabelBackend(Backend):
+    """Native Clarabel with a kept solver object and data updates."""
+
+    name = "clarabel"
+
+    def __init__(self, **settings: Any) -> None:
+        self.settings = {**SETTINGS, **settings}
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver: Any = None
+        self._key: tuple[object, ...] | None = None
+
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        qp = problem.qp
+        G, h, pattern = one_sided(qp)
+        p = qp.A.shape[0]
+        C = np.vstack((qp.A, G))
+        rhs = np.concatenate((qp.b, h))
+        key = (qp.d, p, pattern)
+        if self._solver is None or key != self._key:
+            self._P, self._C = UpperPattern(qp.d), DensePattern(*C.shape)
+            cones: list[Any] = []
+            if p:
+                cones.append(clarabel.ZeroConeT(p))
+            if G.shape[0]:
+                cones.append(clarabel.NonnegativeConeT(G.shape[0]))
+            settings = clarabel.DefaultSettings()
+            for name, value in self.settings.items():
+                setattr(settings, name, value)
+            self._solver = clarabel.DefaultSolver(self._P.matrix(qp.P), qp.q,
+                                                  self._C.matrix(C), rhs, cones, settings)
+            self._key = key
+        else:
+            self._solver.update(P=self._P.values(qp.P), q=qp.q, A=self._C.values(C), b=rhs)
+        sol = self._solver.solve()
+        found = sol.status == clarabel.SolverStatus.Solved
+        return SolverResult(np.array(sol.x, dtype=np.float64), bool(found), int(sol.iterations),
+                            f"clarabel {sol.status}")

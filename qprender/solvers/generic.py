@@ -1,0 +1,68 @@
+"""Any solver ``qpsolvers`` knows, called the way most users call it (``solve_problem``).
+
+This path converts the problem on every call and keeps no workspace; it is here for reach
+(proxqp, quadprog, piqp, ... without code of ours) and, as ``qpsolvers:NAME``, to compare
+against the native backends. The previous answer is passed as ``initvals`` (warm start where
+the solver takes one). Tolerances are tightened for the solvers we know (below); proxsuite
+with warm start was seen returning answers off by up to 5 on saturated problems while
+reporting success, which the output guard rejects.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+from ..problem import RenderProblem
+from ..state import FloatArray
+from .base import Backend, SolverResult, one_sided
+
+#: Per-solver settings that make answers agree with the closed form to 1e-7.
+TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "daqp": {"primal_tol": 1e-10},
+    "quadprog": {},
+}
+
+
+
+class GenericBackend(Backend):
+    """``qpsolvers.solve_problem`` with the named solver; no kept workspace."""
+
+    name = "qpsolvers"
+
+    def __init__(self, solver: str, **settings: Any) -> None:
+        self.solver = solver
+        self.settings = {**TIGHT_SETTINGS.get(solver, {}), **settings}
+        self.reset()
+
+    def reset(self) -> None:
+        self._previous: FloatArray | None = None
+
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        qp = problem.qp
+        G, h, _ = one_sided(qp)
+        has_eq = qp.A.shape[0] > 0
+        generic = qpsolvers.Problem(
+            qp.P, qp.q,
+            G if G.shape[0] else None, h if G.shape[0] else None,
+            qp.A if has_eq else None, qp.b if has_eq else None,
+        )
+        initvals = self._previous if self._previous is not None and \
+            self._previous.shape == (qp.d,) else None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            solution = qpsolvers.solve_problem(generic, solver=self.solver, initvals=initvals,
+                                               **self.settings)
+        z = None if solution.x is None else np.array(solution.x, dtype=np.float64)
+        if solution.found and z is not None and np.all(np.isfinite(z)):
+            self._previous = z
+        else:
+            self._previous = None
+        return SolverResult(z, bool(solution.found), None, f"qpsolvers:{self.solver}")

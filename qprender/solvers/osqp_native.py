@@ -1,0 +1,68 @@
+"""``osqp``: OSQP (ADMM) through its native API with the workspace kept between steps.
+
+OSQP at its default tolerances (1e-3) is off by up to ~4e-3 here while reporting
+"solved"; with eps_abs = eps_rel = 1e-9 and solution polishing it agrees with the closed
+form to ~1e-10. The workspace is set up once per structure (full dense sparsity patterns,
+so that any entry may change), the data are updated each step, and the iterates of the
+previous step warm-start the next.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import osqp
+
+from ..problem import RenderProblem
+from .base import Backend, SolverResult, stacked_constraints
+from .sparse_pattern import DensePattern, UpperPattern
+
+#: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
+SETTINGS: dict[str, Any] = {
+    "eps_abs": 1e-9,
+    "eps_rel": 1e-9,
+    "polishing": True,
+    "polish_refine_iter": 5,
+    "max_iter": 20000,
+    "warm_starting": True,
+    "verbose": False,
+}
+
+
+class OSQPBackend(Backend):
+    """Native OSQP with a kept workspace, data updates and warm start."""
+
+    name = "osqp"
+
+    def __init__(self, **settings: Any) -> None:
+        self.settings = {**SETTINGS, **settings}
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver: Any = None
+        self._key: tuple[int, int] | None = None
+
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        qp = problem.qp
+        C, lo, up = stacked_constraints(qp)
+        key = (qp.d, C.shape[0])
+        if self._solver is None or key != self._key:
+            self._P, self._C = UpperPattern(qp.d), DensePattern(*C.shape)
+            solver = osqp.OSQP()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                solver.setup(self._P.matrix(qp.P), qp.q, self._C.matrix(C), lo, up,
+                             **self.settings)
+            self._solver, self._key = solver, key
+        else:
+            self._solver.update(q=qp.q, l=lo, u=up, Px=self._P.values(qp.P),
+                                Ax=self._C.values(C))
+        result = self._solver.solve(raise_error=False)
+        info = result.info
+        found = info.status_val == osqp.SolverStatus.OSQP_SOLVED
+        if not found:
+            self.reset()
+        return SolverResult(np.array(result.x, dtype=np.float64), bool(found), int(info.iter),
+                            f"osqp {info.status} (polish {info.status_polish})")

@@ -1,0 +1,98 @@
+"""Solvers by name: which work here, and a fresh backend for a name.
+
+Names: ``closed-form``; ``daqp``, ``osqp``, ``clarabel`` (native APIs with kept
+workspaces); any other solver installed for ``qpsolvers`` (``proxqp``, ``quadprog``,
+``piqp``, ...); and ``qpsolvers:NAME`` to force the generic path for any of them. The name
+is looked up before anything is called, so an error inside a solver is never reported as
+"solver not found".
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+from ..errors import SolverNotFound
+from .base import Backend
+
+CLOSED_FORM = "closed-form"
+GENERIC_PREFIX = "qpsolvers:"
+
+#: name → (module of ours, class name, third-party package it needs)
+_NATIVE: dict[str, tuple[str, str, str]] = {
+    "daqp": ("daqp_native", "DAQPBackend", "daqp"),
+    "osqp": ("osqp_native", "OSQPBackend", "osqp"),
+    "clarabel": ("clarabel_native", "ClarabelBackend", "clarabel"),
+}
+
+
+@cache
+def _importable(package: str) -> bool:
+    try:
+        importlib.import_module(package)
+    except ImportError:
+        return False
+    return True
+
+
+def _qpsolvers_names() -> list[str]:
+    if not _importable("qpsolvers"):
+        return []
+    import qpsolvers
+
+    return sorted(str(s) for s in qpsolvers.available_solvers)
+
+
+def available_solvers() -> list[str]:
+    """Every solver name that works on this machine, closed form first."""
+    generic = _qpsolvers_names()
+    names = [CLOSED_FORM]
+    names += [n for n, (_, _, pkg) in _NATIVE.items() if _importable(pkg)]
+    names += [n for n in generic if n not in _NATIVE]
+    names += [GENERIC_PREFIX + n for n in generic if n in _NATIVE]
+    return names
+
+
+def _factory(name: str) -> Callable[..., Backend]:
+    if name == CLOSED_FORM:
+        from .closed_form import ClosedFormBackend
+
+        return ClosedFormBackend
+    generic = _qpsolvers_names()
+    if name.startswith(GENERIC_PREFIX):
+        inner = name[len(GENERIC_PREFIX):]
+        if inner not in generic:
+            raise SolverNotFound(name, available_solvers())
+        return _generic(inner)
+    if name in _NATIVE:
+        module, cls, package = _NATIVE[name]
+        if not _importable(package):
+            raise SolverNotFound(name, available_solvers(),
+                                 f"The native {name} backend needs `pip install {package}`.")
+        return getattr(importlib.import_module(f"{__package__}.{module}"), cls)  # type: ignore[no-any-return]
+    if name in generic:
+        return _generic(name)
+    raise SolverNotFound(name, available_solvers())
+
+
+def _generic(inner: str) -> Callable[..., Backend]:
+    from .generic import GenericBackend
+
+    def make(**settings: Any) -> Backend:
+        return GenericBackend(inner, **settings)
+
+    return make
+
+
+def make_backend(name: str, **settings: Any) -> Backend:
+    """A fresh backend for ``name`` (with optional solver settings overriding ours).
+
+    Raises:
+        SolverNotFound: the name is unknown or its package is missing; the message lists
+            the names available here and how to install more.
+    """
+    if not isinstance(name, str):
+        raise SolverNotFound(repr(name), available_solvers())
+    return _factory(name)(**settings)

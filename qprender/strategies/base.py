@@ -1,0 +1,81 @@
+"""The strategy interface and the helpers every strategy shares."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ConfigurationError, NonFiniteInput
+from ..problem import StrategyTerms
+from ..state import FloatArray, RenderState
+from ..validation import broadcast, positive_parameter
+
+#: Relative singular-value cut-off of the least-squares solves in the closed forms.
+LSTSQ_RCOND = 1e-10
+
+
+def target_vector(x_d: ArrayLike, n: int) -> FloatArray:
+    """The desired pose as a length-n float vector; NaN/inf raise :class:`NonFiniteInput`."""
+    arr = np.asarray(x_d, dtype=np.float64).reshape(-1)
+    if arr.shape[0] != n:
+        raise ConfigurationError("x_d", f"must have length n = {n}, got {arr.shape[0]}", x_d)
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteInput("x_d holds NaN or inf")
+    return arr
+
+
+def project_out(B: FloatArray, v: FloatArray) -> tuple[FloatArray, bool]:
+    """v minus its orthogonal projection onto range(B): (I − B(BᵀB)⁺Bᵀ) v.
+
+    Returns the projected vector and whether B was rank-deficient (pseudo-inverse used).
+    """
+    if B.shape[1] == 0:
+        return v.copy(), False
+    coef, _, rank, _ = np.linalg.lstsq(B, v, rcond=LSTSQ_RCOND)
+    return v - B @ coef, bool(rank < B.shape[1])
+
+
+class Strategy(ABC):
+    """A rendering strategy: one QP on a decision variable z and its closed form.
+
+    Args:
+        stiffness: the rendering stiffness k of K_i = k·I [N·m/rad], > 0; a vector gives a
+            per-joint diagonal K_i.
+    """
+
+    #: Name used in configs and logs.
+    name: ClassVar[str]
+    #: True when z is a proxy pose (then :class:`~qprender.ProxyJointLimits` applies).
+    has_pose_variable: ClassVar[bool] = False
+
+    def __init__(self, stiffness: ArrayLike) -> None:
+        self._stiffness = positive_parameter(stiffness, "stiffness")
+
+    @property
+    def stiffness(self) -> FloatArray:
+        """The stiffness as given: 1 entry (scalar k) or n entries (diagonal) [N·m/rad]."""
+        return self._stiffness.copy()
+
+    def stiffness_diagonal(self, n: int) -> FloatArray:
+        """The diagonal of K_i for n joints [N·m/rad]."""
+        return broadcast(self._stiffness, n, "stiffness")
+
+    def desired_torque(self, state: RenderState, x_d: FloatArray) -> FloatArray:
+        """γ_d = K_i (x_d − x) [N·m] (eq. 2)."""
+        return self.stiffness_diagonal(state.n) * (x_d - state.x)
+
+    @abstractmethod
+    def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
+        """The objective, underactuation rows, actuator map and closed form at this state.
+
+        ``x_d`` is a finite length-n vector (checked by the caller with
+        :func:`target_vector`).
+        """
+
+    def __repr__(self) -> str:
+        k = self._stiffness
+        ks = f"{k[0]:g}" if k.size == 1 else np.array2string(k, precision=4)
+        return f"{type(self).__name__}(stiffness={ks})"

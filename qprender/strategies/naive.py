@@ -1,0 +1,34 @@
+"""The naive baseline: ignore the underactuation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..state import FloatArray, RenderState
+from .base import Strategy
+
+
+class Naive(Strategy):
+    """Send τ_a = J_aᵀ γ_d as if the passive joints could carry torque.
+
+    Written as the trivial QP min ½‖τ − J_aᵀγ_d‖² on z = τ_a, so that actuator constraints
+    (saturation, rate limit, energy tank) apply to it like to every other strategy. The
+    rendered torque γ_r = J⁻ᵀ[τ_a; 0] generally differs from γ_d.
+
+    Args:
+        stiffness: k of K_i = k·I [N·m/rad] (or a per-joint diagonal).
+    """
+
+    name = "naive"
+
+    def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
+        m = state.m
+        tau = state.J_a.T @ self.desired_torque(state, x_d)
+        return StrategyTerms(
+            objective=Objective(np.eye(m), -tau),
+            equality=Equality(np.zeros((0, m)), np.zeros(0)),
+            actuator_map=AffineMap(np.eye(m), np.zeros(m)),
+            pose_map=None,
+            closed_form=lambda: ClosedForm(tau.copy(), state.degenerate),
+        )

@@ -1,0 +1,96 @@
+"""Rendering in operational space (Sarac et al. 2018, eq. 8–12)."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ConfigurationError, NonFiniteInput
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..state import FloatArray, RenderState
+from .base import Strategy, project_out
+
+
+@runtime_checkable
+class StiffnessEstimator(Protocol):
+    """Anything that reports the current estimate of the user's finger stiffness K_st."""
+
+    def current(self) -> ArrayLike:
+        """K_st = ∂γ/∂x, shape (n, n) [N·m/rad]."""
+        ...
+
+
+class OperationalSpace(Strategy):
+    """The reachable pose closest to the desired one, under an estimated user stiffness.
+
+    .. math::
+
+        x^* = \\arg\\min_x \\tfrac12 \\|x - x_d\\|^2 \\quad\\text{s.t.}\\quad
+        J_p^T K_{st} (x - x_{now}) = 0, \\qquad \\tau_a = J_a^T K_i (x^* - x_{now}),
+
+    with closed form x* = x_d − K (KᵀK)⁻¹ Kᵀ (x_d − x), K = K_stᵀ J_p (eq. 10).
+
+    The rendered stiffness of this strategy is in general not symmetric (see
+    :mod:`qprender.passivity`): it can inject energy.
+
+    Args:
+        stiffness: k of K_i = k·I [N·m/rad] (or a per-joint diagonal).
+        user_stiffness: K_st as a fixed (n, n) matrix [N·m/rad], or an object with
+            ``current()`` returning one each step (see :class:`StiffnessEstimator`).
+    """
+
+    name = "operational_space"
+    has_pose_variable = True
+
+    def __init__(
+        self, stiffness: ArrayLike, user_stiffness: ArrayLike | StiffnessEstimator
+    ) -> None:
+        super().__init__(stiffness)
+        if isinstance(user_stiffness, StiffnessEstimator):
+            self._estimator: StiffnessEstimator | None = user_stiffness
+            self._fixed: FloatArray | None = None
+        else:
+            K = np.asarray(user_stiffness, dtype=np.float64)
+            if K.ndim != 2 or K.shape[0] != K.shape[1]:
+                raise ConfigurationError(
+                    "user_stiffness", f"must be a square matrix, got shape {K.shape}",
+                    user_stiffness)
+            if not np.all(np.isfinite(K)):
+                raise ConfigurationError("user_stiffness", "must be finite", user_stiffness)
+            self._estimator = None
+            self._fixed = K
+
+    def user_stiffness(self, n: int) -> FloatArray:
+        """K_st for this step; NaN/inf from an estimator raise :class:`NonFiniteInput`."""
+        if self._fixed is not None:
+            K = self._fixed
+        else:
+            assert self._estimator is not None
+            K = np.asarray(self._estimator.current(), dtype=np.float64)
+        if K.shape != (n, n):
+            raise ConfigurationError(
+                "user_stiffness", f"must have shape ({n}, {n}) for this device, got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise NonFiniteInput("user stiffness K_st holds NaN or inf")
+        return K
+
+    def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
+        n, x = state.n, state.x
+        K_st = self.user_stiffness(n)
+        A = state.J_p.T @ K_st  # Kᵀ with K = K_stᵀ J_p
+        M = state.J_a.T * self.stiffness_diagonal(n)  # J_aᵀ K_i
+        pose_error = x_d - x
+
+        def closed_form() -> ClosedForm:
+            step, deficient = project_out(A.T, pose_error)
+            return ClosedForm(x + step, deficient or state.degenerate)
+
+        return StrategyTerms(
+            objective=Objective(np.eye(n), -x_d),
+            equality=Equality(A, A @ x),
+            actuator_map=AffineMap(M, -(M @ x)),
+            pose_map=AffineMap(np.eye(n), np.zeros(n)),
+            closed_form=closed_form,
+        )

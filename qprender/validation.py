@@ -1,0 +1,34 @@
+"""Parameter checks shared by strategies and constraints (errors name the field)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .errors import ConfigurationError
+from .state import FloatArray
+
+
+def positive_parameter(value: ArrayLike, field: str) -> FloatArray:
+    """A scalar or vector parameter that must be finite and > 0, as a 1-D array."""
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ConfigurationError(field, f"must be a number or a list of numbers, got {value!r}",
+                                 value) from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ConfigurationError(field, f"must be a scalar or a vector, got shape {arr.shape}",
+                                 value)
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+        raise ConfigurationError(field, f"must be finite and > 0 (got {value!r})", value)
+    return arr
+
+
+def broadcast(param: FloatArray, size: int, field: str) -> FloatArray:
+    """Expand a 1-entry parameter to ``size`` entries; check a vector's length."""
+    if param.size == 1:
+        return np.full(size, float(param[0]))
+    if param.size != size:
+        raise ConfigurationError(field, f"has {param.size} entries but the device needs {size}",
+                                 param)
+    return param
