@@ -6,9 +6,9 @@ Tolerances (stated once, used everywhere, including the tests):
   ``FEAS_ATOL + FEAS_RTOL · max(|bound|, ‖g‖₁ ‖z‖∞)`` (units of the row: N·m for torque
   rows, N for actuator rows, rad for pose rows);
 - with ``verify``, an equality-only answer must be within ``OPT_ATOL + OPT_RTOL · ‖z_cf‖∞``
-  of the closed form z_cf; with inequality rows, the KKT stationarity residual (multipliers
-  fitted with the right signs on the active rows, independent of the solver's duals) must be
-  at most ``OPT_ATOL + OPT_RTOL · max(‖Pz‖∞, ‖q‖∞)``.
+  of the closed form z_cf; with inequality rows it must be as close to the exact optimum
+  found by :func:`refined_optimum` (a primal active-set method started from z's near-active
+  rows, independent of the solver's duals).
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from .problem import QP, ClosedForm, RenderProblem
 from .state import FloatArray, Residuals
@@ -26,6 +25,8 @@ FEAS_ATOL = 1e-9
 FEAS_RTOL = 1e-7
 OPT_ATOL = 1e-9
 OPT_RTOL = 1e-7
+#: Rows this close to a bound (relative) are candidates for the active set in verification.
+ACTIVE_RTOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -66,29 +67,62 @@ def inequality_violation(qp: QP, z: FloatArray) -> float:
     return float(max(np.max(worst), 0.0))
 
 
-def kkt_residual(qp: QP, z: FloatArray) -> float:
-    """Relative KKT stationarity residual of z, with multipliers fitted by bounded least
-    squares (λ ≥ 0 on active upper rows, λ ≤ 0 on active lower rows, free on equalities).
+def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:
+    """The exact optimum near z, found without the solver's duals.
+
+    A primal active-set method started from z: rows within ``ACTIVE_RTOL`` of a bound at z
+    form the first working set (the nearer bound when both are close). Each pass solves the
+    KKT system with the working rows as equalities; a row whose multiplier has the wrong
+    sign leaves the set, else the most violated row joins it. It ends on a point that
+    satisfies every row with every multiplier of the right sign, i.e. a KKT point, which is
+    the optimum of the convex QP. ``None`` when none is reached.
     """
-    g = qp.P @ z + qp.q
+    d, p, r = qp.d, qp.A.shape[0], qp.G.shape[0]
+    fin_up, fin_lo = np.isfinite(qp.upper), np.isfinite(qp.lower)
     gz = qp.G @ z
-    scale_rows = FEAS_ATOL + FEAS_RTOL * np.maximum(_row_scale(qp.G, z), 1.0)
-    up = np.isfinite(qp.upper) & (qp.upper - gz <= scale_rows)
-    lo = np.isfinite(qp.lower) & (gz - qp.lower <= scale_rows)
-    cols = [qp.A.T, qp.G[up].T, qp.G[lo].T]
-    B = np.hstack(cols)
-    scale = max(float(np.max(np.abs(qp.P @ z), initial=0.0)),
-                float(np.max(np.abs(qp.q), initial=0.0)))
-    if B.shape[1] == 0:
-        return float(np.max(np.abs(g), initial=0.0)) / (OPT_ATOL + OPT_RTOL * scale)
-    p = qp.A.shape[0]
-    lb = np.concatenate((np.full(p, -np.inf), np.zeros(int(up.sum())),
-                         np.full(int(lo.sum()), -np.inf)))
-    ub = np.concatenate((np.full(p, np.inf), np.full(int(up.sum()), np.inf),
-                         np.zeros(int(lo.sum()))))
-    fit = lsq_linear(B, -g, bounds=(lb, ub), method="bvls", tol=1e-14)
-    res = float(np.max(np.abs(B @ fit.x + g), initial=0.0))
-    return res / (OPT_ATOL + OPT_RTOL * scale)
+    near = ACTIVE_RTOL * np.maximum(1.0, np.maximum(_row_scale(qp.G, z),
+                                                    np.abs(np.nan_to_num(gz))))
+    slack_up = np.where(fin_up, qp.upper - gz, np.inf)
+    slack_lo = np.where(fin_lo, gz - qp.lower, np.inf)
+    # working set: +1 upper bound active, -1 lower bound active, 0 free
+    side = np.zeros(r, dtype=np.int8)
+    side[(slack_up <= near) & (slack_up <= slack_lo)] = 1
+    side[(slack_lo <= near) & (slack_lo < slack_up)] = -1
+    for _ in range(2 * r + 4):
+        idx = np.flatnonzero(side)
+        C = np.vstack((qp.A, qp.G[idx]))
+        rhs = np.concatenate((qp.b, np.where(side[idx] > 0, qp.upper[idx], qp.lower[idx])))
+        k = C.shape[0]
+        kkt = np.block([[qp.P, C.T], [C, np.zeros((k, k))]])
+        sol = np.linalg.lstsq(kkt, np.concatenate((-qp.q, rhs)), rcond=1e-13)[0]
+        zr, nu = sol[:d], sol[d + p:]
+        signed = nu * side[idx]  # ≥ 0 for a correctly active row
+        scale = max(float(np.max(np.abs(sol[d:]), initial=0.0)), 1e-300)
+        if signed.size and float(np.min(signed)) < -1e-9 * scale:
+            side[idx[int(np.argmin(signed))]] = 0
+            continue
+        gzr = qp.G @ zr
+        tol = FEAS_ATOL + FEAS_RTOL * np.maximum(
+            np.maximum(np.where(fin_up, np.abs(qp.upper), 0.0),
+                       np.where(fin_lo, np.abs(qp.lower), 0.0)), _row_scale(qp.G, zr))
+        over = np.where(fin_up, gzr - qp.upper, -np.inf) / tol
+        under = np.where(fin_lo, qp.lower - gzr, -np.inf) / tol
+        worst = np.maximum(over, under)
+        if r == 0 or float(np.max(worst)) <= 1.0:
+            probe = QP(qp.P, qp.q, qp.A, qp.b, qp.G, qp.lower, qp.upper)
+            return zr if equality_violation(probe, zr) <= 1.0 else None
+        j = int(np.argmax(worst))
+        side[j] = 1 if over[j] >= under[j] else -1
+    return None
+
+
+def optimality_error(qp: QP, z: FloatArray) -> float:
+    """Distance from z to the refined optimum over its tolerance (inf when none is found)."""
+    zr = refined_optimum(qp, z)
+    if zr is None:
+        return float("inf")
+    tol = OPT_ATOL + OPT_RTOL * float(np.max(np.abs(zr), initial=0.0))
+    return float(np.max(np.abs(z - zr), initial=0.0)) / tol
 
 
 def check(
@@ -114,7 +148,7 @@ def check(
     opt: float | None = None
     if verify:
         if qp.has_inequalities:
-            opt = kkt_residual(qp, z)
+            opt = optimality_error(qp, z)
         else:
             cf = (closed_form or problem.closed_form)().z
             tol = OPT_ATOL + OPT_RTOL * float(np.max(np.abs(cf), initial=0.0))

@@ -146,14 +146,15 @@ class Renderer:
 
         result = self._solve(problem)
         verdict = None
-        if result.z is not None:
+        if result.z is not None and result.found:
+            # "solved" is never trusted (the guard checks it); "failed" always is
             verdict = guard.check(problem, result.z, self.verify, closed_form)
         if verdict is not None and verdict.ok and result.z is not None:
             deficient = (bool(cache) and cache[0].rank_deficient) or state.degenerate
             status = Status.DEGENERATE if deficient else Status.OK
             return self._emit(state, problem, result.z, status, result, verdict.residuals, "",
                               t0, t1)
-        reason = verdict.reason if verdict is not None else "solver returned no solution"
+        reason = verdict.reason if verdict is not None else "solver reported failure"
         reason = f"{result.message}: {reason}" if result.message else reason
         return self._fallback(state, problem, closed_form(), result, reason, t0, t1)
 

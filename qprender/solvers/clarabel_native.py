@@ -1,8 +1,13 @@
 """``clarabel``: the Clarabel interior-point solver with its workspace kept.
 
 Data updates need presolve off and structural zeros kept. Interior-point methods do not
-warm-start, so only the setup is saved. Gap and feasibility tolerances are tightened to
-1e-10 (the defaults, 1e-8, leave ~1e-4 in z with active inequality rows). Clarabel 0.11
+warm-start, so only the setup is saved. Tolerances, measured here on one-finger,
+five-finger and trajectory problems with saturation rows (guard tolerance 1e-7 relative):
+the defaults (gap 1e-8) leave up to ~1e-4 in z; gap 1e-10 ~1e-5; gap 1e-12 alone stalls
+("InsufficientProgress", ~1e-3 off) when a small solution sits next to large bounds. Gap
+and feasibility 1e-13 with the static regularisation lowered to 1e-10 and tighter
+iterative refinement passed all but 1 of 2,400 randomly limited hand problems (that one at
+1.1e-7 relative), median 10 iterations. Clarabel 0.11
 reports ``Solved`` with z ≈ 3e19 on NaN/inf data: the output guard rejects such answers.
 """
 
@@ -22,10 +27,14 @@ SETTINGS: dict[str, Any] = {
     "verbose": False,
     "presolve_enable": False,
     "input_sparse_dropzeros": False,
-    "tol_gap_abs": 1e-10,
-    "tol_gap_rel": 1e-10,
-    "tol_feas": 1e-10,
-    "tol_ktratio": 1e-8,
+    "tol_gap_abs": 1e-13,
+    "tol_gap_rel": 1e-13,
+    "tol_feas": 1e-13,
+    "tol_ktratio": 1e-11,
+    "static_regularization_constant": 1e-10,
+    "iterative_refinement_reltol": 1e-15,
+    "iterative_refinement_abstol": 1e-15,
+    "iterative_refinement_max_iter": 30,
     "max_iter": 100,
 }
 

@@ -3,7 +3,8 @@
 This path converts the problem on every call and keeps no workspace; it is here for reach
 (proxqp, quadprog, piqp, ... without code of ours) and, as ``qpsolvers:NAME``, to compare
 against the native backends. The previous answer is passed as ``initvals`` (warm start where
-the solver takes one). Tolerances are tightened for the solvers we know (below); proxsuite
+the solver takes one). Unconstrained QPs get a vacuous row so that the named solver, not
+qpsolvers' LSQR substitute, answers them. Tolerances are tightened for the solvers we know (below); proxsuite
 with warm start was seen returning answers off by up to 5 on saturated problems while
 reporting success, which the output guard rejects.
 """
@@ -23,9 +24,13 @@ from .base import Backend, SolverResult, one_sided
 #: Per-solver settings that make answers agree with the closed form to 1e-7.
 TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
-    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "clarabel": {"tol_gap_abs": 1e-13, "tol_gap_rel": 1e-13, "tol_feas": 1e-13,
+                 "tol_ktratio": 1e-11, "static_regularization_constant": 1e-10,
+                 "iterative_refinement_reltol": 1e-15, "iterative_refinement_abstol": 1e-15,
+                 "iterative_refinement_max_iter": 30},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
-    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-12,
+             "eps_duality_gap_rel": 1e-12},
     "daqp": {"primal_tol": 1e-10},
     "quadprog": {},
 }
@@ -49,6 +54,11 @@ class GenericBackend(Backend):
         qp = problem.qp
         G, h, _ = one_sided(qp)
         has_eq = qp.A.shape[0] > 0
+        if not has_eq and G.shape[0] == 0:
+            # qpsolvers answers unconstrained QPs for clarabel, scs, mosek, ... with SciPy's
+            # LSQR at default tolerance instead of the named solver; a vacuous row 0·z ≤ 1
+            # makes it call the solver that was asked for.
+            G, h = np.zeros((1, qp.d)), np.ones(1)
         generic = qpsolvers.Problem(
             qp.P, qp.q,
             G if G.shape[0] else None, h if G.shape[0] else None,
