@@ -133,11 +133,13 @@ def check(
 ) -> Verdict:
     """Accept or reject a decision variable z for ``problem``.
 
-    Checks, in order: z finite; the command τ_a = M z + c finite and within the actuator
+    Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and within the actuator
     limit; the equality rows; every inequality row; with ``verify``, optimality (distance to
     the closed form for equality-only problems, the KKT residual otherwise).
     """
     qp = problem.qp
+    if not qp.is_finite():
+        return Verdict(False, Residuals(np.inf, np.inf), "non-finite problem data")
     if z.shape != (qp.d,) or not np.all(np.isfinite(z)):
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite or mis-shaped solution")
     tau = problem.actuator_map(z)
@@ -154,14 +156,15 @@ def check(
             tol = OPT_ATOL + OPT_RTOL * float(np.max(np.abs(cf), initial=0.0))
             opt = float(np.max(np.abs(z - cf), initial=0.0)) / tol
     residuals = Residuals(eq, ineq, opt)
-    if eq > 1.0:
+    # written so that a NaN residual fails
+    if not eq <= 1.0:
         return Verdict(False, residuals, f"underactuation rows violated ({eq:.3g}× tolerance)")
-    if ineq > 1.0:
+    if not ineq <= 1.0:
         return Verdict(False, residuals, f"inequality rows violated ({ineq:.3g}× tolerance)")
     if problem.actuator_limit is not None:
         lim = problem.actuator_limit
-        if np.any(np.abs(tau) > lim + FEAS_ATOL + FEAS_RTOL * lim):
+        if not np.all(np.abs(tau) <= lim + FEAS_ATOL + FEAS_RTOL * lim):
             return Verdict(False, residuals, "actuator limit exceeded")
-    if opt is not None and opt > 1.0:
+    if opt is not None and not opt <= 1.0:
         return Verdict(False, residuals, f"not optimal ({opt:.3g}× tolerance)")
     return Verdict(True, residuals)

@@ -36,6 +36,18 @@ class Equality(NamedTuple):
     b: FloatArray
 
 
+def normalized_rows(eq: Equality) -> tuple[Equality, bool]:
+    """Scale each row of A z = b to unit norm (same feasible set, better conditioned and
+    independent of the scale of J_p or K_st). Returns the rows and whether one vanished."""
+    if eq.A.shape[0] == 0:
+        return eq, False
+    norms = np.sqrt(np.einsum("ij,ij->i", eq.A, eq.A))
+    scale = float(np.max(norms))
+    zero = norms <= 1e-300 + 1e-14 * scale if scale > 0 else np.ones_like(norms, dtype=bool)
+    safe = np.where(zero, 1.0, norms)
+    return Equality(eq.A / safe[:, None], eq.b / safe), bool(np.any(zero))
+
+
 class AffineMap(NamedTuple):
     """y = M z + c. Used for the actuator map τ_a(z) and the proxy-pose map x*(z)."""
 
@@ -144,6 +156,7 @@ class RenderProblem:
         closed_form: computes the strategy's equality-only closed form (lazily).
         actuator_limit: per-actuator |τ_a| limit from :class:`~qprender.ActuatorSaturation`,
             or ``None``.
+        rank_deficient: an underactuation row vanished (e.g. K_st = 0 or a zero J_p column).
     """
 
     qp: QP
@@ -152,6 +165,7 @@ class RenderProblem:
     gamma_d: FloatArray
     closed_form: Callable[[], ClosedForm]
     actuator_limit: FloatArray | None = None
+    rank_deficient: bool = False
 
     @property
     def m(self) -> int:

@@ -20,7 +20,7 @@ from . import guard
 from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, QPRenderError
-from .problem import QP, ClosedForm, InequalityRows, RenderProblem
+from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_rows
 from .projection import reduce_to_actuators
 from .solvers import make_backend
 from .solvers.base import SolverResult
@@ -111,12 +111,14 @@ class Renderer:
         d = terms.objective.q.shape[0]
         rows = InequalityRows.stack([c.rows(ctx) for c in self.constraints], d)
         limits = [lim for c in self.constraints if (lim := c.actuator_limit(state.m)) is not None]
-        qp = QP(terms.objective.P, terms.objective.q, terms.equality.A, terms.equality.b,
+        equality, deficient = normalized_rows(terms.equality)
+        qp = QP(terms.objective.P, terms.objective.q, equality.A, equality.b,
                 rows.G, rows.lower, rows.upper)
         return RenderProblem(
             qp=qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
             gamma_d=self.strategy.desired_torque(state, xd), closed_form=terms.closed_form,
             actuator_limit=np.min(limits, axis=0) if limits else None,
+            rank_deficient=deficient,
         )
 
     def step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
@@ -125,6 +127,10 @@ class Renderer:
         Never raises for numeric trouble (NaN/inf targets, degenerate Jacobians, solver
         failures); the returned command is always finite and within the actuator limits.
         """
+        with np.errstate(all="ignore"):  # overflow/NaN become statuses, never warnings
+            return self._step(state, x_d)
+
+    def _step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
         t0 = time.perf_counter()
         m = state.m
         for c in self.constraints:
@@ -150,7 +156,8 @@ class Renderer:
             # "solved" is never trusted (the guard checks it); "failed" always is
             verdict = guard.check(problem, result.z, self.verify, closed_form)
         if verdict is not None and verdict.ok and result.z is not None:
-            deficient = (bool(cache) and cache[0].rank_deficient) or state.degenerate
+            deficient = (problem.rank_deficient or (bool(cache) and cache[0].rank_deficient)
+                         or state.degenerate)
             status = Status.DEGENERATE if deficient else Status.OK
             return self._emit(state, problem, result.z, status, result, verdict.residuals, "",
                               t0, t1)
@@ -188,6 +195,9 @@ class Renderer:
         if problem.actuator_limit is not None:  # remove round-off beyond the limit
             tau = np.clip(tau, -problem.actuator_limit, problem.actuator_limit)
         gamma = state.rendered_torque(tau)
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(gamma))):
+            return self._emit_zero(state, Status.ZERO_FORCE, message + "; non-finite command",
+                                   t0, t1, problem, result)
         self._tau_prev = tau
         pose = problem.pose_map(z) if problem.pose_map is not None else None
         tank = self.tank

@@ -17,13 +17,25 @@ from ..validation import broadcast, positive_parameter
 LSTSQ_RCOND = 1e-10
 
 
+#: Targets beyond this magnitude [rad] are not poses; they are treated like NaN.
+MAX_TARGET = 1e6
+
+
 def target_vector(x_d: ArrayLike, n: int) -> FloatArray:
-    """The desired pose as a length-n float vector; NaN/inf raise :class:`NonFiniteInput`."""
-    arr = np.asarray(x_d, dtype=np.float64).reshape(-1)
+    """The desired pose as a length-n float vector.
+
+    Raises:
+        NonFiniteInput: x_d holds NaN, inf or a magnitude ≥ :data:`MAX_TARGET` rad.
+        ConfigurationError: x_d has the wrong length.
+    """
+    try:
+        arr = np.asarray(x_d, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise NonFiniteInput(f"x_d is not a numeric vector: {x_d!r}") from None
     if arr.shape[0] != n:
         raise ConfigurationError("x_d", f"must have length n = {n}, got {arr.shape[0]}", x_d)
-    if not np.all(np.isfinite(arr)):
-        raise NonFiniteInput("x_d holds NaN or inf")
+    if not np.all(np.abs(arr) < MAX_TARGET):  # also False for NaN
+        raise NonFiniteInput(f"x_d holds NaN, inf or |x_d| ≥ {MAX_TARGET:g} rad: {arr}")
     return arr
 
 

@@ -13,6 +13,10 @@ from ..state import FloatArray, RenderState
 from .base import Strategy, project_out
 
 
+#: Estimates beyond this magnitude [N·m/rad] are not stiffnesses; treated like NaN.
+MAX_USER_STIFFNESS = 1e12
+
+
 @runtime_checkable
 class StiffnessEstimator(Protocol):
     """Anything that reports the current estimate of the user's finger stiffness K_st."""
@@ -72,8 +76,9 @@ class OperationalSpace(Strategy):
         if K.shape != (n, n):
             raise ConfigurationError(
                 "user_stiffness", f"must have shape ({n}, {n}) for this device, got {K.shape}")
-        if not np.all(np.isfinite(K)):
-            raise NonFiniteInput("user stiffness K_st holds NaN or inf")
+        if not np.all(np.abs(K) < MAX_USER_STIFFNESS):  # also False for NaN
+            raise NonFiniteInput(
+                f"user stiffness K_st holds NaN, inf or |K_st| ≥ {MAX_USER_STIFFNESS:g}")
         return K
 
     def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
