@@ -23,7 +23,7 @@ from .base import Backend, SolverResult, one_sided
 
 #: Per-solver settings that make answers agree with the closed form to 1e-7.
 TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": False, "max_iter": 20000},
     "clarabel": {"tol_gap_abs": 1e-13, "tol_gap_rel": 1e-13, "tol_feas": 1e-13,
                  "tol_ktratio": 1e-11, "static_regularization_constant": 1e-10,
                  "iterative_refinement_reltol": 1e-15, "iterative_refinement_abstol": 1e-15,

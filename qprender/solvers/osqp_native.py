@@ -1,8 +1,11 @@
 """``osqp``: OSQP (ADMM) through its native API with the workspace kept between steps.
 
 OSQP at its default tolerances (1e-3) is off by up to ~4e-3 here while reporting
-"solved"; with eps_abs = eps_rel = 1e-9 and solution polishing it agrees with the closed
-form to ~1e-10. The workspace is set up once per structure (full dense sparsity patterns,
+"solved". With eps_abs = eps_rel = 1e-10 it agrees with the closed form and the exact clip to
+~1e-9 in the same iterations as with polishing (median 50 on a one-finger trajectory), so
+polishing is off: OSQP 1.x prints "Polishing not needed" to stdout on every solve without an
+active set whatever ``verbose`` says (osqp issue #785), and its polish step can accept a
+worse point (osqp issue #790). The workspace is set up once per structure (full dense sparsity patterns,
 so that any entry may change), the data are updated each step, and the iterates of the
 previous step warm-start the next.
 """
@@ -21,9 +24,9 @@ from .sparse_pattern import DensePattern, UpperPattern
 
 #: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
 SETTINGS: dict[str, Any] = {
-    "eps_abs": 1e-9,
-    "eps_rel": 1e-9,
-    "polishing": True,
+    "eps_abs": 1e-10,
+    "eps_rel": 1e-10,
+    "polishing": False,
     "polish_refine_iter": 5,
     "max_iter": 20000,
     "warm_starting": True,
@@ -65,4 +68,4 @@ class OSQPBackend(Backend):
         if not found:
             self.reset()
         return SolverResult(np.array(result.x, dtype=np.float64), bool(found), int(info.iter),
-                            f"osqp {info.status} (polish {info.status_polish})")
+                            f"osqp {info.status}")

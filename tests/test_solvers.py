@@ -1,0 +1,138 @@
+"""The solver layer: names, errors, kept workspaces, and a guard that trusts no solver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender.problem import RenderProblem
+from qprender.solvers import make_backend
+from qprender.solvers.base import Backend, SolverResult
+from qprender.solvers.osqp_native import OSQPBackend
+
+from .generators import make_case
+
+J_A = np.array([[60.0], [-10.0]])
+J_P = np.array([[1.8], [-10.0]])
+
+
+def test_available_solvers_lists_closed_form_natives_and_generic_paths() -> None:
+    names = qr.available_solvers()
+    assert names[0] == "closed-form"
+    for native in ("daqp", "osqp", "clarabel"):
+        assert native in names
+        assert f"qpsolvers:{native}" in names
+    assert len(names) == len(set(names))
+    for name in names:
+        assert isinstance(make_backend(name), Backend)
+
+
+@pytest.mark.parametrize("name", ["gurobi-9000", "qpsolvers:nope", "", "OSQP"])
+def test_unknown_solver_lists_what_is_available(name: str) -> None:
+    with pytest.raises(qr.SolverNotFound) as err:
+        qr.Renderer(qr.ForceSpace(1.0), solver=name)
+    text = str(err.value)
+    assert repr(name) in text
+    for available in qr.available_solvers():
+        assert available in text
+    assert "pip install qprender[solvers]" in text
+    assert err.value.available == tuple(qr.available_solvers())
+
+
+def test_generic_path_is_really_generic() -> None:
+    from qprender.solvers.generic import GenericBackend
+
+    backend = make_backend("qpsolvers:osqp")
+    assert isinstance(backend, GenericBackend) and backend.solver == "osqp"
+    assert isinstance(make_backend("osqp"), OSQPBackend)
+
+
+def test_osqp_keeps_its_workspace_and_warm_starts() -> None:
+    """Two nearby states: the second solve reuses the workspace (no new setup) and needs
+    fewer iterations than a cold solve of the same state."""
+    state1 = qr.RenderState([0.10, 0.20], J_A, J_P)
+    state2 = qr.RenderState([0.1001, 0.2001], J_A * 1.0001, J_P)
+    x_d = [0.4, 0.5]
+    constraints = [qr.ActuatorSaturation(20.0)]
+    warm = qr.Renderer(qr.ForceSpace(1.0), constraints, solver="osqp")
+    warm.step(state1, x_d)
+    workspace = warm._backend._solver  # type: ignore[attr-defined]
+    second = warm.step(state2, x_d)
+    assert warm._backend._solver is workspace  # type: ignore[attr-defined]
+    cold = qr.Renderer(qr.ForceSpace(1.0), constraints, solver="osqp").step(state2, x_d)
+    assert second.status is cold.status is qr.Status.OK
+    assert second.iterations is not None and cold.iterations is not None
+    assert second.iterations < cold.iterations
+    np.testing.assert_allclose(second.tau_a, cold.tau_a, rtol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])
+def test_native_backends_rebuild_when_the_structure_changes(name: str) -> None:
+    renderer = qr.Renderer(qr.ForceSpace(1.0), solver=name, verify=True)
+    one = make_case(1, 2, 1)
+    three = make_case(2, 5, 2)
+    for case in (one, three, one):
+        assert renderer.step(case.state, case.x_d).status is qr.Status.OK
+
+
+class LyingBackend(Backend):
+    """Reports success with an answer that is feasible but wrong (as proxsuite with warm
+    start was seen to do), or with garbage."""
+
+    name = "liar"
+
+    def __init__(self, mode: str) -> None:
+        self.mode = mode
+
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        z = problem.closed_form().z
+        if self.mode == "suboptimal":  # feasible for ForceSpace: stay in null(J_pᵀ)
+            z = 0.5 * z
+        elif self.mode == "infeasible":
+            z = z + 1.0
+        elif self.mode == "nan":
+            z = np.full_like(z, np.nan)
+        elif self.mode == "huge":
+            z = np.full_like(z, 3.3e19)
+        elif self.mode == "raises":
+            raise RuntimeError("solver crashed")
+        return SolverResult(z, True, 1, "liar says solved")
+
+
+@pytest.mark.parametrize(
+    ("mode", "verify", "expected"),
+    [
+        ("suboptimal", True, qr.Status.FALLBACK),
+        ("suboptimal", False, qr.Status.OK),  # feasible: only verify can tell
+        ("infeasible", False, qr.Status.FALLBACK),
+        ("nan", False, qr.Status.FALLBACK),
+        ("huge", False, qr.Status.FALLBACK),
+        ("raises", False, qr.Status.FALLBACK),
+    ],
+)
+def test_guard_never_trusts_a_solver(mode: str, verify: bool, expected: qr.Status) -> None:
+    state = qr.RenderState([0.1, 0.2], J_A, J_P)
+    limit = [qr.ActuatorSaturation(50.0)]  # inactive here: the liar's half answer is feasible
+    renderer = qr.Renderer(qr.ForceSpace(1.0), limit, verify=verify)
+    renderer._backend = LyingBackend(mode)  # type: ignore[assignment]
+    proxy = renderer.step(state, [0.4, 0.5])
+    assert proxy.status is expected, proxy.message
+    truth = qr.render(state, [0.4, 0.5], qr.ForceSpace(1.0), limit, solver="closed-form")
+    if expected is qr.Status.FALLBACK:
+        assert proxy.message
+        np.testing.assert_allclose(proxy.tau_a, truth.tau_a, rtol=1e-9)
+    assert np.all(np.abs(proxy.tau_a) <= 50.0)
+
+
+def test_solver_settings_override_ours() -> None:
+    """OSQP at its default tolerance is off while saying solved; the guard catches it (here
+    already its feasibility check) and the fallback is exact."""
+    case = make_case(5, 2, 1)
+    renderer = qr.Renderer(qr.ForceSpace(case.k), [qr.ActuatorSaturation(1e3)], solver="osqp",
+                           verify=True, eps_abs=1e-3, eps_rel=1e-3, polishing=False)
+    assert renderer._backend.settings["eps_abs"] == 1e-3  # type: ignore[attr-defined]
+    proxy = renderer.step(case.state, case.x_d)
+    assert proxy.status is qr.Status.FALLBACK and "osqp solved" in proxy.message
+    exact = qr.render(case.state, case.x_d, qr.ForceSpace(case.k), solver="closed-form")
+    np.testing.assert_allclose(proxy.tau_a, exact.tau_a, rtol=1e-9)
