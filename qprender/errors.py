@@ -71,7 +71,8 @@ class UnsupportedProblem(QPRenderError):
 
     def __init__(self, solver: str, reason: str, suggestions: Sequence[str]) -> None:
         names = ", ".join(suggestions)
-        super().__init__(f"solver {solver!r} cannot solve this problem: {reason}. Use one of: {names}")
+        super().__init__(
+            f"solver {solver!r} cannot solve this problem: {reason}. Use one of: {names}")
         self.solver = solver
         self.suggestions = tuple(suggestions)
 

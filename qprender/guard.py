@@ -39,7 +39,8 @@ class Verdict:
 
 
 def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
-    return np.abs(G).sum(axis=1) * float(np.max(np.abs(z), initial=0.0))
+    scale: FloatArray = np.abs(G).sum(axis=1) * float(np.max(np.abs(z), initial=0.0))
+    return scale
 
 
 def equality_violation(qp: QP, z: FloatArray) -> float:
@@ -133,9 +134,10 @@ def check(
 ) -> Verdict:
     """Accept or reject a decision variable z for ``problem``.
 
-    Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and within the actuator
-    limit; the equality rows; every inequality row; with ``verify``, optimality (distance to
-    the closed form for equality-only problems, the KKT residual otherwise).
+    Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and
+    within the actuator limit; the equality rows; every inequality row; with ``verify``,
+    optimality (distance to the closed form for equality-only problems, to the refined
+    active-set optimum otherwise).
     """
     qp = problem.qp
     if not qp.is_finite():

@@ -145,8 +145,10 @@ class RenderState:
         rhs = np.zeros(self.n)
         rhs[: self.m] = tau_a
         if self.degenerate:
-            return np.linalg.lstsq(self.J.T, rhs, rcond=None)[0]
-        return np.linalg.solve(self.J.T, rhs)
+            gamma: FloatArray = np.linalg.lstsq(self.J.T, rhs, rcond=None)[0]
+            return gamma
+        gamma = np.linalg.solve(self.J.T, rhs)
+        return gamma
 
 
 class Status(str, enum.Enum):
@@ -175,13 +177,15 @@ class Status(str, enum.Enum):
 
 @dataclass(frozen=True)
 class Residuals:
-    """How well a result satisfies its QP, scaled to be dimensionless.
+    """How well a result satisfies its QP, as multiples of the guard's tolerances
+    (:mod:`qprender.guard`): a value ≤ 1 passes. NaN when no QP answer was checked (zero
+    force).
 
     Attributes:
-        equality: max |A z − b| / scale of the underactuation rows.
-        inequality: largest violation of an inequality row (0 when all hold), / scale.
-        optimality: KKT stationarity residual or distance to the closed form (``None`` when
-            not verified).
+        equality: worst underactuation row residual |A z − b| over its tolerance.
+        inequality: worst inequality-row violation over its tolerance (0 when all hold).
+        optimality: distance to the closed form or to the refined active-set optimum over
+            its tolerance (``None`` when not verified).
     """
 
     equality: float
@@ -195,11 +199,12 @@ class Proxy:
 
     Attributes:
         z: the strategy's decision variable (γ* for ForceSpace, x* for OperationalSpace, Δq
-            for ActuatorSpace, τ_a for Naive).
+            for ActuatorSpace, τ_a for Naive); all zeros when there is no proxy (statuses
+            ``ZERO_FORCE`` and ``INVALID_INPUT``).
         tau_a: actuator command, shape (m,) [N for a linear actuator, N·m for a rotary one].
         gamma: the finger torque that command renders, γ_r = J⁻ᵀ[τ_a; 0], shape (n,) [N·m].
         gamma_d: the desired torque K_i (x_d − x), shape (n,) [N·m].
-        x: proxy pose x* [rad] (OperationalSpace), else ``None``.
+        x: proxy pose x* [rad] (OperationalSpace, when a proxy exists), else ``None``.
         status: see :class:`Status`.
         solver: name of the solver that was asked.
         iterations: solver iterations where the backend reports them.

@@ -28,4 +28,5 @@ def pytest_terminal_summary(terminalreporter):  # type: ignore[no-untyped-def]
         return
     terminalreporter.section("largest solver deviation from the closed form / exact clip")
     for name in sorted(DEVIATIONS):
-        terminalreporter.write_line(f"{name:22s} {DEVIATIONS[name]:.3e}  (relative to ‖γ_d‖ or |τ_ref|)")
+        terminalreporter.write_line(
+            f"{name:30s} {DEVIATIONS[name]:.3e}  (relative to ‖γ_d‖ or |τ_ref|)")

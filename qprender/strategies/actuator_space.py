@@ -52,7 +52,7 @@ class ActuatorSpace(Strategy):
 
         def closed_form() -> ClosedForm:
             dq, _, rank, _ = np.linalg.lstsq(J, error, rcond=LSTSQ_RCOND)
-            return ClosedForm(dq, bool(rank < n))
+            return ClosedForm(np.asarray(dq, dtype=np.float64), bool(rank < n))
 
         return StrategyTerms(
             objective=Objective(J.T @ J, -(J.T @ error)),

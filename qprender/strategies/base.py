@@ -69,7 +69,8 @@ class Strategy(ABC):
     @property
     def stiffness(self) -> FloatArray:
         """The stiffness as given: 1 entry (scalar k) or n entries (diagonal) [N·m/rad]."""
-        return self._stiffness.copy()
+        k: FloatArray = self._stiffness.copy()
+        return k
 
     def stiffness_diagonal(self, n: int) -> FloatArray:
         """The diagonal of K_i for n joints [N·m/rad]."""

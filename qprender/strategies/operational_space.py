@@ -12,7 +12,6 @@ from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
 from ..state import FloatArray, RenderState
 from .base import Strategy, project_out
 
-
 #: Estimates beyond this magnitude [N·m/rad] are not stiffnesses; treated like NaN.
 MAX_USER_STIFFNESS = 1e12
 
