@@ -104,6 +104,7 @@ class QP:
 
     @property
     def has_inequalities(self) -> bool:
+        """True when the QP has at least one inequality row."""
         return bool(self.G.shape[0] > 0)
 
     def is_finite(self) -> bool:
@@ -169,4 +170,5 @@ class RenderProblem:
 
     @property
     def m(self) -> int:
+        """Number of actuators."""
         return int(self.actuator_map.c.shape[0])

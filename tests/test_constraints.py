@@ -94,6 +94,7 @@ def test_saturation_random_states_fresh_renderer(solver: str, seed: int, fractio
                       solver=solver, verify=True)
     assert proxy.status is qr.Status.OK, proxy.message
     np.testing.assert_allclose(proxy.tau_a, np.clip(tau_cf, -limit, limit), rtol=1e-6)
+    assert_saturation_holds(proxy.tau_a, np.array([limit]))
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -158,6 +159,7 @@ def test_interior_point_rejections_are_rare(solver: str) -> None:
             rejected += proxy.status is not qr.Status.OK
             np.testing.assert_allclose(proxy.tau_a, np.clip(tau_cf, -limit, limit), rtol=0,
                                        atol=1e-6 * np.abs(tau_cf).max())
+            assert_saturation_holds(proxy.tau_a, limit)
     assert rejected <= 0.02 * total
 
 
