@@ -131,21 +131,23 @@ def check(
     z: FloatArray,
     verify: bool = False,
     closed_form: Callable[[], ClosedForm] | None = None,
+    data_checked: bool = False,
 ) -> Verdict:
     """Accept or reject a decision variable z for ``problem``.
 
     Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and
     within the actuator limit; the equality rows; every inequality row; with ``verify``,
     optimality (distance to the closed form for equality-only problems, to the refined
-    active-set optimum otherwise).
+    active-set optimum otherwise). ``data_checked`` skips the first check when the caller
+    has just made it.
     """
     qp = problem.qp
-    if not qp.is_finite():
+    if not data_checked and not qp.is_finite():
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite problem data")
-    if z.shape != (qp.d,) or not np.all(np.isfinite(z)):
+    if z.shape != (qp.d,) or not np.isfinite(z).all():
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite or mis-shaped solution")
     tau = problem.actuator_map(z)
-    if not np.all(np.isfinite(tau)):
+    if not np.isfinite(tau).all():
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite actuator command")
     eq = equality_violation(qp, z)
     ineq = inequality_violation(qp, z)

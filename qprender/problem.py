@@ -110,13 +110,13 @@ class QP:
     def is_finite(self) -> bool:
         """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
         return bool(
-            np.all(np.isfinite(self.P))
-            and np.all(np.isfinite(self.q))
-            and np.all(np.isfinite(self.A))
-            and np.all(np.isfinite(self.b))
-            and np.all(np.isfinite(self.G))
-            and not np.any(np.isnan(self.lower))
-            and not np.any(np.isnan(self.upper))
+            np.isfinite(self.P).all()
+            and np.isfinite(self.q).all()
+            and np.isfinite(self.A).all()
+            and np.isfinite(self.b).all()
+            and np.isfinite(self.G).all()
+            and not np.isnan(self.lower).any()
+            and not np.isnan(self.upper).any()
         )
 
 

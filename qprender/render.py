@@ -154,7 +154,8 @@ class Renderer:
         verdict = None
         if result.z is not None and result.found:
             # "solved" is never trusted (the guard checks it); "failed" always is
-            verdict = guard.check(problem, result.z, self.verify, closed_form)
+            verdict = guard.check(problem, result.z, self.verify, closed_form,
+                                  data_checked=True)
         if verdict is not None and verdict.ok and result.z is not None:
             deficient = (problem.rank_deficient or (bool(cache) and cache[0].rank_deficient)
                          or state.degenerate)
@@ -181,7 +182,7 @@ class Renderer:
             tau = reduction.project() if problem.qp.has_inequalities else reduction.tau0
             if tau is not None:
                 z = reduction.z_of(tau)
-                verdict = guard.check(problem, z)
+                verdict = guard.check(problem, z, data_checked=True)
                 if verdict.ok:
                     return self._emit(state, problem, z, Status.FALLBACK, result,
                                       verdict.residuals, reason, t0, t1)
