@@ -83,3 +83,17 @@ class NonFiniteInput(QPRenderError):
     :class:`~qprender.Renderer` catches it and returns a zero-force proxy with status
     ``INVALID_INPUT``; it never escapes :meth:`~qprender.Renderer.step`.
     """
+
+
+class KinematicsError(QPRenderError, ValueError):
+    """A closure solve failed: no converged solution, or one outside the device workspace.
+
+    Attributes:
+        q: the input-joint vector of the failed solve (forward), if known.
+        x: the finger pose of the failed solve (inverse), if known.
+    """
+
+    def __init__(self, message: str, q: object = None, x: object = None) -> None:
+        super().__init__(message)
+        self.q = q
+        self.x = x

@@ -1,0 +1,82 @@
+"""The kinematics interface: finger pose x from device input joints q, and J = ∂x/∂q.
+
+Conventions (SI at the API): x are finger joint angles [rad]; q = (q_a, q_p) are the device's
+input joints, actuated first (a linear stroke [m] or an angle [rad]), then passive [rad].
+``jacobian(q)`` is n×n with the actuated columns first, so ``J[:, :m]`` is J_a and
+``J[:, m:]`` is J_p of :class:`qprender.RenderState`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..state import FloatArray, RenderState
+
+
+class Kinematics(ABC):
+    """A device's kinematic model."""
+
+    @property
+    @abstractmethod
+    def n(self) -> int:
+        """Number of finger joints."""
+
+    @property
+    @abstractmethod
+    def m(self) -> int:
+        """Number of actuated input joints."""
+
+    @property
+    @abstractmethod
+    def x_range(self) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper) finger joint angles of the device workspace [rad]."""
+
+    @property
+    @abstractmethod
+    def q_range(self) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper) input joints over the workspace [m or rad]."""
+
+    @abstractmethod
+    def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
+        """Finger pose x [rad] for input joints q (a closure solve, warm-started).
+
+        Raises:
+            KinematicsError: no converged solution, or one outside the workspace.
+        """
+
+    @abstractmethod
+    def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
+        """J = ∂x/∂q at q (n×n, actuated columns first) [rad/m or rad/rad]. ``x`` is the pose
+        at q when the caller already has it (saves a closure solve)."""
+
+    @abstractmethod
+    def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
+        """Input joints q for finger pose x (a closure solve, warm-started).
+
+        Raises:
+            KinematicsError: no converged solution, or x outside the workspace.
+        """
+
+    def workspace_samples(self, count: int = 256, seed: int = 0) -> FloatArray:
+        """Input-joint vectors spread over the workspace, shape (count, n): finger poses drawn
+        uniformly in :attr:`x_range` (seeded), mapped through :meth:`inverse`."""
+        rng = np.random.default_rng(seed)
+        lo, hi = self.x_range
+        xs = rng.uniform(lo, hi, size=(count, self.n))
+        # sweep nearby poses in order so that each inverse warm-starts from the last
+        order = np.lexsort(xs.T[::-1])
+        out = np.empty((count, self.n))
+        guess = None
+        for i in order:
+            guess = self.inverse(xs[i], guess)
+            out[i] = guess
+        return out
+
+    def render_state(self, q: ArrayLike, **kwargs: object) -> RenderState:
+        """The :class:`RenderState` at input joints q (extra keyword arguments pass through)."""
+        x = self.forward(q)
+        J = self.jacobian(q, x)
+        return RenderState(x, J[:, : self.m], J[:, self.m:], **kwargs)  # type: ignore[arg-type]

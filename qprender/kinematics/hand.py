@@ -1,0 +1,102 @@
+"""A hand: several finger models side by side (block-diagonal J)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ConfigurationError
+from ..state import FloatArray
+from .base import Kinematics
+
+
+class Hand(Kinematics):
+    """Fingers composed into one device.
+
+    Finger poses are concatenated, x = (x_finger0, x_finger1, ...). Input joints are ordered
+    actuated first, as everywhere in qprender: q = (q_a of every finger, then q_p of every
+    finger), so J = [J_a J_p] is block-diagonal within each half.
+
+    Args:
+        fingers: the finger models (e.g. five :class:`SurrogateFinger`).
+    """
+
+    def __init__(self, fingers: Sequence[Kinematics]) -> None:
+        if not fingers:
+            raise ConfigurationError("fingers", "a hand needs at least one finger")
+        self.fingers = list(fingers)
+        self._n = sum(f.n for f in self.fingers)
+        self._m = sum(f.m for f in self.fingers)
+        x_off = np.cumsum([0] + [f.n for f in self.fingers])
+        a_off = np.cumsum([0] + [f.m for f in self.fingers])
+        p_off = np.cumsum([0] + [f.n - f.m for f in self.fingers])
+        self._x_idx = [np.arange(x_off[i], x_off[i + 1]) for i in range(len(self.fingers))]
+        # columns of finger i in the hand's q (actuated block, then passive block)
+        self._q_idx = [np.concatenate((np.arange(a_off[i], a_off[i + 1]),
+                                       self._m + np.arange(p_off[i], p_off[i + 1])))
+                       for i in range(len(self.fingers))]
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def m(self) -> int:
+        return self._m
+
+    def finger_slices(self) -> list[tuple[FloatArray, FloatArray]]:
+        """(indices into x, indices into q) of each finger."""
+        return list(zip(self._x_idx, self._q_idx, strict=True))
+
+    @property
+    def x_range(self) -> tuple[FloatArray, FloatArray]:
+        lo, hi = np.empty(self._n), np.empty(self._n)
+        for f, xi in zip(self.fingers, self._x_idx, strict=True):
+            lo[xi], hi[xi] = f.x_range
+        return lo, hi
+
+    @property
+    def q_range(self) -> tuple[FloatArray, FloatArray]:
+        lo, hi = np.empty(self._n), np.empty(self._n)
+        for f, qi in zip(self.fingers, self._q_idx, strict=True):
+            lo[qi], hi[qi] = f.q_range
+        return lo, hi
+
+    def _split(self, v: ArrayLike, name: str) -> FloatArray:
+        arr = np.asarray(v, dtype=np.float64).reshape(-1)
+        if arr.shape != (self._n,):
+            raise ConfigurationError(name, f"must have {self._n} entries, got {arr.shape[0]}", v)
+        return arr
+
+    def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
+        qv = self._split(q, "q")
+        xg = None if x_guess is None else self._split(x_guess, "x_guess")
+        x = np.empty(self._n)
+        for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx, strict=True):
+            x[xi] = f.forward(qv[qi], None if xg is None else xg[xi])
+        return x
+
+    def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
+        qv = self._split(q, "q")
+        xv = None if x is None else self._split(x, "x")
+        J = np.zeros((self._n, self._n))
+        for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx, strict=True):
+            J[np.ix_(xi, qi)] = f.jacobian(qv[qi], None if xv is None else xv[xi])
+        return J
+
+    def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
+        xv = self._split(x, "x")
+        qg = None if q_guess is None else self._split(q_guess, "q_guess")
+        q = np.empty(self._n)
+        for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx, strict=True):
+            q[qi] = f.inverse(xv[xi], None if qg is None else qg[qi])
+        return q
+
+    def workspace_samples(self, count: int = 256, seed: int = 0) -> FloatArray:
+        """Each finger's own samples (independent seeds), combined."""
+        out = np.empty((count, self._n))
+        for i, (f, qi) in enumerate(zip(self.fingers, self._q_idx, strict=True)):
+            out[:, qi] = f.workspace_samples(count, seed + 7919 * i)
+        return out

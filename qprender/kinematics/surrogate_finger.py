@@ -1,0 +1,389 @@
+"""The default device: a **surrogate** of the paper's underactuated index-finger module.
+
+The paper's link lengths are not published anywhere we could reach, so this is a surrogate
+with the same topology and sensors, designed and checked numerically for qprender (DESIGN
+§8). It is not "the Sarac parameters".
+
+Geometry (mm and degrees inside the model, SI at the API). Origin at the MCP joint, x distal
+along the metacarpal, y dorsal, flexion positive, e(φ) = (cos φ, sin φ).
+
+- Finger: proximal phalanx L1 along u1 = (cos q1, −sin q1), dorsal normal
+  n1 = (sin q1, cos q1); PIP at P = L1·u1; middle phalanx along u2 = (cos(q1+q2),
+  −sin(q1+q2)), n2 = (sin(q1+q2), cos(q1+q2)).
+- A crank pivoted on the dorsum at A, length ``crank``, tip B = A + crank·e(θ). A rigid
+  rocker on the passive joint q_B at B carries two hinges R_i = B + ρ_i·e(θ + q_B + β_i),
+  each riding on a slider fixed to phalanx i at height h_i above the bone axis: the slider
+  travel along the phalanx is c1 = u1·R1, c2 = u2·(R2 − P).
+- A linear actuator joins the base pivot G to the lever point C = A + lever·e(θ + α); its
+  stroke is l_x = |C − G| − stroke_offset (the actuated input), so θ(l_x) follows from the
+  slider-crank in closed form.
+
+Closure (implicit forward kinematics), with q = (l_x, q_B) and x = (q1, q2):
+
+    Φ(q, x) = [n1·R1 − h1,  n2·(R2 − P) − h2] = 0,
+    Φ_x = [[c1, 0], [c2 + L1 cos q2, c2]],      J = ∂x/∂q = −Φ_x⁻¹ Φ_q.
+
+Φ_x is triangular with determinant c1·c2: the chain degenerates when the distal slider runs
+out (c2 → 0, beyond q1 ≈ 60° at large q2), so the workspace is clamped to
+q1 ∈ [0, 45°], q2 ∈ [0, 60°], where c2 ≥ 4.9 mm. By virtual work, Φ_xᵀ also maps the normal
+pad forces F_i at the sliders to joint torques:
+γ2 = F2·c2, γ1 = F1·c1 + F2·(c2 + L1 cos q2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import KinematicsError
+from ..state import FloatArray
+from .base import Kinematics
+
+_MM = 1e-3  # m per mm
+
+
+def _e(a: float) -> FloatArray:
+    return np.array([np.cos(a), np.sin(a)])
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """Parameters of the surrogate finger module [mm, degrees]; defaults are DESIGN §8."""
+
+    L1: float = 45.0
+    L2: float = 25.0
+    A: tuple[float, float] = (0.0, 10.0)
+    crank: float = 70.0
+    rho: tuple[float, float] = (42.77, 22.59)
+    beta_deg: tuple[float, float] = (-172.86, -116.79)
+    h: tuple[float, float] = (12.0, 6.0)
+    G: tuple[float, float] = (-60.0, 20.0)
+    lever: float = 20.0
+    lever_angle_deg: float = 90.0
+    stroke_offset: float = 55.61
+    theta_ref_deg: float = 15.0
+    x_lower_deg: tuple[float, float] = (0.0, 0.0)
+    x_upper_deg: tuple[float, float] = (45.0, 60.0)
+    margin_deg: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("L1", "L2", "crank", "lever"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0 mm (got {getattr(self, name)!r})")
+        if not all(lo < hi for lo, hi in zip(self.x_lower_deg, self.x_upper_deg, strict=True)):
+            raise ValueError("x_upper_deg: must exceed x_lower_deg for every joint")
+
+
+@dataclass
+class _Cache:
+    x: FloatArray = field(default_factory=lambda: np.zeros(2))
+    q_mm: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+
+class SurrogateFinger(Kinematics):
+    """One finger, n = 2 joints (MCP, PIP), m = 1 actuator (stroke l_x [m]) and the passive
+    rocker joint q_B [rad]. See the module docstring for the model.
+
+    Args:
+        geometry: the linkage parameters (default: DESIGN §8).
+        tol: closure residual at which Newton stops [mm].
+        max_iter: Newton iterations before a solve fails.
+    """
+
+    def __init__(self, geometry: FingerGeometry | None = None, tol: float = 1e-12,
+                 max_iter: int = 30) -> None:
+        self.geometry = g = geometry or FingerGeometry()
+        self.tol, self.max_iter = tol, max_iter
+        self._A, self._G = np.array(g.A), np.array(g.G)
+        self._rho = np.array(g.rho)
+        self._beta = np.radians(g.beta_deg)
+        self._h = np.array(g.h)
+        self._alpha = np.radians(g.lever_angle_deg)
+        d = self._A - self._G
+        self._d2 = float(d @ d)
+        self._R = float(np.hypot(*d))
+        self._psi = float(np.arctan2(d[1], d[0]))
+        # the slider-crank branch through the reference crank angle
+        s0 = self._cos_arg(0.0)
+        ref = np.radians(g.theta_ref_deg)
+        cands = [self._psi - self._alpha + sgn * np.arccos(s0) for sgn in (1.0, -1.0)]
+        wrapped = [abs((c - ref + np.pi) % (2 * np.pi) - np.pi) for c in cands]
+        self._branch = 1.0 if wrapped[0] <= wrapped[1] else -1.0
+        self._x_lo = np.radians(g.x_lower_deg)
+        self._x_hi = np.radians(g.x_upper_deg)
+        self._margin = np.radians(g.margin_deg)
+        self._cache = _Cache()
+        self._q_lo, self._q_hi = self._input_range()
+
+    # --- interface ---------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return 2
+
+    @property
+    def m(self) -> int:
+        return 1
+
+    @property
+    def x_range(self) -> tuple[FloatArray, FloatArray]:
+        return self._x_lo.copy(), self._x_hi.copy()
+
+    @property
+    def q_range(self) -> tuple[FloatArray, FloatArray]:
+        return self._q_lo.copy(), self._q_hi.copy()
+
+    def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
+        """Newton on x from the warm start (``x_guess``, else the last solution); when it
+        does not converge on the physical branch (both sliders c_i > 0, inside the
+        workspace), the closed-form solution of the closure (each row is
+        a·sin + b·cos = h) is used instead."""
+        q_mm = self._to_mm(q)
+        start = self._cache.x if x_guess is None else np.asarray(x_guess, dtype=np.float64)
+        x = self._newton_x(q_mm, start.copy())
+        if x is None or not self._physical(q_mm, x):
+            x = self._closed_form_x(q_mm)
+        if x is None:
+            raise KinematicsError(f"forward kinematics has no solution at q={q}", q=q)
+        self._check_workspace(x, q=q)
+        self._cache.x = x.copy()
+        return x
+
+    def newton_iterations(self, q: ArrayLike, x_guess: ArrayLike) -> int:
+        """Newton iterations the forward solve needs from ``x_guess`` (for tests)."""
+        q_mm = self._to_mm(q)
+        x = np.asarray(x_guess, dtype=np.float64).copy()
+        for i in range(self.max_iter):
+            if np.max(np.abs(self._closure(q_mm, x))) <= self.tol:
+                return i
+            x = x - self._newton_step(q_mm, x)
+        return self.max_iter
+
+    def _newton_step(self, q_mm: FloatArray, x: FloatArray) -> FloatArray:
+        f1, f2, c1, c2 = self._evaluate(q_mm, x)
+        d1 = f1 / c1
+        d2 = (f2 - (c2 + self.geometry.L1 * math.cos(float(x[1]))) * d1) / c2
+        return np.array([d1, d2])
+
+    def _newton_x(self, q_mm: FloatArray, x: FloatArray) -> FloatArray | None:
+        L1 = self.geometry.L1
+        x1, x2 = float(x[0]), float(x[1])
+        for _ in range(self.max_iter):
+            f1, f2, c1, c2 = self._evaluate(q_mm, np.array([x1, x2]))
+            if max(abs(f1), abs(f2)) <= self.tol:
+                return np.array([x1, x2])
+            if abs(c1) < 1e-9 or abs(c2) < 1e-9:
+                return None
+            d1 = f1 / c1
+            d2 = (f2 - (c2 + L1 * math.cos(x2)) * d1) / c2
+            x1, x2 = x1 - d1, x2 - d2
+            if not (math.isfinite(x1) and math.isfinite(x2)):
+                return None
+        return None
+
+    def _physical(self, q_mm: FloatArray, x: FloatArray) -> bool:
+        c1, c2 = self._sliders(q_mm, x)
+        lo, hi = self._x_lo - self._margin, self._x_hi + self._margin
+        return bool(c1 > 0 and c2 > 0 and np.all(x >= lo) and np.all(x <= hi))
+
+    def _closed_form_x(self, q_mm: FloatArray) -> FloatArray | None:
+        """Solve n·v = h for the phalanx angle with the slider on the phalanx (u·v > 0)."""
+        h4 = self._hinges(q_mm)
+        R = [np.array(h4[0:2]), np.array(h4[2:4])]
+
+        def angle(v: FloatArray, h: float) -> float | None:
+            r = float(np.hypot(v[0], v[1]))
+            if r <= abs(h):
+                return None
+            return float(np.arcsin(h / r) - np.arctan2(v[1], v[0]))
+
+        q1 = angle(R[0], float(self._h[0]))
+        if q1 is None:
+            return None
+        P = self.geometry.L1 * np.array([np.cos(q1), -np.sin(q1)])
+        phi = angle(R[1] - P, float(self._h[1]))
+        if phi is None:
+            return None
+        wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+        return np.array([wrap(q1), wrap(phi - q1)])
+
+    def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
+        q_mm = self._to_mm(q)
+        xv = self.forward(q) if x is None else np.asarray(x, dtype=np.float64)
+        Phi_q, Phi_x = self._closure_jacobians(q_mm, xv)
+        J = -np.linalg.solve(Phi_x, Phi_q)
+        J[:, 0] /= _MM  # per mm of stroke → per m
+        return J
+
+    def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
+        xv = np.asarray(x, dtype=np.float64).reshape(-1)
+        if xv.shape != (2,) or not np.all(np.isfinite(xv)):
+            raise KinematicsError(f"inverse needs a finite pose of 2 joints, got {x!r}", x=x)
+        self._check_workspace(xv, pose=x)
+        start = self._cache.q_mm if q_guess is None else self._to_mm(q_guess)
+        q_mm = self._newton_q(xv, start.copy())
+        if q_mm is None or not self._physical(q_mm, xv):
+            q_mm = self._continuation_q(xv)
+        if q_mm is None:
+            raise KinematicsError(f"inverse kinematics did not converge at x={xv}", x=x)
+        self._cache.q_mm = q_mm.copy()
+        return np.array([q_mm[0] * _MM, q_mm[1]])
+
+    def _continuation_q(self, x: FloatArray, steps: int = 16) -> FloatArray | None:
+        """Walk from the reference pose (q = 0) to x in small warm-started steps."""
+        q_mm: FloatArray | None = np.zeros(2)
+        x_ref = self._closed_form_x(np.zeros(2))
+        if x_ref is None:
+            return None
+        for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            assert q_mm is not None
+            q_mm = self._newton_q(x_ref + t * (x - x_ref), q_mm)
+            if q_mm is None:
+                return None
+        return q_mm if q_mm is not None and self._physical(q_mm, x) else None
+
+    def _newton_q(self, x: FloatArray, q_mm: FloatArray) -> FloatArray | None:
+        for _ in range(self.max_iter):
+            try:
+                phi = self._closure(q_mm, x)
+                if np.max(np.abs(phi)) <= self.tol:
+                    return q_mm
+                Phi_q, _ = self._closure_jacobians(q_mm, x)
+                q_mm = q_mm - np.linalg.solve(Phi_q, phi)
+            except (KinematicsError, np.linalg.LinAlgError):
+                return None
+            if not np.all(np.isfinite(q_mm)):
+                return None
+        return None
+
+    # --- model quantities --------------------------------------------------------------
+    def crank_angle(self, l_x: float) -> float:
+        """θ(l_x) of the slider-crank [rad], l_x in m."""
+        return self._theta(l_x / _MM)[0]
+
+    def slider_travel(self, q: ArrayLike, x: ArrayLike) -> FloatArray:
+        """(c1, c2): the slider positions along the phalanges [m]."""
+        c1, c2 = self._sliders(self._to_mm(q), np.asarray(x, dtype=np.float64))
+        return np.array([c1, c2]) * _MM
+
+    def pad_torques(self, forces: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
+        """Joint torques [N·m] from the normal pad forces F = (F1, F2) [N] at the sliders:
+        γ2 = F2·c2, γ1 = F1·c1 + F2·(c2 + L1 cos q2) (= Φ_xᵀ F by virtual work)."""
+        F = np.asarray(forces, dtype=np.float64)
+        xv = np.asarray(x, dtype=np.float64)
+        c1, c2 = self.slider_travel(q, xv)
+        L1 = self.geometry.L1 * _MM
+        return np.array([F[0] * c1 + F[1] * (c2 + L1 * np.cos(xv[1])), F[1] * c2])
+
+    def hinge_points(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(B, R1, R2) in the model frame [mm], for drawing."""
+        q_mm = self._to_mm(q)
+        th, _ = self._theta(float(q_mm[0]))
+        B = self._A + self.geometry.crank * _e(th)
+        h = self._hinges(q_mm)
+        return B, np.array(h[0:2]), np.array(h[2:4])
+
+    # --- internals (mm, rad) -------------------------------------------------------------
+    @staticmethod
+    def _to_mm(q: ArrayLike) -> FloatArray:
+        qv = np.asarray(q, dtype=np.float64).reshape(-1)
+        if qv.shape != (2,) or not np.all(np.isfinite(qv)):
+            raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
+        return np.array([qv[0] / _MM, qv[1]])
+
+    def _cos_arg(self, l_mm: float) -> float:
+        g = self.geometry
+        L = l_mm + g.stroke_offset
+        return (L * L - self._d2 - g.lever**2) / (2.0 * g.lever * self._R)
+
+    def _theta(self, l_mm: float) -> tuple[float, float]:
+        """θ and dθ/dl_x [rad/mm]."""
+        g = self.geometry
+        c = self._cos_arg(l_mm)
+        if not -1.0 < c < 1.0:
+            raise KinematicsError(f"stroke l_x={l_mm * _MM:.4g} m is beyond the slider-crank")
+        theta = self._psi - self._alpha + self._branch * math.acos(c)
+        L = l_mm + g.stroke_offset
+        dtheta = -self._branch / math.sqrt(1.0 - c * c) * L / (g.lever * self._R)
+        return theta, dtheta
+
+    def _hinges(self, q_mm: FloatArray) -> tuple[float, ...]:
+        """R1, R2 and their derivatives along l_x [per mm] and q_B [per rad], as scalars:
+        (R1x, R1y, R2x, R2y, dR1x_dl, dR1y_dl, dR2x_dl, dR2y_dl, dR1x_dqb, ..., dR2y_dqb)."""
+        th, dth = self._theta(float(q_mm[0]))
+        crank = self.geometry.crank
+        Bx = self._A[0] + crank * math.cos(th)
+        By = self._A[1] + crank * math.sin(th)
+        dBx, dBy = -crank * math.sin(th), crank * math.cos(th)
+        out = []
+        for i in range(2):
+            a = th + float(q_mm[1]) + float(self._beta[i])
+            r = float(self._rho[i])
+            ca, sa = math.cos(a), math.sin(a)
+            out.append((Bx + r * ca, By + r * sa, (dBx - r * sa) * dth, (dBy + r * ca) * dth,
+                        -r * sa, r * ca))
+        (R1x, R1y, d1x, d1y, q1x, q1y), (R2x, R2y, d2x, d2y, q2x, q2y) = out
+        return R1x, R1y, R2x, R2y, d1x, d1y, d2x, d2y, q1x, q1y, q2x, q2y
+
+    def _evaluate(self, q_mm: FloatArray, x: FloatArray,
+                  derivatives: bool = False) -> tuple[float, ...]:
+        """Φ1, Φ2, c1, c2 [mm] and, with ``derivatives``, Φ_q row-major (4 values)."""
+        h = self._hinges(q_mm)
+        R1x, R1y, R2x, R2y = h[0], h[1], h[2], h[3]
+        q1, phi = float(x[0]), float(x[0] + x[1])
+        c1q, s1q, cph, sph = math.cos(q1), math.sin(q1), math.cos(phi), math.sin(phi)
+        L1 = self.geometry.L1
+        vx, vy = R2x - L1 * c1q, R2y + L1 * s1q  # R2 − P
+        f1 = s1q * R1x + c1q * R1y - float(self._h[0])
+        f2 = sph * vx + cph * vy - float(self._h[1])
+        c1 = c1q * R1x - s1q * R1y
+        c2 = cph * vx - sph * vy
+        if not derivatives:
+            return f1, f2, c1, c2
+        a = s1q * h[4] + c1q * h[5]
+        b = s1q * h[8] + c1q * h[9]
+        c = sph * h[6] + cph * h[7]
+        d = sph * h[10] + cph * h[11]
+        return f1, f2, c1, c2, a, b, c, d
+
+    def _closure(self, q_mm: FloatArray, x: FloatArray) -> FloatArray:
+        f1, f2, _, _ = self._evaluate(q_mm, x)
+        return np.array([f1, f2])
+
+    def _sliders(self, q_mm: FloatArray, x: FloatArray) -> tuple[float, float]:
+        _, _, c1, c2 = self._evaluate(q_mm, x)
+        return c1, c2
+
+    def _closure_jacobians(self, q_mm: FloatArray, x: FloatArray) -> tuple[FloatArray,
+                                                                           FloatArray]:
+        """Φ_q (per mm of l_x, per rad of q_B) and Φ_x (per rad), in mm."""
+        _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, x, derivatives=True)
+        Phi_q = np.array([[a, b], [c, d]])
+        Phi_x = np.array([[c1, 0.0], [c2 + self.geometry.L1 * math.cos(float(x[1])), c2]])
+        return Phi_q, Phi_x
+
+    def _check_workspace(self, x: FloatArray, q: object = None, pose: object = None) -> None:
+        lo, hi = self._x_lo - self._margin, self._x_hi + self._margin
+        if not (np.all(x >= lo) and np.all(x <= hi)):
+            deg = np.degrees(x)
+            raise KinematicsError(
+                f"pose {np.array2string(deg, precision=2)}° is outside the workspace "
+                f"{np.degrees(self._x_lo).tolist()}–{np.degrees(self._x_hi).tolist()}° "
+                f"(± {np.degrees(self._margin):g}°)", q=q, x=pose)
+
+    def _input_range(self) -> tuple[FloatArray, FloatArray]:
+        """Input-joint range over the workspace box (a warm-started sweep)."""
+        qs = []
+        row = np.zeros(2)
+        for q1 in np.linspace(self._x_lo[0], self._x_hi[0], 13):
+            row = self.inverse([q1, self._x_lo[1]], row)
+            guess = row
+            for q2 in np.linspace(self._x_lo[1], self._x_hi[1], 13):
+                guess = self.inverse([q1, q2], guess)
+                qs.append(guess)
+        self._cache = _Cache()
+        arr = np.array(qs)
+        return arr.min(axis=0), arr.max(axis=0)

@@ -1,0 +1,190 @@
+"""The surrogate finger, the hand and the constant model: Jacobians against central finite
+differences, round trips, the reference pose and the ranges of DESIGN §8."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender.errors import KinematicsError
+from qprender.kinematics import ConstantJacobian, Hand, Kinematics, SurrogateFinger
+
+FINGER = SurrogateFinger()
+SAMPLES = FINGER.workspace_samples(240, seed=1)
+#: central-difference steps: 1 µm of stroke, 1 µrad of rocker angle
+STEPS = np.array([1e-6, 1e-6])
+
+
+def finite_difference_jacobian(kin: Kinematics, q: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    x = kin.forward(q)
+    J = np.empty((kin.n, kin.n))
+    for j in range(kin.n):
+        dq = np.zeros(kin.n)
+        dq[j] = steps[j]
+        J[:, j] = (kin.forward(q + dq, x) - kin.forward(q - dq, x)) / (2 * steps[j])
+    return J
+
+
+def test_jacobian_matches_central_differences_over_the_workspace() -> None:
+    """Relative error per column ≤ 1e-6 on 240 workspace samples."""
+    worst = 0.0
+    for q in SAMPLES:
+        J = FINGER.jacobian(q)
+        J_fd = finite_difference_jacobian(FINGER, q, STEPS)
+        err = np.linalg.norm(J - J_fd, axis=0) / np.linalg.norm(J, axis=0)
+        worst = max(worst, float(err.max()))
+    assert worst <= 1e-6, worst
+
+
+def test_inverse_of_forward_is_identity() -> None:
+    for q in SAMPLES:
+        x = FINGER.forward(q)
+        np.testing.assert_allclose(FINGER.inverse(x, q + [2e-4, 0.01]), q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(FINGER.forward(FINGER.inverse(x)), x, rtol=0, atol=1e-9)
+
+
+def test_reference_pose() -> None:
+    """x = 0, q = 0 at θ = 15°, c1 = 28 mm, c2 = 18 mm (to the rounding of the parameters)."""
+    assert np.degrees(FINGER.crank_angle(0.0)) == pytest.approx(15.0, abs=1e-3)
+    x = FINGER.forward([0.0, 0.0])
+    assert np.all(np.abs(np.degrees(x)) < 0.05)
+    c = FINGER.slider_travel([0.0, 0.0], [0.0, 0.0]) * 1e3
+    np.testing.assert_allclose(c, [28.0, 18.0], atol=0.01)
+
+
+def grid() -> list[tuple[np.ndarray, np.ndarray]]:
+    """(x, q) on a 13×13 grid of the workspace box, corners included."""
+    lo, hi = FINGER.x_range
+    out, guess = [], None
+    for q1 in np.linspace(lo[0], hi[0], 13):
+        for q2 in np.linspace(lo[1], hi[1], 13):
+            guess = FINGER.inverse([q1, q2], guess)
+            out.append((np.array([q1, q2]), guess))
+    return out
+
+
+def test_listed_ranges_are_reproduced() -> None:
+    """DESIGN §8 over q1 ∈ [0, 45°], q2 ∈ [0, 60°], to the last digit listed."""
+    rows = []
+    for x, q in grid():
+        J = FINGER.jacobian(q, x)
+        c = FINGER.slider_travel(q, x) * 1e3
+        rows.append([q[0] * 1e3, np.degrees(q[1]), *c, J[0, 0] / 1e3, J[1, 0] / 1e3,
+                     J[0, 1], J[1, 1]])
+    r = np.array(rows)
+    listed = {  # column: (min, max, tolerance)
+        0: (0.0, 16.1, 0.05), 1: (-9.8, 0.0, 0.05), 2: (19.7, 28.0, 0.05), 3: (4.9, 18.0, 0.05),
+        4: (0.050, 0.089, 0.001), 5: (-0.075, 0.034, 0.001), 6: (1.41, 2.14, 0.01),
+        7: (-15.7, -4.7, 0.1),
+    }
+    for col, (lo, hi, tol) in listed.items():
+        assert r[:, col].min() == pytest.approx(lo, abs=tol), col
+        assert r[:, col].max() == pytest.approx(hi, abs=tol), col
+
+
+def test_conditioning_bound_over_the_workspace() -> None:
+    """The bound stated in docs/simulator.md: cond₂(J) ≤ 20 (SI units) and c2 ≥ 4.9 mm."""
+    for x, q in grid():
+        assert np.linalg.cond(FINGER.jacobian(q, x)) <= 20.0
+        assert FINGER.slider_travel(q, x)[1] >= 4.9e-3 - 1e-5
+
+
+def test_jacobian_varies_across_the_workspace() -> None:
+    Js = np.array([FINGER.jacobian(q) for q in SAMPLES[:50]])
+    spread = Js.std(axis=0) / np.abs(Js).mean(axis=0)
+    assert np.all(spread > 0.05)
+
+
+def test_newton_converges_in_four_iterations_from_two_degrees() -> None:
+    for q in SAMPLES[:100]:
+        x = FINGER.forward(q)
+        for offset in ([2.0, 2.0], [-2.0, 2.0], [2.0, -2.0], [-2.0, -2.0]):
+            assert FINGER.newton_iterations(q, x + np.radians(offset)) <= 4
+
+
+def test_forward_recovers_from_a_bad_warm_start() -> None:
+    q = SAMPLES[3]
+    x = FINGER.forward(q)
+    np.testing.assert_allclose(FINGER.forward(q, x + [1.5, -2.0]), x, atol=1e-12)
+
+
+def test_pad_forces_to_joint_torques() -> None:
+    """γ2 = F2·c2, γ1 = F1·c1 + F2·(c2 + L1 cos q2), the transpose of Φ_x (virtual work)."""
+    L1 = FINGER.geometry.L1 * 1e-3
+    for x, q in grid()[::7]:
+        F = np.array([1.3, -0.7])
+        c1, c2 = FINGER.slider_travel(q, x)
+        gamma = FINGER.pad_torques(F, q, x)
+        np.testing.assert_allclose(gamma, [F[0] * c1 + F[1] * (c2 + L1 * np.cos(x[1])),
+                                           F[1] * c2], rtol=1e-12)
+        _, Phi_x = FINGER._closure_jacobians(np.array([q[0] * 1e3, q[1]]), x)
+        np.testing.assert_allclose(gamma, Phi_x.T @ F * 1e-3, rtol=1e-12)
+
+
+@pytest.mark.parametrize("x_deg", [[-10.0, 20.0], [30.0, 75.0], [70.0, 10.0]])
+def test_inverse_outside_the_workspace_fails_clearly(x_deg: list[float]) -> None:
+    with pytest.raises(KinematicsError, match="outside the workspace") as err:
+        FINGER.inverse(np.radians(x_deg))
+    assert err.value.x is not None
+
+
+def test_forward_beyond_the_stroke_fails_clearly() -> None:
+    with pytest.raises(KinematicsError):
+        FINGER.forward([0.2, 0.0])
+    with pytest.raises(KinematicsError, match="finite"):
+        FINGER.forward([np.nan, 0.0])
+
+
+def test_render_state_from_kinematics() -> None:
+    state = FINGER.render_state(SAMPLES[0], qdot_a=[0.0], dt=1e-3)
+    assert (state.n, state.m) == (2, 1)
+    np.testing.assert_allclose(state.J, FINGER.jacobian(SAMPLES[0]))
+    proxy = qr.render(state, state.x + 0.1, qr.ForceSpace(0.5))
+    assert proxy.status is qr.Status.OK
+
+
+class TestHand:
+    hand = Hand([SurrogateFinger() for _ in range(5)])
+
+    def test_sizes_and_layout(self) -> None:
+        assert (self.hand.n, self.hand.m) == (10, 5)
+        q = self.hand.workspace_samples(3, seed=2)[0]
+        J = self.hand.jacobian(q)
+        J_a, J_p = J[:, :5], J[:, 5:]
+        for f, (xi, qi) in enumerate(self.hand.finger_slices()):
+            np.testing.assert_allclose(J[np.ix_(xi, qi)], self.hand.fingers[f].jacobian(q[qi]))
+            assert np.count_nonzero(J_a[:, f]) == 2 and np.count_nonzero(J_p[:, f]) == 2
+            others = np.setdiff1d(np.arange(10), xi)
+            assert np.all(J_a[others, f] == 0.0)
+
+    def test_round_trip_and_finite_differences(self) -> None:
+        for q in self.hand.workspace_samples(20, seed=3):
+            x = self.hand.forward(q)
+            np.testing.assert_allclose(self.hand.inverse(x), q, atol=1e-9)
+            J = self.hand.jacobian(q, x)
+            J_fd = finite_difference_jacobian(self.hand, q, np.full(10, 1e-6))
+            err = np.linalg.norm(J - J_fd, axis=0) / np.linalg.norm(J, axis=0)
+            assert err.max() <= 1e-6
+
+    def test_hand_renders_per_finger(self) -> None:
+        q = self.hand.workspace_samples(2, seed=4)[0]
+        state = self.hand.render_state(q)
+        proxy = qr.render(state, state.x + 0.05, qr.ForceSpace(0.5), solver="closed-form")
+        assert proxy.status is qr.Status.OK
+        assert np.abs(state.J_p.T @ proxy.gamma).max() < 1e-12
+
+    def test_bad_lengths_name_the_argument(self) -> None:
+        with pytest.raises(qr.ConfigurationError, match="q: must have 10 entries"):
+            self.hand.forward(np.zeros(3))
+
+
+def test_constant_jacobian_model() -> None:
+    J = np.array([[2.0, 0.5], [-1.0, 3.0]])
+    kin = ConstantJacobian(J, m=1, x0=[0.1, 0.2])
+    q = np.array([0.3, -0.2])
+    np.testing.assert_allclose(kin.forward(q), [0.1, 0.2] + J @ q)
+    np.testing.assert_allclose(kin.inverse(kin.forward(q)), q)
+    np.testing.assert_allclose(kin.jacobian(q), J)
+    with pytest.raises(qr.ConfigurationError):
+        ConstantJacobian(np.zeros((2, 2)), m=1)
