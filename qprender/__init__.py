@@ -18,9 +18,11 @@ from .constraints import (
     EnergyTank,
     ProxyJointLimits,
 )
+from .device_description import DeviceDescription, load_device
 from .errors import (
     ConfigurationError,
     InvalidStateError,
+    KinematicsError,
     QPRenderError,
     SolverNotFound,
     UnsupportedProblem,
@@ -37,6 +39,7 @@ from .strategies import (
     StiffnessEstimator,
     Strategy,
 )
+from .yamlio import ConfigFileError
 
 __version__ = "0.1.0"
 
@@ -46,11 +49,14 @@ __all__ = [
     "ActuatorRateLimit",
     "ActuatorSaturation",
     "ActuatorSpace",
+    "ConfigFileError",
     "ConfigurationError",
     "Constraint",
+    "DeviceDescription",
     "EnergyTank",
     "ForceSpace",
     "InvalidStateError",
+    "KinematicsError",
     "Naive",
     "OperationalSpace",
     "Proxy",
@@ -67,6 +73,7 @@ __all__ = [
     "UnsupportedProblem",
     "__version__",
     "available_solvers",
+    "load_device",
     "passivity",
     "render",
 ]

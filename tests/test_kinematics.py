@@ -40,7 +40,8 @@ def test_jacobian_matches_central_differences_over_the_workspace() -> None:
 def test_inverse_of_forward_is_identity() -> None:
     for q in SAMPLES:
         x = FINGER.forward(q)
-        np.testing.assert_allclose(FINGER.inverse(x, q + [2e-4, 0.01]), q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(FINGER.inverse(x, q + np.array([2e-4, 0.01])), q, rtol=0,
+                                   atol=1e-9)
         np.testing.assert_allclose(FINGER.forward(FINGER.inverse(x)), x, rtol=0, atol=1e-9)
 
 
@@ -106,7 +107,7 @@ def test_newton_converges_in_four_iterations_from_two_degrees() -> None:
 def test_forward_recovers_from_a_bad_warm_start() -> None:
     q = SAMPLES[3]
     x = FINGER.forward(q)
-    np.testing.assert_allclose(FINGER.forward(q, x + [1.5, -2.0]), x, atol=1e-12)
+    np.testing.assert_allclose(FINGER.forward(q, x + np.array([1.5, -2.0])), x, atol=1e-12)
 
 
 def test_pad_forces_to_joint_torques() -> None:

@@ -30,7 +30,8 @@ class ConstantJacobian(Kinematics):
             raise ConfigurationError("m", f"must be in [1, {n}], got {m}", m)
         if np.linalg.cond(Jm) > 1e12:
             raise ConfigurationError("J", "must be invertible", J)
-        self._J, self._m = Jm, int(m)
+        self._J: FloatArray = Jm
+        self._m = int(m)
         self._x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=np.float64)
         lo, hi = (np.full(n, -np.pi / 2), np.full(n, np.pi / 2)) if x_range is None else (
             np.asarray(x_range[0], dtype=np.float64), np.asarray(x_range[1], dtype=np.float64))
@@ -59,11 +60,12 @@ class ConstantJacobian(Kinematics):
         return x
 
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
-        return self._J.copy()
+        J: FloatArray = self._J.copy()
+        return J
 
     def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
         xv = np.asarray(x, dtype=np.float64)
         if not np.all(np.isfinite(xv)):
             raise KinematicsError(f"inverse needs a finite pose, got {x!r}", x=x)
-        q: FloatArray = np.linalg.solve(self._J, xv - self._x0)
+        q: FloatArray = np.asarray(np.linalg.solve(self._J, xv - self._x0), dtype=np.float64)
         return q

@@ -32,9 +32,8 @@ pad forces F_i at the sliders to joint torques:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -147,7 +146,7 @@ class SurrogateFinger(Kinematics):
         if x is None or not self._physical(q_mm, x):
             x = self._closed_form_x(q_mm)
         if x is None:
-            raise KinematicsError(f"forward kinematics has no solution at q={q}", q=q)
+            raise KinematicsError(f"forward kinematics has no solution at q={q!r}", q=q)
         self._check_workspace(x, q=q)
         self._cache.x = x.copy()
         return x
@@ -207,14 +206,16 @@ class SurrogateFinger(Kinematics):
         phi = angle(R[1] - P, float(self._h[1]))
         if phi is None:
             return None
-        wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+        def wrap(a: float) -> float:
+            return (a + math.pi) % (2 * math.pi) - math.pi
+
         return np.array([wrap(q1), wrap(phi - q1)])
 
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
         q_mm = self._to_mm(q)
         xv = self.forward(q) if x is None else np.asarray(x, dtype=np.float64)
         Phi_q, Phi_x = self._closure_jacobians(q_mm, xv)
-        J = -np.linalg.solve(Phi_x, Phi_q)
+        J: FloatArray = np.asarray(-np.linalg.solve(Phi_x, Phi_q), dtype=np.float64)
         J[:, 0] /= _MM  # per mm of stroke → per m
         return J
 

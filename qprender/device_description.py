@@ -1,0 +1,176 @@
+"""Device descriptions: ``devices/<device>/device.yaml`` → :class:`DeviceDescription`.
+
+A description holds what does not change between runs: the kinematic model and its
+parameters, the actuator's limits and the sensor models (resolution, noise, range). Fields
+in a unit other than SI carry the unit in their name (``span_deg``). Errors name the file,
+the line and the field (see :mod:`qprender.yamlio`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .kinematics import FingerGeometry, Hand, Kinematics, SurrogateFinger
+from .yamlio import validate_file
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+
+
+class StrictModel(BaseModel):
+    """Unknown keys are errors; strings are never coerced into numbers or booleans."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Range(StrictModel):
+    """A closed interval [min, max]."""
+
+    min: float
+    max: float
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Range:
+        if not self.min < self.max:
+            raise ValueError(f"min must be < max (got min={self.min}, max={self.max})")
+        return self
+
+
+class GeometryFile(StrictModel):
+    """:class:`~qprender.kinematics.FingerGeometry` as written in the file [mm, degrees]."""
+
+    L1: PositiveFloat = 45.0
+    L2: PositiveFloat = 25.0
+    A: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 10.0]
+    crank: PositiveFloat = 70.0
+    rho: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = [42.77, 22.59]
+    beta_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [-172.86, -116.79]
+    h: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = [12.0, 6.0]
+    G: Annotated[list[float], Field(min_length=2, max_length=2)] = [-60.0, 20.0]
+    lever: PositiveFloat = 20.0
+    lever_angle_deg: float = 90.0
+    stroke_offset: PositiveFloat = 55.61
+    theta_ref_deg: float = 15.0
+    x_lower_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
+    x_upper_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [45.0, 60.0]
+    margin_deg: NonNegativeFloat = 2.0
+
+    def build(self) -> FingerGeometry:
+        d: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                             for k, v in self.model_dump().items()}
+        return FingerGeometry(**d)
+
+
+class SurrogateFingerFile(StrictModel):
+    model: Literal["surrogate_finger"]
+    geometry: GeometryFile = GeometryFile()
+
+    def build(self) -> Kinematics:
+        return SurrogateFinger(self.geometry.build())
+
+
+class HandFile(StrictModel):
+    model: Literal["hand"]
+    fingers: Annotated[int, Field(ge=1, le=10)]
+    finger: SurrogateFingerFile
+
+    def build(self) -> Kinematics:
+        return Hand([self.finger.build() for _ in range(self.fingers)])
+
+
+KinematicsFile = Annotated[SurrogateFingerFile | HandFile, Field(discriminator="model")]
+
+
+class ActuatorFile(StrictModel):
+    """Limits of each actuator (all fingers alike)."""
+
+    kind: Literal["geared_linear", "force_source"]
+    force_limit_N: PositiveFloat
+    max_speed_m_s: PositiveFloat
+    stroke_m: Range
+
+
+class LinearSensorFile(StrictModel):
+    """A sensor reading one value in SI units: quantised to ``resolution``, Gaussian noise of
+    standard deviation ``noise_std``, clipped to ``range``."""
+
+    resolution: PositiveFloat
+    noise_std: NonNegativeFloat
+    range: Range
+
+
+class PotentiometerFile(StrictModel):
+    """An ADC of ``bits`` over ``span_deg`` of rotation, with Gaussian noise."""
+
+    bits: Annotated[int, Field(ge=4, le=24)]
+    span_deg: PositiveFloat
+    noise_std_deg: NonNegativeFloat
+
+    @property
+    def resolution_rad(self) -> float:
+        import math
+
+        return float(math.radians(self.span_deg) / (2**self.bits))
+
+
+class SensorsFile(StrictModel):
+    stroke_m: LinearSensorFile
+    force_N: LinearSensorFile
+    potentiometer: PotentiometerFile
+    fsr_N: LinearSensorFile
+
+
+class DeviceFile(StrictModel):
+    """The schema of ``device.yaml``."""
+
+    name: Annotated[str, Field(min_length=1)]
+    description: str = ""
+    kinematics: KinematicsFile
+    actuator: ActuatorFile
+    sensors: SensorsFile
+
+
+@dataclass(frozen=True)
+class DeviceDescription:
+    """A loaded device description.
+
+    Attributes:
+        name: the device's name.
+        description: what it is, in a sentence or two.
+        path: the description file.
+        kinematics: the built kinematic model (n, m, forward, jacobian, inverse, ...).
+        actuator: per-actuator limits (force [N], speed [m/s], stroke range [m]).
+        sensors: sensor models (resolution, noise, range).
+        files: the other files in the device folder by name (``can.dbc``, configs, ...).
+    """
+
+    name: str
+    description: str
+    path: Path
+    kinematics: Kinematics
+    actuator: ActuatorFile
+    sensors: SensorsFile
+    files: dict[str, Path]
+
+
+def load_device(path: str | Path) -> DeviceDescription:
+    """Read and validate a device description (``devices/<device>/device.yaml``).
+
+    Raises:
+        ConfigFileError: the file is missing, not YAML, or a field is wrong; the message
+            names the file, the line and the dotted field.
+    """
+    p = Path(path)
+    spec = validate_file(DeviceFile, p)
+    folder = p.parent
+    files = {str(f.relative_to(folder)): f for f in sorted(folder.rglob("*"))
+             if f.is_file() and f != p}
+    return DeviceDescription(
+        name=spec.name, description=spec.description, path=p,
+        kinematics=spec.kinematics.build(), actuator=spec.actuator, sensors=spec.sensors,
+        files=files,
+    )

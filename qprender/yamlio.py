@@ -1,0 +1,170 @@
+"""YAML files validated by pydantic, with errors that name the file, the line and the field.
+
+PyYAML implements YAML 1.1, where ``1e-6`` is the *string* '1e-6' and ``on``, ``yes``, ``no``
+are booleans. qprender reads its files with YAML 1.2 core-schema rules instead: ``1e-6`` is a
+float; only ``true``/``false`` are booleans, so ``on``/``yes`` stay strings (and are then
+rejected by a boolean field, which is strict). Pydantic reports errors as paths; this module
+maps each path to its line through the node marks of ``yaml.compose``.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from .errors import QPRenderError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class ConfigFileError(QPRenderError, ValueError):
+    """A file could not be read or validated.
+
+    The message reads ``file:line: field.path: what was expected (got value)``.
+
+    Attributes:
+        file: the file's path.
+        line: 1-based line of the offending entry (``None`` when unknown).
+        field: dotted path of the offending field ('' for the whole file).
+    """
+
+    def __init__(self, file: str | Path, line: int | None, field: str, message: str) -> None:
+        where = f"{file}:{line}" if line is not None else f"{file}"
+        text = f"{where}: {field}: {message}" if field else f"{where}: {message}"
+        super().__init__(text)
+        self.file, self.line, self.field = str(file), line, field
+
+
+class Yaml12Loader(yaml.SafeLoader):
+    """SafeLoader with YAML 1.2 core-schema booleans and floats."""
+
+
+def _install_resolvers() -> None:
+    resolvers = {
+        key: [(tag, regexp) for tag, regexp in entries
+              if tag not in ("tag:yaml.org,2002:bool", "tag:yaml.org,2002:float")]
+        for key, entries in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+    Yaml12Loader.yaml_implicit_resolvers = resolvers
+    Yaml12Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+        list("tTfF"))
+    Yaml12Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"""^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?
+                    |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
+        list("-+0123456789."))
+    # integers keep PyYAML's resolver; a float regex match wins only when it is no int
+    ints = Yaml12Loader.yaml_implicit_resolvers
+    for key in "-+0123456789":
+        entries = ints.get(key, [])
+        ints[key] = sorted(entries, key=lambda e: e[0] != "tag:yaml.org,2002:int")
+
+
+_install_resolvers()
+
+
+def _marks(node: yaml.Node | None,
+           path: tuple[Any, ...] = ()) -> Iterator[tuple[tuple[Any, ...], int]]:
+    if node is None:
+        return
+    yield path, node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            here = (*path, key.value)
+            yield here, key.start_mark.line + 1
+            for sub, line in _marks(value, here):
+                if sub != here:
+                    yield sub, line
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            yield from _marks(item, (*path, i))
+
+
+def read_yaml(path: str | Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    """The data of a YAML file and the line of every entry (path tuple → 1-based line).
+
+    Raises:
+        ConfigFileError: the file is missing, unreadable, empty, or not valid YAML.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigFileError(p, None, "", "file not found") from None
+    except OSError as exc:
+        raise ConfigFileError(p, None, "", f"cannot read the file ({exc.strerror})") from None
+    try:
+        node = yaml.compose(text, Loader=Yaml12Loader)  # a SafeLoader
+        data = yaml.load(text, Loader=Yaml12Loader)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark is not None else None
+        raise ConfigFileError(p, line, "", f"not valid YAML: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigFileError(p, None, "", f"not valid YAML: {exc}") from None
+    if data is None:
+        raise ConfigFileError(p, 1, "", "the file is empty")
+    return data, dict(_marks(node))
+
+
+def _line_of(loc: tuple[Any, ...], marks: dict[tuple[Any, ...], int]) -> int | None:
+    for end in range(len(loc), -1, -1):
+        if loc[:end] in marks:
+            return marks[loc[:end]]
+    return None
+
+
+def _describe(error: dict[str, Any]) -> str:
+    kind, msg = error["type"], error["msg"]
+    ctx = error.get("ctx") or {}
+    if kind == "extra_forbidden":
+        return "unknown field"
+    if kind == "union_tag_invalid":
+        return f"must be one of {ctx.get('expected_tags', '?')} (got {ctx.get('tag')!r})"
+    if kind == "missing":
+        return "required field is missing"
+    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        op = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<",
+              "less_than_equal": "≤"}[kind]
+        bound = next(iter(ctx.values())) if ctx else "?"
+        msg = f"must be {op} {bound:g}" if isinstance(bound, float) else f"must be {op} {bound}"
+    text = str(msg[0].lower() + msg[1:]) if msg else kind
+    if kind != "missing" and "input" in error:
+        text += f" (got {error['input']!r})"
+    return text
+
+
+def validate_file(model: type[M], path: str | Path, data: Any = None,
+                  marks: dict[tuple[Any, ...], int] | None = None) -> M:
+    """Read ``path`` (unless ``data`` is given) and validate it as ``model``.
+
+    Raises:
+        ConfigFileError: naming the file, the line and the dotted field of the first error.
+    """
+    if data is None:
+        data, marks = read_yaml(path)
+    marks = marks or {}
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        loc = tuple(error["loc"])
+        if error["type"] == "union_tag_invalid":  # point at the tag field itself
+            loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
+        # drop pydantic's discriminator tags ("surrogate_finger" in kinematics.surrogate_finger.x)
+        clean = tuple(part for part in loc if not (isinstance(part, str) and ":" in part))
+        clean = tuple(part for part in clean if part in _path_keys(marks) or isinstance(part, int)
+                      or part == clean[-1])
+        field = ".".join(str(part) for part in clean)
+        raise ConfigFileError(path, _line_of(clean, marks), field,
+                              _describe(dict(error))) from None
+
+
+def _path_keys(marks: dict[tuple[Any, ...], int]) -> set[Any]:
+    return {part for key in marks for part in key}
