@@ -57,7 +57,7 @@ class GeometryFile(StrictModel):
     theta_ref_deg: float = 15.0
     x_lower_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     x_upper_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [45.0, 60.0]
-    margin_deg: NonNegativeFloat = 2.0
+    margin_deg: NonNegativeFloat = 5.0
 
     def build(self) -> FingerGeometry:
         d: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v

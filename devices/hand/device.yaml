@@ -20,4 +20,4 @@ sensors:
   stroke_m: {resolution: 1.0e-5, noise_std: 5.0e-6, range: {min: 0.0, max: 0.02}}
   force_N: {resolution: 0.01, noise_std: 0.05, range: {min: -50.0, max: 50.0}}
   potentiometer: {bits: 12, span_deg: 300.0, noise_std_deg: 0.02}
-  fsr_N: {resolution: 0.01, noise_std: 0.02, range: {min: 0.0, max: 20.0}}
+  fsr_N: {resolution: 0.01, noise_std: 0.02, range: {min: -20.0, max: 20.0}}   # a pad pair per ring: signed normal force

@@ -60,6 +60,14 @@ class Kinematics(ABC):
             KinematicsError: no converged solution, or x outside the workspace.
         """
 
+    #: Number of pressure pads (FSRs) the device has; :meth:`pad_forces` returns that many.
+    pads: int = 0
+
+    def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
+        """Normal forces at the pads [N] that transmit the finger torque ``gamma`` [N·m]
+        (empty when the device has no pads)."""
+        return np.zeros(self.pads)
+
     def workspace_samples(self, count: int = 256, seed: int = 0) -> FloatArray:
         """Input-joint vectors spread over the workspace, shape (count, n): finger poses drawn
         uniformly in :attr:`x_range` (seeded), mapped through :meth:`inverse`."""

@@ -94,6 +94,16 @@ class Hand(Kinematics):
             q[qi] = f.inverse(xv[xi], None if qg is None else qg[qi])
         return q
 
+    @property
+    def pads(self) -> int:  # type: ignore[override]
+        return sum(f.pads for f in self.fingers)
+
+    def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
+        g, qv, xv = (self._split(v, name) for v, name in ((gamma, "gamma"), (q, "q"), (x, "x")))
+        return np.concatenate([f.pad_forces(g[xi], qv[qi], xv[xi])
+                               for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx,
+                                                    strict=True)])
+
     def workspace_samples(self, count: int = 256, seed: int = 0) -> FloatArray:
         """Each finger's own samples (independent seeds), combined."""
         out = np.empty((count, self._n))

@@ -67,7 +67,7 @@ class FingerGeometry:
     theta_ref_deg: float = 15.0
     x_lower_deg: tuple[float, float] = (0.0, 0.0)
     x_upper_deg: tuple[float, float] = (45.0, 60.0)
-    margin_deg: float = 2.0
+    margin_deg: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("L1", "L2", "crank", "lever"):
@@ -278,6 +278,18 @@ class SurrogateFinger(Kinematics):
         c1, c2 = self.slider_travel(q, xv)
         L1 = self.geometry.L1 * _MM
         return np.array([F[0] * c1 + F[1] * (c2 + L1 * np.cos(xv[1])), F[1] * c2])
+
+    pads = 2
+
+    def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
+        """The normal slider forces (F1, F2) [N] that transmit ``gamma`` [N·m]: the inverse
+        of :meth:`pad_torques`."""
+        g = np.asarray(gamma, dtype=np.float64)
+        xv = np.asarray(x, dtype=np.float64)
+        c1, c2 = self.slider_travel(q, xv)
+        F2 = g[1] / c2
+        F1 = (g[0] - F2 * (c2 + self.geometry.L1 * _MM * math.cos(float(xv[1])))) / c1
+        return np.array([F1, F2])
 
     def hinge_points(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(B, R1, R2) in the model frame [mm], for drawing."""

@@ -1,0 +1,206 @@
+"""The device interface every backend implements (simulator, CAN exoskeleton, ...).
+
+Shaped like python-can's ``BusABC``: ``read()`` returns what the sensors give, ``write()``
+sends one command, ``close()`` is idempotent, and a device is a context manager. Backends
+are found by name in a registry that imports a backend only when it is opened, so a missing
+driver never breaks ``import qprender``.
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .errors import ConfigurationError, QPRenderError
+from .kinematics import Kinematics
+from .state import FloatArray
+
+
+class DeviceError(QPRenderError):
+    """A device failed, or was used after ``close()``."""
+
+
+class DeviceStatus(enum.IntFlag):
+    """Status flags of a :class:`Measurement` (bits; ``OK`` is none set)."""
+
+    OK = 0
+    SENSOR_SATURATED = 1  #: a sensor reading was clipped to its range
+    STALE = 2  #: the sample is older than the device's timeout
+    FAULT = 4  #: the device reports a fault
+    DISABLED = 8  #: the actuators are disabled
+
+
+class CommandMode(str, enum.Enum):
+    """What a command's values mean."""
+
+    FORCE = "force"  #: actuator force set-point [N] (the device runs its own force loop)
+    PWM = "pwm"  #: PWM duty in [−1, 1] (the host runs the force loop)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of the device's sensors, per actuator and per finger.
+
+    Attributes:
+        t: monotonic timestamp [s].
+        q_a: actuated input joints (actuator stroke) [m].
+        q_p: passive input joints (potentiometers) [rad].
+        tau_a: actuator force sensors [N].
+        pad_forces: FSR pad readings, two per finger (proximal, middle) [N].
+        status: :class:`DeviceStatus` flags.
+    """
+
+    t: float
+    q_a: FloatArray
+    q_p: FloatArray
+    tau_a: FloatArray
+    pad_forces: FloatArray
+    status: DeviceStatus = DeviceStatus.OK
+
+    @property
+    def q(self) -> FloatArray:
+        """All input joints, actuated first."""
+        return np.concatenate((self.q_a, self.q_p))
+
+    def is_finite(self) -> bool:
+        """True when every reading is finite."""
+        return bool(np.isfinite(self.t) and np.isfinite(self.q_a).all()
+                    and np.isfinite(self.q_p).all() and np.isfinite(self.tau_a).all()
+                    and np.isfinite(self.pad_forces).all())
+
+
+@dataclass(frozen=True)
+class Command:
+    """One command per actuator.
+
+    Attributes:
+        mode: :class:`CommandMode` (force set-point or PWM duty).
+        value: per actuator: N for ``FORCE``, duty in [−1, 1] for ``PWM``.
+        enable: ``False`` disables the actuators (zero force, brake where there is one).
+    """
+
+    mode: CommandMode
+    value: FloatArray = field(default_factory=lambda: np.zeros(0))
+    enable: bool = True
+
+    @staticmethod
+    def zero(mode: CommandMode, m: int, enable: bool = True) -> Command:
+        """The zero command: no force, or zero duty."""
+        return Command(mode, np.zeros(m), enable)
+
+    @staticmethod
+    def of(mode: CommandMode | str, value: ArrayLike, enable: bool = True) -> Command:
+        return Command(CommandMode(mode), np.asarray(value, dtype=np.float64).reshape(-1), enable)
+
+
+class Device(ABC):
+    """A device: sensors to read, actuators to command.
+
+    Subclasses implement :meth:`_read`, :meth:`_write` and :meth:`_close`; this base class
+    provides the checks every backend needs: closed devices refuse to work, ``close()``
+    runs once, and a command has the right mode and size.
+    """
+
+    #: Registry name of the backend.
+    kind: str = ""
+
+    def __init__(self, kinematics: Kinematics, command_mode: CommandMode) -> None:
+        self.kinematics = kinematics
+        self.command_mode = command_mode
+        self._closed = False
+
+    @property
+    def m(self) -> int:
+        """Number of actuators."""
+        return self.kinematics.m
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def read(self) -> Measurement:
+        """The latest sensor sample."""
+        if self._closed:
+            raise DeviceError(f"{type(self).__name__} is closed")
+        return self._read()
+
+    def write(self, command: Command) -> None:
+        """Send one command (its mode must be the device's ``command_mode``)."""
+        if self._closed:
+            raise DeviceError(f"{type(self).__name__} is closed")
+        if command.mode is not self.command_mode:
+            raise ConfigurationError("command.mode", f"this device takes {self.command_mode.value}"
+                                     f" commands, got {command.mode.value}", command.mode)
+        if command.value.shape != (self.m,):
+            raise ConfigurationError("command.value", f"needs {self.m} values, got "
+                                     f"{command.value.shape}", command.value)
+        self._write(command)
+
+    def close(self) -> None:
+        """Bring the device to a safe state and release it. Safe to call more than once."""
+        if self._closed:
+            return
+        try:
+            self._close()
+        finally:
+            self._closed = True
+
+    def __enter__(self) -> Device:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    @abstractmethod
+    def _read(self) -> Measurement: ...
+
+    @abstractmethod
+    def _write(self, command: Command) -> None: ...
+
+    def _close(self) -> None:  # noqa: B027
+        """Backend-specific shutdown (default: nothing)."""
+
+
+#: name → "module:Class", imported on first use
+_REGISTRY: dict[str, str] = {
+    "sim": "qprender.sim.simulator:Simulator",
+}
+
+
+def register_device(kind: str, target: str) -> None:
+    """Register a backend as ``"package.module:ClassName"`` under ``kind``."""
+    if ":" not in target:
+        raise ConfigurationError("target", "must read 'package.module:ClassName'", target)
+    _REGISTRY[kind] = target
+
+
+def device_kinds() -> list[str]:
+    """The registered backend names."""
+    return sorted(_REGISTRY)
+
+
+def open_device(kind: str, **kwargs: Any) -> Device:
+    """Open a device backend by name (imports it now).
+
+    Raises:
+        ConfigurationError: unknown name (the message lists the known ones).
+        DeviceError: the backend's module cannot be imported.
+    """
+    if kind not in _REGISTRY:
+        raise ConfigurationError("device.kind", f"unknown device {kind!r}; known: "
+                                 f"{', '.join(device_kinds())}", kind)
+    module, _, name = _REGISTRY[kind].partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except ImportError as exc:
+        raise DeviceError(f"device {kind!r} needs {exc.name!r}, which is not installed") from exc
+    device: Device = cls(**kwargs)
+    return device

@@ -1,0 +1,82 @@
+"""The simulated human finger: a damped spring about a rest pose, with joint stops.
+
+    D_f ẋ = γ_u(t, x) − K_f (x − x₀) + γ_stop(x) + γ_dev
+
+First order (quasi-static with damping): the finger's inertia is negligible at these speeds.
+γ_u is the user's own torque (from the scenario; a relaxed user gives 0), γ_dev the torque
+the device applies, and γ_stop a stiff spring beyond the joint range.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ConfigurationError
+from ..state import FloatArray
+
+#: γ_u(t [s], x [rad]) → user torque [N·m]
+UserTorque = Callable[[float, FloatArray], FloatArray]
+
+
+def relaxed(t: float, x: FloatArray) -> FloatArray:
+    """A relaxed user: no torque of their own."""
+    return np.zeros_like(x)
+
+
+@dataclass(frozen=True)
+class FingerModel:
+    """Passive properties of one or more fingers (per joint, SI).
+
+    Defaults are the healthy index finger of DESIGN §8: passive stiffness 0.04 N·m/rad
+    (0.03–0.05 measured at the MCP, the PIP of the same order), damping 0.005 N·m·s/rad
+    (0.002–0.01 measured).
+
+    Attributes:
+        stiffness: K_f per joint [N·m/rad].
+        damping: D_f per joint [N·m·s/rad], > 0.
+        rest: rest pose x₀ [rad].
+        lower, upper: joint range [rad]; beyond it the stop spring acts.
+        stop_stiffness: stiffness of the joint stops [N·m/rad].
+    """
+
+    stiffness: FloatArray
+    damping: FloatArray
+    rest: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    stop_stiffness: float = 5.0
+    _n: int = field(init=False, repr=False, default=0)
+
+    def __post_init__(self) -> None:
+        n = len(self.rest)
+        for name in ("stiffness", "damping", "rest", "lower", "upper"):
+            arr = np.asarray(getattr(self, name), dtype=np.float64)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise ConfigurationError(f"finger.{name}", f"must be {n} finite values", arr)
+            object.__setattr__(self, name, arr)
+        if np.any(self.damping <= 0) or np.any(self.stiffness < 0):
+            raise ConfigurationError("finger.damping", "damping must be > 0 and stiffness ≥ 0")
+        object.__setattr__(self, "_n", n)
+
+    @staticmethod
+    def default(n: int, lower: ArrayLike, upper: ArrayLike, rest: ArrayLike | None = None,
+                stiffness: float = 0.04, damping: float = 0.005) -> FingerModel:
+        lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        x0 = lo + 0.3 * (hi - lo) if rest is None else np.asarray(rest, dtype=np.float64)
+        return FingerModel(np.full(n, stiffness), np.full(n, damping), x0, lo, hi)
+
+    def passive_torque(self, x: FloatArray) -> FloatArray:
+        """−K_f (x − x₀) + γ_stop(x) [N·m]."""
+        stop = self.stop_stiffness * (np.maximum(self.lower - x, 0.0)
+                                      - np.maximum(x - self.upper, 0.0))
+        return -self.stiffness * (x - self.rest) + stop
+
+    def stored_energy(self, x: FloatArray) -> float:
+        """Elastic energy in the finger (and its stops) [J]."""
+        d = x - self.rest
+        over = np.maximum(self.lower - x, 0.0) + np.maximum(x - self.upper, 0.0)
+        return float(0.5 * d @ (self.stiffness * d) + 0.5 * self.stop_stiffness * over @ over)

@@ -1,0 +1,43 @@
+"""Sensor models: Gaussian noise (seeded), quantisation, range."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..device_description import LinearSensorFile, PotentiometerFile
+from ..state import FloatArray
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """reading = clip(resolution · round((value + noise) / resolution), lower, upper).
+
+    Attributes:
+        resolution: quantisation step (SI units of the quantity).
+        noise_std: standard deviation of the Gaussian noise (same units).
+        lower, upper: the measuring range; readings beyond it are clipped and flagged.
+    """
+
+    resolution: float
+    noise_std: float
+    lower: float
+    upper: float
+
+    @staticmethod
+    def linear(spec: LinearSensorFile) -> SensorModel:
+        return SensorModel(spec.resolution, spec.noise_std, spec.range.min, spec.range.max)
+
+    @staticmethod
+    def potentiometer(spec: PotentiometerFile) -> SensorModel:
+        span = np.radians(spec.span_deg)
+        return SensorModel(spec.resolution_rad, float(np.radians(spec.noise_std_deg)),
+                           -span / 2, span / 2)
+
+    def measure(self, value: FloatArray, rng: np.random.Generator) -> tuple[FloatArray, bool]:
+        """The reading and whether it was clipped to the range."""
+        noisy = value + (rng.normal(0.0, self.noise_std, value.shape) if self.noise_std else 0.0)
+        quantised = self.resolution * np.round(noisy / self.resolution)
+        clipped = np.clip(quantised, self.lower, self.upper)
+        return clipped, bool(np.any(clipped != quantised))

@@ -1,0 +1,238 @@
+"""The pure-kinematic simulator: the default device, deterministic for a seed.
+
+Each :meth:`Simulator.write` applies one command and advances the simulation by one control
+period ``dt``, in ``substeps`` explicit steps. :meth:`Simulator.read` returns what the
+sensors give at the current time (noise from a seeded generator). The equations are in
+``docs/simulator.md``:
+
+- finger (see :mod:`qprender.sim.finger`): D_f ẋ = γ_u − K_f (x − x₀) + γ_stop + γ_dev;
+- passive joints carry no torque, so the device applies γ_dev = J⁻ᵀ [τ_a; 0];
+- ``force_source`` actuator: τ_a follows the force set-point through a first-order lag and
+  saturates at the force limit; the finger moves (ẋ = D_f⁻¹(...)) and q̇ = J⁻¹ ẋ;
+- ``geared`` actuator: non-backdrivable, the stroke speed follows the PWM duty,
+  l̇ = duty · v_max. The passive velocity and the reaction force come from the n×n system
+  J_pᵀ(D_f ẋ − f) = 0, τ_a = J_aᵀ(D_f ẋ − f) with ẋ = J_a l̇ + J_p q̇_p; when moving would
+  need more than the force limit, the motor stalls (the gearbox holds any static load).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
+from ..device_description import DeviceDescription, load_device
+from ..errors import ConfigurationError, KinematicsError
+from ..state import FloatArray
+from .finger import FingerModel, UserTorque, relaxed
+from .sensors import SensorModel
+
+ActuatorKind = Literal["force_source", "geared"]
+
+
+@dataclass(frozen=True)
+class SimTruth:
+    """The simulated ground truth at the current time (what no sensor sees exactly).
+
+    Attributes:
+        t: time [s]. x: finger pose [rad]. q: input joints (actuated first) [m, rad].
+        tau_a: actuator force [N]. gamma_dev: torque the device applies [N·m].
+        gamma_user: the user's torque [N·m]. stroke_speed: l̇ [m/s].
+        J: the Jacobian γ_dev was computed with (at the start of the last substep).
+    """
+
+    t: float
+    x: FloatArray
+    q: FloatArray
+    tau_a: FloatArray
+    gamma_dev: FloatArray
+    gamma_user: FloatArray
+    stroke_speed: FloatArray
+    J: FloatArray
+
+
+class Simulator(Device):
+    """A simulated exoskeleton on a simulated finger.
+
+    Args:
+        device: a device description, or the path of its ``device.yaml``.
+        actuator: ``"force_source"`` (takes force set-points) or ``"geared"`` (takes PWM
+            duty; the host runs the force loop). Default: ``force_source``.
+        finger: the finger's passive model (default: DESIGN §8 values, rest pose at 30 % of
+            the workspace).
+        user: γ_u(t, x), the user's own torque (default: relaxed, 0).
+        dt: control period [s].
+        substeps: integration steps per control period.
+        seed: seeds the sensor noise; the same seed gives the same trace.
+        x_init: initial finger pose [rad] (default: the rest pose).
+        force_lag: time constant of the force-source actuator [s].
+    """
+
+    kind = "sim"
+
+    def __init__(
+        self,
+        device: DeviceDescription | str | Path,
+        actuator: ActuatorKind = "force_source",
+        finger: FingerModel | None = None,
+        user: UserTorque = relaxed,
+        dt: float = 1e-3,
+        substeps: int = 4,
+        seed: int = 0,
+        x_init: ArrayLike | None = None,
+        force_lag: float = 2e-3,
+    ) -> None:
+        desc = device if isinstance(device, DeviceDescription) else load_device(device)
+        if actuator not in ("force_source", "geared"):
+            raise ConfigurationError("actuator", "must be 'force_source' or 'geared'", actuator)
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ConfigurationError("dt", f"must be a finite period > 0 s (got {dt!r})", dt)
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ConfigurationError("substeps", f"must be an integer ≥ 1 (got {substeps!r})",
+                                     substeps)
+        kin = desc.kinematics
+        super().__init__(kin, CommandMode.FORCE if actuator == "force_source" else
+                         CommandMode.PWM)
+        self.description = desc
+        self.actuator = actuator
+        lo, hi = kin.x_range
+        self.finger = finger or FingerModel.default(kin.n, lo, hi)
+        if self.finger.rest.shape != (kin.n,):
+            raise ConfigurationError("finger", f"needs {kin.n} joints", self.finger)
+        self.user = user
+        self.dt, self.substeps, self.force_lag = float(dt), substeps, float(force_lag)
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        s = desc.sensors
+        self._sensors = {
+            "stroke": SensorModel.linear(s.stroke_m), "force": SensorModel.linear(s.force_N),
+            "pot": SensorModel.potentiometer(s.potentiometer), "fsr": SensorModel.linear(s.fsr_N),
+        }
+        a = desc.actuator
+        self.force_limit, self.max_speed = a.force_limit_N, a.max_speed_m_s
+        self._stroke_range = (a.stroke_m.min, a.stroke_m.max)
+        x0 = self.finger.rest if x_init is None else np.asarray(x_init, dtype=np.float64)
+        self._q = kin.inverse(x0)
+        self._x = kin.forward(self._q)
+        self._t = 0.0
+        m = kin.m
+        self._tau = np.zeros(m)  # force-source force, or the last reaction force
+        self._command = np.zeros(m)
+        self._enabled = True
+        self._gamma_dev = np.zeros(kin.n)
+        self._gamma_user = np.zeros(kin.n)
+        self._ldot = np.zeros(m)
+        self._J = kin.jacobian(self._q, self._x)
+        self.kinematic_faults = 0
+
+    # --- the device interface ----------------------------------------------------------
+    def _read(self) -> Measurement:
+        kin, m = self.kinematics, self.kinematics.m
+        status = DeviceStatus.OK if self._enabled else DeviceStatus.DISABLED
+        q_a, sat1 = self._sensors["stroke"].measure(self._q[:m], self._rng)
+        q_p, sat2 = self._sensors["pot"].measure(self._q[m:], self._rng)
+        tau, sat3 = self._sensors["force"].measure(self._tau, self._rng)
+        pads_true = kin.pad_forces(self._gamma_dev, self._q, self._x)
+        pads, sat4 = self._sensors["fsr"].measure(pads_true, self._rng)
+        if sat1 or sat2 or sat3 or sat4:
+            status |= DeviceStatus.SENSOR_SATURATED
+        return Measurement(self._t, q_a, q_p, tau, pads, status)
+
+    def _write(self, command: Command) -> None:
+        self._enabled = command.enable
+        value = np.where(np.isfinite(command.value), command.value, 0.0)
+        if self.actuator == "force_source":
+            self._command = np.clip(value, -self.force_limit, self.force_limit)
+        else:
+            self._command = np.clip(value, -1.0, 1.0)
+        if not self._enabled:
+            self._command = np.zeros_like(self._command)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            self._substep(h)
+
+    def _close(self) -> None:
+        self._command = np.zeros(self.kinematics.m)
+        self._enabled = False
+
+    # --- ground truth and scenario hooks -------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return self._t
+
+    def truth(self) -> SimTruth:
+        """The simulated state, for tests, logs and studies."""
+        return SimTruth(self._t, self._x.copy(), self._q.copy(), self._tau.copy(),
+                        self._gamma_dev.copy(), self._gamma_user.copy(), self._ldot.copy(),
+                        self._J.copy())
+
+    def stored_energy(self) -> float:
+        """Elastic energy stored in the finger [J]."""
+        return self.finger.stored_energy(self._x)
+
+    # --- physics -----------------------------------------------------------------------
+    def _substep(self, h: float) -> None:
+        kin, m = self.kinematics, self.kinematics.m
+        J = kin.jacobian(self._q, self._x)
+        J_a, J_p = J[:, :m], J[:, m:]
+        D = self.finger.damping
+        gamma_u = np.asarray(self.user(self._t, self._x), dtype=np.float64)
+        f = gamma_u + self.finger.passive_torque(self._x)
+        if self.actuator == "force_source":
+            alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
+            self._tau = self._tau + alpha * (self._command - self._tau)
+            rhs = np.zeros(kin.n)
+            rhs[:m] = self._tau
+            gamma_dev = np.linalg.solve(J.T, rhs)
+            xdot = (f + gamma_dev) / D
+            qdot = np.linalg.solve(J, xdot)
+            self._ldot = qdot[:m]
+        else:
+            ldot = self._command * self.max_speed
+            lo, hi = self._stroke_range
+            ldot = np.where((self._q[:m] >= hi) & (ldot > 0), 0.0, ldot)
+            ldot = np.where((self._q[:m] <= lo) & (ldot < 0), 0.0, ldot)
+            qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
+            tau0 = self._geared_response(J_a, J_p, D, f, np.zeros(m))[2]
+            hold = np.maximum(self.force_limit, np.abs(tau0))
+            if np.any(np.abs(tau) > hold + 1e-12):  # stall at the force limit
+                span = tau - tau0
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    scale = np.where(np.abs(tau) > hold,
+                                     (np.sign(tau) * hold - tau0) / span, 1.0)
+                ldot = ldot * np.clip(np.nan_to_num(scale), 0.0, 1.0)
+                qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
+            self._tau = tau
+            self._ldot = ldot
+            qdot = np.concatenate((ldot, qdot_p))
+            rhs = np.zeros(kin.n)
+            rhs[:m] = tau
+            gamma_dev = np.linalg.solve(J.T, rhs)
+        q_new = self._q + h * qdot
+        try:
+            x_new = kin.forward(q_new, self._x)
+        except KinematicsError:
+            self.kinematic_faults += 1  # keep the last valid state; the stops push back
+            x_new, q_new = self._x, self._q
+        self._q, self._x = q_new, x_new
+        self._gamma_dev, self._gamma_user, self._J = gamma_dev, gamma_u, J
+        self._t += h
+
+    @staticmethod
+    def _geared_response(J_a: FloatArray, J_p: FloatArray, D: FloatArray, f: FloatArray,
+                         ldot: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(q̇_p, ẋ, τ_a) for a prescribed stroke speed: the passive rows of
+        Jᵀ(D ẋ − f) = [τ_a; 0] give q̇_p, the actuated rows give τ_a."""
+        DJp = D[:, None] * J_p
+        A = J_p.T @ DJp
+        b = J_p.T @ (f - D * (J_a @ ldot))
+        qdot_p = np.linalg.solve(A, b) if A.size else np.zeros(0)
+        xdot = J_a @ ldot + J_p @ qdot_p
+        tau = J_a.T @ (D * xdot - f)
+        return qdot_p, xdot, tau
