@@ -1,5 +1,6 @@
-"""Control: the force loop (and, with the control-loop issue, the controller and safety)."""
+"""Control: the force loop, one control step and a simulated-clock run."""
 
 from .force_loop import ForceLoop
+from .loop import LoopState, StepRecord, control_step, run
 
-__all__ = ["ForceLoop"]
+__all__ = ["ForceLoop", "LoopState", "StepRecord", "control_step", "run"]

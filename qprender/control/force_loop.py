@@ -33,7 +33,8 @@ class ForceLoop:
     def __init__(self, kp: float, ki: float, max_speed: float, m: int = 1) -> None:
         for name, v in (("kp", kp), ("ki", ki)):
             if not (math.isfinite(v) and v >= 0):
-                raise ConfigurationError(f"force_loop.{name}", f"must be finite and ≥ 0 (got {v!r})", v)
+                raise ConfigurationError(f"force_loop.{name}",
+                                         f"must be finite and ≥ 0 (got {v!r})", v)
         if not (math.isfinite(max_speed) and max_speed > 0):
             raise ConfigurationError("max_speed", f"must be > 0 m/s (got {max_speed!r})",
                                      max_speed)
@@ -43,7 +44,8 @@ class ForceLoop:
     @property
     def integral(self) -> FloatArray:
         """∫e dt per actuator [N·s]."""
-        return self._integral.copy()
+        integral: FloatArray = self._integral.copy()
+        return integral
 
     def reset(self) -> None:
         """Forget the integral (on engage, re-arm or a fault)."""

@@ -142,8 +142,13 @@ class SurrogateFinger(Kinematics):
         a·sin + b·cos = h) is used instead."""
         q_mm = self._to_mm(q)
         start = self._cache.x if x_guess is None else np.asarray(x_guess, dtype=np.float64)
-        x = self._newton_x(q_mm, start.copy())
-        if x is None or not self._physical(q_mm, x):
+        solved = self._newton_x(q_mm, start)
+        x = None
+        if solved is not None:
+            x, c1, c2 = solved
+            if not (c1 > 0 and c2 > 0 and self._inside(x)):
+                x = None
+        if x is None:
             x = self._closed_form_x(q_mm)
         if x is None:
             raise KinematicsError(f"forward kinematics has no solution at q={q!r}", q=q)
@@ -167,13 +172,15 @@ class SurrogateFinger(Kinematics):
         d2 = (f2 - (c2 + self.geometry.L1 * math.cos(float(x[1]))) * d1) / c2
         return np.array([d1, d2])
 
-    def _newton_x(self, q_mm: FloatArray, x: FloatArray) -> FloatArray | None:
+    def _newton_x(self, q_mm: FloatArray,
+                  x: FloatArray) -> tuple[FloatArray, float, float] | None:
+        """Newton on x; the solution and its slider travels (c1, c2) [mm], or ``None``."""
         L1 = self.geometry.L1
         x1, x2 = float(x[0]), float(x[1])
         for _ in range(self.max_iter):
-            f1, f2, c1, c2 = self._evaluate(q_mm, np.array([x1, x2]))
+            f1, f2, c1, c2 = self._evaluate(q_mm, (x1, x2))
             if max(abs(f1), abs(f2)) <= self.tol:
-                return np.array([x1, x2])
+                return np.array([x1, x2]), c1, c2
             if abs(c1) < 1e-9 or abs(c2) < 1e-9:
                 return None
             d1 = f1 / c1
@@ -183,10 +190,14 @@ class SurrogateFinger(Kinematics):
                 return None
         return None
 
+    def _inside(self, x: FloatArray) -> bool:
+        m = self._margin
+        return bool(self._x_lo[0] - m <= x[0] <= self._x_hi[0] + m
+                    and self._x_lo[1] - m <= x[1] <= self._x_hi[1] + m)
+
     def _physical(self, q_mm: FloatArray, x: FloatArray) -> bool:
         c1, c2 = self._sliders(q_mm, x)
-        lo, hi = self._x_lo - self._margin, self._x_hi + self._margin
-        return bool(c1 > 0 and c2 > 0 and np.all(x >= lo) and np.all(x <= hi))
+        return c1 > 0 and c2 > 0 and self._inside(x)
 
     def _closed_form_x(self, q_mm: FloatArray) -> FloatArray | None:
         """Solve n·v = h for the phalanx angle with the slider on the phalanx (u·v > 0)."""
@@ -303,7 +314,7 @@ class SurrogateFinger(Kinematics):
     @staticmethod
     def _to_mm(q: ArrayLike) -> FloatArray:
         qv = np.asarray(q, dtype=np.float64).reshape(-1)
-        if qv.shape != (2,) or not np.all(np.isfinite(qv)):
+        if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
             raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
         return np.array([qv[0] / _MM, qv[1]])
 
@@ -341,12 +352,12 @@ class SurrogateFinger(Kinematics):
         (R1x, R1y, d1x, d1y, q1x, q1y), (R2x, R2y, d2x, d2y, q2x, q2y) = out
         return R1x, R1y, R2x, R2y, d1x, d1y, d2x, d2y, q1x, q1y, q2x, q2y
 
-    def _evaluate(self, q_mm: FloatArray, x: FloatArray,
+    def _evaluate(self, q_mm: FloatArray, x: FloatArray | tuple[float, float],
                   derivatives: bool = False) -> tuple[float, ...]:
         """Φ1, Φ2, c1, c2 [mm] and, with ``derivatives``, Φ_q row-major (4 values)."""
         h = self._hinges(q_mm)
         R1x, R1y, R2x, R2y = h[0], h[1], h[2], h[3]
-        q1, phi = float(x[0]), float(x[0] + x[1])
+        q1, phi = float(x[0]), float(x[0]) + float(x[1])
         c1q, s1q, cph, sph = math.cos(q1), math.sin(q1), math.cos(phi), math.sin(phi)
         L1 = self.geometry.L1
         vx, vy = R2x - L1 * c1q, R2y + L1 * s1q  # R2 − P

@@ -121,12 +121,12 @@ class Simulator(Device):
         self._x = kin.forward(self._q)
         self._t = 0.0
         m = kin.m
-        self._tau = np.zeros(m)  # force-source force, or the last reaction force
+        self._tau: FloatArray = np.zeros(m)  # force-source force, or the last reaction force
         self._command = np.zeros(m)
         self._enabled = True
         self._gamma_dev = np.zeros(kin.n)
         self._gamma_user = np.zeros(kin.n)
-        self._ldot = np.zeros(m)
+        self._ldot: FloatArray = np.zeros(m)
         self._J = kin.jacobian(self._q, self._x)
         self.kinematic_faults = 0
 
@@ -186,12 +186,13 @@ class Simulator(Device):
         f = gamma_u + self.finger.passive_torque(self._x)
         if self.actuator == "force_source":
             alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
-            self._tau = self._tau + alpha * (self._command - self._tau)
+            self._tau = np.asarray(self._tau + alpha * (self._command - self._tau),
+                                   dtype=np.float64)
             rhs = np.zeros(kin.n)
             rhs[:m] = self._tau
             gamma_dev = np.linalg.solve(J.T, rhs)
             xdot = (f + gamma_dev) / D
-            qdot = np.linalg.solve(J, xdot)
+            qdot = np.asarray(np.linalg.solve(J, xdot), dtype=np.float64)
             self._ldot = qdot[:m]
         else:
             ldot = self._command * self.max_speed

@@ -1,0 +1,8 @@
+"""Scenarios: what the renderer should render, and what a simulated user does."""
+
+from .base import Scenario
+from .free_motion import FreeMotion
+from .trajectory_tracking import TrajectoryTracking
+from .virtual_grasp import VirtualGrasp
+
+__all__ = ["FreeMotion", "Scenario", "TrajectoryTracking", "VirtualGrasp"]

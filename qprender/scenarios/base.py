@@ -1,0 +1,32 @@
+"""A scenario: the target the renderer chases and, in simulation, what the user does."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from ..state import FloatArray
+
+
+class Scenario(ABC):
+    """A target pose x_d(t, x) and a simulated user's torque γ_u(t, x).
+
+    Attributes:
+        name: used in configs and logs.
+        duration: the scenario's natural length [s].
+    """
+
+    name: str = ""
+    duration: float = 0.0
+
+    @abstractmethod
+    def target(self, t: float, x: FloatArray) -> FloatArray:
+        """The desired pose x_d [rad] at time t [s], given the measured pose x [rad]."""
+
+    def user_torque(self, t: float, x: FloatArray) -> FloatArray:
+        """The simulated user's own torque [N·m] (default: a relaxed user, 0)."""
+        return np.zeros_like(x)
+
+    def reset(self) -> None:  # noqa: B027
+        """Forget any state (e.g. a latched contact) before a new run."""

@@ -1,0 +1,38 @@
+"""Trajectory tracking (Sarac et al. 2018, §IV-C): a sinusoidal desired pose, relaxed user."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..state import FloatArray
+from .base import Scenario
+
+
+class TrajectoryTracking(Scenario):
+    """x_d(t) = center + amplitude · sin(2π t / period + phase), ``cycles`` cycles, with a
+    relaxed user (γ_u = 0). With one actuator the passive joint fixes the ratio of the
+    torques the device can apply, so only some pose combinations can be held: choose the
+    target with that in mind (see docs/simulator.md).
+
+    Args:
+        center, amplitude: per joint [rad].
+        period: [s]. cycles: number of periods (default 3, as in the paper).
+        phase: per joint [rad].
+    """
+
+    name = "trajectory_tracking"
+
+    def __init__(self, center: ArrayLike, amplitude: ArrayLike, period: float = 4.0,
+                 cycles: int = 3, phase: ArrayLike | None = None) -> None:
+        self.center = np.asarray(center, dtype=np.float64)
+        self.amplitude = np.asarray(amplitude, dtype=np.float64)
+        self.phase = np.zeros_like(self.center) if phase is None else np.asarray(
+            phase, dtype=np.float64)
+        self.period, self.cycles = period, cycles
+        self.duration = period * cycles
+
+    def target(self, t: float, x: FloatArray) -> FloatArray:
+        xd: FloatArray = self.center + self.amplitude * np.sin(
+            2 * np.pi * t / self.period + self.phase)
+        return xd

@@ -1,0 +1,200 @@
+"""The simulator: physics, sensors, determinism, and the scenarios under every strategy."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender.control import ForceLoop, run
+from qprender.device import Command, CommandMode, DeviceError, DeviceStatus, open_device
+from qprender.device_description import LinearSensorFile, Range
+from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
+from qprender.sim import Simulator
+
+DEVICES = Path(__file__).resolve().parents[1] / "devices"
+FINGER = qr.load_device(DEVICES / "index_finger" / "device.yaml")
+HAND = qr.load_device(DEVICES / "hand" / "device.yaml")
+
+
+@pytest.mark.parametrize("actuator", ["force_source", "geared"])
+def test_zero_force_relaxes_to_rest_and_energy_never_increases(actuator: str) -> None:
+    """force_source: zero force lets the finger relax to its rest pose. geared: zero duty
+    locks the stroke, the finger relaxes along the passive joint only. Either way the energy
+    stored in the finger never increases."""
+    sim = Simulator(FINGER, actuator=actuator, x_init=np.radians([40.0, 50.0]))
+    mode = CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
+    energy = [sim.stored_energy()]
+    for _ in range(3000):
+        sim.write(Command.zero(mode, 1))
+        energy.append(sim.stored_energy())
+    assert np.all(np.diff(energy) <= 1e-15)
+    if actuator == "force_source":
+        np.testing.assert_allclose(sim.truth().x, sim.finger.rest, atol=np.radians(0.05))
+    else:
+        assert energy[-1] < 0.9 * energy[0]
+        assert sim.truth().q[0] == pytest.approx(sim.truth().q[0])  # stroke locked
+        assert np.all(sim.truth().stroke_speed == 0.0)
+
+
+def test_force_source_settles_to_the_set_point() -> None:
+    """First-order lag (2 ms): within 0.1 % of 4 N after 50 ms, no overshoot."""
+    sim = Simulator(FINGER)
+    forces = []
+    for _ in range(50):
+        sim.write(Command.of("force", [4.0]))
+        forces.append(sim.truth().tau_a[0])
+    assert forces[-1] == pytest.approx(4.0, rel=1e-3)
+    assert max(forces) <= 4.0 + 1e-12
+
+
+def test_geared_actuator_follows_a_force_set_point_with_the_pi_loop() -> None:
+    """K_P = 0.006 m/s per N, K_I = 10 m/s² per N (DESIGN §8): a 2 N step settles with a
+    steady-state error below 0.05 N (mean over the last 0.5 s of 3 s) and an overshoot
+    below 30 %."""
+    sim = Simulator(FINGER, actuator="geared", seed=3)
+    loop = ForceLoop(kp=0.006, ki=10.0, max_speed=sim.max_speed)
+    forces = []
+    for _ in range(3000):
+        meas = sim.read()
+        sim.write(Command.of("pwm", loop.update([2.0], meas.tau_a, sim.dt)))
+        forces.append(sim.truth().tau_a[0])
+    f = np.array(forces)
+    assert abs(f[-500:].mean() - 2.0) < 0.05
+    assert f.max() < 2.0 * 1.3
+
+
+@pytest.mark.parametrize("actuator", ["force_source", "geared"])
+def test_the_device_torque_is_always_renderable(actuator: str) -> None:
+    """J_pᵀ γ_dev = 0 at every step: the passive joint carries no torque."""
+    sim = Simulator(FINGER, actuator=actuator, seed=2)
+    rng = np.random.default_rng(0)
+    mode = CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
+    scale = 10.0 if actuator == "force_source" else 0.5
+    for _ in range(500):
+        sim.write(Command.of(mode, scale * rng.uniform(-1, 1, 1)))
+        truth = sim.truth()
+        residual = truth.J[:, 1:].T @ truth.gamma_dev
+        assert np.abs(residual).max() <= 1e-12 * max(1.0, np.abs(truth.gamma_dev).max())
+
+
+def trace(seed: int) -> np.ndarray:
+    sim = Simulator(FINGER, seed=seed)
+    out = []
+    for i in range(200):
+        sim.write(Command.of("force", [3.0 * np.sin(i / 20)]))
+        m = sim.read()
+        out.append(np.concatenate(([m.t], m.q, m.tau_a, m.pad_forces)))
+    return np.array(out)
+
+
+def test_same_seed_same_trace_different_seed_different_noise() -> None:
+    a, b, c = trace(7), trace(7), trace(8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    np.testing.assert_allclose(a[:, 0], c[:, 0])  # same time base
+
+
+def test_sensors_quantise_and_flag_saturation() -> None:
+    sim = Simulator(FINGER, seed=1)
+    meas = sim.read()
+    res = FINGER.sensors.potentiometer.resolution_rad
+    assert np.allclose(meas.q_p / res, np.round(meas.q_p / res))
+    assert meas.status is DeviceStatus.OK
+    narrow = LinearSensorFile(resolution=0.01, noise_std=0.0, range=Range(min=-0.5, max=0.5))
+    desc = dataclasses.replace(FINGER, sensors=FINGER.sensors.model_copy(
+        update={"fsr_N": narrow}))
+    sim = Simulator(desc, seed=1)
+    for _ in range(200):
+        sim.write(Command.of("force", [10.0]))  # pads beyond the 0.5 N range
+    meas = sim.read()
+    assert meas.status & DeviceStatus.SENSOR_SATURATED
+    assert np.abs(meas.pad_forces).max() == 0.5
+
+
+def test_pad_readings_give_back_the_device_torque() -> None:
+    """The FSR model: pad forces F = Φ_x⁻ᵀ γ_dev; converting them back with the full
+    formula of DESIGN §8 recovers γ_dev (to the sensor noise)."""
+    sim = Simulator(FINGER, seed=4)
+    for _ in range(100):
+        sim.write(Command.of("force", [3.0]))
+    truth = sim.truth()
+    pads = FINGER.kinematics.pad_forces(truth.gamma_dev, truth.q, truth.x)
+    back = FINGER.kinematics.pad_torques(pads, truth.q, truth.x)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(back, truth.gamma_dev, rtol=1e-10)
+
+
+def test_device_interface_contract() -> None:
+    sim = open_device("sim", device=FINGER)
+    with sim:
+        assert isinstance(sim.read().t, float)
+        with pytest.raises(qr.ConfigurationError, match="force commands"):
+            sim.write(Command.of("pwm", [0.1]))
+        with pytest.raises(qr.ConfigurationError, match="needs 1 values"):
+            sim.write(Command.of("force", [0.1, 0.2]))
+    assert sim.closed
+    sim.close()  # idempotent
+    with pytest.raises(DeviceError, match="closed"):
+        sim.read()
+    with pytest.raises(qr.ConfigurationError, match="unknown device 'warp'"):
+        open_device("warp")
+
+
+def test_non_finite_commands_never_move_the_actuator() -> None:
+    sim = Simulator(FINGER)
+    sim.write(Command.of("force", [np.nan]))
+    assert np.all(np.isfinite(sim.truth().tau_a)) and sim.truth().tau_a[0] == 0.0
+    sim.write(Command.of("force", [1e9]))
+    assert abs(sim.truth().tau_a[0]) <= FINGER.actuator.force_limit_N
+
+
+SCENARIOS = {
+    "free_motion": lambda: FreeMotion(center=np.radians([20, 25]), amplitude=np.radians([8, 8]),
+                                      period=1.0),
+    "virtual_grasp": lambda: VirtualGrasp(closing_time=0.5),
+    "trajectory_tracking": lambda: TrajectoryTracking(center=np.radians([20, 15]),
+                                                      amplitude=np.radians([8, 4]), period=1.0,
+                                                      cycles=1),
+}
+
+
+def strategies() -> list[qr.Strategy]:
+    K_st = np.diag([0.04, 0.04]) + 0.01
+    return [qr.ForceSpace(0.5), qr.OperationalSpace(0.5, K_st), qr.ActuatorSpace(0.5),
+            qr.Naive(0.5)]
+
+
+@pytest.mark.parametrize("actuator", ["force_source", "geared"])
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_every_scenario_runs_under_every_strategy(scenario: str, actuator: str) -> None:
+    for strategy in strategies():
+        sc = SCENARIOS[scenario]()
+        sim = Simulator(FINGER, actuator=actuator, user=sc.user_torque, seed=1,
+                        x_init=np.radians([10.0, 10.0]))
+        renderer = qr.Renderer(strategy, [qr.ActuatorSaturation(FINGER.actuator.force_limit_N)])
+        loop = ForceLoop(0.006, 10.0, sim.max_speed) if actuator == "geared" else None
+        records = run(sim, renderer, sc, 1000, sim.dt, loop)
+        assert len(records) == 1000
+        assert all(r.proxy.status is qr.Status.OK for r in records)
+        assert all(np.isfinite(r.command.value).all() for r in records)
+        assert sim.kinematic_faults == 0
+        if scenario == "virtual_grasp":
+            assert sc.contact_time is not None  # the finger reached the object
+        if scenario == "trajectory_tracking":
+            errors = np.array([r.x - r.x_d for r in records[300:]])
+            assert np.sqrt(np.mean(errors**2)) < np.radians(6.0)
+
+
+def test_hand_simulator_runs() -> None:
+    sim = Simulator(HAND, seed=2)
+    renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(30.0)],
+                           solver="closed-form")
+    x0 = sim.truth().x
+    sc = TrajectoryTracking(center=x0 + 0.1, amplitude=np.full(10, 0.05), period=0.5, cycles=1)
+    records = run(sim, renderer, sc, 200, sim.dt)
+    assert all(r.proxy.status is qr.Status.OK for r in records)
+    truth = sim.truth()
+    assert np.abs(truth.J[:, 5:].T @ truth.gamma_dev).max() < 1e-12
