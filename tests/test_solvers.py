@@ -99,6 +99,9 @@ class LyingBackend(Backend):
             raise RuntimeError("solver crashed")
         return SolverResult(z, True, 1, "liar says solved")
 
+    def solve_qp(self, qp: qr.QP) -> SolverResult:  # pragma: no cover - not used here
+        raise NotImplementedError
+
 
 @pytest.mark.parametrize(
     ("mode", "verify", "expected"),

@@ -35,9 +35,13 @@ class Backend(ABC):
     #: The registry name.
     name: ClassVar[str]
 
-    @abstractmethod
     def solve(self, problem: RenderProblem) -> SolverResult:
         """Solve one step's problem. May raise for bad data; the renderer catches that."""
+        return self.solve_qp(problem.qp)
+
+    @abstractmethod
+    def solve_qp(self, qp: QP) -> SolverResult:
+        """Solve a bare QP (used for rendering and for K_st regularisation)."""
 
     def reset(self) -> None:  # noqa: B027
         """Drop the kept workspace and warm-start data (default: nothing kept)."""

@@ -18,7 +18,7 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from ..problem import RenderProblem
+from ..problem import QP
 from .base import Backend, SolverResult, one_sided
 from .sparse_pattern import DensePattern, UpperPattern
 
@@ -52,8 +52,7 @@ class ClarabelBackend(Backend):
         self._solver: Any = None
         self._key: tuple[object, ...] | None = None
 
-    def solve(self, problem: RenderProblem) -> SolverResult:
-        qp = problem.qp
+    def solve_qp(self, qp: QP) -> SolverResult:
         G, h, pattern = one_sided(qp)
         p = qp.A.shape[0]
         C = np.vstack((qp.A, G))

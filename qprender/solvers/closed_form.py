@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..errors import UnsupportedProblem
-from ..problem import RenderProblem
+from ..problem import QP, RenderProblem
 from ..projection import reduce_to_actuators
 from .base import Backend, SolverResult
 
@@ -39,3 +39,7 @@ class ClosedFormBackend(Backend):
         if tau is None:
             return SolverResult(None, False, None, "infeasible: empty actuator interval")
         return SolverResult(reduction.z_of(tau), True, None, "closed form, clipped")
+
+    def solve_qp(self, qp: QP) -> SolverResult:
+        """A bare QP has no strategy closed form: use a QP solver for it."""
+        raise UnsupportedProblem(self.name, "a bare QP has no closed form", QP_SUGGESTIONS)

@@ -13,7 +13,7 @@ from typing import Any
 import daqp
 import numpy as np
 
-from ..problem import RenderProblem
+from ..problem import QP
 from .base import Backend, SolverResult, stacked_constraints
 
 #: Settings chosen so that answers agree with the closed form to 1e-9 (see docs/solvers.md).
@@ -35,8 +35,7 @@ class DAQPBackend(Backend):
         self._model: Any = None
         self._key: tuple[int, int, int] | None = None
 
-    def solve(self, problem: RenderProblem) -> SolverResult:
-        qp = problem.qp
+    def solve_qp(self, qp: QP) -> SolverResult:
         C, lo, up = stacked_constraints(qp)
         key = (qp.d, qp.A.shape[0], qp.G.shape[0])
         if self._model is None or key != self._key:

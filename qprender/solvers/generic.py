@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from ..problem import RenderProblem
+from ..problem import QP
 from ..state import FloatArray
 from .base import Backend, SolverResult, one_sided
 
@@ -50,8 +50,7 @@ class GenericBackend(Backend):
     def reset(self) -> None:
         self._previous: FloatArray | None = None
 
-    def solve(self, problem: RenderProblem) -> SolverResult:
-        qp = problem.qp
+    def solve_qp(self, qp: QP) -> SolverResult:
         G, h, _ = one_sided(qp)
         has_eq = qp.A.shape[0] > 0
         if not has_eq and G.shape[0] == 0:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import osqp
 
-from ..problem import RenderProblem
+from ..problem import QP
 from .base import Backend, SolverResult, stacked_constraints
 from .sparse_pattern import DensePattern, UpperPattern
 
@@ -47,8 +47,7 @@ class OSQPBackend(Backend):
         self._solver: Any = None
         self._key: tuple[int, int] | None = None
 
-    def solve(self, problem: RenderProblem) -> SolverResult:
-        qp = problem.qp
+    def solve_qp(self, qp: QP) -> SolverResult:
         C, lo, up = stacked_constraints(qp)
         key = (qp.d, C.shape[0])
         if self._solver is None or key != self._key:

@@ -1,0 +1,305 @@
+"""Estimates of the user's finger stiffness K_st = ∂γ/∂x for :class:`~qprender.OperationalSpace`.
+
+Each estimator has ``update(x, gamma)`` (a pose [rad] and the torque on the finger [N·m])
+and ``current()`` (the regularised estimate, an n×n matrix [N·m/rad]), the interface
+OperationalSpace takes. A raw estimate is never used as it is: :class:`Regularizer` returns
+the nearest symmetric matrix (Frobenius) that satisfies, as QP rows,
+
+- diagonal dominance with a margin: K_ii − Σ_{j≠i} |K_ij| ≥ margin, so K is positive
+  definite with every eigenvalue ≥ margin (Gershgorin);
+- entry bounds: k_min ≤ K_ii ≤ k_max and |K_ij| ≤ k_max;
+- a rate limit against the previous estimate: |K − K_prev| ≤ max_step per entry;
+- optionally, a blend toward the rendering stiffness K_i with weight ``blend``.
+
+It is solved through the same solver layer as the rendering QPs. A closed-form fast path
+(symmetrise, clamp eigenvalues to [margin, k_max]) agrees with it where the rows are
+inactive. When the input is NaN, or the motion carries too little information, an estimator
+holds its last good estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import guard
+from .errors import ConfigurationError
+from .problem import QP
+from .solvers import make_backend
+from .state import FloatArray
+
+
+@dataclass(frozen=True)
+class StiffnessLimits:
+    """The rows of the regularisation [N·m/rad].
+
+    Attributes:
+        margin: diagonal-dominance margin, > 0 (the smallest eigenvalue allowed).
+        k_min, k_max: bounds of the diagonal entries (|off-diagonal| ≤ k_max).
+        max_step: largest change per entry and update (``None``: no rate limit).
+        blend: weight in [0, 1) pulling the estimate toward ``target``.
+        target: the matrix to blend toward (e.g. the rendering stiffness K_i).
+    """
+
+    margin: float = 0.005
+    k_min: float = 0.005
+    k_max: float = 1.0
+    max_step: float | None = None
+    blend: float = 0.0
+    target: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 < self.margin <= self.k_min < self.k_max:
+            raise ConfigurationError("margin", "needs 0 < margin ≤ k_min < k_max "
+                                     f"(got {self.margin}, {self.k_min}, {self.k_max})")
+        if self.max_step is not None and not self.max_step > 0:
+            raise ConfigurationError("max_step", f"must be > 0 (got {self.max_step})")
+        if not 0.0 <= self.blend < 1.0:
+            raise ConfigurationError("blend", f"must be in [0, 1) (got {self.blend})")
+        if self.blend > 0 and self.target is None:
+            raise ConfigurationError("target", "a blend needs a target matrix")
+
+
+class Regularizer:
+    """The nearest admissible K_st to a raw estimate (see the module docstring).
+
+    Args:
+        limits: the rows.
+        solver: a QP solver name (not ``closed-form``); default ``daqp``.
+    """
+
+    def __init__(self, limits: StiffnessLimits | None = None, solver: str = "daqp") -> None:
+        self.limits = limits or StiffnessLimits()
+        self.solver = solver
+        self._backend = make_backend(solver)
+
+    def fast(self, K_raw: ArrayLike) -> FloatArray:
+        """Closed-form path: symmetrise, clamp the eigenvalues to [margin, k_max]. NaN
+        entries count as 0 and entries beyond 10³·k_max are clipped first (no overflow)."""
+        big = 1e3 * self.limits.k_max
+        K = np.clip(np.nan_to_num(np.asarray(K_raw, dtype=np.float64), nan=0.0), -big, big)
+        S = 0.5 * (K + K.T)
+        w, V = np.linalg.eigh(S)
+        out: FloatArray = (V * np.clip(w, self.limits.margin, self.limits.k_max)) @ V.T
+        sym: FloatArray = 0.5 * (out + out.T)
+        return sym
+
+    def qp(self, K_raw: FloatArray, K_prev: FloatArray | None) -> QP:
+        """The regularisation QP on z = (diagonal, upper off-diagonals, their bounds t)."""
+        lim, n = self.limits, K_raw.shape[0]
+        iu = np.triu_indices(n, 1)
+        p = len(iu[0])
+        d = n + 2 * p
+        S = 0.5 * (K_raw + K_raw.T)
+        w = 1.0 - lim.blend
+        T = lim.target if lim.target is not None else S
+        goal = w * S + (1.0 - w) * T  # minimiser of w‖K − S‖² + (1 − w)‖K − T‖²
+        P = np.diag(np.concatenate((np.ones(n), 2.0 * np.ones(p), 1e-9 * np.ones(p))))
+        q = -P[: n + p, : n + p] @ np.concatenate((np.diag(goal), goal[iu]))
+        q = np.concatenate((q, np.zeros(p)))
+        rows, lower, upper = [], [], []
+
+        def row(coeffs: dict[int, float], lo: float, hi: float) -> None:
+            r = np.zeros(d)
+            for k, v in coeffs.items():
+                r[k] += v
+            rows.append(r)
+            lower.append(lo)
+            upper.append(hi)
+
+        pair = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(*iu, strict=True))}
+        for i in range(n):  # K_ii − Σ t_ij ≥ margin
+            coeffs = {i: 1.0}
+            for j in range(n):
+                if j != i:
+                    coeffs[n + p + pair[(min(i, j), max(i, j))]] = -1.0
+            row(coeffs, lim.margin, np.inf)
+        for k in range(p):  # |K_ij| ≤ t_ij
+            row({n + k: 1.0, n + p + k: -1.0}, -np.inf, 0.0)
+            row({n + k: -1.0, n + p + k: -1.0}, -np.inf, 0.0)
+        lo = np.concatenate((np.full(n, lim.k_min), np.full(p, -lim.k_max)))
+        hi = np.concatenate((np.full(n, lim.k_max), np.full(p, lim.k_max)))
+        if K_prev is not None and lim.max_step is not None:
+            prev = np.concatenate((np.diag(K_prev), K_prev[iu]))
+            lo, hi = np.maximum(lo, prev - lim.max_step), np.minimum(hi, prev + lim.max_step)
+        for k in range(n + p):
+            row({k: 1.0}, float(lo[k]), float(hi[k]))
+        return QP(P, q, np.zeros((0, d)), np.zeros(0), np.array(rows), np.array(lower),
+                  np.array(upper))
+
+    def regularize(self, K_raw: ArrayLike, K_prev: ArrayLike | None = None) -> FloatArray | None:
+        """The regularised estimate, or ``None`` when the raw one is unusable (NaN) or the
+        QP has no accepted answer (the caller then holds its last good estimate)."""
+        K = np.asarray(K_raw, dtype=np.float64)
+        if K.ndim != 2 or K.shape[0] != K.shape[1] or not np.isfinite(K).all():
+            return None
+        prev = None if K_prev is None else np.asarray(K_prev, dtype=np.float64)
+        qp = self.qp(K, prev)
+        try:
+            result = self._backend.solve_qp(qp)
+        except Exception:  # a solver failing is a hold, never an exception in the loop
+            self._backend.reset()
+            return None
+        z = result.z
+        if (z is None or not result.found or not np.isfinite(z).all()
+                or guard.inequality_violation(qp, z) > 1.0):
+            return None
+        n = K.shape[0]
+        iu = np.triu_indices(n, 1)
+        out = np.diag(z[:n])
+        out[iu] = z[n: n + len(iu[0])]
+        out[(iu[1], iu[0])] = z[n: n + len(iu[0])]
+        return out
+
+
+class FixedStiffness:
+    """A constant K_st (no estimation): ``current()`` returns it."""
+
+    def __init__(self, K: ArrayLike) -> None:
+        self.K = np.asarray(K, dtype=np.float64)
+        if self.K.ndim != 2 or self.K.shape[0] != self.K.shape[1]:
+            raise ConfigurationError("user_stiffness", f"must be square, got {self.K.shape}")
+
+    def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
+        """Nothing to learn."""
+
+    def current(self) -> FloatArray:
+        K: FloatArray = self.K.copy()
+        return K
+
+
+class _Estimator:
+    """Shared holding logic: regularise each new raw estimate, keep the last good one."""
+
+    def __init__(self, initial: ArrayLike, regularizer: Regularizer | None) -> None:
+        self.regularizer = regularizer or Regularizer()
+        K0 = self.regularizer.regularize(np.asarray(initial, dtype=np.float64))
+        if K0 is None:
+            raise ConfigurationError("initial", "the initial estimate cannot be regularised")
+        self._K = K0
+        self.held = 0  #: updates that held the last estimate
+
+    def current(self) -> FloatArray:
+        """The regularised estimate [N·m/rad] (symmetric, eigenvalues ≥ margin)."""
+        K: FloatArray = self._K.copy()
+        return K
+
+    def _accept(self, K_raw: FloatArray | None) -> None:
+        K = None if K_raw is None else self.regularizer.regularize(K_raw, self._K)
+        if K is None:
+            self.held += 1
+        else:
+            self._K = K
+
+
+class DifferenceQuotient(_Estimator):
+    """The paper's estimate: K_ii = Δγ_i / Δx_i between consecutive samples (diagonal).
+
+    A joint whose |Δx_i| is below ``min_dx`` keeps its previous value: with a 12-bit
+    potentiometer the pose moves in steps of 0.35–1.1° in q2, and dividing by such steps (or
+    by zero) is noise.
+
+    Args:
+        initial: starting estimate [N·m/rad].
+        min_dx: smallest pose change that updates a joint [rad].
+        regularizer: see :class:`Regularizer`.
+    """
+
+    def __init__(self, initial: ArrayLike, min_dx: float = np.radians(1.0),
+                 regularizer: Regularizer | None = None) -> None:
+        super().__init__(initial, regularizer)
+        self.min_dx = float(min_dx)
+        self._last: tuple[FloatArray, FloatArray] | None = None
+
+    def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
+        xv, gv = np.asarray(x, dtype=np.float64), np.asarray(gamma, dtype=np.float64)
+        if not (np.isfinite(xv).all() and np.isfinite(gv).all()):
+            self.held += 1
+            return
+        if self._last is None:
+            self._last = (xv, gv)
+            return
+        dx, dg = xv - self._last[0], gv - self._last[1]
+        moved = np.abs(dx) >= self.min_dx
+        if not moved.any():
+            return  # too little motion: neither a new estimate nor a new reference
+        raw = self._K.copy()
+        idx = np.flatnonzero(moved)
+        raw[idx, idx] = dg[idx] / dx[idx]
+        self._accept(raw)
+        self._last = (np.where(moved, xv, self._last[0]), np.where(moved, gv, self._last[1]))
+
+
+class RecursiveLeastSquares(_Estimator):
+    """Recursive least squares on γ = K x + b (full matrix K and an offset b), with a
+    forgetting factor.
+
+    The estimate is held when the recent motion spans too few directions: the smallest
+    eigenvalue of the pose covariance over the last ~``excitation_window`` samples
+    (exponentially weighted) must be at least ``min_excitation`` [rad²]; a 2×2 K_st from
+    motion along one direction is not identified. Updates without new information (NaN, or a pose change below ``min_dx``)
+    are skipped, so the covariance of the estimate does not wind up.
+
+    Args:
+        initial: starting estimate [N·m/rad].
+        forgetting: λ in (0, 1]; the memory is about 1/(1 − λ) samples.
+        min_excitation: see above [rad²].
+        min_dx: smallest pose change that counts as a new sample [rad].
+        excitation_window: memory of the excitation measure [samples].
+        regularizer: see :class:`Regularizer`.
+    """
+
+    def __init__(self, initial: ArrayLike, forgetting: float = 0.999,
+                 min_excitation: float = np.radians(1.0) ** 2, min_dx: float = 1e-4,
+                 excitation_window: int = 1000,
+                 regularizer: Regularizer | None = None) -> None:
+        super().__init__(initial, regularizer)
+        if not 0.0 < forgetting <= 1.0:
+            raise ConfigurationError("forgetting", f"must be in (0, 1] (got {forgetting})")
+        n = self._K.shape[0]
+        self.forgetting, self.min_excitation, self.min_dx = forgetting, min_excitation, min_dx
+        self._window = 1.0 - 1.0 / max(int(excitation_window), 2)
+        self._theta = np.vstack((self._K.T, np.zeros((1, n))))  # rows: K columns, then b
+        self._P = np.eye(n + 1) * 1e3
+        self._mean: FloatArray | None = None
+        self._cov = np.zeros((n, n))
+        self._last_x: FloatArray | None = None
+
+    @property
+    def raw(self) -> FloatArray:
+        """The unregularised least-squares K [N·m/rad]."""
+        n = self._K.shape[0]
+        K: FloatArray = self._theta[:n].T.copy()
+        return K
+
+    @property
+    def excitation(self) -> float:
+        """Smallest eigenvalue of the recent pose covariance [rad²]."""
+        return float(np.linalg.eigvalsh(self._cov)[0])
+
+    def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
+        xv, gv = np.asarray(x, dtype=np.float64), np.asarray(gamma, dtype=np.float64)
+        if not (np.isfinite(xv).all() and np.isfinite(gv).all()):
+            self.held += 1
+            return
+        if self._last_x is not None and np.max(np.abs(xv - self._last_x)) < self.min_dx:
+            return
+        self._last_x = xv
+        lam, w = self.forgetting, self._window
+        if self._mean is None:
+            self._mean = xv.copy()
+        self._mean = w * self._mean + (1 - w) * xv
+        dev = xv - self._mean
+        self._cov = w * self._cov + (1 - w) * np.outer(dev, dev)
+        phi = np.append(xv, 1.0)
+        Pphi = self._P @ phi
+        gain = Pphi / (lam + phi @ Pphi)
+        self._theta += np.outer(gain, gv - phi @ self._theta)
+        self._P = (self._P - np.outer(gain, Pphi)) / lam
+        self._P = 0.5 * (self._P + self._P.T)
+        if self.excitation < self.min_excitation:
+            self.held += 1
+            return
+        self._accept(self.raw)

@@ -1,0 +1,155 @@
+"""User-stiffness estimators and their regularisation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import qprender as qr
+from qprender.device import Command
+from qprender.sim import Simulator
+from qprender.stiffness import (
+    DifferenceQuotient,
+    FixedStiffness,
+    RecursiveLeastSquares,
+    Regularizer,
+    StiffnessLimits,
+)
+
+LIMITS = StiffnessLimits(margin=0.005, k_min=0.005, k_max=1.0)
+K_TRUE = np.array([[0.045, 0.008], [0.008, 0.035]])
+
+
+def exciting(t: float) -> np.ndarray:
+    """A persistently exciting 2-D motion: two incommensurate sinusoids."""
+    return np.array([0.4 + 0.2 * np.sin(2 * np.pi * 0.3 * t),
+                     0.5 + 0.2 * np.sin(2 * np.pi * 0.47 * t + 1.0)])
+
+
+def test_rls_recovers_a_known_stiffness_to_5_percent() -> None:
+    rng = np.random.default_rng(0)
+    b = np.array([-0.01, 0.005])
+    est = RecursiveLeastSquares(np.eye(2) * 0.04, regularizer=Regularizer(LIMITS))
+    for i in range(20000):
+        x = exciting(i * 1e-3)
+        est.update(x, K_TRUE @ x + b + rng.normal(0.0, 1e-4, 2))
+    assert np.abs(est.current() - K_TRUE).max() <= 0.05 * np.abs(K_TRUE).max()
+
+
+def test_rls_converges_to_the_simulated_fingers_stiffness() -> None:
+    """The simulated user moves the finger along a 2-D referent (no device force); the
+    external torque on the finger against its pose gives back K_f to 5 %. No forgetting, 24 s
+    (over 7 cycles), so that the damping term, in quadrature with x, averages out."""
+    device = qr.load_device(Path(__file__).resolve().parents[1] / "devices" / "index_finger"
+                            / "device.yaml")
+
+    def user(t: float, x: np.ndarray) -> np.ndarray:
+        return 0.3 * (exciting(t) * 0.7 - x)
+
+    sim = Simulator(device, user=user, seed=0, x_init=np.radians([15.0, 20.0]))
+    est = RecursiveLeastSquares(np.eye(2) * 0.1, forgetting=1.0,
+                                regularizer=Regularizer(LIMITS))
+    for _ in range(24000):
+        sim.write(Command.of("force", [0.0]))
+        truth = sim.truth()
+        est.update(truth.x, truth.gamma_user + truth.gamma_dev)
+    K_f = np.diag(sim.finger.stiffness)
+    assert np.abs(est.current() - K_f).max() <= 0.05 * np.abs(K_f).max()
+
+
+def test_rls_holds_when_the_motion_is_one_dimensional() -> None:
+    est = RecursiveLeastSquares(np.eye(2) * 0.04, regularizer=Regularizer(LIMITS))
+    start = est.current()
+    direction = np.array([1.0, 0.6]) / np.hypot(1.0, 0.6)
+    for i in range(5000):
+        x = 0.4 + 0.3 * np.sin(i * 2e-3) * direction
+        est.update(x, K_TRUE @ x)
+    np.testing.assert_array_equal(est.current(), start)
+    assert est.held > 0 and est.excitation < est.min_excitation
+
+
+@settings(max_examples=300)
+@given(raw=st.lists(st.one_of(st.floats(-10.0, 10.0),
+                              st.sampled_from([np.nan, np.inf, -np.inf, 0.0])),
+                    min_size=4, max_size=4),
+       step=st.sampled_from([None, 0.01]))
+def test_regularised_estimate_is_always_symmetric_with_eigenvalues_in_bounds(
+        raw: list[float], step: float | None) -> None:
+    limits = StiffnessLimits(margin=0.005, k_min=0.005, k_max=1.0, max_step=step)
+    est = DifferenceQuotient(np.eye(2) * 0.04, min_dx=0.0, regularizer=Regularizer(limits))
+    K_raw = np.array(raw).reshape(2, 2)
+    x0 = np.array([0.1, 0.2])
+    est.update(x0, np.zeros(2))
+    with np.errstate(invalid="ignore"):  # inf·0 in the test's own data
+        gamma = K_raw @ np.full(2, 0.01)  # Δγ/Δx per joint from K_raw
+    est.update(x0 + 0.01, gamma)
+    for K in (est.current(), Regularizer(limits).fast(np.nan_to_num(K_raw))):
+        assert np.array_equal(K, K.T)
+        eig = np.linalg.eigvalsh(K)
+        assert eig[0] >= limits.margin * (1 - 1e-6) and eig[-1] <= 2 * limits.k_max
+
+
+def test_zero_motion_and_nan_hold_the_estimate() -> None:
+    for est in (DifferenceQuotient(np.eye(2) * 0.04), RecursiveLeastSquares(np.eye(2) * 0.04)):
+        start = est.current()
+        for _ in range(100):
+            est.update([0.3, 0.3], [0.01, 0.02])  # no motion
+        est.update([np.nan, 0.3], [0.0, 0.0])
+        est.update([0.4, 0.3], [np.inf, 0.0])
+        np.testing.assert_array_equal(est.current(), start)
+
+
+def test_difference_quotient_ignores_steps_below_the_guard() -> None:
+    est = DifferenceQuotient(np.eye(2) * 0.04, min_dx=np.radians(1.0))
+    est.update([0.3, 0.3], [0.0, 0.0])
+    est.update([0.3 + np.radians(0.1), 0.3], [1.0, 0.0])  # would give 573 N·m/rad
+    np.testing.assert_array_equal(est.current(), np.eye(2) * 0.04)
+    est.update([0.3 + np.radians(2.0), 0.3], [0.05 * np.radians(2.0), 0.0])
+    assert est.current()[0, 0] == pytest.approx(0.05, rel=1e-6)
+
+
+@settings(max_examples=200)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_qp_and_fast_path_agree_where_the_rows_are_inactive(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(0.05, 0.5, 3)
+    K = np.diag(d)
+    off = rng.uniform(-1, 1, 3) * d.min() * 0.3
+    K[0, 1] = K[1, 0] = off[0]
+    K[0, 2] = K[2, 0] = off[1]
+    K[1, 2] = K[2, 1] = off[2]  # symmetric, diagonally dominant with margin, in bounds
+    r = Regularizer(StiffnessLimits(margin=0.005, k_min=0.005, k_max=1.0))
+    np.testing.assert_allclose(r.regularize(K), K, atol=1e-9)
+    np.testing.assert_allclose(r.fast(K), K, atol=1e-12)
+
+
+def test_rate_limit_and_blend() -> None:
+    r = Regularizer(StiffnessLimits(max_step=0.001))
+    prev = np.eye(2) * 0.04
+    K = r.regularize(np.eye(2) * 0.5, prev)
+    assert K is not None
+    assert np.abs(K - prev).max() <= 0.001 + 1e-9
+    target = np.eye(2) * 0.2
+    blended = Regularizer(StiffnessLimits(blend=0.5, target=target)).regularize(np.eye(2) * 0.1)
+    np.testing.assert_allclose(blended, np.eye(2) * 0.15, atol=1e-9)
+
+
+def test_operational_space_takes_an_estimator() -> None:
+    est = FixedStiffness(K_TRUE)
+    state = qr.RenderState([0.1, 0.2], [[60.0], [-10.0]], [[1.8], [-10.0]])
+    a = qr.render(state, [0.4, 0.5], qr.OperationalSpace(0.5, est))
+    b = qr.render(state, [0.4, 0.5], qr.OperationalSpace(0.5, K_TRUE))
+    np.testing.assert_array_equal(a.tau_a, b.tau_a)
+    rls = RecursiveLeastSquares(K_TRUE)
+    assert qr.render(state, [0.4, 0.5], qr.OperationalSpace(0.5, rls)).status is qr.Status.OK
+
+
+@pytest.mark.parametrize("bad", [dict(margin=0.0), dict(k_min=2.0), dict(blend=0.5),
+                                 dict(max_step=-1.0)])
+def test_bad_limits_are_rejected(bad: dict) -> None:
+    with pytest.raises(qr.ConfigurationError):
+        StiffnessLimits(**bad)
