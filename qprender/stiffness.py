@@ -239,8 +239,9 @@ class RecursiveLeastSquares(_Estimator):
     The estimate is held when the recent motion spans too few directions: the smallest
     eigenvalue of the pose covariance over the last ~``excitation_window`` samples
     (exponentially weighted) must be at least ``min_excitation`` [rad²]; a 2×2 K_st from
-    motion along one direction is not identified. Updates without new information (NaN, or a pose change below ``min_dx``)
-    are skipped, so the covariance of the estimate does not wind up.
+    motion along one direction is not identified. Updates without new information (NaN, or
+    a pose change below ``min_dx``) are skipped, so the covariance of the estimate does not
+    wind up.
 
     Args:
         initial: starting estimate [N·m/rad].
