@@ -10,10 +10,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-import qprender as qr  # noqa: E402
+import qprender as qr
 
 HERE = Path(__file__).resolve().parent
 DEVICE = HERE.parents[1] / "devices" / "index_finger" / "device.yaml"
