@@ -134,6 +134,8 @@ def _describe(error: dict[str, Any]) -> str:
               "less_than_equal": "≤"}[kind]
         bound = next(iter(ctx.values())) if ctx else "?"
         msg = f"must be {op} {bound:g}" if isinstance(bound, float) else f"must be {op} {bound}"
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
     text = str(msg[0].lower() + msg[1:]) if msg else kind
     if kind != "missing" and "input" in error:
         text += f" (got {error['input']!r})"
@@ -157,8 +159,10 @@ def validate_file(model: type[M], path: str | Path, data: Any = None,
         loc = tuple(error["loc"])
         if error["type"] == "union_tag_invalid":  # point at the tag field itself
             loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
-        # drop pydantic's discriminator tags ("surrogate_finger" in kinematics.surrogate_finger.x)
-        clean = tuple(part for part in loc if not (isinstance(part, str) and ":" in part))
+        # drop pydantic's type tags ("constrained-float", "list[...]") and discriminator
+        # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields
+        clean = tuple(part for part in loc
+                      if not (isinstance(part, str) and re.search(r"[\[\]\-\s:]", part)))
         clean = tuple(part for part in clean if part in _path_keys(marks) or isinstance(part, int)
                       or part == clean[-1])
         field = ".".join(str(part) for part in clean)

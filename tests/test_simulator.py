@@ -180,6 +180,7 @@ def test_every_scenario_runs_under_every_strategy(scenario: str, actuator: str) 
         assert len(records) == 1000
         assert all(r.proxy.status is qr.Status.OK for r in records)
         assert all(np.isfinite(r.command.value).all() for r in records)
+        assert all(not r.faults for r in records)
         assert sim.kinematic_faults == 0
         if scenario == "virtual_grasp":
             assert sc.contact_time is not None  # the finger reached the object

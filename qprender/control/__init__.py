@@ -1,6 +1,23 @@
-"""Control: the force loop, one control step and a simulated-clock run."""
+"""Control: the controller (one step), the safety filter, the force loop and the runners."""
 
+from .controller import Controller, StepRecord, run, status_counts
 from .force_loop import ForceLoop
-from .loop import LoopState, StepRecord, control_step, run
+from .runner import MonotonicClock, RunStats, run_realtime, run_simulated
+from .safety import Fault, Mode, SafetyEvent, SafetyFilter, SafetyLimits
 
-__all__ = ["ForceLoop", "LoopState", "StepRecord", "control_step", "run"]
+__all__ = [
+    "Controller",
+    "Fault",
+    "ForceLoop",
+    "Mode",
+    "MonotonicClock",
+    "RunStats",
+    "SafetyEvent",
+    "SafetyFilter",
+    "SafetyLimits",
+    "StepRecord",
+    "run",
+    "run_realtime",
+    "run_simulated",
+    "status_counts",
+]

@@ -1,0 +1,202 @@
+"""The ``qprender`` command line: run a configuration, validate one, show what is installed.
+
+Exit codes: 0 ok; 2 bad usage or configuration (a message, no traceback); 1 a runtime
+fault (the safety filter latched the safe state, or the device failed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from . import __version__
+from .config import Run, load_config
+from .control import Controller, ForceLoop, Mode, MonotonicClock, SafetyFilter, SafetyLimits
+from .control.controller import delivered_energy
+from .control.runner import RunStats, run_realtime, run_simulated
+from .device import device_kinds
+from .errors import QPRenderError
+from .render import Renderer
+from .resources import default_config, devices_dir
+from .sim import FingerModel, Simulator
+from .solvers import available_solvers
+from .yamlio import ConfigFileError
+
+app = typer.Typer(add_completion=False, help=__doc__.splitlines()[0] if __doc__ else None,
+                  pretty_exceptions_enable=False)
+console = Console()
+errors = Console(stderr=True, soft_wrap=True)
+
+
+def _fail(code: int, message: str) -> typer.Exit:
+    errors.print(f"[bold red]error:[/] {message}", highlight=False)
+    return typer.Exit(code)
+
+
+def _load(path: Path | None) -> Run:
+    try:
+        return load_config(path or default_config())
+    except ConfigFileError as exc:
+        raise _fail(2, str(exc)) from None
+
+
+def build_simulator(run: Run, seed: int | None = None) -> Simulator:
+    """The simulated device of a ``kind: sim`` configuration."""
+    spec = run.spec.device
+    kin = run.device.kinematics
+    lo, hi = kin.x_range
+    n = kin.n
+    rest = None if spec.finger.rest_deg is None else np.radians(np.resize(spec.finger.rest_deg,
+                                                                          n))
+    finger = FingerModel.default(n, lo, hi, rest)
+    finger = FingerModel(np.resize(np.asarray(spec.finger.stiffness, dtype=float), n),
+                         np.resize(np.asarray(spec.finger.damping, dtype=float), n),
+                         finger.rest, lo, hi)
+    x_init = None if spec.initial_pose_deg is None else np.radians(
+        np.resize(spec.initial_pose_deg, n))
+    return Simulator(run.device, actuator=spec.actuator, finger=finger,
+                     user=run.scenario.user_torque, dt=run.dt, substeps=spec.substeps,
+                     seed=spec.seed if seed is None else seed, x_init=x_init)
+
+
+def build_controller(run: Run, device: Simulator) -> Controller:
+    """The controller of a configuration on an opened device."""
+    s = run.spec.safety
+    limits = SafetyLimits(s.max_force_N, s.max_slew_N_per_s, s.engage_time, s.hold_periods,
+                          s.max_deadline_misses, s.stale_after)
+    settings: dict[str, Any] = dict(run.spec.solver.settings)
+    renderer = Renderer(run.strategy, run.constraints, solver=run.solver, **settings)
+    fl = run.spec.control.force_loop
+    force_loop = ForceLoop(fl.kp, fl.ki, device.max_speed, device.m) \
+        if device.actuator == "geared" else None
+    estimator = getattr(run.strategy, "_estimator", None)
+    return Controller(device, renderer, run.scenario, run.dt,
+                      SafetyFilter(limits, device.m, run.dt), force_loop, estimator)
+
+
+def _summary(controller: Controller, stats: RunStats, wall: float, sim_time: float) -> Table:
+    records = [r for r in controller.records if r.proxy is not None]
+    table = Table(title="run summary", show_header=True, header_style="bold")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    if records:
+        gamma = np.array([r.proxy.gamma for r in records if r.proxy is not None])
+        gamma_d = np.array([r.proxy.gamma_d for r in records if r.proxy is not None])
+        x = np.array([r.x for r in records])
+        x_d = np.array([r.x_d for r in records])
+
+        def ratio(err: np.ndarray, ref: np.ndarray) -> np.ndarray:
+            value: np.ndarray = np.sqrt(np.mean(err**2, axis=0)) / np.maximum(
+                np.sqrt(np.mean(ref**2, axis=0)), 1e-12)
+            return value
+
+        t_err = ratio(gamma - gamma_d, gamma_d)
+        p_err = np.degrees(np.sqrt(np.mean((x - x_d) ** 2, axis=0)))
+        table.add_row(escape("RMS torque error / RMS desired, per joint"),
+                      ", ".join(f"{v:.3f}" for v in t_err))
+        table.add_row(escape("RMS pose error per joint [deg]"),
+                      ", ".join(f"{v:.2f}" for v in p_err))
+    energy = delivered_energy(controller.records)
+    table.add_row(escape("energy delivered by the actuators [J]"), f"{energy:.4g}")
+    s = stats.summary()
+    table.add_row(escape("controller step median / p99 / max [µs]"),
+                  f"{s['compute_median_us']:.0f} / {s['compute_p99_us']:.0f} / "
+                  f"{s['compute_max_us']:.0f}")
+    table.add_row("deadline misses", f"{stats.deadline_misses}")
+    assert controller.safety is not None
+    faults: dict[str, int] = {}
+    for event in controller.safety.events:
+        faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
+    table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
+    table.add_row("simulated / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
+    return table
+
+
+@app.command()
+def run(
+    config: Annotated[Path | None, typer.Argument(help="run configuration (YAML); default: "
+                                                      "the simulated finger, virtual grasp, "
+                                                      "ForceSpace")] = None,
+    duration: Annotated[float | None, typer.Option(help="run length [s]")] = None,
+    realtime: Annotated[bool | None, typer.Option("--realtime/--no-realtime",
+                                                  help="pace at the control rate")] = None,
+    seed: Annotated[int | None, typer.Option(help="seed of the simulated sensor noise")] = None,
+) -> None:
+    """Run the control loop of a configuration and print a summary."""
+    import time
+
+    cfg = _load(config)
+    if duration is not None:
+        if not duration > 0:
+            raise _fail(2, f"--duration: must be > 0 s (got {duration})")
+        cfg.duration = duration
+    if cfg.spec.device.kind != "sim":  # pragma: no cover - only sim exists so far
+        raise _fail(2, f"device.kind {cfg.spec.device.kind!r} is not supported yet")
+    device = build_simulator(cfg, seed)
+    controller = build_controller(cfg, device)
+    pace = cfg.spec.control.realtime if realtime is None else realtime
+    console.print(f"[bold]qprender {__version__}[/] {cfg.path}: {cfg.spec.strategy.name} on "
+                  f"{cfg.device.name}, {cfg.spec.scenario.name}, solver {cfg.solver}, "
+                  f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
+                  f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
+    steps = cfg.steps
+    start = time.perf_counter()
+    try:
+        with device, Progress(TextColumn("[progress.description]{task.description}"),
+                              BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                              TimeRemainingColumn(), console=console,
+                              transient=True) as progress:
+            task = progress.add_task("running", total=steps)
+
+            def tick(i: int) -> None:
+                if i % 50 == 49 or i == steps - 1:
+                    progress.update(task, completed=i + 1)
+
+            if pace:
+                stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick)
+            else:
+                stats = run_simulated(controller, steps, tick)
+    except QPRenderError as exc:
+        raise _fail(1, f"runtime fault: {exc}") from None
+    wall = time.perf_counter() - start
+    console.print(_summary(controller, stats, wall, device.t))
+    assert controller.safety is not None
+    if controller.safety.mode is Mode.SAFE:
+        last = controller.safety.events[-1]
+        raise _fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
+                       f"{last.fault.value} ({last.action})")
+
+
+@app.command()
+def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
+    """Check a configuration: every field, the device file, the solver."""
+    cfg = _load(config)
+    console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
+                  f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
+                  f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
+
+
+@app.command()
+def info() -> None:
+    """Version, solvers available here, devices known."""
+    table = Table(show_header=False)
+    table.add_row("qprender", __version__)
+    table.add_row("solvers", ", ".join(available_solvers()))
+    table.add_row("device backends", ", ".join(device_kinds()))
+    folder = devices_dir()
+    shipped = sorted(p.parent.name for p in folder.glob("*/device.yaml"))
+    table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
+    table.add_row("default run", str(default_config()))
+    console.print(table)
+
+
+def main() -> None:
+    """Entry point of the ``qprender`` command."""
+    app()

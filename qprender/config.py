@@ -1,0 +1,360 @@
+"""Run configuration: one YAML file says which device, strategy, constraints, solver,
+scenario, loop and safety limits to use.
+
+Validated with pydantic v2 (unknown keys are errors; strings never become numbers or
+booleans). ``device.kind``, ``strategy.name``, ``scenario.name`` and each constraint's
+``name`` select a variant. SI units; a field in another unit carries it in its name
+(``limits_deg``). Relative paths are relative to the config file. Errors read
+``file:line: dotted.field: what was expected (got value)``. See docs/configuration.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from . import constraints as cons
+from . import strategies as strat
+from .device_description import DeviceDescription, StrictModel, load_device
+from .errors import ConfigurationError, QPRenderError
+from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
+from .solvers import available_solvers
+from .stiffness import (
+    DifferenceQuotient,
+    FixedStiffness,
+    RecursiveLeastSquares,
+    Regularizer,
+    StiffnessLimits,
+)
+from .yamlio import ConfigFileError, read_yaml, validate_file
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Pair = Annotated[list[float], Field(min_length=1)]
+
+
+# --- device ----------------------------------------------------------------------------
+class FingerConfig(StrictModel):
+    """The simulated finger (per joint; a single value applies to every joint)."""
+
+    stiffness: Positive | list[Positive] = 0.04
+    damping: Positive | list[Positive] = 0.005
+    rest_deg: list[float] | None = None
+
+
+class SimDeviceConfig(StrictModel):
+    kind: Literal["sim"]
+    description: str
+    actuator: Literal["force_source", "geared"] = "force_source"
+    substeps: Annotated[int, Field(ge=1, le=100)] = 4
+    seed: int = 0
+    finger: FingerConfig = FingerConfig()
+    initial_pose_deg: list[float] | None = None
+
+
+DeviceConfig = Annotated[SimDeviceConfig, Field(discriminator="kind")]
+
+
+# --- strategy ----------------------------------------------------------------------------
+class LimitsConfig(StrictModel):
+    """Regularisation rows of an estimated K_st [N·m/rad]."""
+
+    margin: Positive = 0.005
+    k_min: Positive = 0.005
+    k_max: Positive = 1.0
+    max_step: Positive | None = None
+    blend: Annotated[float, Field(ge=0, lt=1)] = 0.0
+
+
+class FixedKst(StrictModel):
+    kind: Literal["fixed"]
+    matrix: list[list[float]]
+
+
+class DifferenceQuotientKst(StrictModel):
+    kind: Literal["difference_quotient"]
+    initial: list[list[float]]
+    min_dx_deg: Positive = 1.0
+    limits: LimitsConfig = LimitsConfig()
+
+
+class RlsKst(StrictModel):
+    kind: Literal["rls"]
+    initial: list[list[float]]
+    forgetting: Annotated[float, Field(gt=0, le=1)] = 0.999
+    min_excitation_deg2: Positive = 1.0
+    limits: LimitsConfig = LimitsConfig()
+
+
+UserStiffness = Annotated[FixedKst | DifferenceQuotientKst | RlsKst, Field(discriminator="kind")]
+
+
+class ForceSpaceConfig(StrictModel):
+    name: Literal["force_space"]
+    stiffness: Positive | list[Positive]
+
+
+class OperationalSpaceConfig(StrictModel):
+    name: Literal["operational_space"]
+    stiffness: Positive | list[Positive]
+    user_stiffness: UserStiffness
+
+
+class ActuatorSpaceConfig(StrictModel):
+    name: Literal["actuator_space"]
+    stiffness: Positive | list[Positive]
+    actuator_stiffness: Positive | list[Positive] | None = None
+
+
+class NaiveConfig(StrictModel):
+    name: Literal["naive"]
+    stiffness: Positive | list[Positive]
+
+
+StrategyConfig = Annotated[
+    ForceSpaceConfig | OperationalSpaceConfig | ActuatorSpaceConfig | NaiveConfig,
+    Field(discriminator="name"),
+]
+
+
+# --- constraints -------------------------------------------------------------------------
+class SaturationConfig(StrictModel):
+    name: Literal["actuator_saturation"]
+    limit: Positive | list[Positive]
+
+
+class RateLimitConfig(StrictModel):
+    name: Literal["actuator_rate_limit"]
+    max_step: Positive | list[Positive]
+
+
+class JointLimitsConfig(StrictModel):
+    name: Literal["proxy_joint_limits"]
+    lower_deg: list[float]
+    upper_deg: list[float]
+
+
+class EnergyTankConfig(StrictModel):
+    name: Literal["energy_tank"]
+    capacity: Positive
+    initial: NonNegative | None = None
+    minimum: NonNegative = 0.0
+
+
+ConstraintConfig = Annotated[
+    SaturationConfig | RateLimitConfig | JointLimitsConfig | EnergyTankConfig,
+    Field(discriminator="name"),
+]
+
+
+# --- solver, scenario, control, safety ---------------------------------------------------
+class SolverConfig(StrictModel):
+    name: str = "daqp"
+    settings: dict[str, float | int | bool] = Field(default_factory=dict)
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, name: str) -> str:
+        names = available_solvers()
+        if name not in names:
+            raise ValueError(f"unknown or unavailable solver {name!r}; available here: "
+                             f"{', '.join(names)}")
+        return name
+
+
+class FreeMotionConfig(StrictModel):
+    name: Literal["free_motion"]
+    center_deg: Pair = Field(default_factory=lambda: [20.0, 25.0])
+    amplitude_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
+    period: Positive = 2.0
+    active_stiffness: Positive = 0.2
+    duration: Positive = 4.0
+
+
+class VirtualGraspConfig(StrictModel):
+    name: Literal["virtual_grasp"]
+    limits_deg: Pair = Field(default_factory=lambda: [30.0, 30.0])
+    start_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
+    squeeze_deg: Pair = Field(default_factory=lambda: [42.0, 50.0])
+    closing_time: Positive = 2.0
+    active_stiffness: Positive = 0.2
+    duration: Positive = 3.0
+
+
+class TrajectoryConfig(StrictModel):
+    name: Literal["trajectory_tracking"]
+    center_deg: Pair
+    amplitude_deg: Pair
+    period: Positive = 4.0
+    cycles: Annotated[int, Field(ge=1)] = 3
+    phase_deg: Pair | None = None
+
+
+ScenarioConfig = Annotated[FreeMotionConfig | VirtualGraspConfig | TrajectoryConfig,
+                           Field(discriminator="name")]
+
+
+class ForceLoopConfig(StrictModel):
+    """The host PI force loop for PWM devices [m/s per N, m/s² per N]."""
+
+    kp: NonNegative = 0.006
+    ki: NonNegative = 10.0
+
+
+class ControlConfig(StrictModel):
+    rate_hz: Annotated[float, Field(gt=0, le=20000)] = 1000.0
+    duration: Positive | None = None
+    realtime: bool = False
+    force_loop: ForceLoopConfig = ForceLoopConfig()
+
+
+class SafetyConfig(StrictModel):
+    """Limits of the safety filter (see docs/safety.md)."""
+
+    max_force_N: Positive
+    max_slew_N_per_s: Positive = 5000.0
+    engage_time: NonNegative = 0.2
+    hold_periods: Annotated[int, Field(ge=0)] = 5
+    max_deadline_misses: Annotated[int, Field(ge=1)] = 5
+    stale_after: Positive = 0.005
+
+
+class RunConfig(StrictModel):
+    """The schema of a run configuration file."""
+
+    device: DeviceConfig
+    strategy: StrategyConfig
+    constraints: list[ConstraintConfig] = Field(default_factory=list)
+    solver: SolverConfig = SolverConfig()
+    scenario: ScenarioConfig
+    control: ControlConfig = ControlConfig()
+    safety: SafetyConfig
+
+
+@dataclass
+class Run:
+    """A validated configuration with its objects built.
+
+    Attributes:
+        path: the config file. spec: the validated schema. device: the loaded description.
+        strategy, constraints, scenario: ready to use. solver: name. dt: control period [s].
+        duration: run length [s]. steps: duration × rate.
+    """
+
+    path: Path
+    spec: RunConfig
+    device: DeviceDescription
+    strategy: strat.Strategy
+    constraints: list[cons.Constraint]
+    scenario: Scenario
+    solver: str
+    dt: float
+    duration: float
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration / self.dt)
+
+
+def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:
+    K = np.array(rows, dtype=np.float64)
+    if K.shape != (n, n):
+        raise ConfigurationError(field, f"must be a {n}×{n} matrix, got shape {K.shape}", rows)
+    return K
+
+
+def _per_joint(values: list[float], n: int, field: str) -> np.ndarray:
+    """Degrees from the file, one value or one per joint, as radians for n joints."""
+    if len(values) not in (1, n):
+        raise ConfigurationError(field, f"needs 1 or {n} values, got {len(values)}", values)
+    return np.radians(np.resize(np.asarray(values, dtype=np.float64), n))
+
+
+def _build(path: Path, spec: RunConfig) -> Run:
+    dev_path = (path.parent / spec.device.description).resolve()
+    device = load_device(dev_path)
+    n = device.kinematics.n
+    s = spec.strategy
+    strategy: strat.Strategy
+    if isinstance(s, ForceSpaceConfig):
+        strategy = strat.ForceSpace(s.stiffness)
+    elif isinstance(s, ActuatorSpaceConfig):
+        strategy = strat.ActuatorSpace(s.stiffness, s.actuator_stiffness)
+    elif isinstance(s, NaiveConfig):
+        strategy = strat.Naive(s.stiffness)
+    else:
+        strategy = strat.OperationalSpace(s.stiffness, _estimator(s.user_stiffness, n))
+    constraints: list[cons.Constraint] = []
+    for i, c in enumerate(spec.constraints):
+        if isinstance(c, JointLimitsConfig) and not strategy.has_pose_variable:
+            raise ConfigurationError(
+                f"constraints.{i}.name", "proxy_joint_limits bounds the proxy pose and needs "
+                f"strategy operational_space (got {s.name})", c.name)
+        if isinstance(c, SaturationConfig):
+            constraints.append(cons.ActuatorSaturation(c.limit))
+        elif isinstance(c, RateLimitConfig):
+            constraints.append(cons.ActuatorRateLimit(c.max_step))
+        elif isinstance(c, JointLimitsConfig):
+            constraints.append(cons.ProxyJointLimits(np.radians(c.lower_deg),
+                                                     np.radians(c.upper_deg)))
+        else:
+            constraints.append(cons.EnergyTank(c.capacity, c.initial, c.minimum))
+    sc = spec.scenario
+    scenario: Scenario
+    if isinstance(sc, FreeMotionConfig):
+        scenario = FreeMotion(_per_joint(sc.center_deg, n, "scenario.center_deg"),
+                              _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
+                              sc.period, sc.active_stiffness, sc.duration)
+    elif isinstance(sc, VirtualGraspConfig):
+        scenario = VirtualGrasp(np.resize(sc.limits_deg, n), np.resize(sc.start_deg, n),
+                                np.resize(sc.squeeze_deg, n), sc.closing_time,
+                                sc.active_stiffness, sc.duration)
+    else:
+        scenario = TrajectoryTracking(_per_joint(sc.center_deg, n, "scenario.center_deg"),
+                                      _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
+                                      sc.period, sc.cycles,
+                                      None if sc.phase_deg is None else
+                                      _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
+    dt = 1.0 / spec.control.rate_hz
+    duration = spec.control.duration or scenario.duration
+    return Run(path, spec, device, strategy, constraints, scenario, spec.solver.name, dt,
+               duration)
+
+
+def _estimator(cfg: FixedKst | DifferenceQuotientKst | RlsKst, n: int) -> Any:
+    if isinstance(cfg, FixedKst):
+        return FixedStiffness(_matrix(cfg.matrix, n, "strategy.user_stiffness.matrix"))
+    limits = StiffnessLimits(cfg.limits.margin, cfg.limits.k_min, cfg.limits.k_max,
+                             cfg.limits.max_step)
+    initial = _matrix(cfg.initial, n, "strategy.user_stiffness.initial")
+    if isinstance(cfg, DifferenceQuotientKst):
+        return DifferenceQuotient(initial, np.radians(cfg.min_dx_deg), Regularizer(limits))
+    return RecursiveLeastSquares(initial, cfg.forgetting, np.radians(1.0) ** 2
+                                 * cfg.min_excitation_deg2, regularizer=Regularizer(limits))
+
+
+def load_config(path: str | Path) -> Run:
+    """Read, validate and build a run configuration.
+
+    Raises:
+        ConfigFileError: any problem, naming the file, the line and the dotted field.
+    """
+    p = Path(path)
+    data, marks = read_yaml(p)
+    spec = validate_file(RunConfig, p, data, marks)
+    try:
+        return _build(p, spec)
+    except ConfigFileError:
+        raise
+    except QPRenderError as exc:
+        field = getattr(exc, "field", "") or ""
+        loc = tuple(int(part) if part.isdigit() else part for part in field.split(".") if part)
+        line = next((marks[loc[:k]] for k in range(len(loc), 0, -1) if loc[:k] in marks), None)
+        message = str(exc)
+        if field and message.startswith(field + ": "):
+            message = message[len(field) + 2:]
+        raise ConfigFileError(p, line, field, message) from None

@@ -1,0 +1,109 @@
+"""Loop runners: a simulated clock (as fast as possible, deterministic) and real-time pacing.
+
+Real-time pacing sleeps until shortly before each tick, then spins (``time.sleep`` wakes
+50–100 µs late here). After a stall it does not catch up with a burst of steps: the ticks
+that passed are skipped and counted as deadline misses, and the controller is told how many
+consecutive ticks were missed (K in a row trip the safe state). Timing is tested with an
+injected clock, never with wall-clock thresholds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .controller import Controller
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
+
+
+class MonotonicClock:
+    """Wall-clock pacing: sleep until ``spin`` seconds before the deadline, then spin."""
+
+    def __init__(self, spin: float = 150e-6) -> None:
+        self.spin = spin
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        remaining = t - time.monotonic()
+        if remaining > self.spin:
+            time.sleep(remaining - self.spin)
+        while time.monotonic() < t:
+            pass
+
+
+@dataclass
+class RunStats:
+    """Per-run statistics. Times in seconds."""
+
+    steps: int = 0
+    compute: list[float] = field(default_factory=list)
+    lateness: list[float] = field(default_factory=list)
+    deadline_misses: int = 0
+
+    def summary(self) -> dict[str, float]:
+        c = np.asarray(self.compute) if self.compute else np.zeros(1)
+        late = np.asarray(self.lateness) if self.lateness else np.zeros(1)
+        return {
+            "steps": float(self.steps),
+            "compute_median_us": float(np.median(c) * 1e6),
+            "compute_p99_us": float(np.percentile(c, 99) * 1e6),
+            "compute_max_us": float(np.max(c) * 1e6),
+            "lateness_median_us": float(np.median(late) * 1e6),
+            "lateness_p99_us": float(np.percentile(late, 99) * 1e6),
+            "deadline_misses": float(self.deadline_misses),
+        }
+
+
+def run_simulated(controller: Controller, steps: int,
+                  progress: Callable[[int], None] | None = None) -> RunStats:
+    """The simulated clock: the device's own time base, one step after the other."""
+    stats = RunStats()
+    for i in range(steps):
+        record = controller.step()
+        stats.compute.append(record.compute_time)
+        stats.lateness.append(0.0)
+        stats.steps += 1
+        if progress is not None:
+            progress(i)
+    return stats
+
+
+def run_realtime(controller: Controller, steps: int, dt: float, clock: Clock,
+                 progress: Callable[[int], None] | None = None) -> RunStats:
+    """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall."""
+    stats = RunStats()
+    start = clock.now()
+    tick = 0
+    consecutive = 0
+    while stats.steps < steps:
+        deadline = start + tick * dt
+        clock.sleep_until(deadline)
+        now = clock.now()
+        late = now - deadline
+        if late >= dt:  # the tick's slot has passed: skip the missed ticks, no burst
+            missed = int(late // dt)
+            tick += missed
+            stats.deadline_misses += missed
+            consecutive += missed
+            late -= missed * dt
+        else:
+            consecutive = 0
+        record = controller.step(now=None, deadline_misses=consecutive)
+        stats.compute.append(record.compute_time)
+        stats.lateness.append(late)
+        stats.steps += 1
+        tick += 1
+        if progress is not None:
+            progress(stats.steps - 1)
+    return stats

@@ -1,0 +1,173 @@
+"""Run configurations and the qprender command line."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import tomllib
+from typer.testing import CliRunner
+
+import qprender as qr
+from qprender.cli import app
+from qprender.config import load_config
+from qprender.resources import default_config
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "devices" / "index_finger" / "configs").glob("*.yaml"))
+GOOD = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml").read_text()
+runner = CliRunner()
+
+
+def test_every_strategy_and_scenario_has_a_shipped_config() -> None:
+    names = {p.stem for p in CONFIGS}
+    for scenario in ("free", "grasp", "tracking"):
+        for strategy in ("force-space", "operational-space", "actuator-space", "naive"):
+            assert f"{scenario}-{strategy}" in names
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+def test_every_shipped_config_runs(config: Path) -> None:
+    result = runner.invoke(app, ["run", str(config), "--duration", "0.25"])
+    assert result.exit_code == 0, result.output
+    assert "run summary" in result.output
+    run = load_config(config)
+    assert run.steps == round(run.duration * 1000)
+
+
+def test_run_without_argument_runs_the_embedded_default() -> None:
+    assert default_config().is_file()
+    result = runner.invoke(app, ["run", "--duration", "0.2"])
+    assert result.exit_code == 0, result.output
+    assert "force_space" in result.output and "virtual_grasp" in result.output
+
+
+def test_validate_and_info() -> None:
+    assert runner.invoke(app, ["validate", str(CONFIGS[0])]).exit_code == 0
+    result = runner.invoke(app, ["info"])
+    assert result.exit_code == 0 and "daqp" in result.output and "sim" in result.output
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    (tmp_path / "device.yaml").write_text(
+        (ROOT / "devices" / "index_finger" / "device.yaml").read_text())
+    p = tmp_path / "run.yaml"
+    p.write_text(text.replace("../device.yaml", "device.yaml"), encoding="utf-8")
+    return p
+
+
+def line_of(text: str, needle: str) -> int:
+    return next(i for i, line in enumerate(text.splitlines(), 1) if needle in line)
+
+
+BAD = [
+    # (name, old, new, field, needle, words)
+    ("unknown key", "  seed: 0", "  seed: 0\n  colour: red", "device.colour", "colour",
+     "unknown field"),
+    ("wrong type", "  stiffness: 0.5", "  stiffness: soft", "strategy.stiffness", "stiffness:",
+     "(got 'soft')"),
+    ("negative stiffness", "  stiffness: 0.5", "  stiffness: -1", "strategy.stiffness",
+     "stiffness:", "must be > 0 (got -1)"),
+    ("unknown solver", "  name: daqp", "  name: gurobi9", "solver.name", "gurobi9",
+     "available here"),
+    ("unknown strategy", "  name: force_space", "  name: space_force", "strategy.name",
+     "space_force", "must be one of"),
+    ("missing device file", "  description: ../device.yaml", "  description: nowhere.yaml",
+     "", None, "nowhere.yaml: file not found"),
+    ("joint limits on force space", "constraints:\n",
+     "constraints:\n  - name: proxy_joint_limits\n    lower_deg: [0, 0]\n    upper_deg: [40, 40]\n",
+     "constraints.0.name", "proxy_joint_limits", "needs strategy operational_space"),
+    ("yaml syntax", "  seed: 0", "  seed: [0", "", None, "not valid YAML"),
+    ("1e-6 as a string", "  engage_time: 0.2", "  engage_time: '1e-6'", "safety.engage_time",
+     "engage_time", "valid number"),
+    ("yes as a boolean", "  rate_hz: 1000", "  rate_hz: 1000\n  realtime: yes",
+     "control.realtime", "realtime", "valid boolean"),
+    ("missing safety", "safety:\n  max_force_N: 25.0\n", "safe:\n  max_force_N: 25.0\n",
+     "safety", None, "required"),
+    ("unknown scenario", "  name: virtual_grasp", "  name: virtual_hug", "scenario.name",
+     "virtual_hug", "must be one of"),
+    ("zero rate", "  rate_hz: 1000", "  rate_hz: 0", "control.rate_hz", "rate_hz",
+     "must be > 0"),
+    ("bad actuator", "  actuator: force_source", "  actuator: hydraulic", "device.actuator",
+     "hydraulic", "force_source"),
+    ("saturation below zero", "    limit: 25.0", "    limit: -2", "constraints.0.limit",
+     "limit:", "must be > 0"),
+]
+
+
+@pytest.mark.parametrize(("name", "old", "new", "field", "needle", "words"), BAD,
+                         ids=[b[0] for b in BAD])
+def test_bad_configs_exit_2_naming_file_line_and_field(tmp_path: Path, name: str, old: str,
+                                                       new: str, field: str,
+                                                       needle: str | None, words: str) -> None:
+    assert old in GOOD, name
+    text = GOOD.replace(old, new, 1)
+    path = write(tmp_path, text)
+    for command in ("run", "validate"):
+        result = runner.invoke(app, [command, str(path)])
+        assert result.exit_code == 2, result.output
+        out = result.output
+        assert "Traceback" not in out
+        assert words in out, out
+        if field:
+            line = line_of(text, needle) if needle else None
+            pattern = rf"{re.escape(str(path))}:{line if line else r'[0-9]+'}: {re.escape(field)}:"
+            assert re.search(pattern, out.replace("\n", "")), out
+
+
+def test_empty_and_missing_files_exit_2(tmp_path: Path) -> None:
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    for path, words in ((empty, "the file is empty"), (tmp_path / "none.yaml", "not found")):
+        result = runner.invoke(app, ["validate", str(path)])
+        assert result.exit_code == 2 and words in result.output
+
+
+def test_bad_duration_option_exits_2() -> None:
+    result = runner.invoke(app, ["run", "--duration", "-1"])
+    assert result.exit_code == 2 and "--duration" in result.output
+
+
+def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The simulated sensors start returning NaN after 20 steps: the filter holds for
+    hold_periods, latches the safe state, and the run exits 1 naming the fault."""
+    import numpy as np
+
+    from qprender import cli
+    from qprender.device import Measurement
+
+    build = cli.build_simulator
+
+    def broken(run: object, seed: int | None = None) -> object:
+        sim = build(run, seed)  # type: ignore[arg-type]
+        read = sim._read
+
+        def bad_read() -> Measurement:
+            m = read()
+            if sim.t > 0.02:
+                return Measurement(m.t, m.q_a * np.nan, m.q_p, m.tau_a, m.pad_forces)
+            return m
+
+        sim._read = bad_read  # type: ignore[method-assign]
+        return sim
+
+    monkeypatch.setattr(cli, "build_simulator", broken)
+    result = runner.invoke(app, ["run", "--duration", "0.1"])
+    assert result.exit_code == 1, result.output
+    assert "safe state" in result.output and "non_finite_measurement" in result.output
+
+
+def test_the_package_list_holds_every_package() -> None:
+    declared = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                   ["packages"])
+    found = {".".join(p.relative_to(ROOT).parts[:-1])
+             for p in (ROOT / "qprender").rglob("__init__.py")}
+    assert found <= declared
+    assert "qprender.devices" in declared
+
+
+def test_public_load_config() -> None:
+    assert qr.__version__
+    run = load_config(CONFIGS[0])
+    assert run.dt == pytest.approx(1e-3)

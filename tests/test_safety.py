@@ -1,0 +1,200 @@
+"""The safety filter and the loop runners (DESIGN §7): every command that reaches the device
+is finite and within limits; every fault has a defined, logged reaction."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import qprender as qr
+from qprender.control import (
+    Controller,
+    Fault,
+    Mode,
+    SafetyFilter,
+    SafetyLimits,
+    run_realtime,
+)
+from qprender.device import Command, DeviceStatus, Measurement
+from qprender.scenarios import Scenario, VirtualGrasp
+from qprender.sim import Simulator
+
+DEVICE = qr.load_device(Path(__file__).resolve().parents[1] / "devices" / "index_finger"
+                        / "device.yaml")
+LIMITS = SafetyLimits(max_force=20.0, max_slew=2000.0, engage_time=0.05, hold_periods=3,
+                      max_deadline_misses=4)
+DT = 1e-3
+
+
+def test_engage_ramp_and_slew_limit() -> None:
+    f = SafetyFilter(LIMITS, 1, DT)
+    outs = [f.filter(k * DT, [50.0]).force[0] for k in range(100)]
+    assert outs[0] == 0.0
+    assert np.all(np.diff(outs) <= LIMITS.max_slew * DT + 1e-12)
+    assert max(outs) == pytest.approx(LIMITS.max_force)
+    ramp = [min(1.0, k * DT / LIMITS.engage_time) * LIMITS.max_force for k in range(100)]
+    assert np.all(np.array(outs) <= np.array(ramp) + 1e-12)
+
+
+def test_hold_then_safe_latched_until_rearm() -> None:
+    f = SafetyFilter(replace(LIMITS, engage_time=0.0), 1, DT)
+    for k in range(20):
+        f.filter(k * DT, [5.0])
+    held = [f.filter(0.02 + k * DT, [5.0], frozenset({Fault.STALE_MEASUREMENT}))
+            for k in range(LIMITS.hold_periods)]
+    assert all(o.mode is Mode.HOLDING and o.force[0] == 5.0 for o in held)
+    out = f.filter(0.03, [5.0], frozenset({Fault.STALE_MEASUREMENT}))
+    assert out.mode is Mode.SAFE and out.force[0] == 0.0 and not out.enable
+    assert f.filter(0.04, [5.0]).mode is Mode.SAFE  # latched: a good sample is not enough
+    assert [e.fault for e in f.events] == [Fault.STALE_MEASUREMENT, Fault.STALE_MEASUREMENT]
+    f.rearm(0.05)
+    assert f.filter(0.05, [5.0]).mode is Mode.ARMED
+
+
+def test_a_fault_that_clears_within_the_hold_resumes() -> None:
+    f = SafetyFilter(replace(LIMITS, engage_time=0.0), 1, DT)
+    f.filter(0.0, [1.0])
+    f.filter(0.001, [1.0], frozenset({Fault.KINEMATICS}))
+    assert f.filter(0.002, [1.0]).mode is Mode.ARMED
+
+
+@pytest.mark.parametrize("fault", [Fault.DEVICE_FAULT, Fault.DEADLINE_MISSES])
+def test_trip_faults_go_to_the_safe_state_at_once(fault: Fault) -> None:
+    f = SafetyFilter(LIMITS, 2, DT)
+    out = f.filter(0.0, [1.0, 1.0], frozenset({fault}))
+    assert out.mode is Mode.SAFE and not out.enable and np.all(out.force == 0.0)
+    assert f.events[-1].fault is fault
+
+
+def test_a_solver_fallback_passes_the_guarded_command_and_is_logged() -> None:
+    f = SafetyFilter(replace(LIMITS, engage_time=0.0), 1, DT)
+    out = f.filter(0.0, [1.0], frozenset({Fault.SOLVER_FALLBACK}))
+    assert out.mode is Mode.ARMED and out.force[0] == 1.0
+    assert f.events[-1].fault is Fault.SOLVER_FALLBACK
+
+
+class Recording(Simulator):
+    """The simulator, with every command that reaches it recorded, and corrupted readings
+    on a schedule: slot → bad value per step."""
+
+    def __init__(self, schedule: dict[int, tuple[str, float]], **kw: object) -> None:
+        super().__init__(DEVICE, **kw)  # type: ignore[arg-type]
+        self.schedule = schedule
+        self.sent: list[Command] = []
+        self.step_no = 0
+
+    def _read(self) -> Measurement:
+        m = super()._read()
+        slot, value = self.schedule.get(self.step_no, ("", 0.0))
+        self.step_no += 1
+        if slot == "q_a":
+            return replace(m, q_a=np.full_like(m.q_a, value))
+        if slot == "q_p":
+            return replace(m, q_p=np.full_like(m.q_p, value))
+        if slot == "tau_a":
+            return replace(m, tau_a=np.full_like(m.tau_a, value))
+        if slot == "t":
+            return replace(m, t=m.t - 1.0)  # an old sample: stale
+        if slot == "fault":
+            return replace(m, status=DeviceStatus.FAULT)
+        return m
+
+    def _write(self, command: Command) -> None:
+        self.sent.append(command)
+        super()._write(command)
+
+
+class BadTarget(Scenario):
+    """A target that goes NaN, inf or huge on a schedule."""
+
+    def __init__(self, schedule: dict[int, float]) -> None:
+        self.inner, self.schedule, self.k = VirtualGrasp(closing_time=0.1), schedule, 0
+
+    def target(self, t: float, x: np.ndarray) -> np.ndarray:
+        value = self.schedule.get(self.k)
+        self.k += 1
+        xd = self.inner.target(t, x)
+        return xd if value is None else np.full_like(xd, value)
+
+    def user_torque(self, t: float, x: np.ndarray) -> np.ndarray:
+        return self.inner.user_torque(t, x)
+
+
+BAD_VALUES = st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1e9])
+
+
+@settings(max_examples=60)
+@given(
+    schedule=st.dictionaries(st.integers(0, 59), st.tuples(
+        st.sampled_from(["q_a", "q_p", "tau_a", "t", "fault", "target"]), BAD_VALUES),
+        max_size=12),
+    actuator=st.sampled_from(["force_source", "geared"]),
+)
+def test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe(
+        schedule: dict[int, tuple[str, float]], actuator: str) -> None:
+    reads = {k: v for k, v in schedule.items() if v[0] != "target"}
+    targets = {k: v[1] for k, v in schedule.items() if v[0] == "target"}
+    device = Recording(reads, actuator=actuator, seed=1)
+    renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
+    loop = qr.control.ForceLoop(0.006, 10.0, device.max_speed) if actuator == "geared" else None
+    ctrl = Controller(device, renderer, BadTarget(targets), DT, SafetyFilter(LIMITS, 1, DT),
+                      loop)
+    for _ in range(60):
+        ctrl.step()
+    for cmd in device.sent:
+        assert np.isfinite(cmd.value).all()
+        bound = LIMITS.max_force if actuator == "force_source" else 1.0
+        assert np.all(np.abs(cmd.value) <= bound + 1e-12)
+    faulty_steps = [r for r in ctrl.records if r.faults]
+    assert ctrl.safety is not None
+    if faulty_steps:
+        assert ctrl.safety.events, "a fault happened but nothing was logged"
+        logged = {e.fault for e in ctrl.safety.events}
+        assert logged <= set().union(*(r.faults for r in faulty_steps)) | {
+            Fault.NON_FINITE_COMMAND}
+    if ctrl.safety.mode is Mode.SAFE:
+        safe_at = next(i for i, r in enumerate(ctrl.records) if r.mode is Mode.SAFE)
+        assert all(not c.enable and np.all(c.value == 0.0) for c in device.sent[safe_at:])
+
+
+class FakeClock:
+    """An injected clock: sleeping advances time; ``stall`` adds a pause before a tick."""
+
+    def __init__(self, stalls: dict[int, float]) -> None:
+        self.t, self.calls, self.stalls = 0.0, 0, stalls
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t) + self.stalls.pop(self.calls, 0.0)
+        self.calls += 1
+
+
+def controller() -> Controller:
+    sim = Simulator(DEVICE, seed=0)
+    renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
+    return Controller(sim, renderer, VirtualGrasp(), DT, SafetyFilter(LIMITS, 1, DT))
+
+
+def test_realtime_runner_skips_after_a_stall_instead_of_bursting() -> None:
+    ctrl = controller()
+    clock = FakeClock({10: 0.0105})  # 10.5 ms stall before tick 10
+    stats = run_realtime(ctrl, 40, DT, clock)
+    assert stats.steps == 40
+    assert stats.deadline_misses == 10  # ticks 10..19 were skipped, not replayed
+    assert clock.t == pytest.approx((40 - 1 + 10) * DT)  # no burst: one step per tick
+    assert ctrl.safety is not None and ctrl.safety.mode is Mode.SAFE  # 10 ≥ K = 4 in a row
+    assert ctrl.safety.events[0].fault is Fault.DEADLINE_MISSES
+
+
+def test_fewer_than_k_consecutive_misses_do_not_trip() -> None:
+    ctrl = controller()
+    stats = run_realtime(ctrl, 30, DT, FakeClock({5: 0.0025, 20: 0.0025}))
+    assert stats.deadline_misses == 4
+    assert ctrl.safety is not None and ctrl.safety.mode is not Mode.SAFE
