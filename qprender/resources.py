@@ -6,7 +6,6 @@ same files as the package ``qprender.devices``.
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 #: The run of ``qprender run`` without a config: the simulated finger, virtual grasp,
@@ -16,10 +15,11 @@ DEFAULT_CONFIG = "index_finger/configs/grasp-force-space.yaml"
 
 def devices_dir() -> Path:
     """The folder holding one sub-folder per device."""
-    checkout = Path(__file__).resolve().parents[1] / "devices"
+    here = Path(__file__).resolve().parent
+    checkout = here.parent / "devices"
     if (checkout / "index_finger" / "device.yaml").is_file():
         return checkout
-    return Path(str(resources.files("qprender.devices")))
+    return here / "devices"  # the wheel installs devices/ as qprender/devices
 
 
 def default_config() -> Path:
