@@ -23,6 +23,7 @@ from .control.controller import delivered_energy
 from .control.runner import RunStats, run_realtime, run_simulated
 from .device import device_kinds
 from .errors import QPRenderError
+from .log import LogData, RunLog, read_log
 from .render import Renderer
 from .resources import default_config, devices_dir
 from .sim import FingerModel, Simulator
@@ -128,8 +129,11 @@ def run(
     realtime: Annotated[bool | None, typer.Option("--realtime/--no-realtime",
                                                   help="pace at the control rate")] = None,
     seed: Annotated[int | None, typer.Option(help="seed of the simulated sensor noise")] = None,
+    log: Annotated[Path | None, typer.Option(help="MCAP log file (default: "
+                                                  "qprender-logs/<config>-<time>.mcap)")] = None,
+    no_log: Annotated[bool, typer.Option("--no-log", help="write no log")] = False,
 ) -> None:
-    """Run the control loop of a configuration and print a summary."""
+    """Run the control loop of a configuration, log it, and print a summary."""
     import time
 
     cfg = _load(config)
@@ -147,7 +151,13 @@ def run(
                   f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
                   f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
     steps = cfg.steps
+    log_path = None if no_log else (log or Path("qprender-logs") / (
+        f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
+    run_log = None if log_path is None else RunLog(log_path, {
+        "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
+        "duration": cfg.duration, "seed": device.seed})
     start = time.perf_counter()
+    logged_events = 0
     try:
         with device, Progress(TextColumn("[progress.description]{task.description}"),
                               BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
@@ -156,6 +166,13 @@ def run(
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
+                nonlocal logged_events
+                if run_log is not None:
+                    run_log.step(controller.records[-1])
+                    assert controller.safety is not None
+                    for event in controller.safety.events[logged_events:]:
+                        run_log.event(event)
+                    logged_events = len(controller.safety.events)
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
@@ -164,14 +181,22 @@ def run(
             else:
                 stats = run_simulated(controller, steps, tick)
     except QPRenderError as exc:
-        raise _fail(1, f"runtime fault: {exc}") from None
+        where = f" (log: {log_path})" if log_path else ""
+        raise _fail(1, f"runtime fault: {exc}{where}") from None
+    finally:
+        if run_log is not None:
+            run_log.close()
     wall = time.perf_counter() - start
     console.print(_summary(controller, stats, wall, device.t))
+    if log_path is not None:
+        console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
+                      highlight=False)
     assert controller.safety is not None
     if controller.safety.mode is Mode.SAFE:
         last = controller.safety.events[-1]
+        where = f" (log: {log_path})" if log_path else ""
         raise _fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
-                       f"{last.fault.value} ({last.action})")
+                       f"{last.fault.value} ({last.action}){where}")
 
 
 @app.command()
@@ -181,6 +206,60 @@ def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAM
     console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
                   f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
                   f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
+
+
+@app.command()
+def plot(
+    log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
+    out: Annotated[Path | None, typer.Option(help="folder for the PNGs (default: next to the "
+                                                  "log)")] = None,
+) -> None:
+    """Figures of a run: angles, torques, actuator force, energy, step times (PNG)."""
+    from .plots import plot_run
+
+    data = _read(log)
+    folder = out or log.with_suffix("")
+    for path in plot_run(data, folder):
+        console.print(f"wrote {path}", highlight=False)
+
+
+@app.command()
+def export(
+    log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
+    csv: Annotated[Path | None, typer.Option(help="write the control steps as CSV")] = None,
+) -> None:
+    """Export the control steps of a log as CSV."""
+    if csv is None:
+        raise _fail(2, "say where: --csv PATH")
+    data = _read(log)
+    columns, header = [], []
+    for key, values in data.control.items():
+        if values.dtype == object:
+            columns.append(values.reshape(-1, 1))
+            header.append(key)
+        elif values.ndim == 2:
+            columns.append(values)
+            header += [f"{key}[{i}]" for i in range(values.shape[1])]
+        else:
+            columns.append(values.reshape(-1, 1))
+            header.append(key)
+    table = np.hstack([c.astype(object) for c in columns])
+    import csv as csv_module
+
+    with csv.open("w", newline="", encoding="utf-8") as f:
+        writer = csv_module.writer(f)
+        writer.writerow(header)
+        writer.writerows(table.tolist())
+    console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
+
+
+def _read(log: Path) -> LogData:
+    try:
+        return read_log(log)
+    except FileNotFoundError:
+        raise _fail(2, f"{log}: file not found") from None
+    except Exception as exc:  # a corrupt or foreign file
+        raise _fail(2, f"{log}: not a readable qprender log ({exc})") from None
 
 
 @app.command()

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 import qprender as qr
 from qprender.cli import app
 from qprender.config import load_config
+from qprender.log import read_log
 from qprender.resources import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,20 +28,47 @@ def test_every_strategy_and_scenario_has_a_shipped_config() -> None:
             assert f"{scenario}-{strategy}" in names
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs write their default logs into the current folder: keep them out of the repo."""
+    monkeypatch.chdir(tmp_path)
+
+
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
-def test_every_shipped_config_runs(config: Path) -> None:
-    result = runner.invoke(app, ["run", str(config), "--duration", "0.25"])
+def test_every_shipped_config_runs_and_logs_every_step(config: Path, tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    result = runner.invoke(app, ["run", str(config), "--duration", "0.25", "--log", str(log)])
     assert result.exit_code == 0, result.output
-    assert "run summary" in result.output
-    run = load_config(config)
-    assert run.steps == round(run.duration * 1000)
+    assert "run summary" in result.output and str(log) in result.output.replace("\n", "")
+    data = read_log(log)
+    assert data.steps == 250  # duration × rate
+    assert data.config["sha256"] and "strategy" in data.config["yaml_resolved"]
 
 
-def test_run_without_argument_runs_the_embedded_default() -> None:
+def test_run_without_argument_runs_the_embedded_default(tmp_path: Path) -> None:
     assert default_config().is_file()
     result = runner.invoke(app, ["run", "--duration", "0.2"])
     assert result.exit_code == 0, result.output
     assert "force_space" in result.output and "virtual_grasp" in result.output
+    assert len(list((tmp_path / "qprender-logs").glob("*.mcap"))) == 1
+
+
+def test_plot_and_export(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    assert runner.invoke(app, ["run", "--duration", "0.3", "--log", str(log)]).exit_code == 0
+    result = runner.invoke(app, ["plot", str(log), "--out", str(tmp_path / "fig")])
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
+    assert names == ["actuator.png", "angles.png", "energy.png", "step_times.png",
+                     "torques.png"]
+    assert all((tmp_path / "fig" / n).stat().st_size > 5000 for n in names)
+    csv_path = tmp_path / "run.csv"
+    result = runner.invoke(app, ["export", str(log), "--csv", str(csv_path)])
+    assert result.exit_code == 0, result.output
+    lines = csv_path.read_text().splitlines()
+    assert len(lines) == 301 and lines[0].startswith("t,x[0],x[1]")
+    assert runner.invoke(app, ["export", str(log)]).exit_code == 2
+    assert runner.invoke(app, ["plot", str(tmp_path / "none.mcap")]).exit_code == 2
 
 
 def test_validate_and_info() -> None:

@@ -1,0 +1,217 @@
+"""Run logs in MCAP with JSON-schema channels (the Foxglove convention), and reading them back.
+
+Channels: ``/control`` (one message per control step: t, x, x_d, x*, γ_d, γ*, γ_r, τ_a*,
+τ_a sensed, the command, status, mode, faults), ``/solver`` (solver, status, iterations,
+build and solve time) and ``/safety`` (every safety event with its cause). The resolved
+configuration and its SHA-256 are stored as metadata. The writer flushes (finishes the
+chunk and flushes the file) at least every ``flush_interval`` seconds of wall time, so a
+crash loses at most that much.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import Writer
+
+from .control.controller import StepRecord
+from .control.safety import SafetyEvent
+
+_VEC = {"type": "array", "items": {"type": ["number", "null"]}}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "/control": {
+        "title": "qprender.ControlStep",
+        "type": "object",
+        "properties": {
+            "t": {"type": "number", "description": "time [s]"},
+            "x": {**_VEC, "description": "finger pose [rad]"},
+            "x_d": {**_VEC, "description": "desired pose [rad]"},
+            "x_star": {**_VEC, "description": "proxy pose [rad] (OperationalSpace)"},
+            "gamma_d": {**_VEC, "description": "desired torque [N·m]"},
+            "z": {**_VEC, "description": "the strategy's decision variable (γ* for ForceSpace)"},
+            "gamma_r": {**_VEC, "description": "rendered torque J⁻ᵀ[τ_a; 0] [N·m]"},
+            "tau_a_star": {**_VEC, "description": "renderer's actuator force [N]"},
+            "tau_a_sensed": {**_VEC, "description": "actuator force sensor [N]"},
+            "q_a": {**_VEC, "description": "actuator stroke sensor [m]"},
+            "force": {**_VEC, "description": "force set-point after the safety filter [N]"},
+            "command": {**_VEC, "description": "value sent: force [N] or PWM duty"},
+            "enable": {"type": "boolean"},
+            "status": {"type": ["string", "null"], "description": "renderer status"},
+            "mode": {"type": "string", "description": "safety filter mode"},
+            "faults": {"type": "array", "items": {"type": "string"}},
+        },
+    },
+    "/solver": {
+        "title": "qprender.SolverStep",
+        "type": "object",
+        "properties": {
+            "t": {"type": "number"}, "solver": {"type": "string"},
+            "status": {"type": "string"}, "iterations": {"type": ["integer", "null"]},
+            "build_time_us": {"type": "number"}, "solve_time_us": {"type": "number"},
+            "compute_time_us": {"type": "number", "description": "the whole control step"},
+        },
+    },
+    "/safety": {
+        "title": "qprender.SafetyEvent",
+        "type": "object",
+        "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
+                       "action": {"type": "string"}},
+    },
+}
+
+
+def _vec(a: Any) -> list[float | None] | None:
+    if a is None:
+        return None
+    return [float(v) if math.isfinite(float(v)) else None for v in np.ravel(a)]
+
+
+class RunLog:
+    """Writes one run to an MCAP file. Use as a context manager, or call :meth:`close`.
+
+    Args:
+        path: the .mcap file (its folder is created).
+        config: the resolved configuration (stored as JSON metadata with its SHA-256).
+        flush_interval: largest wall time between flushes [s].
+    """
+
+    def __init__(self, path: str | Path, config: dict[str, Any],
+                 flush_interval: float = 0.25) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(self._file)
+        self._writer.start(profile="", library="qprender")
+        self._channels: dict[str, int] = {}
+        for topic, schema in SCHEMAS.items():
+            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
+                                               data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+        text = json.dumps(config, sort_keys=True, default=str)
+        self.config_hash = hashlib.sha256(text.encode()).hexdigest()
+        self._writer.add_metadata("config", {"yaml_resolved": text, "sha256": self.config_hash})
+        self.flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        self._seq = 0
+        self._closed = False
+
+    def _add(self, topic: str, t: float, payload: dict[str, Any]) -> None:
+        stamp = max(round(t * 1e9), 0) if math.isfinite(t) else 0
+        self._writer.add_message(self._channels[topic], stamp,
+                                 json.dumps(payload).encode(), stamp, self._seq)
+        self._seq += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval:
+            self._writer.flush()
+            self._last_flush = now
+
+    def step(self, r: StepRecord) -> None:
+        """Log one control step (and its solver timing)."""
+        p = r.proxy
+        self._add("/control", r.t, {
+            "t": r.t, "x": _vec(r.x), "x_d": _vec(r.x_d),
+            "x_star": _vec(None if p is None else p.x), "gamma_d": _vec(None if p is None else
+                                                                       p.gamma_d),
+            "z": _vec(None if p is None else p.z),
+            "gamma_r": _vec(None if p is None else p.gamma),
+            "tau_a_star": _vec(None if p is None else p.tau_a),
+            "tau_a_sensed": _vec(r.tau_sensed), "q_a": _vec(r.q_a), "force": _vec(r.force),
+            "command": _vec(r.command.value), "enable": bool(r.command.enable),
+            "status": None if p is None else p.status.value, "mode": r.mode.value,
+            "faults": sorted(f.value for f in r.faults),
+        })
+        if p is not None:
+            self._add("/solver", r.t, {
+                "t": r.t, "solver": p.solver, "status": p.status.value,
+                "iterations": p.iterations, "build_time_us": p.build_time * 1e6,
+                "solve_time_us": p.solve_time * 1e6, "compute_time_us": r.compute_time * 1e6,
+            })
+
+    def event(self, e: SafetyEvent) -> None:
+        """Log one safety event."""
+        self._add("/safety", e.t, {"t": e.t, "fault": e.fault.value, "action": e.action})
+
+    def close(self) -> None:
+        """Write the summary and close the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class LogData:
+    """A log read back: the config metadata and one array per field of each channel."""
+
+    config: dict[str, str]
+    control: dict[str, np.ndarray]
+    solver: dict[str, np.ndarray]
+    safety: list[dict[str, Any]]
+
+    @property
+    def steps(self) -> int:
+        return len(self.control.get("t", []))
+
+
+def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    if not rows:
+        return out
+    for key in rows[0]:
+        values = [row[key] for row in rows]
+        first = next((v for v in values if v is not None), None)
+        if first is None and SCHEMAS["/control"]["properties"].get(key, {}).get(
+                "type") == "array":
+            out[key] = np.full((len(values), 0), np.nan)  # a vector that is never present
+        elif isinstance(first, list):
+            width = max(len(v) for v in values if v is not None)
+            out[key] = np.array([[np.nan if e is None else e for e in v] if v is not None
+                                 else [np.nan] * width for v in values], dtype=np.float64)
+        elif isinstance(first, int | float) and not isinstance(first, bool):
+            out[key] = np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+        else:
+            out[key] = np.array(values, dtype=object)
+    return out
+
+
+def read_log(path: str | Path) -> LogData:
+    """Read a qprender MCAP log back into arrays. Reads sequentially, so the flushed part of
+    a log whose run crashed (no footer) reads too."""
+    rows: dict[str, list[dict[str, Any]]] = {topic: [] for topic in SCHEMAS}
+    config: dict[str, str] = {}
+    with Path(path).open("rb") as f:
+        try:
+            for record in NonSeekingReader(f).iter_metadata():
+                if record.name == "config":
+                    config = dict(record.metadata)
+        except McapError:
+            pass  # a truncated file: the metadata record comes after the messages
+        f.seek(0)
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                if channel.topic in rows:
+                    rows[channel.topic].append(json.loads(message.data))
+        except McapError:
+            pass  # the unflushed tail of a crashed run
+    order = np.argsort([r["t"] for r in rows["/control"]], kind="stable")
+    control = [rows["/control"][i] for i in order]
+    return LogData(config, _stack(control), _stack(rows["/solver"]), rows["/safety"])

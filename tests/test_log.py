@@ -1,0 +1,53 @@
+"""MCAP run logs: what the controller produced comes back the same."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import qprender as qr
+from qprender.control import Controller, SafetyFilter, SafetyLimits
+from qprender.log import RunLog, read_log
+from qprender.scenarios import VirtualGrasp
+from qprender.sim import Simulator
+
+DEVICE = qr.load_device(Path(__file__).resolve().parents[1] / "devices" / "index_finger"
+                        / "device.yaml")
+
+
+def test_log_round_trip(tmp_path: Path) -> None:
+    sim = Simulator(DEVICE, seed=3)
+    renderer = qr.Renderer(qr.OperationalSpace(0.5, np.eye(2) * 0.04),
+                           [qr.ActuatorSaturation(25.0)])
+    ctrl = Controller(sim, renderer, VirtualGrasp(closing_time=0.2), 1e-3,
+                      SafetyFilter(SafetyLimits(max_force=25.0), 1, 1e-3))
+    path = tmp_path / "run.mcap"
+    with RunLog(path, {"note": "test"}, flush_interval=0.0) as log:
+        for _ in range(400):
+            log.step(ctrl.step())
+    data = read_log(path)
+    assert data.steps == 400
+    np.testing.assert_array_equal(data.control["t"], [r.t for r in ctrl.records])
+    np.testing.assert_array_equal(data.control["x"], [r.x for r in ctrl.records])
+    np.testing.assert_array_equal(data.control["x_star"],
+                                  [r.proxy.x for r in ctrl.records if r.proxy is not None])
+    np.testing.assert_array_equal(data.control["gamma_r"],
+                                  [r.proxy.gamma for r in ctrl.records if r.proxy is not None])
+    np.testing.assert_array_equal(data.control["command"], [r.command.value for r in ctrl.records])
+    assert list(data.control["status"]) == ["ok"] * 400
+    assert data.solver["solver"][0] == "daqp"
+    assert "note" in data.config["yaml_resolved"]
+
+
+def test_a_crash_loses_at_most_the_unflushed_tail(tmp_path: Path) -> None:
+    """Flushed chunks are readable even when the file was never finished."""
+    sim = Simulator(DEVICE, seed=3)
+    renderer = qr.Renderer(qr.ForceSpace(0.5))
+    ctrl = Controller(sim, renderer, VirtualGrasp(), 1e-3)
+    path = tmp_path / "crash.mcap"
+    log = RunLog(path, {}, flush_interval=0.0)  # flush after every message
+    for _ in range(50):
+        log.step(ctrl.step())
+    # no close(): as if the process died here
+    assert read_log(path).steps == 50
