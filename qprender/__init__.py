@@ -11,6 +11,7 @@ answer. Quick start::
 """
 
 from . import passivity
+from .config import load_config
 from .constraints import (
     ActuatorRateLimit,
     ActuatorSaturation,
@@ -73,6 +74,7 @@ __all__ = [
     "UnsupportedProblem",
     "__version__",
     "available_solvers",
+    "load_config",
     "load_device",
     "passivity",
     "render",

@@ -227,30 +227,45 @@ def plot(
 def export(
     log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
     csv: Annotated[Path | None, typer.Option(help="write the control steps as CSV")] = None,
+    parquet: Annotated[Path | None, typer.Option(help="write them as Parquet (needs "
+                                                      "pyarrow)")] = None,
 ) -> None:
-    """Export the control steps of a log as CSV."""
-    if csv is None:
-        raise _fail(2, "say where: --csv PATH")
+    """Export the control steps of a log as CSV or Parquet (one column per entry)."""
+    if csv is None and parquet is None:
+        raise _fail(2, "say where: --csv PATH or --parquet PATH")
     data = _read(log)
-    columns, header = [], []
-    for key, values in data.control.items():
-        if values.dtype == object:
-            columns.append(values.reshape(-1, 1))
-            header.append(key)
-        elif values.ndim == 2:
-            columns.append(values)
-            header += [f"{key}[{i}]" for i in range(values.shape[1])]
-        else:
-            columns.append(values.reshape(-1, 1))
-            header.append(key)
-    table = np.hstack([c.astype(object) for c in columns])
-    import csv as csv_module
+    header, table = _columns(data)
+    if csv is not None:
+        import csv as csv_module
 
-    with csv.open("w", newline="", encoding="utf-8") as f:
-        writer = csv_module.writer(f)
-        writer.writerow(header)
-        writer.writerows(table.tolist())
-    console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
+        with csv.open("w", newline="", encoding="utf-8") as f:
+            writer = csv_module.writer(f)
+            writer.writerow(header)
+            writer.writerows(zip(*table, strict=True))
+        console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
+    if parquet is not None:
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise _fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
+        pq.write_table(pa.table(dict(zip(header, table, strict=True))), parquet)
+        console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
+
+
+def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:
+    """Flat columns of the control channel: vectors become name[i]."""
+    header: list[str] = []
+    table: list[list[Any]] = []
+    for key, values in data.control.items():
+        if values.ndim == 2:
+            for i in range(values.shape[1]):
+                header.append(f"{key}[{i}]")
+                table.append(values[:, i].tolist())
+        else:
+            header.append(key)
+            table.append(values.tolist())
+    return header, table
 
 
 def _read(log: Path) -> LogData:

@@ -67,6 +67,13 @@ def test_plot_and_export(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     lines = csv_path.read_text().splitlines()
     assert len(lines) == 301 and lines[0].startswith("t,x[0],x[1]")
+    pq_path = tmp_path / "run.parquet"
+    result = runner.invoke(app, ["export", str(log), "--parquet", str(pq_path)])
+    assert result.exit_code == 0, result.output
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(pq_path)
+    assert table.num_rows == 300 and "gamma_r[1]" in table.column_names
     assert runner.invoke(app, ["export", str(log)]).exit_code == 2
     assert runner.invoke(app, ["plot", str(tmp_path / "none.mcap")]).exit_code == 2
 
