@@ -110,6 +110,8 @@ def _summary(controller: Controller, stats: RunStats, wall: float, sim_time: flo
     table.add_row(escape("controller step median / p99 / max [µs]"),
                   f"{s['compute_median_us']:.0f} / {s['compute_p99_us']:.0f} / "
                   f"{s['compute_max_us']:.0f}")
+    table.add_row(escape("lateness median / p99 [µs]"),
+                  f"{s['lateness_median_us']:.0f} / {s['lateness_p99_us']:.0f}")
     table.add_row("deadline misses", f"{stats.deadline_misses}")
     assert controller.safety is not None
     faults: dict[str, int] = {}

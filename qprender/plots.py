@@ -51,6 +51,7 @@ def plot_run(data: LogData, folder: str | Path) -> list[Path]:
 
     fig, axes = plt.subplots(1, n, figsize=(5 * n, 3.6), squeeze=False)
     _joints(axes[0], t, [("desired γ_d", c["gamma_d"], "--"),
+                         ("proxy γ*", c["gamma_star"], ":"),
                          ("rendered γ_r", c["gamma_r"], "-")], "torque [N·m]")
     save(fig, "torques.png")
 
@@ -62,7 +63,12 @@ def plot_run(data: LogData, folder: str | Path) -> list[Path]:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("actuator force [N]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left")
+    if not np.allclose(c["command"], c["force"], equal_nan=True):  # a PWM device
+        duty = ax.twinx()
+        duty.plot(t, c["command"], "k-", lw=0.6, alpha=0.6, label="PWM duty sent")
+        duty.set_ylabel("PWM duty [-1, 1]")
+        duty.legend(fontsize=8, loc="upper right")
     save(fig, "actuator.png")
 
     fig, ax = plt.subplots(figsize=(7, 3.6))

@@ -207,6 +207,7 @@ class Renderer:
             solver=self.solver, x=pose, iterations=result.iterations, build_time=t1 - t0,
             solve_time=time.perf_counter() - t1, residuals=residuals, message=message,
             energy=None if tank is None else tank.energy,
+            gamma_star=self.strategy.proxy_torque(state, z),
         )
 
     def _emit_zero(self, state: RenderState, status: Status, message: str, t0: float,

@@ -213,6 +213,8 @@ class Proxy:
         residuals: what the output guard measured on the returned z.
         message: why a fallback happened, empty otherwise.
         energy: energy-tank level after this step's bookkeeping [J], when a tank is used.
+        gamma_star: the strategy's proxy torque [N·m]: γ* for ForceSpace, K_i(x* − x) for
+            OperationalSpace; ``None`` for strategies without one (ActuatorSpace, Naive).
     """
 
     z: FloatArray
@@ -228,3 +230,4 @@ class Proxy:
     residuals: Residuals = field(default_factory=lambda: Residuals(0.0, 0.0, None))
     message: str = ""
     energy: float | None = None
+    gamma_star: FloatArray | None = None

@@ -88,6 +88,10 @@ class Strategy(ABC):
         :func:`target_vector`).
         """
 
+    def proxy_torque(self, state: RenderState, z: FloatArray) -> FloatArray | None:
+        """The strategy's proxy torque γ* for decision variable z [N·m], if it has one."""
+        return None
+
     def __repr__(self) -> str:
         k = self._stiffness
         ks = f"{k[0]:g}" if k.size == 1 else np.array2string(k, precision=4)

@@ -26,6 +26,11 @@ class ForceSpace(Strategy):
 
     name = "force_space"
 
+    def proxy_torque(self, state: RenderState, z: FloatArray) -> FloatArray:
+        """γ* = z."""
+        gamma: FloatArray = z.copy()
+        return gamma
+
     def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
         n = state.n
         gamma_d = self.desired_torque(state, x_d)

@@ -65,6 +65,11 @@ class OperationalSpace(Strategy):
             self._estimator = None
             self._fixed = K
 
+    def proxy_torque(self, state: RenderState, z: FloatArray) -> FloatArray:
+        """γ* = K_i (x* − x)."""
+        gamma: FloatArray = self.stiffness_diagonal(state.n) * (z - state.x)
+        return gamma
+
     def user_stiffness(self, n: int) -> FloatArray:
         """K_st for this step; NaN/inf from an estimator raise :class:`NonFiniteInput`."""
         if self._fixed is not None:
