@@ -101,3 +101,18 @@ def test_fully_actuated_force_space_renders_the_desired_torque() -> None:
         np.testing.assert_allclose(proxy.gamma, 2.0 * x_d, rtol=1e-7)
     proxy = qr.render(state, x_d, qr.OperationalSpace(2.0, np.eye(3)), solver="daqp")
     np.testing.assert_allclose(proxy.x, x_d, rtol=1e-9)
+
+
+@settings(max_examples=100)
+@given(case=cases(max_n=8, underactuated=True))
+def test_proxy_torque(case: Case) -> None:
+    """γ* is what each strategy calls its proxy torque: ForceSpace renders it exactly;
+    OperationalSpace's is K_i (x* − x); ActuatorSpace and Naive have none."""
+    fs = qr.render(case.state, case.x_d, qr.ForceSpace(case.k), solver="daqp")
+    assert fs.gamma_star is not None
+    np.testing.assert_allclose(fs.gamma_star, fs.gamma, rtol=0,
+                               atol=1e-9 * np.abs(fs.gamma).max())
+    op = qr.render(case.state, case.x_d, qr.OperationalSpace(case.k, case.K_st), solver="daqp")
+    assert op.gamma_star is not None and op.x is not None
+    np.testing.assert_allclose(op.gamma_star, case.k * (op.x - case.state.x), rtol=1e-12)
+    assert qr.render(case.state, case.x_d, qr.ActuatorSpace(case.k)).gamma_star is None
