@@ -1,0 +1,107 @@
+"""The CAN protocol: the message database is the single source of layout; encoding is
+safe; bad frames are faults, not crashes; the bus-load arithmetic."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qprender.can import CounterCheck, Protocol, ProtocolError, RollingCounter
+from qprender.can.busload import frame_bits, load, traffic
+
+DBC = Path(__file__).resolve().parents[1] / "devices" / "index_finger" / "can.dbc"
+PROTO = Protocol(DBC, nodes=5)
+NAMES = ["HOST_HEARTBEAT", "COMMAND", "STATE", "PADS", "FAULT", "DEVICE_HEARTBEAT"]
+
+
+def signal_values(draw: st.DrawFn, name: str) -> dict[str, float]:
+    values = {}
+    for sig in PROTO.message(name).signals:
+        lo, hi = float(sig.minimum), float(sig.maximum)
+        values[sig.name] = draw(st.one_of(st.just(lo), st.just(hi), st.floats(lo, hi)))
+    return values
+
+
+@settings(max_examples=300)
+@given(data=st.data(), name=st.sampled_from(NAMES), node=st.integers(1, 5))
+def test_every_message_round_trips_at_its_range_limits(data: st.DataObject, name: str,
+                                                       node: int) -> None:
+    values = signal_values(data.draw, name)
+    frame_id, payload, clamped = PROTO.encode(name, values, node)
+    assert clamped == []
+    assert len(payload) == PROTO.message(name).length
+    decoded = PROTO.decode(frame_id, payload)
+    assert decoded.name == name
+    assert decoded.node == (0 if name == "HOST_HEARTBEAT" else node)
+    for sig in PROTO.message(name).signals:
+        assert decoded.values[sig.name] == pytest.approx(values[sig.name],
+                                                         abs=0.5 * sig.scale + 1e-12)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e9, -1e9])
+def test_non_finite_and_out_of_range_set_points_are_never_encoded(bad: float) -> None:
+    frame_id, payload, clamped = PROTO.encode(
+        "COMMAND", {"force_setpoint": bad, "pwm_duty": bad, "mode": 1, "enable": 1,
+                    "counter": 3}, node=2)
+    assert set(clamped) == {"force_setpoint", "pwm_duty"}
+    values = PROTO.decode(frame_id, payload).values
+    limit = 0.0 if not math.isfinite(bad) else 300.0
+    assert abs(values["force_setpoint"]) == pytest.approx(limit)
+    assert abs(values["pwm_duty"]) <= 1.0
+
+
+def test_frame_ids_follow_the_node() -> None:
+    assert PROTO.frame_id("COMMAND", 1) == 0x100 and PROTO.frame_id("COMMAND", 5) == 0x104
+    assert PROTO.frame_id("HOST_HEARTBEAT") == 0x080
+    with pytest.raises(ValueError):
+        PROTO.frame_id("STATE", 6)
+
+
+def test_bad_frames_are_faults_not_crashes() -> None:
+    fid, payload, _ = PROTO.encode("STATE", {"stroke": 0.01, "force": 1.0, "q_passive": -0.1,
+                                             "status": 0, "counter": 1}, node=1)
+    for frame_id, data, kind in [
+        (0x7FF, payload, "unknown_id"),
+        (fid, payload[:-1], "wrong_length"),
+        (fid, payload + b"\x00", "wrong_length"),
+        (fid, b"", "wrong_length"),
+    ]:
+        with pytest.raises(ProtocolError) as err:
+            PROTO.decode(frame_id, data)
+        assert err.value.kind == kind
+    # COMMAND's mode is 2 bits (0..3) but only 0..2 are defined: 3 is out of range
+    fid, payload, _ = PROTO.encode("COMMAND", {"mode": 2}, node=1)
+    tampered = bytes([*payload[:4], payload[4] | 0b11, *payload[5:]])
+    with pytest.raises(ProtocolError) as err:
+        PROTO.decode(fid, tampered)
+    assert err.value.kind == "out_of_range"
+
+
+def test_rolling_counter_detects_gaps_and_repeats() -> None:
+    c = RollingCounter(16)
+    assert c.check(14) is CounterCheck.FIRST
+    assert c.check(15) is CounterCheck.OK
+    assert c.check(0) is CounterCheck.OK  # wraps
+    assert c.check(3) is CounterCheck.LOST and c.lost == 2
+    assert c.check(3) is CounterCheck.REPEATED and c.repeated == 1
+    assert c.check(4) is CounterCheck.OK
+
+
+def test_bus_load_arithmetic() -> None:
+    assert frame_bits(8) == 135  # DESIGN §8's worst case for 8 data bytes
+    assert frame_bits(0) == 55
+    one = load(traffic(PROTO, 1))
+    five = load(traffic(PROTO, 5))
+    assert one == pytest.approx(0.349, abs=0.001)
+    assert five > 1.0  # five fingers at 1 kHz do not fit one classic bus
+    assert load(traffic(PROTO, 5, control_hz=200.0, pads_hz=200.0)) < 0.4
+
+
+def test_node_ids_are_checked() -> None:
+    assert len({PROTO.frame_id(n, k) for n in NAMES[1:] for k in range(1, 6)}) == 25
+    with pytest.raises(ValueError, match="nodes"):
+        Protocol(DBC, nodes=0)
