@@ -162,7 +162,10 @@ class Protocol:
             raise ProtocolError("undecodable", frame_id, f"{name}: not a plain message")
         values: dict[str, float] = {}
         for sig in msg.signals:
-            v = float(decoded[sig.name])
+            raw = decoded[sig.name]
+            if not isinstance(raw, int | float):  # choices are off, so this is a bug guard
+                raise ProtocolError("undecodable", frame_id, f"{name}.{sig.name} = {raw!r}")
+            v = float(raw)
             lo = sig.minimum if sig.minimum is not None else -math.inf
             hi = sig.maximum if sig.maximum is not None else math.inf
             tol = 0.5 * abs(sig.scale)
