@@ -172,6 +172,7 @@ class Device(ABC):
 #: name → "module:Class", imported on first use
 _REGISTRY: dict[str, str] = {
     "sim": "qprender.sim.simulator:Simulator",
+    "can": "qprender.can.device:CanDevice",
 }
 
 

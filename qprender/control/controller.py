@@ -100,7 +100,8 @@ class Controller:
             faults.add(Fault.DEVICE_FAULT)
         clock = meas.t if now is None else now
         prev = self._previous
-        if (clock - meas.t > self.safety.limits.stale_after
+        if (meas.status & DeviceStatus.STALE
+                or clock - meas.t > self.safety.limits.stale_after
                 or (prev is not None and meas.t <= prev.t)):
             faults.add(Fault.STALE_MEASUREMENT)
         if deadline_misses >= self.safety.limits.max_deadline_misses:

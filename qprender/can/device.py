@@ -1,0 +1,178 @@
+"""``CanDevice``: the finger exoskeleton on a CAN bus, behind the device interface.
+
+- The bus is opened with ``interface``, ``channel`` and ``bitrate`` taken explicitly from
+  the configuration. ``can.Bus()`` would merge the environment (``CAN_INTERFACE``, ...) and
+  ``~/.canrc`` into whatever is not given, so the interface class is built directly instead.
+- Values are checked finite and clamped before ``encode(strict=True)``
+  (:class:`~qprender.can.protocol.Protocol`).
+- Receives use timeouts. Rolling counters detect lost, repeated and stale frames;
+  out-of-range values and wrong-length frames are counted as faults, not crashes.
+- A send that raises, a ``FAULT`` frame, or no valid ``STATE`` for longer than ``timeout``
+  makes the next :meth:`read` report ``FAULT``/``STALE``, so the controller's safety filter
+  goes to the safe state within one control period. Safety never relies on python-can's
+  ``send_periodic``: the host heartbeat is sent by :meth:`write` itself.
+- :meth:`close` sends a final zero-force, disabled command to every node before the bus is
+  shut down.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+import numpy as np
+
+from ..device import Command, CommandMode, Device, DeviceError, DeviceStatus, Measurement
+from ..kinematics import Kinematics
+from .protocol import CounterCheck, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
+
+
+def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.BusABC:
+    """A python-can bus built from exactly these arguments (no environment, no ~/.canrc)."""
+    from can.interfaces import BACKENDS
+
+    if interface not in BACKENDS:
+        raise DeviceError(f"unknown CAN interface {interface!r}; python-can knows: "
+                          f"{', '.join(sorted(BACKENDS))}")
+    module, cls_name = BACKENDS[interface]
+    try:
+        cls = getattr(importlib.import_module(module), cls_name)
+    except ImportError as exc:
+        raise DeviceError(f"CAN interface {interface!r} needs {exc.name!r}") from exc
+    bus: can.BusABC = cls(channel=channel, bitrate=bitrate, **options)
+    return bus
+
+
+class CanDevice(Device):
+    """The exoskeleton on a CAN bus (one node per finger, node ids 1..m).
+
+    Args:
+        kinematics: the device's kinematic model (m actuators = m nodes).
+        protocol: the message database.
+        bus: an opened bus (see :func:`open_bus`).
+        command_mode: force set-points or PWM duty, as the firmware runs.
+        force_limit: the largest force set-point sent [N].
+        timeout: no valid state for this long makes the measurement stale [s].
+        clock: monotonic time [s] (injected in tests).
+        after_write: called after each command is sent (the in-process emulator's step).
+    """
+
+    kind = "can"
+
+    def __init__(self, kinematics: Kinematics, protocol: Protocol, bus: can.BusABC,
+                 command_mode: CommandMode = CommandMode.FORCE, force_limit: float = 30.0,
+                 timeout: float = 0.005, heartbeat_period: float = 0.01,
+                 clock: Callable[[], float] = time.monotonic,
+                 after_write: Callable[[], None] | None = None) -> None:
+        super().__init__(kinematics, command_mode)
+        if protocol.nodes < kinematics.m:
+            raise DeviceError(f"the protocol has {protocol.nodes} nodes for {kinematics.m} "
+                              "actuators")
+        self.protocol, self.bus, self.clock = protocol, bus, clock
+        self.force_limit, self.timeout, self.heartbeat_period = force_limit, timeout, \
+            heartbeat_period
+        self.after_write = after_write
+        m = kinematics.m
+        self._state = [np.zeros(3) for _ in range(m)]  # stroke, force, q_passive
+        self._status = [0] * m
+        self._pads = [np.zeros(2) for _ in range(m)]
+        self._received_at: list[float | None] = [None] * m
+        self._counters = [RollingCounter(16) for _ in range(m)]
+        self._tx = 0
+        self._next_heartbeat = -np.inf
+        self.send_failed = False
+        self.device_faults: list[tuple[int, FaultCode | int]] = []
+        self.bad_frames = 0
+        self.lost_frames = 0
+        self.repeated_frames = 0
+
+    # --- the device interface ----------------------------------------------------------
+    def _read(self) -> Measurement:
+        self._drain()
+        now = self.clock()
+        status = DeviceStatus.OK
+        stale = any(t is None or now - t > self.timeout for t in self._received_at)
+        if stale:
+            status |= DeviceStatus.STALE
+        if self.send_failed or self.device_faults or any(s & int(DeviceStatus.FAULT)
+                                                         for s in self._status):
+            status |= DeviceStatus.FAULT
+        m = self.m
+        q_a = np.array([self._state[i][0] for i in range(m)])
+        tau = np.array([self._state[i][1] for i in range(m)])
+        q_p = np.array([self._state[i][2] for i in range(m)])
+        t = max((x for x in self._received_at if x is not None), default=now)
+        return Measurement(t, q_a, q_p, tau, np.concatenate(self._pads), status)
+
+    def _write(self, command: Command) -> None:
+        now = self.clock()
+        if now >= self._next_heartbeat:
+            self._send("HOST_HEARTBEAT", {"counter": self._tx % 256}, 0)
+            self._next_heartbeat = now + self.heartbeat_period
+        mode = Mode.FORCE if command.mode is CommandMode.FORCE else Mode.PWM
+        for i in range(self.m):
+            v = float(command.value[i])
+            if not np.isfinite(v):
+                v = 0.0  # never encoded; the safety filter upstream has seen it
+            values = {"force_setpoint": 0.0, "pwm_duty": 0.0, "mode": int(mode),
+                      "enable": int(command.enable), "counter": self._tx % 16}
+            if mode is Mode.FORCE:
+                values["force_setpoint"] = float(np.clip(v, -self.force_limit, self.force_limit))
+            else:
+                values["pwm_duty"] = float(np.clip(v, -1.0, 1.0))
+            self._send("COMMAND", values, i + 1)
+        self._tx += 1
+        if self.after_write is not None:
+            self.after_write()
+
+    def _close(self) -> None:
+        try:
+            for i in range(self.m):
+                self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
+                                       "counter": self._tx % 16}, i + 1)
+            if self.after_write is not None:
+                self.after_write()
+        finally:
+            self.bus.shutdown()
+
+    # --- internals -----------------------------------------------------------------------
+    def _send(self, name: str, values: dict[str, float], node: int) -> None:
+        frame_id, data, _ = self.protocol.encode(name, values, node)
+        try:
+            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
+                          timeout=self.timeout)
+        except can.CanError:
+            self.send_failed = True  # the next read reports FAULT: the safe state follows
+
+    def _drain(self) -> None:
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            if msg.is_error_frame or msg.is_remote_frame:
+                self.bad_frames += 1
+                continue
+            try:
+                decoded = self.protocol.decode(msg.arbitration_id, bytes(msg.data))
+            except ProtocolError:
+                self.bad_frames += 1
+                continue
+            i = decoded.node - 1
+            if decoded.name == "FAULT" and 0 <= i < self.m:
+                code = int(decoded.values["code"])
+                self.device_faults.append((decoded.node, FaultCode(code) if code in
+                                           FaultCode._value2member_map_ else code))
+            elif decoded.name == "STATE" and 0 <= i < self.m:
+                check = self._counters[i].check(int(decoded.values["counter"]))
+                if check is CounterCheck.REPEATED:
+                    self.repeated_frames += 1
+                    continue  # a stale duplicate: not a fresh sample
+                if check is CounterCheck.LOST:
+                    self.lost_frames = sum(c.lost for c in self._counters)
+                v = decoded.values
+                self._state[i] = np.array([v["stroke"], v["force"], v["q_passive"]])
+                self._status[i] = int(v["status"])
+                self._received_at[i] = self.clock()
+            elif decoded.name == "PADS" and 0 <= i < self.m:
+                v = decoded.values
+                self._pads[i] = np.array([v["fsr_proximal"], v["fsr_middle"]])

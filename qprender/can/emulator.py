@@ -1,0 +1,154 @@
+"""The device emulator: the simulator behind the CAN protocol, on the device side of a bus.
+
+It implements the firmware contract of docs/can-protocol.md: every command is range-checked;
+no host heartbeat for longer than ``heartbeat_timeout`` (also before the first heartbeat
+ever arrives) means zero force, actuator disabled, and a ``FAULT`` frame that says why; the
+safe state is latched until the host re-arms (``enable`` 0 then 1 after a fresh heartbeat).
+
+:meth:`Emulator.step` is one period of the firmware: take the frames that arrived, apply
+the command, advance the simulator by one period, send ``STATE`` and ``PADS`` (and the
+heartbeat every ``heartbeat_period``). Its clock is the simulator's, so a run is
+deterministic: in-process it is stepped right after each host command (lockstep), and on
+real interfaces ``qprender emulate`` paces it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from ..device import Command, CommandMode, DeviceStatus
+from ..sim import Simulator
+from .protocol import FaultCode, Mode, Protocol, ProtocolError, RollingCounter
+
+#: DEVICE_HEARTBEAT.state values
+STATE_READY, STATE_RUNNING, STATE_FAULT, STATE_SAFE = 1, 2, 3, 4
+
+
+@dataclass
+class _Node:
+    """What the firmware of one finger keeps."""
+
+    command: float = 0.0
+    mode: Mode = Mode.DISABLED
+    enable: bool = False
+    counter: RollingCounter = field(default_factory=lambda: RollingCounter(16))
+    latched: FaultCode | None = None
+    tx: int = 0
+
+
+class Emulator:
+    """The firmware of every finger on one bus, over a :class:`Simulator`.
+
+    Args:
+        bus: the device side of the bus (a python-can ``BusABC``).
+        protocol: the message database.
+        simulator: the simulated hand or finger (one node per actuator).
+        heartbeat_timeout: host silence that trips the safe state [s].
+        heartbeat_period: period of ``DEVICE_HEARTBEAT`` [s].
+    """
+
+    def __init__(self, bus: can.BusABC, protocol: Protocol, simulator: Simulator,
+                 heartbeat_timeout: float = 0.05, heartbeat_period: float = 0.01) -> None:
+        self.bus, self.protocol, self.sim = bus, protocol, simulator
+        self.heartbeat_timeout, self.heartbeat_period = heartbeat_timeout, heartbeat_period
+        self.nodes = [_Node() for _ in range(simulator.m)]
+        self.last_heartbeat: float | None = None
+        self.faults_sent: list[tuple[int, FaultCode]] = []
+        self.frames_rejected = 0
+        self._next_heartbeat = 0.0
+        self._started = simulator.t
+
+    # --- one period ------------------------------------------------------------------
+    def step(self) -> None:
+        """Receive, apply the contract, advance the simulator one period, send the state."""
+        now = self.sim.t
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._receive(msg, now)
+        silent_since = self.last_heartbeat if self.last_heartbeat is not None else self._started
+        if now - silent_since > self.heartbeat_timeout:
+            code = (FaultCode.HOST_HEARTBEAT_TIMEOUT if self.last_heartbeat is not None
+                    else FaultCode.NEVER_ARMED)
+            for i in range(len(self.nodes)):
+                self._latch(i, code)
+        values = np.zeros(self.sim.m)
+        enable = np.zeros(self.sim.m, dtype=bool)
+        for i, node in enumerate(self.nodes):
+            if node.latched is None and node.enable and node.mode is not Mode.DISABLED:
+                values[i], enable[i] = node.command, True
+        mode = self.sim.command_mode
+        self.sim.write(Command(mode, np.where(enable, values, 0.0), bool(enable.any())))
+        self._send_state()
+
+    def _receive(self, msg: can.Message, now: float) -> None:
+        try:
+            decoded = self.protocol.decode(msg.arbitration_id, bytes(msg.data))
+        except ProtocolError:
+            self.frames_rejected += 1
+            return
+        if decoded.name == "HOST_HEARTBEAT":
+            self.last_heartbeat = now
+            return
+        if decoded.name != "COMMAND":
+            return
+        i = decoded.node - 1
+        node, v = self.nodes[i], decoded.values
+        node.counter.check(int(v["counter"]))
+        mode, enable = Mode(int(v["mode"])), bool(v["enable"])
+        expected = Mode.FORCE if self.sim.command_mode is CommandMode.FORCE else Mode.PWM
+        if mode not in (Mode.DISABLED, expected):
+            self._latch(i, FaultCode.COMMAND_OUT_OF_RANGE)
+            return
+        if node.latched is not None:
+            # re-arm: a disable after a fresh heartbeat clears the latch
+            fresh = self.last_heartbeat is not None and now - self.last_heartbeat <= \
+                self.heartbeat_timeout
+            if not enable and fresh:
+                node.latched = None
+            node.enable = False
+            return
+        node.mode, node.enable = mode, enable
+        node.command = v["force_setpoint"] if mode is Mode.FORCE else v["pwm_duty"]
+        limit = self.sim.force_limit if mode is Mode.FORCE else 1.0
+        if abs(node.command) > limit:
+            self._latch(i, FaultCode.COMMAND_OUT_OF_RANGE)
+
+    def _latch(self, i: int, code: FaultCode) -> None:
+        node = self.nodes[i]
+        if node.latched is None:
+            node.latched, node.enable, node.command = code, False, 0.0
+            self.faults_sent.append((i + 1, code))
+            self._send("FAULT", {"code": int(code), "detail": 0}, i + 1)
+
+    def _send(self, name: str, values: dict[str, float], node: int) -> None:
+        frame_id, data, _ = self.protocol.encode(name, values, node)
+        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+
+    def _send_state(self) -> None:
+        meas = self.sim.read()
+        pads = meas.pad_forces.reshape(self.sim.m, -1) if meas.pad_forces.size else \
+            np.zeros((self.sim.m, 2))
+        now = self.sim.t
+        heartbeat = now >= self._next_heartbeat - 1e-12
+        if heartbeat:
+            self._next_heartbeat = now + self.heartbeat_period
+        for i, node in enumerate(self.nodes):
+            status = int(meas.status) & 0b0011
+            if node.latched is not None:
+                status |= int(DeviceStatus.FAULT)
+            if not node.enable:
+                status |= int(DeviceStatus.DISABLED)
+            c = node.tx % 16
+            self._send("STATE", {"stroke": meas.q_a[i], "force": meas.tau_a[i],
+                                 "q_passive": meas.q_p[i], "status": status, "counter": c},
+                       i + 1)
+            self._send("PADS", {"fsr_proximal": pads[i, 0], "fsr_middle": pads[i, 1],
+                                "counter": c}, i + 1)
+            if heartbeat:
+                state = (STATE_SAFE if node.latched is not None else
+                         STATE_RUNNING if node.enable else STATE_READY)
+                self._send("DEVICE_HEARTBEAT", {"state": state, "counter": node.tx % 256},
+                           i + 1)
+            node.tx += 1

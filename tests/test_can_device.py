@@ -1,0 +1,243 @@
+"""CanDevice against the in-process emulator on python-can's virtual bus, and every fault
+of the firmware contract. Injected clocks (the simulator's time), no wall-clock thresholds;
+no virtual bus may leak out of a test."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from can.interfaces import virtual
+
+import qprender as qr
+from qprender.can import FaultCode, Protocol
+from qprender.can.device import CanDevice, open_bus
+from qprender.can.emulator import Emulator
+from qprender.control import Controller, Mode, SafetyFilter, SafetyLimits
+from qprender.device import Command, CommandMode, DeviceStatus
+from qprender.scenarios import TrajectoryTracking
+from qprender.sim import Simulator
+
+ROOT = Path(__file__).resolve().parents[1]
+DEVICE = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
+PROTOCOL = Protocol(ROOT / "devices" / "index_finger" / "can.dbc", nodes=5)
+DT = 1e-3
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses():
+    """Fail a test that leaves a virtual bus open (as python-can's own tests do)."""
+    before = set(virtual.channels)
+    yield
+    leaked = set(virtual.channels) - before
+    assert not leaked, f"virtual buses left open: {leaked}"
+
+
+def noiseless() -> qr.DeviceDescription:
+    """The device with its sensor noise off (quantisation and ranges kept)."""
+    s = DEVICE.sensors
+    quiet = {name: getattr(s, name).model_copy(update={"noise_std": 0.0})
+             for name in ("stroke_m", "force_N", "fsr_N")}
+    quiet["potentiometer"] = s.potentiometer.model_copy(update={"noise_std_deg": 0.0})
+    return dataclasses.replace(DEVICE, sensors=s.model_copy(update=quiet))
+
+
+def pair(name: str, seed: int = 0, actuator: str = "force_source",
+         device: qr.DeviceDescription = DEVICE,
+         **emulator_kw: float) -> tuple[CanDevice, Emulator, Simulator]:
+    sim = Simulator(device, actuator=actuator, seed=seed)  # type: ignore[arg-type]
+    device_bus = open_bus("virtual", name, 1_000_000)
+    emulator = Emulator(device_bus, PROTOCOL, sim, **emulator_kw)
+    host_bus = open_bus("virtual", name, 1_000_000)
+    mode = CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, mode, clock=lambda: sim.t,
+                     timeout=0.0025, after_write=emulator.step)
+    return host, emulator, sim
+
+
+def close(host: CanDevice, emulator: Emulator) -> None:
+    host.close()
+    emulator.bus.shutdown()
+
+
+def test_closed_loop_over_can_matches_the_in_process_simulator() -> None:
+    """Same scenario and strategy, sensor noise off in both (so both see the same samples):
+    the pose over CAN follows the in-process run within 0.05°. The only difference is the
+    DBC's quantisation (1 µm stroke, 1e-5 rad q_B, 0.01 N force)."""
+    scenario = TrajectoryTracking(center=np.radians([20, 15]), amplitude=np.radians([8, 4]),
+                                  period=0.5, cycles=1)
+
+    def run(device: qr.device.Device) -> np.ndarray:
+        renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
+        ctrl = Controller(device, renderer, scenario, DT,
+                          SafetyFilter(SafetyLimits(25.0, hold_periods=3), 1, DT))
+        for _ in range(500):
+            ctrl.step()
+        return np.array([r.x for r in ctrl.records])
+
+    quiet = noiseless()
+    host, emulator, _ = pair("loop", device=quiet)
+    over_can = run(host)
+    close(host, emulator)
+    in_process = run(Simulator(quiet, seed=0))
+    # step 0 over CAN has no state yet (held at zero force, as the in-process ramp is)
+    assert np.isfinite(over_can[1:]).all()
+    err = np.abs(over_can[1:] - in_process[1:])
+    assert np.degrees(err.max()) < 0.05
+
+
+def test_host_silence_zeroes_the_force_within_timeout_plus_one_period() -> None:
+    host, emulator, sim = pair("silence", heartbeat_timeout=0.02)
+    for _ in range(30):
+        host.write(Command.of("force", [5.0]))
+    assert sim.truth().tau_a[0] > 4.0
+    silent_from = sim.t
+    while sim.t < silent_from + 0.02 + DT - 1e-12:  # the host stops; the firmware runs on
+        emulator.step()
+    assert emulator.faults_sent == [(1, FaultCode.HOST_HEARTBEAT_TIMEOUT)]
+    assert sim._command[0] == 0.0 and not sim._enabled
+    host._drain()
+    assert host.device_faults and host.read().status & DeviceStatus.FAULT
+    close(host, emulator)
+
+
+def test_no_heartbeat_ever_means_never_armed() -> None:
+    host, emulator, _ = pair("never", heartbeat_timeout=0.01)
+    for _ in range(12):
+        emulator.step()
+    assert emulator.faults_sent == [(1, FaultCode.NEVER_ARMED)]
+    close(host, emulator)
+
+
+def test_emulator_silence_makes_the_host_go_safe() -> None:
+    host, emulator, sim = pair("mute")
+    renderer = qr.Renderer(qr.ForceSpace(0.5))
+    scenario = TrajectoryTracking(center=np.radians([20, 15]), amplitude=np.radians([8, 4]))
+    ctrl = Controller(host, renderer, scenario, DT,
+                      SafetyFilter(SafetyLimits(25.0, hold_periods=3), 1, DT))
+    for _ in range(20):
+        ctrl.step()
+    host.after_write = lambda: sim.write(Command.of("force", [0.0]))  # time runs, no frames
+    for _ in range(10):
+        ctrl.step()
+    assert ctrl.safety is not None and ctrl.safety.mode is Mode.SAFE
+    assert ctrl.safety.events[-1].fault.value == "stale_measurement"
+    close(host, emulator)
+
+
+def test_garbage_short_and_wrong_id_frames_are_faults_not_crashes() -> None:
+    host, emulator, _ = pair("garbage")
+    host.write(Command.of("force", [1.0]))
+    rogue = open_bus("virtual", "garbage", 1_000_000)
+    for frame in (can.Message(arbitration_id=0x180, data=b"\x01", is_extended_id=False),
+                  can.Message(arbitration_id=0x7AB, data=b"\x00" * 8, is_extended_id=False),
+                  can.Message(arbitration_id=0x180, data=b"\xff" * 12, is_extended_id=False)):
+        rogue.send(frame)
+    m = host.read()
+    assert host.bad_frames == 3 and m.is_finite()
+    rogue.shutdown()
+    close(host, emulator)
+
+
+def test_counter_gaps_and_repeats_are_detected() -> None:
+    host, emulator, _ = pair("counters")
+    host.write(Command.of("force", [1.0]))
+    host.read()
+    rogue = open_bus("virtual", "counters", 1_000_000)
+    values = {"stroke": 0.001, "force": 0.0, "q_passive": -0.01, "status": 0}
+    for counter in (5, 5, 9):  # a jump, a repeat, a jump
+        fid, data, _ = PROTOCOL.encode("STATE", {**values, "counter": counter}, 1)
+        rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    host.read()
+    assert host.repeated_frames == 1 and host.lost_frames >= 3
+    rogue.shutdown()
+    close(host, emulator)
+
+
+def test_out_of_range_commands_trip_the_firmware() -> None:
+    host, emulator, sim = pair("range")
+    host.write(Command.of("force", [1.0]))
+    rogue = open_bus("virtual", "range", 1_000_000)
+    fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 2, "enable": 1, "pwm_duty": 0.5}, 1)
+    rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    emulator.step()  # a PWM command to a force-mode finger: out of range
+    assert (1, FaultCode.COMMAND_OUT_OF_RANGE) in emulator.faults_sent
+    assert sim._command[0] == 0.0
+    rogue.shutdown()
+    close(host, emulator)
+
+
+def test_nan_set_points_are_never_encoded() -> None:
+    host, emulator, _ = pair("nan")
+    sniffer = open_bus("virtual", "nan", 1_000_000)
+    host.write(Command.of("force", [np.nan]))
+    frames = []
+    while (msg := sniffer.recv(timeout=0.0)) is not None:
+        frames.append(msg)
+    commands = [PROTOCOL.decode(f.arbitration_id, bytes(f.data)) for f in frames
+                if f.arbitration_id == 0x100]
+    assert commands and all(c.values["force_setpoint"] == 0.0 for c in commands)
+    sniffer.shutdown()
+    close(host, emulator)
+
+
+class FailingBus(can.BusABC):
+    def __init__(self) -> None:
+        super().__init__(channel="failing")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise can.CanOperationError("bus off")
+
+    def _recv_internal(self, timeout: float | None) -> tuple[None, bool]:
+        return None, False
+
+
+def test_a_send_that_raises_leads_to_the_safe_state_within_one_period() -> None:
+    t = [0.0]
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, FailingBus(), clock=lambda: t[0])
+    renderer = qr.Renderer(qr.ForceSpace(0.5))
+    scenario = TrajectoryTracking(center=np.radians([20, 15]), amplitude=np.radians([8, 4]))
+    ctrl = Controller(host, renderer, scenario, DT, SafetyFilter(SafetyLimits(25.0), 1, DT))
+    ctrl.step()  # the write fails
+    t[0] += DT
+    record = ctrl.step()  # the next period sees FAULT: safe state
+    assert host.send_failed and record.mode is Mode.SAFE
+    host.close()
+
+
+def test_close_sends_a_final_disable_frame() -> None:
+    host, emulator, sim = pair("bye")
+    sniffer = open_bus("virtual", "bye", 1_000_000)
+    for _ in range(5):
+        host.write(Command.of("force", [3.0]))
+    while sniffer.recv(timeout=0.0) is not None:
+        pass
+    host.close()
+    last = sniffer.recv(timeout=0.0)
+    assert last is not None and last.arbitration_id == 0x100
+    values = PROTOCOL.decode(last.arbitration_id, bytes(last.data)).values
+    assert values["enable"] == 0 and values["mode"] == 0
+    assert not sim._enabled  # the emulator applied it
+    sniffer.shutdown()
+    emulator.bus.shutdown()
+    host.close()  # idempotent
+
+
+def test_the_bus_ignores_environment_and_canrc(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / ".canrc").write_text("[default]\ninterface = socketcan\nchannel = can9\n"
+                                     "receive_own_messages = True\n")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("CAN_INTERFACE", "pcan")
+    monkeypatch.setenv("CAN_CHANNEL", "PCAN_USBBUS9")
+    monkeypatch.setenv("CAN_BITRATE", "125000")
+    bus = open_bus("virtual", "explicit", 1_000_000)
+    try:
+        assert type(bus).__name__ == "VirtualBus"
+        assert bus.channel_info.endswith("explicit") or "explicit" in str(bus.channel_info)
+        assert bus.receive_own_messages is False
+    finally:
+        bus.shutdown()
