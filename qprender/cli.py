@@ -6,6 +6,8 @@ fault (the safety filter latched the safe state, or the device failed).
 
 from __future__ import annotations
 
+import signal
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -17,11 +19,14 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from . import __version__
-from .config import Run, load_config
+from .can.device import CanDevice, open_bus
+from .can.emulator import Emulator
+from .can.protocol import Protocol
+from .config import CanDeviceConfig, Run, SimDeviceConfig, SimulationConfig, load_config
 from .control import Controller, ForceLoop, Mode, MonotonicClock, SafetyFilter, SafetyLimits
 from .control.controller import delivered_energy
 from .control.runner import RunStats, run_realtime, run_simulated
-from .device import device_kinds
+from .device import Command, CommandMode, Device, device_kinds
 from .errors import QPRenderError
 from .log import LogData, RunLog, read_log
 from .render import Renderer
@@ -48,9 +53,12 @@ def _load(path: Path | None) -> Run:
         raise _fail(2, str(exc)) from None
 
 
-def build_simulator(run: Run, seed: int | None = None) -> Simulator:
-    """The simulated device of a ``kind: sim`` configuration."""
-    spec = run.spec.device
+def build_simulator(run: Run, seed: int | None = None,
+                    spec: SimulationConfig | None = None) -> Simulator:
+    """The simulated device of a ``kind: sim`` configuration (or of its emulator)."""
+    if spec is None:
+        assert isinstance(run.spec.device, SimulationConfig)
+        spec = run.spec.device
     kin = run.device.kinematics
     lo, hi = kin.x_range
     n = kin.n
@@ -67,7 +75,37 @@ def build_simulator(run: Run, seed: int | None = None) -> Simulator:
                      seed=spec.seed if seed is None else seed, x_init=x_init)
 
 
-def build_controller(run: Run, device: Simulator) -> Controller:
+def build_device(run: Run, seed: int | None, stack: ExitStack) -> tuple[Device, Simulator]:
+    """Open the configured device; ``stack`` closes it (a CAN device sends its final
+    disable frame before its bus, and the emulator's, are shut down). Returns the device
+    and the simulator behind it (the device itself, or the emulator's)."""
+    spec = run.spec.device
+    if isinstance(spec, SimDeviceConfig):
+        sim = build_simulator(run, seed)
+        stack.enter_context(sim)
+        return sim, sim
+    assert isinstance(spec, CanDeviceConfig) and run.dbc is not None
+    if spec.emulator is None:  # pragma: no cover - needs hardware (guarded in run())
+        raise _fail(2, "device.emulator: a CAN run on real hardware needs calibration, which "
+                       "is not implemented yet; use the in-process emulator")
+    protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
+    sim = build_simulator(run, seed, spec.emulator)
+    device_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+    stack.callback(device_bus.shutdown)
+    emulator = Emulator(device_bus, protocol, sim, spec.emulator.heartbeat_timeout,
+                        spec.heartbeat_period)
+    host_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+    mode = CommandMode.FORCE if sim.actuator == "force_source" else CommandMode.PWM
+    device = CanDevice(run.device.kinematics, protocol, host_bus, mode, sim.force_limit,
+                       spec.timeout, spec.heartbeat_period, clock=lambda: sim.t,
+                       after_write=emulator.step)
+    stack.enter_context(device)
+    # handshake: a disabled command, answered with the first STATE frame
+    device.write(Command.zero(mode, device.m, enable=False))
+    return device, sim
+
+
+def build_controller(run: Run, device: Device, sim: Simulator) -> Controller:
     """The controller of a configuration on an opened device."""
     s = run.spec.safety
     limits = SafetyLimits(s.max_force_N, s.max_slew_N_per_s, s.engage_time, s.hold_periods,
@@ -75,8 +113,8 @@ def build_controller(run: Run, device: Simulator) -> Controller:
     settings: dict[str, Any] = dict(run.spec.solver.settings)
     renderer = Renderer(run.strategy, run.constraints, solver=run.solver, **settings)
     fl = run.spec.control.force_loop
-    force_loop = ForceLoop(fl.kp, fl.ki, device.max_speed, device.m) \
-        if device.actuator == "geared" else None
+    force_loop = ForceLoop(fl.kp, fl.ki, sim.max_speed, device.m) \
+        if device.command_mode is CommandMode.PWM else None
     estimator = getattr(run.strategy, "_estimator", None)
     return Controller(device, renderer, run.scenario, run.dt,
                       SafetyFilter(limits, device.m, run.dt), force_loop, estimator)
@@ -143,11 +181,18 @@ def run(
         if not duration > 0:
             raise _fail(2, f"--duration: must be > 0 s (got {duration})")
         cfg.duration = duration
-    if cfg.spec.device.kind != "sim":  # pragma: no cover - only sim exists so far
-        raise _fail(2, f"device.kind {cfg.spec.device.kind!r} is not supported yet")
-    device = build_simulator(cfg, seed)
-    controller = build_controller(cfg, device)
+    stack = ExitStack()
+    try:
+        device, sim = build_device(cfg, seed, stack)
+    except QPRenderError as exc:
+        stack.close()
+        raise _fail(1, f"cannot open the device: {exc}") from None
+    controller = build_controller(cfg, device, sim)
     pace = cfg.spec.control.realtime if realtime is None else realtime
+    if isinstance(device, CanDevice) and pace:
+        stack.close()
+        raise _fail(2, "--realtime: the in-process emulator runs in lockstep on the "
+                       "simulated clock")
     console.print(f"[bold]qprender {__version__}[/] {cfg.path}: {cfg.spec.strategy.name} on "
                   f"{cfg.device.name}, {cfg.spec.scenario.name}, solver {cfg.solver}, "
                   f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
@@ -157,11 +202,12 @@ def run(
         f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
     run_log = None if log_path is None else RunLog(log_path, {
         "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
-        "duration": cfg.duration, "seed": device.seed})
+        "duration": cfg.duration, "seed": sim.seed})
     start = time.perf_counter()
     logged_events = 0
+    previous_term = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        with device, Progress(TextColumn("[progress.description]{task.description}"),
+        with stack, Progress(TextColumn("[progress.description]{task.description}"),
                               BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
                               TimeRemainingColumn(), console=console,
                               transient=True) as progress:
@@ -185,11 +231,16 @@ def run(
     except QPRenderError as exc:
         where = f" (log: {log_path})" if log_path else ""
         raise _fail(1, f"runtime fault: {exc}{where}") from None
+    except KeyboardInterrupt:
+        where = f" (log: {log_path})" if log_path else ""
+        raise _fail(1, f"interrupted: the device was sent zero force and closed{where}"
+                    ) from None
     finally:
+        signal.signal(signal.SIGTERM, previous_term)
         if run_log is not None:
             run_log.close()
     wall = time.perf_counter() - start
-    console.print(_summary(controller, stats, wall, device.t))
+    console.print(_summary(controller, stats, wall, sim.t))
     if log_path is not None:
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)
@@ -291,6 +342,11 @@ def info() -> None:
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
     table.add_row("default run", str(default_config()))
     console.print(table)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM: unwind like Ctrl-C, so that every device is closed (zero force) on the way."""
+    raise KeyboardInterrupt
 
 
 def main() -> None:

@@ -46,9 +46,9 @@ class FingerConfig(StrictModel):
     rest_deg: list[float] | None = None
 
 
-class SimDeviceConfig(StrictModel):
-    kind: Literal["sim"]
-    description: str
+class SimulationConfig(StrictModel):
+    """The simulated device and finger (used by ``kind: sim`` and by the emulator)."""
+
     actuator: Literal["force_source", "geared"] = "force_source"
     substeps: Annotated[int, Field(ge=1, le=100)] = 4
     seed: int = 0
@@ -56,7 +56,33 @@ class SimDeviceConfig(StrictModel):
     initial_pose_deg: list[float] | None = None
 
 
-DeviceConfig = Annotated[SimDeviceConfig, Field(discriminator="kind")]
+class SimDeviceConfig(SimulationConfig):
+    kind: Literal["sim"]
+    description: str
+
+
+class EmulatorConfig(SimulationConfig):
+    """The in-process device emulator on the same (virtual) bus, for tests and demos."""
+
+    heartbeat_timeout: Positive = 0.05
+
+
+class CanDeviceConfig(StrictModel):
+    """The exoskeleton on a CAN bus. ``interface``, ``channel`` and ``bitrate`` have no
+    defaults and are never taken from the environment or ~/.canrc."""
+
+    kind: Literal["can"]
+    description: str
+    dbc: str | None = None
+    interface: str
+    channel: str
+    bitrate: Annotated[int, Field(gt=0)]
+    timeout: Positive = 0.005
+    heartbeat_period: Positive = 0.01
+    emulator: EmulatorConfig | None = None
+
+
+DeviceConfig = Annotated[SimDeviceConfig | CanDeviceConfig, Field(discriminator="kind")]
 
 
 # --- strategy ----------------------------------------------------------------------------
@@ -248,6 +274,7 @@ class Run:
     path: Path
     spec: RunConfig
     device: DeviceDescription
+    dbc: Path | None
     strategy: strat.Strategy
     constraints: list[cons.Constraint]
     scenario: Scenario
@@ -321,8 +348,18 @@ def _build(path: Path, spec: RunConfig) -> Run:
                                       _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
     dt = 1.0 / spec.control.rate_hz
     duration = spec.control.duration or scenario.duration
-    return Run(path, spec, device, strategy, constraints, scenario, spec.solver.name, dt,
-               duration)
+    dbc = None
+    if isinstance(spec.device, CanDeviceConfig):
+        dbc = (path.parent / spec.device.dbc).resolve() if spec.device.dbc else \
+            dev_path.parent / "can.dbc"
+        if not dbc.is_file():
+            raise ConfigurationError("device.dbc", f"message database not found: {dbc}")
+        if spec.device.emulator is not None and spec.device.interface != "virtual":
+            raise ConfigurationError("device.emulator", "the in-process emulator needs "
+                                     "interface: virtual (use `qprender emulate` on a "
+                                     f"second adapter for {spec.device.interface!r})")
+    return Run(path, spec, device, dbc, strategy, constraints, scenario, spec.solver.name,
+               dt, duration)
 
 
 def _estimator(cfg: FixedKst | DifferenceQuotientKst | RlsKst, n: int) -> Any:

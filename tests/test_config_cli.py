@@ -206,3 +206,58 @@ def test_public_load_config() -> None:
     assert qr.__version__
     run = load_config(CONFIGS[0])
     assert run.dt == pytest.approx(1e-3)
+
+
+def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGTERM in the middle of a CAN run: the device sends its final disable frame, the
+    run exits 1 and says so."""
+    import os
+    import signal
+
+    import can
+
+    from qprender import cli
+    from qprender.can import Protocol
+    from qprender.can.device import open_bus
+
+    protocol = Protocol(ROOT / "devices" / "index_finger" / "can.dbc")
+    sniffer = open_bus("virtual", "qprender-demo", 1_000_000)
+    real = cli.run_simulated
+
+    def interrupted(controller, steps, progress=None):  # type: ignore[no-untyped-def]
+        def tick(i: int) -> None:
+            if progress is not None:
+                progress(i)
+            if i == 20:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        return real(controller, steps, tick)
+
+    monkeypatch.setattr(cli, "run_simulated", interrupted)
+    config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    try:
+        result = runner.invoke(app, ["run", str(config), "--no-log"])
+        assert result.exit_code == 1, result.output
+        assert "interrupted" in result.output
+        frames: list[can.Message] = []
+        while (msg := sniffer.recv(timeout=0.0)) is not None:
+            frames.append(msg)
+        commands = [protocol.decode(f.arbitration_id, bytes(f.data)) for f in frames
+                    if f.arbitration_id == 0x100]
+        assert len(commands) > 20
+        assert commands[-1].values["enable"] == 0 and commands[-1].values["mode"] == 0
+    finally:
+        sniffer.shutdown()
+
+
+def test_can_configs_need_explicit_bus_settings(tmp_path: Path) -> None:
+    text = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+            ).read_text()
+    path = write(tmp_path, text.replace("  bitrate: 1000000\n", ""))
+    (tmp_path / "can.dbc").write_text((ROOT / "devices" / "index_finger" / "can.dbc")
+                                      .read_text())
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2 and "device.bitrate: required field is missing" in result.output
+    path = write(tmp_path, text.replace("interface: virtual", "interface: socketcan"))
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2 and "device.emulator" in result.output
