@@ -253,6 +253,48 @@ def run(
 
 
 @app.command()
+def emulate(
+    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can) "
+                                               "with an emulator section")],
+    duration: Annotated[float | None, typer.Option(help="stop after this long [s] "
+                                                         "(default: until Ctrl-C)")] = None,
+) -> None:
+    """Run the device emulator (the simulated finger behind the CAN protocol) on the bus of
+    a configuration, paced at the control rate: the device side of a two-adapter bench."""
+
+    cfg = _load(config)
+    spec = cfg.spec.device
+    if not isinstance(spec, CanDeviceConfig) or spec.emulator is None or cfg.dbc is None:
+        raise _fail(2, f"{cfg.path}: device: emulate needs device.kind: can with an "
+                       "emulator section")
+    sim = build_simulator(cfg, None, spec.emulator)
+    try:
+        bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+    except QPRenderError as exc:
+        raise _fail(1, f"cannot open the bus: {exc}") from None
+    emulator = Emulator(bus, Protocol(cfg.dbc, nodes=cfg.device.kinematics.m), sim,
+                        spec.emulator.heartbeat_timeout, spec.heartbeat_period)
+    clock = MonotonicClock()
+    console.print(f"emulating {cfg.device.name} on {spec.interface}:{spec.channel} at "
+                  f"{spec.bitrate} bit/s, {1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
+    start, k = clock.now(), 0
+    previous_term = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while duration is None or k * cfg.dt < duration:
+            clock.sleep_until(start + k * cfg.dt)
+            emulator.step()
+            k += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous_term)
+        bus.shutdown()
+    faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
+    console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
+                  f"{faults or 'none'}", highlight=False)
+
+
+@app.command()
 def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
     """Check a configuration: every field, the device file, the solver."""
     cfg = _load(config)

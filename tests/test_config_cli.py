@@ -261,3 +261,12 @@ def test_can_configs_need_explicit_bus_settings(tmp_path: Path) -> None:
     path = write(tmp_path, text.replace("interface: virtual", "interface: socketcan"))
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "device.emulator" in result.output
+
+
+def test_emulate_runs_the_firmware_and_reports_a_silent_host() -> None:
+    config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    result = runner.invoke(app, ["emulate", str(config), "--duration", "0.08"])
+    assert result.exit_code == 0, result.output
+    assert "80 periods" in result.output and "never_armed" in result.output
+    result = runner.invoke(app, ["emulate", str(CONFIGS[0])])
+    assert result.exit_code == 2 and "emulate needs device.kind: can" in result.output
