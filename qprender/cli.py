@@ -19,10 +19,19 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from . import __version__
+from .can.calibration import CalibrationError, calibration_path, load_calibration
+from .can.calibration import calibrate as calibrate_device
 from .can.device import CanDevice, open_bus
 from .can.emulator import Emulator
 from .can.protocol import Protocol
-from .config import CanDeviceConfig, Run, SimDeviceConfig, SimulationConfig, load_config
+from .config import (
+    CanDeviceConfig,
+    EmulatorConfig,
+    Run,
+    SimDeviceConfig,
+    SimulationConfig,
+    load_config,
+)
 from .control import Controller, ForceLoop, Mode, MonotonicClock, SafetyFilter, SafetyLimits
 from .control.controller import delivered_energy
 from .control.runner import RunStats, run_realtime, run_simulated
@@ -31,7 +40,7 @@ from .errors import QPRenderError
 from .log import LogData, RunLog, read_log
 from .render import Renderer
 from .resources import default_config, devices_dir
-from .sim import FingerModel, Simulator
+from .sim import FingerModel, Simulator, relaxed
 from .solvers import available_solvers
 from .yamlio import ConfigFileError
 
@@ -54,8 +63,10 @@ def _load(path: Path | None) -> Run:
 
 
 def build_simulator(run: Run, seed: int | None = None,
-                    spec: SimulationConfig | None = None) -> Simulator:
-    """The simulated device of a ``kind: sim`` configuration (or of its emulator)."""
+                    spec: SimulationConfig | EmulatorConfig | None = None,
+                    relaxed_user: bool = False) -> Simulator:
+    """The simulated device of a ``kind: sim`` configuration (or of its emulator). With
+    ``relaxed_user`` the simulated user does nothing (calibration asks them to relax)."""
     if spec is None:
         assert isinstance(run.spec.device, SimulationConfig)
         spec = run.spec.device
@@ -70,26 +81,44 @@ def build_simulator(run: Run, seed: int | None = None,
                          finger.rest, lo, hi)
     x_init = None if spec.initial_pose_deg is None else np.radians(
         np.resize(spec.initial_pose_deg, n))
+    offsets = dict(spec.sensor_offsets) if isinstance(spec, EmulatorConfig) else None
     return Simulator(run.device, actuator=spec.actuator, finger=finger,
-                     user=run.scenario.user_torque, dt=run.dt, substeps=spec.substeps,
-                     seed=spec.seed if seed is None else seed, x_init=x_init)
+                     user=relaxed if relaxed_user else run.scenario.user_torque, dt=run.dt,
+                     substeps=spec.substeps,
+                     seed=spec.seed if seed is None else seed, x_init=x_init,
+                     sensor_offsets=offsets)  # type: ignore[arg-type]
 
 
-def build_device(run: Run, seed: int | None, stack: ExitStack) -> tuple[Device, Simulator]:
+def _mode(run: Run) -> CommandMode:
+    return CommandMode.FORCE if run.device.actuator.kind == "force_source" else CommandMode.PWM
+
+
+def build_device(run: Run, seed: int | None, stack: ExitStack,
+                 skip_calibration: bool = False,
+                 relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
     """Open the configured device; ``stack`` closes it (a CAN device sends its final
     disable frame before its bus, and the emulator's, are shut down). Returns the device
-    and the simulator behind it (the device itself, or the emulator's)."""
+    and the simulator behind it (the device itself, the emulator's, or ``None`` for real
+    hardware)."""
     spec = run.spec.device
     if isinstance(spec, SimDeviceConfig):
         sim = build_simulator(run, seed)
         stack.enter_context(sim)
         return sim, sim
     assert isinstance(spec, CanDeviceConfig) and run.dbc is not None
-    if spec.emulator is None:  # pragma: no cover - needs hardware (guarded in run())
-        raise _fail(2, "device.emulator: a CAN run on real hardware needs calibration, which "
-                       "is not implemented yet; use the in-process emulator")
     protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
-    sim = build_simulator(run, seed, spec.emulator)
+    # a real device must be calibrated for this very description; the emulator may be
+    calibration = load_calibration(run.device, required=spec.emulator is None and
+                                   not skip_calibration)
+    if spec.emulator is None:
+        host_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+        device = CanDevice(run.device.kinematics, protocol, host_bus, _mode(run),
+                           run.device.actuator.force_limit_N, spec.timeout,
+                           spec.heartbeat_period, calibration=calibration)
+        stack.enter_context(device)
+        device.write(Command.zero(device.command_mode, device.m, enable=False))
+        return device, None
+    sim = build_simulator(run, seed, spec.emulator, relaxed_user)
     device_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
     stack.callback(device_bus.shutdown)
     emulator = Emulator(device_bus, protocol, sim, spec.emulator.heartbeat_timeout,
@@ -98,14 +127,14 @@ def build_device(run: Run, seed: int | None, stack: ExitStack) -> tuple[Device, 
     mode = CommandMode.FORCE if sim.actuator == "force_source" else CommandMode.PWM
     device = CanDevice(run.device.kinematics, protocol, host_bus, mode, sim.force_limit,
                        spec.timeout, spec.heartbeat_period, clock=lambda: sim.t,
-                       after_write=emulator.step)
+                       after_write=emulator.step, calibration=calibration)
     stack.enter_context(device)
     # handshake: a disabled command, answered with the first STATE frame
     device.write(Command.zero(mode, device.m, enable=False))
     return device, sim
 
 
-def build_controller(run: Run, device: Device, sim: Simulator) -> Controller:
+def build_controller(run: Run, device: Device, sim: Simulator | None) -> Controller:
     """The controller of a configuration on an opened device."""
     s = run.spec.safety
     limits = SafetyLimits(s.max_force_N, s.max_slew_N_per_s, s.engage_time, s.hold_periods,
@@ -113,7 +142,8 @@ def build_controller(run: Run, device: Device, sim: Simulator) -> Controller:
     settings: dict[str, Any] = dict(run.spec.solver.settings)
     renderer = Renderer(run.strategy, run.constraints, solver=run.solver, **settings)
     fl = run.spec.control.force_loop
-    force_loop = ForceLoop(fl.kp, fl.ki, sim.max_speed, device.m) \
+    max_speed = sim.max_speed if sim is not None else run.device.actuator.max_speed_m_s
+    force_loop = ForceLoop(fl.kp, fl.ki, max_speed, device.m) \
         if device.command_mode is CommandMode.PWM else None
     estimator = getattr(run.strategy, "_estimator", None)
     return Controller(device, renderer, run.scenario, run.dt,
@@ -184,12 +214,17 @@ def run(
     stack = ExitStack()
     try:
         device, sim = build_device(cfg, seed, stack)
+    except CalibrationError as exc:
+        stack.close()
+        raise _fail(2, str(exc)) from None
     except QPRenderError as exc:
         stack.close()
         raise _fail(1, f"cannot open the device: {exc}") from None
     controller = build_controller(cfg, device, sim)
     pace = cfg.spec.control.realtime if realtime is None else realtime
-    if isinstance(device, CanDevice) and pace:
+    if sim is None:
+        pace = True  # real hardware is always paced in real time
+    elif isinstance(device, CanDevice) and pace:
         stack.close()
         raise _fail(2, "--realtime: the in-process emulator runs in lockstep on the "
                        "simulated clock")
@@ -202,7 +237,7 @@ def run(
         f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
     run_log = None if log_path is None else RunLog(log_path, {
         "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
-        "duration": cfg.duration, "seed": sim.seed})
+        "duration": cfg.duration, "seed": None if sim is None else sim.seed})
     start = time.perf_counter()
     logged_events = 0
     previous_term = signal.signal(signal.SIGTERM, _interrupt)
@@ -240,7 +275,8 @@ def run(
         if run_log is not None:
             run_log.close()
     wall = time.perf_counter() - start
-    console.print(_summary(controller, stats, wall, sim.t))
+    console.print(_summary(controller, stats, wall, controller.records[-1].t
+                           if controller.records else 0.0))
     if log_path is not None:
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)
@@ -292,6 +328,44 @@ def emulate(
     faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
     console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
                   f"{faults or 'none'}", highlight=False)
+
+
+@app.command()
+def calibrate(
+    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can)")],
+    samples: Annotated[int, typer.Option(help="readings per phase")] = 200,
+    yes: Annotated[bool, typer.Option("--yes", help="do not wait for the user")] = False,
+) -> None:
+    """Tare the force sensor and the pads (finger relaxed, actuator disabled), zero the
+    potentiometer at the reference pose, check the stroke range; write calibration.yaml
+    next to the device description."""
+    cfg = _load(config)
+    if not isinstance(cfg.spec.device, CanDeviceConfig):
+        raise _fail(2, f"{cfg.path}: device: calibrate needs device.kind: can")
+    if samples < 10:
+        raise _fail(2, f"--samples: needs at least 10 (got {samples})")
+
+    def hold(message: str) -> None:
+        console.print(message, highlight=False)
+        if not yes:
+            typer.confirm("ready", default=True, abort=True)
+
+    with ExitStack() as stack:
+        try:
+            device, _ = build_device(cfg, None, stack, skip_calibration=True,
+                                     relaxed_user=True)
+            if isinstance(device, CanDevice):
+                device.calibration = None  # measure raw readings
+            result = calibrate_device(device, cfg.device, samples, hold=hold)
+        except CalibrationError as exc:
+            raise _fail(1, str(exc)) from None
+        except QPRenderError as exc:
+            raise _fail(1, f"calibration failed: {exc}") from None
+    path = result.save(calibration_path(cfg.device))
+    console.print(f"force offset {result.force_offset.round(4).tolist()} N, potentiometer "
+                  f"offset {np.degrees(result.passive_offset).round(3).tolist()} deg, pad "
+                  f"offsets {result.pad_offset.round(4).tolist()} N", highlight=False)
+    console.print(f"wrote {path}", highlight=False)
 
 
 @app.command()

@@ -65,6 +65,8 @@ class EmulatorConfig(SimulationConfig):
     """The in-process device emulator on the same (virtual) bus, for tests and demos."""
 
     heartbeat_timeout: Positive = 0.05
+    sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
+        default_factory=dict)
 
 
 class CanDeviceConfig(StrictModel):

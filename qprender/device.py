@@ -143,6 +143,16 @@ class Device(ABC):
                                      f"{command.value.shape}", command.value)
         self._write(command)
 
+    def estop(self) -> None:
+        """Emergency stop: zero force and disabled at once, then close. Safe to call more
+        than once, and after ``close()``."""
+        if self._closed:
+            return
+        try:
+            self._write(Command.zero(self.command_mode, self.m, enable=False))
+        finally:
+            self.close()
+
     def close(self) -> None:
         """Bring the device to a safe state and release it. Safe to call more than once."""
         if self._closed:

@@ -241,3 +241,37 @@ def test_the_bus_ignores_environment_and_canrc(tmp_path: Path,
         assert bus.receive_own_messages is False
     finally:
         bus.shutdown()
+
+
+def test_estop_sends_zero_force_and_disable_then_closes() -> None:
+    host, emulator, sim = pair("estop")
+    sniffer = open_bus("virtual", "estop", 1_000_000)
+    for _ in range(5):
+        host.write(Command.of("force", [4.0]))
+    while sniffer.recv(timeout=0.0) is not None:
+        pass
+    host.estop()
+    frames = []
+    while (msg := sniffer.recv(timeout=0.0)) is not None:
+        frames.append(PROTOCOL.decode(msg.arbitration_id, bytes(msg.data)))
+    commands = [f for f in frames if f.name == "COMMAND"]
+    assert commands and all(c.values["enable"] == 0 for c in commands)
+    assert commands[0].values["force_setpoint"] == 0.0
+    assert host.closed and not sim._enabled
+    host.estop()  # idempotent
+    sniffer.shutdown()
+    emulator.bus.shutdown()
+
+
+def test_shutdown_with_frames_in_flight() -> None:
+    """The emulator keeps sending while the host stops reading, then the host closes: no
+    crash, and the final disable frame still goes out."""
+    host, emulator, sim = pair("inflight")
+    for _ in range(5):
+        host.write(Command.of("force", [2.0]))
+    for _ in range(50):
+        emulator.step()  # frames pile up on the host side
+    host.close()
+    emulator.step()
+    assert not sim._enabled
+    emulator.bus.shutdown()

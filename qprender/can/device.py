@@ -27,6 +27,7 @@ import numpy as np
 
 from ..device import Command, CommandMode, Device, DeviceError, DeviceStatus, Measurement
 from ..kinematics import Kinematics
+from .calibration import Calibration
 from .protocol import CounterCheck, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
 
 
@@ -58,6 +59,7 @@ class CanDevice(Device):
         timeout: no valid state for this long makes the measurement stale [s].
         clock: monotonic time [s] (injected in tests).
         after_write: called after each command is sent (the in-process emulator's step).
+        calibration: sensor offsets to remove from every reading.
     """
 
     kind = "can"
@@ -66,7 +68,8 @@ class CanDevice(Device):
                  command_mode: CommandMode = CommandMode.FORCE, force_limit: float = 30.0,
                  timeout: float = 0.005, heartbeat_period: float = 0.01,
                  clock: Callable[[], float] = time.monotonic,
-                 after_write: Callable[[], None] | None = None) -> None:
+                 after_write: Callable[[], None] | None = None,
+                 calibration: Calibration | None = None) -> None:
         super().__init__(kinematics, command_mode)
         if protocol.nodes < kinematics.m:
             raise DeviceError(f"the protocol has {protocol.nodes} nodes for {kinematics.m} "
@@ -75,6 +78,7 @@ class CanDevice(Device):
         self.force_limit, self.timeout, self.heartbeat_period = force_limit, timeout, \
             heartbeat_period
         self.after_write = after_write
+        self.calibration = calibration
         m = kinematics.m
         self._state = [np.zeros(3) for _ in range(m)]  # stroke, force, q_passive
         self._status = [0] * m
@@ -105,7 +109,10 @@ class CanDevice(Device):
         tau = np.array([self._state[i][1] for i in range(m)])
         q_p = np.array([self._state[i][2] for i in range(m)])
         t = max((x for x in self._received_at if x is not None), default=now)
-        return Measurement(t, q_a, q_p, tau, np.concatenate(self._pads), status)
+        pads = np.concatenate(self._pads)
+        if self.calibration is not None:
+            q_p, tau, pads = self.calibration.apply(q_p, tau, pads)
+        return Measurement(t, q_a, q_p, tau, pads, status)
 
     def _write(self, command: Command) -> None:
         now = self.clock()

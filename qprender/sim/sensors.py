@@ -35,9 +35,12 @@ class SensorModel:
         return SensorModel(spec.resolution_rad, float(np.radians(spec.noise_std_deg)),
                            -span / 2, span / 2)
 
-    def measure(self, value: FloatArray, rng: np.random.Generator) -> tuple[FloatArray, bool]:
-        """The reading and whether it was clipped to the range."""
-        noisy = value + (rng.normal(0.0, self.noise_std, value.shape) if self.noise_std else 0.0)
+    def measure(self, value: FloatArray, rng: np.random.Generator,
+                offset: FloatArray | float = 0.0) -> tuple[FloatArray, bool]:
+        """The reading and whether it was clipped to the range. ``offset`` is a sensor bias
+        (what calibration removes)."""
+        noisy = value + offset + (rng.normal(0.0, self.noise_std, value.shape)
+                                  if self.noise_std else 0.0)
         quantised = self.resolution * np.round(noisy / self.resolution)
         clipped = np.clip(quantised, self.lower, self.upper)
         return clipped, bool(np.any(clipped != quantised))

@@ -71,6 +71,8 @@ class Simulator(Device):
         seed: seeds the sensor noise; the same seed gives the same trace.
         x_init: initial finger pose [rad] (default: the rest pose).
         force_lag: time constant of the force-source actuator [s].
+        sensor_offsets: biases added to the sensors, by name (``stroke``, ``force``,
+            ``pot``, ``fsr``), per actuator or pad: what calibration must remove.
     """
 
     kind = "sim"
@@ -86,6 +88,7 @@ class Simulator(Device):
         seed: int = 0,
         x_init: ArrayLike | None = None,
         force_lag: float = 2e-3,
+        sensor_offsets: dict[str, ArrayLike] | None = None,
     ) -> None:
         desc = device if isinstance(device, DeviceDescription) else load_device(device)
         if actuator not in ("force_source", "geared"):
@@ -108,6 +111,11 @@ class Simulator(Device):
         self.dt, self.substeps, self.force_lag = float(dt), substeps, float(force_lag)
         self.seed = seed
         self._rng = np.random.default_rng(seed)
+        unknown = set(sensor_offsets or {}) - {"stroke", "force", "pot", "fsr"}
+        if unknown:
+            raise ConfigurationError("sensor_offsets", f"unknown sensors {sorted(unknown)}")
+        self.sensor_offsets = {k: np.asarray(v, dtype=np.float64)
+                               for k, v in (sensor_offsets or {}).items()}
         s = desc.sensors
         self._sensors = {
             "stroke": SensorModel.linear(s.stroke_m), "force": SensorModel.linear(s.force_N),
@@ -134,11 +142,12 @@ class Simulator(Device):
     def _read(self) -> Measurement:
         kin, m = self.kinematics, self.kinematics.m
         status = DeviceStatus.OK if self._enabled else DeviceStatus.DISABLED
-        q_a, sat1 = self._sensors["stroke"].measure(self._q[:m], self._rng)
-        q_p, sat2 = self._sensors["pot"].measure(self._q[m:], self._rng)
-        tau, sat3 = self._sensors["force"].measure(self._tau, self._rng)
+        off = self.sensor_offsets
+        q_a, sat1 = self._sensors["stroke"].measure(self._q[:m], self._rng, off.get("stroke", 0.0))
+        q_p, sat2 = self._sensors["pot"].measure(self._q[m:], self._rng, off.get("pot", 0.0))
+        tau, sat3 = self._sensors["force"].measure(self._tau, self._rng, off.get("force", 0.0))
         pads_true = kin.pad_forces(self._gamma_dev, self._q, self._x)
-        pads, sat4 = self._sensors["fsr"].measure(pads_true, self._rng)
+        pads, sat4 = self._sensors["fsr"].measure(pads_true, self._rng, off.get("fsr", 0.0))
         if sat1 or sat2 or sat3 or sat4:
             status |= DeviceStatus.SENSOR_SATURATED
         return Measurement(self._t, q_a, q_p, tau, pads, status)

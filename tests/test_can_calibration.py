@@ -1,0 +1,113 @@
+"""Calibration: recovers offsets injected into the emulator's sensors; runs apply it and
+refuse a real device whose calibration is missing or made for another description."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from can.interfaces import virtual
+from typer.testing import CliRunner
+
+import qprender as qr
+from qprender.can import Protocol
+from qprender.can.calibration import (
+    CalibrationError,
+    calibrate,
+    calibration_path,
+    load_calibration,
+)
+from qprender.can.device import CanDevice, open_bus
+from qprender.can.emulator import Emulator
+from qprender.cli import app
+from qprender.device import CommandMode
+from qprender.sim import Simulator
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFSETS = {"force": [0.4], "pot": [0.02], "fsr": [0.3, -0.2]}
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses():
+    before = set(virtual.channels)
+    yield
+    assert set(virtual.channels) == before
+
+
+@pytest.fixture
+def device_dir(tmp_path: Path) -> Path:
+    """A copy of the device folder (calibration writes into it)."""
+    folder = tmp_path / "index_finger"
+    shutil.copytree(ROOT / "devices" / "index_finger", folder)
+    return folder
+
+
+def test_calibration_recovers_injected_offsets(device_dir: Path) -> None:
+    desc = qr.load_device(device_dir / "device.yaml")
+    sim = Simulator(desc, seed=1, x_init=np.zeros(2),
+                    finger=qr.sim.FingerModel.default(2, *desc.kinematics.x_range, rest=[0, 0]),
+                    sensor_offsets=OFFSETS)  # the relaxed finger rests at the reference pose
+    protocol = Protocol(device_dir / "can.dbc")
+    dev_bus, host_bus = open_bus("virtual", "cal", 1_000_000), open_bus("virtual", "cal", 1_000_000)
+    emulator = Emulator(dev_bus, protocol, sim)
+    host = CanDevice(desc.kinematics, protocol, host_bus, CommandMode.FORCE,
+                     clock=lambda: sim.t, timeout=0.0025, after_write=emulator.step)
+    try:
+        result = calibrate(host, desc, samples=300)
+        # noise: force 0.05 N, pot 0.02°, pads 0.02 N over 300 samples (+ the DBC's steps)
+        assert result.force_offset[0] == pytest.approx(0.4, abs=0.02)
+        assert result.passive_offset[0] == pytest.approx(0.02, abs=np.radians(0.01))
+        np.testing.assert_allclose(result.pad_offset, [0.3, -0.2], atol=0.01)
+        host.calibration = result
+        readings = np.array([(host.write(qr.device.Command.zero(CommandMode.FORCE, 1, False)),
+                              host.read().tau_a[0])[1] for _ in range(200)])
+        assert abs(readings.mean()) < 0.02  # the bias is gone
+    finally:
+        host.close()
+        dev_bus.shutdown()
+    path = result.save(calibration_path(desc))
+    loaded = load_calibration(desc, required=True)
+    assert loaded is not None and path.is_file()
+    np.testing.assert_allclose(loaded.force_offset, result.force_offset)
+    # the description changes: the calibration is stale
+    (device_dir / "device.yaml").write_text((device_dir / "device.yaml").read_text()
+                                            + "\n# edited\n")
+    desc2 = qr.load_device(device_dir / "device.yaml")
+    with pytest.raises(CalibrationError, match="another version"):
+        load_calibration(desc2, required=True)
+    assert load_calibration(desc2, required=False) is None
+
+
+def can_config(device_dir: Path, emulator: bool, offsets: bool = False) -> Path:
+    text = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+            ).read_text()
+    if offsets:
+        text = text.replace("    heartbeat_timeout: 0.05",
+                            "    heartbeat_timeout: 0.05\n    finger: {rest_deg: [0.0, 0.0]}\n"
+                            "    initial_pose_deg: [0.0, 0.0]\n"
+                            "    sensor_offsets: {force: [0.4], pot: [0.02], fsr: [0.3, -0.2]}")
+    if not emulator:
+        head, _, _ = text.partition("  emulator:")
+        text = head + text.partition("  emulator:")[2].split("\n\n", 1)[1]
+    path = device_dir / "configs" / "test-can.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_cli_calibrate_then_run(device_dir: Path) -> None:
+    runner = CliRunner()
+    config = can_config(device_dir, emulator=True, offsets=True)
+    result = runner.invoke(app, ["calibrate", str(config), "--yes", "--samples", "200"])
+    assert result.exit_code == 0, result.output
+    assert (device_dir / "calibration.yaml").is_file() and "force offset [0.4" in result.output
+    result = runner.invoke(app, ["run", str(config), "--duration", "0.1", "--no-log"])
+    assert result.exit_code == 0, result.output
+
+
+def test_a_real_device_without_calibration_is_refused(device_dir: Path) -> None:
+    config = can_config(device_dir, emulator=False)
+    result = CliRunner().invoke(app, ["run", str(config), "--duration", "0.05", "--no-log"])
+    assert result.exit_code == 2, result.output
+    assert "calibration.yaml: missing" in result.output
