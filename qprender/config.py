@@ -297,9 +297,11 @@ def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:
 
 
 def _per_joint(values: list[float], n: int, field: str) -> np.ndarray:
-    """Degrees from the file, one value or one per joint, as radians for n joints."""
-    if len(values) not in (1, n):
-        raise ConfigurationError(field, f"needs 1 or {n} values, got {len(values)}", values)
+    """Degrees from the file as radians for n joints: one value, one per joint, or one
+    finger's pattern repeated over a hand (n a multiple of the count)."""
+    if not values or n % len(values):
+        raise ConfigurationError(field, f"needs 1, {n}, or a divisor of {n} values (one "
+                                 f"finger's pattern), got {len(values)}", values)
     return np.radians(np.resize(np.asarray(values, dtype=np.float64), n))
 
 
@@ -339,9 +341,11 @@ def _build(path: Path, spec: RunConfig) -> Run:
                               _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
                               sc.period, sc.active_stiffness, sc.duration)
     elif isinstance(sc, VirtualGraspConfig):
-        scenario = VirtualGrasp(np.resize(sc.limits_deg, n), np.resize(sc.start_deg, n),
-                                np.resize(sc.squeeze_deg, n), sc.closing_time,
-                                sc.active_stiffness, sc.duration)
+        scenario = VirtualGrasp(*(np.degrees(_per_joint(v, n, f"scenario.{name}"))
+                                  for name, v in (("limits_deg", sc.limits_deg),
+                                                  ("start_deg", sc.start_deg),
+                                                  ("squeeze_deg", sc.squeeze_deg))),
+                                sc.closing_time, sc.active_stiffness, sc.duration)
     else:
         scenario = TrajectoryTracking(_per_joint(sc.center_deg, n, "scenario.center_deg"),
                                       _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections import defaultdict
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -16,6 +17,18 @@ settings.load_profile(os.environ.get("QPRENDER_HYPOTHESIS", "default"))
 
 #: solver name → largest relative deviation from the reference seen in the tests
 DEVIATIONS: dict[str, float] = defaultdict(float)
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_virtual_buses():  # type: ignore[no-untyped-def]
+    """Fail any test that leaves a python-can virtual bus open (as python-can's own tests
+    do)."""
+    from can.interfaces import virtual
+
+    before = set(virtual.channels)
+    yield
+    leaked = set(virtual.channels) - before
+    assert not leaked, f"virtual CAN buses left open: {sorted(leaked)}"
 
 
 def record_deviation(solver: str, value: float) -> None:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from can.interfaces import virtual
 from typer.testing import CliRunner
 
 import qprender as qr
@@ -27,13 +26,6 @@ from qprender.sim import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 OFFSETS = {"force": [0.4], "pot": [0.02], "fsr": [0.3, -0.2]}
-
-
-@pytest.fixture(autouse=True)
-def no_leaked_buses():
-    before = set(virtual.channels)
-    yield
-    assert set(virtual.channels) == before
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from can.interfaces import virtual
 
 import qprender as qr
 from qprender.can import FaultCode, Protocol
@@ -25,15 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DEVICE = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
 PROTOCOL = Protocol(ROOT / "devices" / "index_finger" / "can.dbc", nodes=5)
 DT = 1e-3
-
-
-@pytest.fixture(autouse=True)
-def no_leaked_buses():
-    """Fail a test that leaves a virtual bus open (as python-can's own tests do)."""
-    before = set(virtual.channels)
-    yield
-    leaked = set(virtual.channels) - before
-    assert not leaked, f"virtual buses left open: {leaked}"
 
 
 def noiseless() -> qr.DeviceDescription:

@@ -16,16 +16,19 @@ from qprender.log import read_log
 from qprender.resources import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = sorted((ROOT / "devices" / "index_finger" / "configs").glob("*.yaml"))
+DEVICES = ("index_finger", "hand")
+CONFIGS = sorted(p for d in DEVICES for p in (ROOT / "devices" / d / "configs").glob("*.yaml"))
 GOOD = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml").read_text()
 runner = CliRunner()
 
 
-def test_every_strategy_and_scenario_has_a_shipped_config() -> None:
-    names = {p.stem for p in CONFIGS}
+@pytest.mark.parametrize("device", DEVICES)
+def test_every_strategy_and_scenario_has_a_shipped_config(device: str) -> None:
+    names = {p.stem for p in (ROOT / "devices" / device / "configs").glob("*.yaml")}
     for scenario in ("free", "grasp", "tracking"):
         for strategy in ("force-space", "operational-space", "actuator-space", "naive"):
             assert f"{scenario}-{strategy}" in names
+    assert "grasp-force-space-can" in names  # and one over CAN
 
 
 @pytest.fixture(autouse=True)
@@ -34,7 +37,7 @@ def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: f"{p.parent.parent.name}/{p.stem}")
 def test_every_shipped_config_runs_and_logs_every_step(config: Path, tmp_path: Path) -> None:
     log = tmp_path / "run.mcap"
     result = runner.invoke(app, ["run", str(config), "--duration", "0.25", "--log", str(log)])

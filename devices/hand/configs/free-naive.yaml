@@ -1,0 +1,33 @@
+# Free motion: x_d = x, the user moves the finger (transparency),
+# rendered with the naive baseline on the simulated five-finger hand (five surrogate fingers).
+device:
+  kind: sim
+  description: ../device.yaml
+  actuator: force_source
+  seed: 0
+
+strategy:
+  name: naive
+  stiffness: 0.5          # N·m/rad
+
+constraints:
+  - name: actuator_saturation
+    limit: 25.0           # N
+
+solver:
+  name: daqp
+
+scenario:
+  name: free_motion
+  center_deg: [20.0, 25.0]
+  amplitude_deg: [10.0, 10.0]
+  period: 2.0
+  duration: 4.0
+
+control:
+  rate_hz: 1000
+
+safety:
+  max_force_N: 25.0
+  max_slew_N_per_s: 5000.0
+  engage_time: 0.2
