@@ -341,11 +341,12 @@ def _build(path: Path, spec: RunConfig) -> Run:
                               _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
                               sc.period, sc.active_stiffness, sc.duration)
     elif isinstance(sc, VirtualGraspConfig):
-        scenario = VirtualGrasp(*(np.degrees(_per_joint(v, n, f"scenario.{name}"))
-                                  for name, v in (("limits_deg", sc.limits_deg),
-                                                  ("start_deg", sc.start_deg),
-                                                  ("squeeze_deg", sc.squeeze_deg))),
-                                sc.closing_time, sc.active_stiffness, sc.duration)
+        def deg(values: list[float], name: str) -> np.ndarray:
+            return np.asarray(np.degrees(_per_joint(values, n, f"scenario.{name}")))
+
+        scenario = VirtualGrasp(deg(sc.limits_deg, "limits_deg"), deg(sc.start_deg, "start_deg"),
+                                deg(sc.squeeze_deg, "squeeze_deg"), sc.closing_time,
+                                sc.active_stiffness, sc.duration)
     else:
         scenario = TrajectoryTracking(_per_joint(sc.center_deg, n, "scenario.center_deg"),
                                       _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
