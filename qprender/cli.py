@@ -240,7 +240,7 @@ def run(
         "duration": cfg.duration, "seed": None if sim is None else sim.seed})
     start = time.perf_counter()
     logged_events = 0
-    previous_term = signal.signal(signal.SIGTERM, _interrupt)
+    previous_term = _on_sigterm(_interrupt)
     try:
         with stack, Progress(TextColumn("[progress.description]{task.description}"),
                               BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
@@ -271,7 +271,7 @@ def run(
         raise _fail(1, f"interrupted: the device was sent zero force and closed{where}"
                     ) from None
     finally:
-        signal.signal(signal.SIGTERM, previous_term)
+        _on_sigterm(previous_term)
         if run_log is not None:
             run_log.close()
     wall = time.perf_counter() - start
@@ -314,7 +314,7 @@ def emulate(
     console.print(f"emulating {cfg.device.name} on {spec.interface}:{spec.channel} at "
                   f"{spec.bitrate} bit/s, {1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
     start, k = clock.now(), 0
-    previous_term = signal.signal(signal.SIGTERM, _interrupt)
+    previous_term = _on_sigterm(_interrupt)
     try:
         while duration is None or k * cfg.dt < duration:
             clock.sleep_until(start + k * cfg.dt)
@@ -323,7 +323,7 @@ def emulate(
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous_term)
+        _on_sigterm(previous_term)
         bus.shutdown()
     faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
     console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
@@ -458,6 +458,15 @@ def info() -> None:
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
     table.add_row("default run", str(default_config()))
     console.print(table)
+
+
+def _on_sigterm(handler: Any) -> Any:
+    """Install a SIGTERM handler; returns the previous one (None outside the main thread,
+    where Python does not allow handlers: Ctrl-C and exceptions still close the device)."""
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, TypeError):
+        return None
 
 
 def _interrupt(signum: int, frame: object) -> None:
