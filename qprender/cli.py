@@ -369,6 +369,69 @@ def calibrate(
 
 
 @app.command()
+def bench(
+    quick: Annotated[bool, typer.Option("--quick", help="150 states per cell (under a "
+                                                        "minute)")] = False,
+    out: Annotated[Path, typer.Option(help="folder for JSON, CSV and PNG")] = Path(
+        "qprender-bench"),
+) -> None:
+    """Time Renderer.step for every strategy × solver × problem × constraints, check every
+    answer against the exact reference, and compare with the numpy floor and qpsolvers."""
+    import csv as csv_module
+    import json
+    import warnings
+
+    from .benchmarks import render as bench_render
+
+    facts = bench_render.machine_facts()
+    console.print(f"{facts['cpu']}, {facts['cores']} cores, numpy BLAS: "
+                  f"{', '.join(facts['blas'])}", highlight=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with Progress(TextColumn("{task.description}"), BarColumn(), console=console,
+                      transient=True) as progress:
+            task = progress.add_task("benchmarking", total=None)
+            cells = bench_render.run_matrix(
+                quick, progress=lambda c: progress.update(
+                    task, description=f"{c.problem[:14]} {c.strategy} {c.constraints} "
+                                      f"{c.solver}"))
+            scalar = bench_render.scalar_floor(quick)
+    table = Table(title="Renderer.step [µs] (median / p99), success = within 1e-6 of "
+                        "the exact reference", header_style="bold")
+    for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "it",
+                "max dev", "success", "÷ floor", "÷ peer"):
+        table.add_column(col, justify="right" if col not in ("problem", "strategy",
+                                                               "solver", "constr.") else "left")
+
+    def f(v: float | None, fmt: str) -> str:
+        return "—" if v is None else format(v, fmt)
+
+    for c in cells:
+        table.add_row(c.problem.split(" ")[0], c.strategy, c.constraints, c.solver,
+                      f(c.median_us, ".1f"), f(c.p99_us, ".1f"), f(c.iterations, ".0f"),
+                      f(c.max_deviation, ".1e"), f"{100 * c.success_rate:.0f} %",
+                      f(c.ratio_to_floor, ".1f"), f(c.ratio_to_peer, ".2f"))
+    console.print(table)
+    console.print(f"scalar-Python floor, ForceSpace one finger: {scalar:.2f} µs median",
+                  highlight=False)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = bench_render.to_rows(cells)
+    (out / "render.json").write_text(json.dumps(
+        {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows},
+        indent=1), encoding="utf-8")
+    with (out / "render.csv").open("w", newline="", encoding="utf-8") as fh:
+        writer = csv_module.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    bench_render.plot(cells, out / "render.png")
+    console.print(f"wrote {out / 'render.json'}, {out / 'render.csv'}, {out / 'render.png'}",
+                  highlight=False)
+    failed = [c for c in cells if c.states == 0]
+    if failed:
+        raise _fail(1, f"{len(failed)} cells did not run")
+
+
+@app.command()
 def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
     """Check a configuration: every field, the device file, the solver."""
     cfg = _load(config)

@@ -1,0 +1,1 @@
+"""qprender's benchmarks (``qprender bench``). Shipped in the wheel as qprender.benchmarks."""

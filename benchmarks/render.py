@@ -1,0 +1,314 @@
+"""Rendering benchmark: ``Renderer.step`` per strategy × solver × problem × constraints, on
+states from a simulated 1 kHz trajectory, against the numpy floor and the generic
+``qpsolvers.solve_qp`` peer in the same run.
+
+Each cell times ``Renderer.step`` after warm-up (median, p99, max in µs, verify off, as in
+the loop) and checks every output against the exact reference: the closed form for
+equality-only problems, the closed-form solver's exact per-actuator clip with saturation
+(both problems separate per actuator). A solve counts as a success only when its command is
+within ``TOLERANCE`` of the reference, never because the solver says so.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+import qprender as qr
+from qprender.control import Controller, SafetyFilter, SafetyLimits
+from qprender.resources import devices_dir
+from qprender.scenarios import TrajectoryTracking
+from qprender.sim import Simulator
+from qprender.solvers.generic import TIGHT_SETTINGS
+
+#: A command agrees with the reference when |τ − τ_ref|∞ ≤ TOLERANCE · max(‖τ_ref‖∞, 1e-9 N).
+TOLERANCE = 1e-6
+DEVICES = devices_dir()
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A benchmark problem: a name and its sequence of states and targets."""
+
+    name: str
+    n: int
+    m: int
+    states: list[qr.RenderState]
+    targets: list[np.ndarray]
+    K_st: np.ndarray
+
+
+def trajectory(device_file: Path, steps: int, seed: int = 0) -> Problem:
+    """States of a simulated tracking run at 1 kHz (the loop's own sequence)."""
+    desc = qr.load_device(device_file)
+    kin = desc.kinematics
+    sim = Simulator(desc, seed=seed)
+    x0 = sim.truth().x
+    n, m = kin.n, kin.m
+    scenario = TrajectoryTracking(center=x0 + np.radians(8.0),
+                                  amplitude=np.resize(np.radians([8.0, 3.0]), n), period=0.5,
+                                  cycles=max(1, int(np.ceil(steps / 500))))
+    ctrl = Controller(sim, qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)]),
+                      scenario, 1e-3, SafetyFilter(SafetyLimits(25.0), m, 1e-3))
+    states, targets = [], []
+    for _ in range(steps):
+        rec = ctrl.step()
+        truth = sim.truth()
+        J = kin.jacobian(truth.q, truth.x)
+        states.append(qr.RenderState(truth.x, J[:, :m], J[:, m:]))
+        targets.append(rec.x_d)
+    K_st = np.diag(np.full(n, 0.04)) + 0.01 * np.kron(np.eye(n // 2), np.ones((2, 2)))
+    return Problem(f"{desc.name} (n={n}, m={m})", n, m, states, targets, K_st)
+
+
+def strategy(name: str, problem: Problem) -> qr.Strategy:
+    k = 0.5
+    if name == "force_space":
+        return qr.ForceSpace(k)
+    if name == "operational_space":
+        return qr.OperationalSpace(k, problem.K_st)
+    return qr.ActuatorSpace(k)
+
+
+def saturation_limit(strat: qr.Strategy, problem: Problem) -> np.ndarray:
+    """Per-actuator limits that make about half of the states saturate."""
+    taus = np.array([qr.render(s, x, strat, solver="closed-form").tau_a
+                     for s, x in zip(problem.states, problem.targets, strict=True)])
+    return np.maximum(np.median(np.abs(taus), axis=0), 1e-6)
+
+
+@dataclass
+class Cell:
+    problem: str
+    strategy: str
+    constraints: str
+    solver: str
+    states: int
+    median_us: float
+    p99_us: float
+    max_us: float
+    iterations: float | None
+    max_deviation: float
+    success_rate: float
+    saturated_fraction: float
+    floor_median_us: float | None = None
+    peer_median_us: float | None = None
+    ratio_to_floor: float | None = None
+    ratio_to_peer: float | None = None
+
+
+def _time_renderer(renderer: qr.Renderer, problem: Problem, warmup: int
+                   ) -> tuple[np.ndarray, list[qr.Proxy]]:
+    times, proxies = [], []
+    for i, (s, x) in enumerate(zip(problem.states, problem.targets, strict=True)):
+        t0 = time.perf_counter_ns()
+        p = renderer.step(s, x)
+        t1 = time.perf_counter_ns()
+        if i >= warmup:
+            times.append((t1 - t0) / 1e3)
+        proxies.append(p)
+    return np.array(times), proxies
+
+
+def floor_times(strat_name: str, problem: Problem, warmup: int) -> np.ndarray:
+    """The same closed form written directly in numpy with preallocated arrays (equality
+    only): the floor no framework can beat."""
+    n, m = problem.n, problem.m
+    gamma = np.empty(n)
+    out = []
+    k = 0.5
+    for i, (s, x) in enumerate(zip(problem.states, problem.targets, strict=True)):
+        Ja, Jp, xs = s.J_a, s.J_p, s.x
+        t0 = time.perf_counter_ns()
+        np.subtract(x, xs, out=gamma)
+        if strat_name == "actuator_space":
+            dq = np.linalg.solve(s.J, gamma)
+            tau = k * np.mean(np.linalg.norm(Ja, axis=0)) ** 2 * dq[:m]
+        else:
+            if strat_name == "force_space":
+                gamma *= k
+                B = Jp
+            else:
+                B = problem.K_st.T @ Jp
+            y = np.linalg.solve(B.T @ B, B.T @ gamma)
+            gamma -= B @ y
+            tau = Ja.T @ (gamma if strat_name == "force_space" else k * gamma)
+        t1 = time.perf_counter_ns()
+        del tau
+        if i >= warmup:
+            out.append((t1 - t0) / 1e3)
+    return np.array(out)
+
+
+def scalar_floor_times(problem: Problem, warmup: int) -> np.ndarray:
+    """ForceSpace for one finger (n=2, m=1) in scalar Python: the absolute floor."""
+    out = []
+    for i, (s, x) in enumerate(zip(problem.states, problem.targets, strict=True)):
+        a0, a1 = float(s.J_a[0, 0]), float(s.J_a[1, 0])
+        p0, p1 = float(s.J_p[0, 0]), float(s.J_p[1, 0])
+        x0, x1, d0, d1 = float(s.x[0]), float(s.x[1]), float(x[0]), float(x[1])
+        t0 = time.perf_counter_ns()
+        g0, g1 = 0.5 * (d0 - x0), 0.5 * (d1 - x1)
+        c = (p0 * g0 + p1 * g1) / (p0 * p0 + p1 * p1)
+        tau = a0 * (g0 - c * p0) + a1 * (g1 - c * p1)
+        t1 = time.perf_counter_ns()
+        del tau
+        if i >= warmup:
+            out.append((t1 - t0) / 1e3)
+    return np.array(out)
+
+
+def peer_times(renderer: qr.Renderer, solver: str, problem: Problem, warmup: int
+               ) -> np.ndarray | None:
+    """``qpsolvers.solve_qp`` on the same QPs with the same solver and tolerances, the way
+    most users call it (no kept workspace)."""
+    name = solver.removeprefix("qpsolvers:")
+    if name not in qpsolvers.available_solvers:
+        return None
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            _peer_loop(renderer, name, problem, warmup, out)
+        except Exception:  # e.g. qpsolvers' LSQR stand-in for clarabel on unconstrained QPs
+            return None
+    return np.array(out)
+
+
+def _peer_loop(renderer: qr.Renderer, name: str, problem: Problem, warmup: int,
+               out: list[float]) -> None:
+    for i, (s, x) in enumerate(zip(problem.states, problem.targets, strict=True)):
+        qp = renderer.build(s, x).qp
+        up, lo = np.isfinite(qp.upper), np.isfinite(qp.lower)
+        G = np.vstack((qp.G[up], -qp.G[lo])) if qp.G.shape[0] else None
+        h = np.concatenate((qp.upper[up], -qp.lower[lo])) if qp.G.shape[0] else None
+        A = qp.A if qp.A.shape[0] else None
+        b = qp.b if qp.A.shape[0] else None
+        t0 = time.perf_counter_ns()
+        qpsolvers.solve_qp(qp.P, qp.q, G, h, A, b, solver=name, **TIGHT_SETTINGS.get(name, {}))
+        t1 = time.perf_counter_ns()
+        if i >= warmup:
+            out.append((t1 - t0) / 1e3)
+
+
+def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
+    """Every cell of the rendering matrix."""
+    steps = 150 if quick else 1500
+    warmup = steps // 10
+    problems = [trajectory(DEVICES / "index_finger" / "device.yaml", steps),
+                trajectory(DEVICES / "hand" / "device.yaml", steps)]
+    solvers = qr.available_solvers()
+    cells: list[Cell] = []
+    for problem in problems:
+        for strat_name in ("force_space", "operational_space", "actuator_space"):
+            strat = strategy(strat_name, problem)
+            limit = saturation_limit(strat, problem)
+            floor = floor_times(strat_name, problem, warmup)
+            for constraint_name, constraints in (("equality", []),
+                                                 ("saturation", [qr.ActuatorSaturation(limit)])):
+                reference = [qr.render(s, x, strat, constraints, solver="closed-form").tau_a
+                             for s, x in zip(problem.states, problem.targets, strict=True)]
+                cf_taus = [qr.render(s, x, strat, solver="closed-form").tau_a
+                           for s, x in zip(problem.states, problem.targets, strict=True)]
+                saturated = float(np.mean([np.any(np.abs(t) > limit) for t in cf_taus]))
+                for solver in solvers:
+                    renderer = qr.Renderer(strat, constraints, solver=solver)
+                    times, proxies = _time_renderer(renderer, problem, warmup)
+                    dev = [float(np.max(np.abs(p.tau_a - r))) / max(float(np.max(np.abs(r))),
+                                                                    1e-9)
+                           for p, r in zip(proxies, reference, strict=True)]
+                    its = [p.iterations for p in proxies if p.iterations is not None]
+                    peer = peer_times(renderer, solver, problem, warmup) \
+                        if solver != "closed-form" else None
+                    med = float(np.median(times))
+                    fl = float(np.median(floor)) if constraint_name == "equality" else None
+                    pe = None if peer is None else float(np.median(peer))
+                    cells.append(Cell(
+                        problem.name, strat_name, constraint_name, solver, len(times), med,
+                        float(np.percentile(times, 99)), float(np.max(times)),
+                        float(np.median(its)) if its else None, float(max(dev)),
+                        float(np.mean([d <= TOLERANCE for d in dev])),
+                        saturated if constraint_name == "saturation" else 0.0,
+                        fl, pe, None if fl is None else med / fl,
+                        None if pe is None else med / pe))
+                    if progress is not None:
+                        progress(cells[-1])
+    return cells
+
+
+def scalar_floor(quick: bool = False) -> float:
+    """Median µs of the scalar-Python ForceSpace floor for one finger."""
+    steps = 150 if quick else 1500
+    problem = trajectory(DEVICES / "index_finger" / "device.yaml", steps)
+    return float(np.median(scalar_floor_times(problem, steps // 10)))
+
+
+def to_rows(cells: list[Cell]) -> list[dict[str, Any]]:
+    return [asdict(c) for c in cells]
+
+
+def machine_facts() -> dict[str, Any]:
+    """CPU, cores, numpy's BLAS and the versions of what is measured."""
+    import os
+    import platform
+    from importlib.metadata import version
+
+    try:
+        from threadpoolctl import threadpool_info
+
+        blas = [f"{i.get('internal_api')} {i.get('version')}" for i in threadpool_info()]
+    except ImportError:
+        blas = ["unknown (threadpoolctl not installed)"]
+    versions = {}
+    for pkg in ("qprender", "numpy", "scipy", "qpsolvers", "osqp", "clarabel", "daqp",
+                "proxsuite", "quadprog", "piqp"):
+        try:
+            versions[pkg] = version(pkg)
+        except Exception:  # not installed
+            versions[pkg] = None
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "blas": blas, "versions": versions,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+def plot(cells: list[Cell], path: Path) -> None:
+    """Median and p99 time per step per solver (log scale), the 1 kHz budget drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = sorted({(c.problem, c.constraints) for c in cells})
+    fig, axes = plt.subplots(len(groups), 1, figsize=(11, 3.2 * len(groups)), squeeze=False)
+    for ax, (problem, constraint) in zip(axes[:, 0], groups, strict=True):
+        sel = [c for c in cells if c.problem == problem and c.constraints == constraint]
+        labels = sorted({c.solver for c in sel}, key=lambda s: [c.solver for c in sel].index(s))
+        for k, strat in enumerate(("force_space", "operational_space", "actuator_space")):
+            med = [next((c.median_us for c in sel if c.solver == s and c.strategy == strat),
+                        np.nan) for s in labels]
+            p99 = [next((c.p99_us for c in sel if c.solver == s and c.strategy == strat),
+                        np.nan) for s in labels]
+            xs = np.arange(len(labels)) + 0.27 * (k - 1)
+            ax.bar(xs, med, width=0.25, label=f"{strat} median")
+            ax.scatter(xs, p99, marker="_", color="k", s=60, zorder=3)
+        ax.axhline(1000.0, color="r", ls="--", lw=1, label="1 kHz budget (1000 µs)")
+        ax.set_yscale("log")
+        ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel("Renderer.step [µs]")
+        ax.set_title(f"{problem}, {constraint} (bars: median, ticks: p99)", fontsize=9)
+        ax.legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

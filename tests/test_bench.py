@@ -1,0 +1,35 @@
+"""`qprender bench --quick`: every cell runs and agrees with the exact reference. No timing
+is asserted (speed is measured, never tested)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+import qprender as qr
+from qprender.cli import app
+
+#: Solvers that are exact by construction: every answer must agree.
+EXACT = {"closed-form", "daqp", "qpsolvers:daqp", "quadprog"}
+
+
+def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["bench", "--quick", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "render.json").read_text())
+    cells = data["cells"]
+    solvers = qr.available_solvers()
+    assert len(cells) == 2 * 3 * 2 * len(solvers)  # problems × strategies × constraints
+    for c in cells:
+        assert c["states"] > 0
+        assert c["median_us"] > 0 and c["p99_us"] >= c["median_us"]
+        floor = 1.0 if c["solver"] in EXACT else 0.95
+        assert c["success_rate"] >= floor, c
+        if c["constraints"] == "saturation":
+            assert 0.3 <= c["saturated_fraction"] <= 0.7
+        else:
+            assert c["floor_median_us"] is not None
+    assert (tmp_path / "render.csv").is_file() and (tmp_path / "render.png").stat().st_size > 0
+    assert data["machine"]["cores"] and data["scalar_floor_us"] > 0
