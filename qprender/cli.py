@@ -381,7 +381,9 @@ def bench(
     import json
     import warnings
 
-    from .benchmarks import render as bench_render
+    from .resources import benchmark_module
+
+    bench_render: Any = benchmark_module("render")
 
     facts = bench_render.machine_facts()
     console.print(f"{facts['cpu']}, {facts['cores']} cores, numpy BLAS: "

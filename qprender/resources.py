@@ -6,7 +6,11 @@ same files as the package ``qprender.devices``.
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 #: The run of ``qprender run`` without a config: the simulated finger, virtual grasp,
 #: ForceSpace.
@@ -20,6 +24,20 @@ def devices_dir() -> Path:
     if (checkout / "index_finger" / "device.yaml").is_file():
         return checkout
     return here / "devices"  # the wheel installs devices/ as qprender/devices
+
+
+def benchmark_module(name: str = "render") -> ModuleType:
+    """A module of ``benchmarks/`` (in a checkout, beside the package; in a wheel, the
+    package ``qprender.benchmarks``)."""
+    checkout = Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py"
+    if checkout.is_file():
+        spec = importlib.util.spec_from_file_location(f"qprender_benchmarks_{name}", checkout)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses need the module registered
+        spec.loader.exec_module(module)
+        return module
+    return importlib.import_module(f"qprender.benchmarks.{name}")
 
 
 def default_config() -> Path:
