@@ -48,6 +48,14 @@ def pair(name: str, seed: int = 0, actuator: str = "force_source",
     return host, emulator, sim
 
 
+def drain(bus: can.BusABC) -> list[can.Message]:
+    """Every frame waiting on ``bus``."""
+    frames = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        frames.append(msg)
+    return frames
+
+
 def close(host: CanDevice, emulator: Emulator) -> None:
     host.close()
     emulator.bus.shutdown()
@@ -164,9 +172,7 @@ def test_nan_set_points_are_never_encoded() -> None:
     host, emulator, _ = pair("nan")
     sniffer = open_bus("virtual", "nan", 1_000_000)
     host.write(Command.of("force", [np.nan]))
-    frames = []
-    while (msg := sniffer.recv(timeout=0.0)) is not None:
-        frames.append(msg)
+    frames = drain(sniffer)
     commands = [PROTOCOL.decode(f.arbitration_id, bytes(f.data)) for f in frames
                 if f.arbitration_id == 0x100]
     assert commands and all(c.values["force_setpoint"] == 0.0 for c in commands)
@@ -203,8 +209,7 @@ def test_close_sends_a_final_disable_frame() -> None:
     sniffer = open_bus("virtual", "bye", 1_000_000)
     for _ in range(5):
         host.write(Command.of("force", [3.0]))
-    while sniffer.recv(timeout=0.0) is not None:
-        pass
+    drain(sniffer)
     host.close()
     last = sniffer.recv(timeout=0.0)
     assert last is not None and last.arbitration_id == 0x100
@@ -238,12 +243,9 @@ def test_estop_sends_zero_force_and_disable_then_closes() -> None:
     sniffer = open_bus("virtual", "estop", 1_000_000)
     for _ in range(5):
         host.write(Command.of("force", [4.0]))
-    while sniffer.recv(timeout=0.0) is not None:
-        pass
+    drain(sniffer)
     host.estop()
-    frames = []
-    while (msg := sniffer.recv(timeout=0.0)) is not None:
-        frames.append(PROTOCOL.decode(msg.arbitration_id, bytes(msg.data)))
+    frames = [PROTOCOL.decode(m.arbitration_id, bytes(m.data)) for m in drain(sniffer)]
     commands = [f for f in frames if f.name == "COMMAND"]
     assert commands and all(c.values["enable"] == 0 for c in commands)
     assert commands[0].values["force_setpoint"] == 0.0
