@@ -209,15 +209,17 @@ class Simulator(Device):
             ldot = np.where((self._q[:m] >= hi) & (ldot > 0), 0.0, ldot)
             ldot = np.where((self._q[:m] <= lo) & (ldot < 0), 0.0, ldot)
             qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
-            tau0 = self._geared_response(J_a, J_p, D, f, np.zeros(m))[2]
-            hold = np.maximum(self.force_limit, np.abs(tau0))
-            if np.any(np.abs(tau) > hold + 1e-12):  # stall at the force limit
-                span = tau - tau0
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    scale = np.where(np.abs(tau) > hold,
-                                     (np.sign(tau) * hold - tau0) / span, 1.0)
-                ldot = ldot * np.clip(np.nan_to_num(scale), 0.0, 1.0)
-                qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
+            # a stall needs |τ| > max(limit, |τ at rest|) ≥ limit: only then is τ₀ needed
+            if np.any(np.abs(tau) > self.force_limit + 1e-12):
+                tau0 = self._geared_response(J_a, J_p, D, f, np.zeros(m))[2]
+                hold = np.maximum(self.force_limit, np.abs(tau0))
+                if np.any(np.abs(tau) > hold + 1e-12):  # stall at the force limit
+                    span = tau - tau0
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        scale = np.where(np.abs(tau) > hold,
+                                         (np.sign(tau) * hold - tau0) / span, 1.0)
+                    ldot = ldot * np.clip(np.nan_to_num(scale), 0.0, 1.0)
+                    qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
             self._tau = tau
             self._ldot = ldot
             qdot = np.concatenate((ldot, qdot_p))
