@@ -5,8 +5,8 @@ from __future__ import annotations
 from numpy.typing import ArrayLike
 
 from ..problem import InequalityRows
-from ..validation import positive_parameter
-from .base import Constraint, RowContext, per_actuator
+from ..validation import broadcast, positive_parameter
+from .base import Constraint, RowContext
 
 
 class ActuatorRateLimit(Constraint):
@@ -25,7 +25,7 @@ class ActuatorRateLimit(Constraint):
         self.max_step = positive_parameter(max_step, "max_step")
 
     def rows(self, ctx: RowContext) -> InequalityRows:
-        step = per_actuator(self.max_step, ctx.state.m, "max_step")
+        step = broadcast(self.max_step, ctx.state.m, "max_step")
         return InequalityRows.on_map(ctx.actuator_map, ctx.tau_prev - step, ctx.tau_prev + step)
 
     def __repr__(self) -> str:

@@ -6,8 +6,8 @@ from numpy.typing import ArrayLike
 
 from ..problem import InequalityRows
 from ..state import FloatArray
-from ..validation import positive_parameter
-from .base import Constraint, RowContext, per_actuator
+from ..validation import broadcast, positive_parameter
+from .base import Constraint, RowContext
 
 
 class ActuatorSaturation(Constraint):
@@ -24,7 +24,7 @@ class ActuatorSaturation(Constraint):
         self.limit = positive_parameter(limit, "limit")
 
     def actuator_limit(self, m: int) -> FloatArray:
-        return per_actuator(self.limit, m, "limit")
+        return broadcast(self.limit, m, "limit")
 
     def rows(self, ctx: RowContext) -> InequalityRows:
         lim = self.actuator_limit(ctx.state.m)

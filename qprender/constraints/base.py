@@ -8,7 +8,6 @@ from typing import ClassVar
 
 from ..problem import AffineMap, InequalityRows
 from ..state import FloatArray, RenderState
-from ..validation import broadcast
 
 
 @dataclass(frozen=True)
@@ -50,8 +49,3 @@ class Constraint(ABC):
     def actuator_limit(self, m: int) -> FloatArray | None:
         """A hard per-actuator |τ_a| bound this constraint guarantees, if any."""
         return None
-
-
-def per_actuator(value: FloatArray, m: int, field: str) -> FloatArray:
-    """Expand a 1-entry parameter to m actuators; check a vector's length."""
-    return broadcast(value, m, field)

@@ -17,7 +17,14 @@ from ..state import FloatArray, RenderState
 
 
 class Kinematics(ABC):
-    """A device's kinematic model."""
+    """A device's kinematic model. A model that stores its workspace bounds in
+    ``_x_lo``/``_x_hi`` (finger) and ``_q_lo``/``_q_hi`` (inputs) gets :attr:`x_range` and
+    :attr:`q_range` from here; a composite (the hand) overrides them."""
+
+    _x_lo: FloatArray
+    _x_hi: FloatArray
+    _q_lo: FloatArray
+    _q_hi: FloatArray
 
     @property
     @abstractmethod
@@ -30,14 +37,14 @@ class Kinematics(ABC):
         """Number of actuated input joints."""
 
     @property
-    @abstractmethod
     def x_range(self) -> tuple[FloatArray, FloatArray]:
         """(lower, upper) finger joint angles of the device workspace [rad]."""
+        return self._x_lo.copy(), self._x_hi.copy()
 
     @property
-    @abstractmethod
     def q_range(self) -> tuple[FloatArray, FloatArray]:
         """(lower, upper) input joints over the workspace [m or rad]."""
+        return self._q_lo.copy(), self._q_hi.copy()
 
     @abstractmethod
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:

@@ -47,14 +47,6 @@ class ConstantJacobian(Kinematics):
     def m(self) -> int:
         return self._m
 
-    @property
-    def x_range(self) -> tuple[FloatArray, FloatArray]:
-        return self._x_lo.copy(), self._x_hi.copy()
-
-    @property
-    def q_range(self) -> tuple[FloatArray, FloatArray]:
-        return self._q_lo.copy(), self._q_hi.copy()
-
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
         x: FloatArray = self._x0 + self._J @ np.asarray(q, dtype=np.float64)
         return x

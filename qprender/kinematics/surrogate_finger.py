@@ -127,14 +127,6 @@ class SurrogateFinger(Kinematics):
     def m(self) -> int:
         return 1
 
-    @property
-    def x_range(self) -> tuple[FloatArray, FloatArray]:
-        return self._x_lo.copy(), self._x_hi.copy()
-
-    @property
-    def q_range(self) -> tuple[FloatArray, FloatArray]:
-        return self._q_lo.copy(), self._q_hi.copy()
-
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
         """Newton on x from the warm start (``x_guess``, else the last solution); when it
         does not converge on the physical branch (both sliders c_i > 0, inside the
