@@ -207,12 +207,11 @@ def test_rate_limit_holds_and_ramps_from_zero(solver: str) -> None:
     assert abs(previous[0]) > step  # it did move, step by step
 
 
-@pytest.mark.parametrize("solver", ["closed-form", "daqp", "osqp", "clarabel", "quadprog"])
+@pytest.mark.parametrize("solver", [s for s in ("closed-form", "daqp", "osqp", "clarabel",
+                                                 "quadprog") if s in SOLVERS])
 @settings(max_examples=100)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_proxy_joint_limits_hold_on_the_proxy_pose(solver: str, seed: int) -> None:
-    if solver not in SOLVERS:
-        pytest.skip(f"{solver} is not installed")  # pragma: no cover
     case = make_case(seed, 2, 1)
     x = case.state.x
     lower, upper = x - 0.05, x + 0.05  # the current pose is inside: always feasible
