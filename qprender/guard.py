@@ -39,8 +39,15 @@ class Verdict:
 
 
 def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
-    scale: FloatArray = np.abs(G).sum(axis=1) * float(np.max(np.abs(z), initial=0.0))
+    scale: FloatArray = np.abs(G).sum(axis=1) * float(np.abs(z).max(initial=0.0))
     return scale
+
+
+def _finite_magnitude(bound: FloatArray) -> FloatArray:
+    """|bound| with infinite bounds counted as 0 (they set no scale)."""
+    mag: FloatArray = np.abs(bound)
+    mag[np.isinf(mag)] = 0.0
+    return mag
 
 
 def equality_violation(qp: QP, z: FloatArray) -> float:
@@ -49,7 +56,7 @@ def equality_violation(qp: QP, z: FloatArray) -> float:
         return 0.0
     res = np.abs(qp.A @ z - qp.b)
     tol = FEAS_ATOL + FEAS_RTOL * np.maximum(np.abs(qp.b), _row_scale(qp.A, z))
-    return float(np.max(res / tol))
+    return float((res / tol).max())
 
 
 def inequality_violation(qp: QP, z: FloatArray) -> float:
@@ -57,15 +64,11 @@ def inequality_violation(qp: QP, z: FloatArray) -> float:
     if qp.G.shape[0] == 0:
         return 0.0
     gz = qp.G @ z
-    scale = _row_scale(qp.G, z)
-    with np.errstate(invalid="ignore"):
-        over = np.where(np.isfinite(qp.upper), gz - qp.upper, -np.inf)
-        under = np.where(np.isfinite(qp.lower), qp.lower - gz, -np.inf)
-        bound = np.maximum(np.where(np.isfinite(qp.upper), np.abs(qp.upper), 0.0),
-                           np.where(np.isfinite(qp.lower), np.abs(qp.lower), 0.0))
-    tol = FEAS_ATOL + FEAS_RTOL * np.maximum(bound, scale)
-    worst = np.maximum(over, under) / tol
-    return float(max(np.max(worst), 0.0))
+    # an infinite bound gives −inf here (never violated); bounds are never NaN (checked)
+    violation = np.maximum(gz - qp.upper, qp.lower - gz)
+    bound = np.maximum(_finite_magnitude(qp.upper), _finite_magnitude(qp.lower))
+    tol = FEAS_ATOL + FEAS_RTOL * np.maximum(bound, _row_scale(qp.G, z))
+    return max(float((violation / tol).max()), 0.0)
 
 
 def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:

@@ -42,7 +42,9 @@ def normalized_rows(eq: Equality) -> tuple[Equality, bool]:
     if eq.A.shape[0] == 0:
         return eq, False
     norms = np.sqrt(np.einsum("ij,ij->i", eq.A, eq.A))
-    scale = float(np.max(norms))
+    scale = float(norms.max())
+    if float(norms.min()) > 1e-300 + 1e-14 * scale:  # the common case: no row vanished
+        return Equality(eq.A / norms[:, None], eq.b / norms), False
     zero = norms <= 1e-300 + 1e-14 * scale if scale > 0 else np.ones_like(norms, dtype=bool)
     safe = np.where(zero, 1.0, norms)
     return Equality(eq.A / safe[:, None], eq.b / safe), bool(np.any(zero))
@@ -109,15 +111,16 @@ class QP:
 
     def is_finite(self) -> bool:
         """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
-        return bool(
-            np.isfinite(self.P).all()
-            and np.isfinite(self.q).all()
-            and np.isfinite(self.A).all()
-            and np.isfinite(self.b).all()
+        # a sum is finite only if every term is (barring overflow, which the exact check
+        # below then settles): one reduction per array instead of an isfinite pass
+        total = self.P.sum() + self.q.sum() + self.A.sum() + self.b.sum() + self.G.sum()
+        if not np.isfinite(total) and not (
+            np.isfinite(self.P).all() and np.isfinite(self.q).all()
+            and np.isfinite(self.A).all() and np.isfinite(self.b).all()
             and np.isfinite(self.G).all()
-            and not np.isnan(self.lower).any()
-            and not np.isnan(self.upper).any()
-        )
+        ):
+            return False
+        return not (np.isnan(self.lower).any() or np.isnan(self.upper).any())
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from .errors import InvalidStateError
 
@@ -126,10 +127,23 @@ class RenderState:
         return np.hstack((self.J_a, self.J_p))
 
     @cached_property
+    def _lu(self) -> tuple[FloatArray, NDArray[np.int32], bool]:
+        """LAPACK's LU factors of J (``getrf``), computed once per state, and whether J is
+        exactly singular (a zero pivot)."""
+        lu, piv, info = lapack.dgetrf(self.J)
+        return lu, piv, info > 0
+
+    @cached_property
     def rcond(self) -> float:
-        """Reciprocal 2-norm condition number σ_min/σ_max of J (0 when J = 0)."""
-        s = np.linalg.svd(self.J, compute_uv=False)
-        return float(s[-1] / s[0]) if s[0] > 0.0 else 0.0
+        """Reciprocal condition number of J in the 1-norm, 1/(‖J‖₁‖J⁻¹‖₁), as LAPACK's
+        ``gecon`` estimates it from the LU factors (0 when J is singular). It is within a
+        factor n of the 2-norm σ_min/σ_max."""
+        lu, _, singular = self._lu
+        anorm = float(np.abs(self.J).sum(axis=0).max(initial=0.0))
+        if singular or anorm == 0.0:
+            return 0.0
+        rc, _ = lapack.dgecon(lu, anorm, norm="1")
+        return float(rc)
 
     @property
     def degenerate(self) -> bool:
@@ -139,15 +153,17 @@ class RenderState:
     def rendered_torque(self, tau_a: FloatArray) -> FloatArray:
         """The finger torque γ_r = J⁻ᵀ [τ_a; 0] an actuator command produces [N·m].
 
-        When J is singular the minimum-norm solution is returned (the passive joints then do
-        not pin γ down uniquely).
+        Solved with the LU factors of J kept by the state. When J is singular the
+        minimum-norm solution is returned (the passive joints then do not pin γ down
+        uniquely).
         """
         rhs = np.zeros(self.n)
         rhs[: self.m] = tau_a
         if self.degenerate:
             gamma: FloatArray = np.linalg.lstsq(self.J.T, rhs, rcond=None)[0]
             return gamma
-        gamma = np.linalg.solve(self.J.T, rhs)
+        lu, piv, _ = self._lu
+        gamma, _ = lapack.dgetrs(lu, piv, rhs, trans=1)
         return gamma
 
 

@@ -187,3 +187,25 @@ def test_fuzzed_inputs_never_raise_and_stay_bounded(strategy_name: str, solver: 
         proxy = renderer.step(state, x_d)
         assert proxy.status in (*SAFE, qr.Status.INVALID_INPUT)
         assert_safe(proxy, limit)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 15), decades=st.integers(0, 12))
+def test_rcond_estimate_and_rendered_torque(seed: int, n: int, decades: int) -> None:
+    """The LU-based state: rcond (LAPACK gecon, 1-norm) brackets the 2-norm σ_min/σ_max
+    (κ₁ is within a factor n of κ₂, and gecon never underestimates rcond₁), and γ_r solves
+    Jᵀγ_r = [τ_a; 0] to round-off."""
+    rng = np.random.default_rng(seed)
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    J = U @ np.diag(np.logspace(0, -decades, n)) @ V.T
+    m = max(1, n // 3)
+    state = qr.RenderState(rng.normal(size=n), J[:, :m], J[:, m:])
+    s = np.linalg.svd(J, compute_uv=False)
+    rcond2 = s[-1] / s[0]
+    assert rcond2 / n * (1 - 1e-9) <= state.rcond <= 10 * n * rcond2
+    if not state.degenerate:
+        tau = rng.normal(size=m)
+        gamma = state.rendered_torque(tau)
+        rhs = np.concatenate((tau, np.zeros(n - m)))
+        assert np.allclose(J.T @ gamma, rhs, atol=1e-9 * np.abs(J).sum() * np.abs(gamma).max())
