@@ -172,10 +172,10 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
     hold_periods, latches the safe state, and the run exits 1 naming the fault."""
     import numpy as np
 
-    from qprender import cli
+    from qprender import assembly
     from qprender.device import Measurement
 
-    build = cli.build_simulator
+    build = assembly.build_simulator
 
     def broken(run: object, seed: int | None = None) -> object:
         sim = build(run, seed)  # type: ignore[arg-type]
@@ -190,7 +190,7 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
         sim._read = bad_read  # type: ignore[method-assign]
         return sim
 
-    monkeypatch.setattr(cli, "build_simulator", broken)
+    monkeypatch.setattr(assembly, "build_simulator", broken)
     result = runner.invoke(app, ["run", "--duration", "0.1"])
     assert result.exit_code == 1, result.output
     assert "safe state" in result.output and "non_finite_measurement" in result.output
