@@ -67,6 +67,37 @@ def trajectory(device_file: Path, steps: int, seed: int = 0) -> Problem:
     return Problem(f"{desc.name} (n={n}, m={m})", n, m, states, targets, K_st)
 
 
+#: DIP angle per PIP angle of the synthetic third joint (the biomechanical coupling ≈ 2/3).
+DIP_PER_PIP = 0.7
+
+
+def with_distal_joints(problem: Problem) -> Problem:
+    """The two-joint-per-finger hand with a third, distal (DIP) joint per finger, n = 15.
+
+    Each DIP angle follows the PIP angle through a passive joint of its own,
+    x_DIP = 0.7·x_PIP + q_DIP, so J grows to [[J, 0], [C J, I]] (C picks 0.7 × each PIP row):
+    still invertible, with the same m = 5 actuators and 10 passive joints. The MCP and PIP
+    states are the simulated trajectory's; the DIP rows are derived from them (no
+    three-joint finger model is simulated).
+    """
+    n0, m = problem.n, problem.m
+    fingers = n0 // 2
+    C = np.zeros((fingers, n0))
+    C[np.arange(fingers), 2 * np.arange(fingers) + 1] = DIP_PER_PIP
+    states, targets = [], []
+    for s, x_d in zip(problem.states, problem.targets, strict=True):
+        J_a = np.vstack((s.J_a, C @ s.J_a))
+        J_p = np.block([[s.J_p, np.zeros((n0, fingers))], [C @ s.J_p, np.eye(fingers)]])
+        states.append(qr.RenderState(np.concatenate((s.x, C @ s.x)), J_a, J_p))
+        targets.append(np.concatenate((x_d, C @ x_d)))
+    n = n0 + fingers
+    K_st = np.zeros((n, n))
+    K_st[:n0, :n0] = problem.K_st
+    K_st[n0:, n0:] = np.diag(np.full(fingers, 0.04))
+    name = problem.name.split(" (")[0] + f"+DIP (n={n}, m={m})"
+    return Problem(name, n, m, states, targets, K_st)
+
+
 def strategy(name: str, problem: Problem) -> qr.Strategy:
     k = 0.5
     if name == "force_space":
@@ -97,6 +128,8 @@ class Cell:
     max_deviation: float
     success_rate: float
     saturated_fraction: float
+    build_median_us: float = 0.0
+    solve_median_us: float = 0.0
     floor_median_us: float | None = None
     peer_median_us: float | None = None
     ratio_to_floor: float | None = None
@@ -201,8 +234,9 @@ def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
     """Every cell of the rendering matrix."""
     steps = 150 if quick else 1500
     warmup = steps // 10
-    problems = [trajectory(DEVICES / "index_finger" / "device.yaml", steps),
-                trajectory(DEVICES / "hand" / "device.yaml", steps)]
+    hand = trajectory(DEVICES / "hand" / "device.yaml", steps)
+    problems = [trajectory(DEVICES / "index_finger" / "device.yaml", steps), hand,
+                with_distal_joints(hand)]
     solvers = qr.available_solvers()
     cells: list[Cell] = []
     for problem in problems:
@@ -235,6 +269,8 @@ def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
                         float(np.median(its)) if its else None, float(max(dev)),
                         float(np.mean([d <= TOLERANCE for d in dev])),
                         saturated if constraint_name == "saturation" else 0.0,
+                        float(np.median([p.build_time for p in proxies[warmup:]])) * 1e6,
+                        float(np.median([p.solve_time for p in proxies[warmup:]])) * 1e6,
                         fl, pe, None if fl is None else med / fl,
                         None if pe is None else med / pe))
                     if progress is not None:

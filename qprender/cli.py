@@ -292,6 +292,7 @@ def bench(
     from .resources import benchmark_module
 
     bench_render: Any = benchmark_module("render")
+    bench_control: Any = benchmark_module("control")
 
     facts = bench_render.machine_facts()
     console.print(f"{facts['cpu']}, {facts['cores']} cores, numpy BLAS: "
@@ -306,10 +307,14 @@ def bench(
                     task, description=f"{c.problem[:14]} {c.strategy} {c.constraints} "
                                       f"{c.solver}"))
             scalar = bench_render.scalar_floor(quick)
+            progress.update(task, description="full control steps")
+            steps = bench_control.control_steps(quick)
+            progress.update(task, description="real-time pacing against an empty loop")
+            pacing = bench_control.pacing(quick)
     table = Table(title="Renderer.step [µs] (median / p99), success = within 1e-6 of "
                         "the exact reference", header_style="bold")
-    for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "it",
-                "max dev", "success", "÷ floor", "÷ peer"):
+    for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "build",
+                "solve", "it", "max dev", "success", "÷ floor", "÷ peer"):
         table.add_column(col, justify="right" if col not in ("problem", "strategy",
                                                                "solver", "constr.") else "left")
 
@@ -318,27 +323,61 @@ def bench(
 
     for c in cells:
         table.add_row(c.problem.split(" ")[0], c.strategy, c.constraints, c.solver,
-                      f(c.median_us, ".1f"), f(c.p99_us, ".1f"), f(c.iterations, ".0f"),
+                      f(c.median_us, ".1f"), f(c.p99_us, ".1f"), f(c.build_median_us, ".1f"),
+                      f(c.solve_median_us, ".1f"), f(c.iterations, ".0f"),
                       f(c.max_deviation, ".1e"), f"{100 * c.success_rate:.0f} %",
                       f(c.ratio_to_floor, ".1f"), f(c.ratio_to_peer, ".2f"))
     console.print(table)
     console.print(f"scalar-Python floor, ForceSpace one finger: {scalar:.2f} µs median",
                   highlight=False)
+    console.print(_control_table(steps))
+    console.print(_pacing_table(pacing, bench_control.miss_ratio(pacing)))
     out.mkdir(parents=True, exist_ok=True)
     rows = bench_render.to_rows(cells)
+    control = {"steps": bench_control.to_rows(steps), "pacing": bench_control.to_rows(pacing),
+               "miss_ratio": bench_control.miss_ratio(pacing)}
     (out / "render.json").write_text(json.dumps(
-        {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows},
-        indent=1), encoding="utf-8")
-    with (out / "render.csv").open("w", newline="", encoding="utf-8") as fh:
-        writer = csv_module.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+        {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows,
+         "control": control}, indent=1), encoding="utf-8")
+    for name, table_rows in (("render", rows), ("control", control["steps"]),
+                             ("pacing", control["pacing"])):
+        with (out / f"{name}.csv").open("w", newline="", encoding="utf-8") as fh:
+            writer = csv_module.DictWriter(fh, fieldnames=list(table_rows[0]))
+            writer.writeheader()
+            writer.writerows(table_rows)
     bench_render.plot(cells, out / "render.png")
-    console.print(f"wrote {out / 'render.json'}, {out / 'render.csv'}, {out / 'render.png'}",
-                  highlight=False)
+    console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv and "
+                  f"{out / 'render.png'}", highlight=False)
     failed = [c for c in cells if c.states == 0]
     if failed:
         raise _fail(1, f"{len(failed)} cells did not run")
+
+
+def _control_table(rows: list[Any]) -> Table:
+    table = Table(title="full controller step [µs] (read → render → filter; physics "
+                        "excluded)", header_style="bold")
+    for col in ("setup", "solver", "median", "p99", "max", "≤ 1 ms", "≤ 0.2 ms",
+                "wall/step"):
+        table.add_column(col, justify="left" if col in ("setup", "solver") else "right")
+    for r in rows:
+        table.add_row(r.setup, r.solver, f"{r.median_us:.0f}", f"{r.p99_us:.0f}",
+                      f"{r.max_us:.0f}", f"{100 * r.within_1ms:.1f} %",
+                      f"{100 * r.within_200us:.1f} %", f"{r.wall_per_step_us:.0f}")
+    return table
+
+
+def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
+    shown = "n/a (the empty loop missed none)" if ratio is None else f"{ratio:.2f}"
+    table = Table(title=f"real-time pacing at 1 kHz; misses ÷ empty loop's: {shown}",
+                  header_style="bold")
+    for col in ("loop", "s", "steps", "missed", "late median µs", "late p99 µs",
+                "late max µs", "compute p99 µs"):
+        table.add_column(col, justify="left" if col == "loop" else "right")
+    for r in rows:
+        table.add_row(r.loop, f"{r.seconds:g}", str(r.steps), str(r.deadline_misses),
+                      f"{r.lateness_median_us:.1f}", f"{r.lateness_p99_us:.1f}",
+                      f"{r.lateness_max_us:.0f}", f"{r.compute_p99_us:.0f}")
+    return table
 
 
 @app.command()

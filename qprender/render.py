@@ -151,6 +151,7 @@ class Renderer:
             return cache[0]
 
         result = self._solve(problem)
+        t2 = time.perf_counter()
         verdict = None
         if result.z is not None and result.found:
             # "solved" is never trusted (the guard checks it); "failed" always is
@@ -161,7 +162,7 @@ class Renderer:
                          or state.degenerate)
             status = Status.DEGENERATE if deficient else Status.OK
             return self._emit(state, problem, result.z, status, result, verdict.residuals, "",
-                              t0, t1)
+                              t0, t1, t2)
         reason = verdict.reason if verdict is not None else "solver reported failure"
         reason = f"{result.message}: {reason}" if result.message else reason
         return self._fallback(state, problem, closed_form(), result, reason, t0, t1)
@@ -191,7 +192,9 @@ class Renderer:
 
     def _emit(self, state: RenderState, problem: RenderProblem, z: FloatArray, status: Status,
               result: SolverResult, residuals: Residuals, message: str, t0: float,
-              t1: float) -> Proxy:
+              t1: float, t2: float | None = None) -> Proxy:
+        """The proxy of an accepted z. The solve time ends at ``t2`` (the backend's
+        return) when given, else now (a fallback counts its own work)."""
         tau = problem.actuator_map(z)
         if problem.actuator_limit is not None:  # remove round-off beyond the limit
             tau = np.clip(tau, -problem.actuator_limit, problem.actuator_limit)
@@ -205,7 +208,8 @@ class Renderer:
         return Proxy(
             z=z, tau_a=tau, gamma=gamma, gamma_d=problem.gamma_d, status=status,
             solver=self.solver, x=pose, iterations=result.iterations, build_time=t1 - t0,
-            solve_time=time.perf_counter() - t1, residuals=residuals, message=message,
+            solve_time=(time.perf_counter() if t2 is None else t2) - t1,
+            residuals=residuals, message=message,
             energy=None if tank is None else tank.energy,
             gamma_star=self.strategy.proxy_torque(state, z),
         )

@@ -225,7 +225,9 @@ class Proxy:
         solver: name of the solver that was asked.
         iterations: solver iterations where the backend reports them.
         build_time: time to assemble the QP [s].
-        solve_time: time spent in the solver (and in a fallback) [s].
+        solve_time: time spent in the solver backend [s]; for a fallback or zero force,
+            everything after the build (solver, guard and fallback). The guard and the
+            output conversion of an accepted answer are in neither.
         residuals: what the output guard measured on the returned z.
         message: why a fallback happened, empty otherwise.
         energy: energy-tank level after this step's bookkeeping [J], when a tank is used.

@@ -21,7 +21,9 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
     data = json.loads((tmp_path / "render.json").read_text())
     cells = data["cells"]
     solvers = qr.available_solvers()
-    assert len(cells) == 2 * 3 * 2 * len(solvers)  # problems × strategies × constraints
+    assert len(cells) == 3 * 3 * 2 * len(solvers)  # problems × strategies × constraints
+    assert {c["problem"].split("(")[1] for c in cells} == {"n=2, m=1)", "n=10, m=5)",
+                                                           "n=15, m=5)"}
     for c in cells:
         assert c["states"] > 0
         assert c["median_us"] > 0 and c["p99_us"] >= c["median_us"]
@@ -33,3 +35,16 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
             assert c["floor_median_us"] is not None
     assert (tmp_path / "render.csv").is_file() and (tmp_path / "render.png").stat().st_size > 0
     assert data["machine"]["cores"] and data["scalar_floor_us"] > 0
+    for c in cells:
+        assert c["build_median_us"] > 0 and c["solve_median_us"] > 0
+    steps = data["control"]["steps"]
+    assert [s["setup"] for s in steps] == [
+        "one finger, simulator", "one finger, CAN (virtual)", "five fingers, simulator",
+        "five fingers, CAN (virtual)"]
+    for s in steps:
+        assert s["steps"] > 0 and s["median_us"] > 0 and 0 <= s["within_200us"] <= 1
+        assert s["within_200us"] <= s["within_1ms"]
+    pacing = data["control"]["pacing"]
+    assert [p["loop"] for p in pacing] == ["empty loop", "controller (one finger, simulator)"]
+    assert all(p["steps"] == 1000 for p in pacing)
+    assert (tmp_path / "control.csv").is_file() and (tmp_path / "pacing.csv").is_file()

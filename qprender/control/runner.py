@@ -19,6 +19,20 @@ import numpy as np
 from .controller import Controller
 
 
+class Timed(Protocol):
+    """What a loop step returns to the runner: its compute time [s]."""
+
+    @property
+    def compute_time(self) -> float: ...
+
+
+class LoopBody(Protocol):
+    """Anything the real-time runner can pace: a :class:`Controller`, or an empty loop to
+    compare pacing against."""
+
+    def step(self, now: float | None = None, deadline_misses: int = 0) -> Timed: ...
+
+
 class Clock(Protocol):
     def now(self) -> float: ...
 
@@ -79,7 +93,7 @@ def run_simulated(controller: Controller, steps: int,
     return stats
 
 
-def run_realtime(controller: Controller, steps: int, dt: float, clock: Clock,
+def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
                  progress: Callable[[int], None] | None = None) -> RunStats:
     """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall."""
     stats = RunStats()

@@ -217,9 +217,14 @@ class SurrogateFinger(Kinematics):
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
         q_mm = self._to_mm(q)
         xv = self.forward(q) if x is None else np.asarray(x, dtype=np.float64)
-        Phi_q, Phi_x = self._closure_jacobians(q_mm, xv)
-        J: FloatArray = np.asarray(-np.linalg.solve(Phi_x, Phi_q), dtype=np.float64)
-        J[:, 0] /= _MM  # per mm of stroke → per m
+        # Φ_x J = −Φ_q with Φ_x lower triangular: forward substitution
+        _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, xv, derivatives=True)
+        if c1 == 0.0 or c2 == 0.0:
+            raise KinematicsError(f"the closure is singular at q={q!r} (a slider at 0)", q=q)
+        coupling = c2 + self.geometry.L1 * math.cos(float(xv[1]))
+        j00, j01 = -a / c1, -b / c1
+        J = np.array([[j00 / _MM, j01],
+                      [(-c - coupling * j00) / c2 / _MM, (-d - coupling * j01) / c2]])
         return J
 
     def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
