@@ -348,3 +348,54 @@ def plot(cells: list[Cell], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def to_markdown(data: dict[str, Any], all_rows: bool = False) -> str:
+    """Markdown tables of a ``render.json``: the rendering matrix (every one-finger row and,
+    unless ``all_rows``, the hands' daqp, osqp and closed-form rows), the control steps and
+    the pacing."""
+    m = data["machine"]
+    versions = ", ".join(f"{k} {v}" for k, v in m["versions"].items() if v)
+    lines = [f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy BLAS "
+             f"{', '.join(m['blas'])}; {versions}; {m['date']}"
+             f"{' (quick run)' if data.get('quick') else ''}.", "",
+             "| problem | strategy | constraints | solver | median µs | p99 µs | build µs | "
+             "solve µs | max deviation | success | ÷ numpy floor | ÷ qpsolvers peer |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def f(v: float | None, fmt: str) -> str:
+        return "—" if v is None else format(v, fmt)
+
+    for c in data["cells"]:
+        if not (all_rows or "n=2," in c["problem"]
+                or c["solver"] in ("closed-form", "daqp", "osqp", "qpsolvers:osqp")):
+            continue
+        lines.append(
+            f"| {c['problem']} | {c['strategy']} | {c['constraints']} | {c['solver']} | "
+            f"{c['median_us']:.0f} | {c['p99_us']:.0f} | {c['build_median_us']:.0f} | "
+            f"{c['solve_median_us']:.0f} | {c['max_deviation']:.1e} | "
+            f"{100 * c['success_rate']:.1f} % | {f(c['ratio_to_floor'], '.1f')} | "
+            f"{f(c['ratio_to_peer'], '.2f')} |")
+    lines += ["", f"Scalar-Python ForceSpace floor, one finger: **{data['scalar_floor_us']:.2f} "
+              "µs** median.", ""]
+    control = data.get("control")
+    if control:
+        lines += ["| full controller step | median µs | p99 µs | max µs | ≤ 1 ms | ≤ 0.2 ms | "
+                  "wall per step µs (physics included) |", "|---|---|---|---|---|---|---|"]
+        for r in control["steps"]:
+            lines.append(f"| {r['setup']} ({r['solver']}) | {r['median_us']:.0f} | "
+                         f"{r['p99_us']:.0f} | {r['max_us']:.0f} | "
+                         f"{100 * r['within_1ms']:.1f} % | {100 * r['within_200us']:.1f} % | "
+                         f"{r['wall_per_step_us']:.0f} |")
+        ratio = control["miss_ratio"]
+        lines += ["", "| real-time pacing at 1 kHz | seconds | steps | missed deadlines | "
+                  "lateness median µs | lateness p99 µs | compute p99 µs |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in control["pacing"]:
+            lines.append(f"| {r['loop']} | {r['seconds']:g} | {r['steps']} | "
+                         f"{r['deadline_misses']} | {r['lateness_median_us']:.1f} | "
+                         f"{r['lateness_p99_us']:.0f} | {r['compute_p99_us']:.0f} |")
+        lines += ["", "Missed deadlines ÷ the empty loop's: "
+                  + ("n/a (the empty loop missed none)" if ratio is None else f"**{ratio:.2f}**")
+                  + "."]
+    return "\n".join(lines) + "\n"

@@ -346,8 +346,11 @@ def bench(
             writer.writeheader()
             writer.writerows(table_rows)
     bench_render.plot(cells, out / "render.png")
-    console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv and "
-                  f"{out / 'render.png'}", highlight=False)
+    (out / "summary.md").write_text(bench_render.to_markdown(
+        json.loads((out / "render.json").read_text(encoding="utf-8")), all_rows=True),
+        encoding="utf-8")
+    console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv, "
+                  f"{out / 'render.png'} and {out / 'summary.md'}", highlight=False)
     failed = [c for c in cells if c.states == 0]
     if failed:
         raise _fail(1, f"{len(failed)} cells did not run")

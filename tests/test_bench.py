@@ -48,3 +48,4 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
     assert [p["loop"] for p in pacing] == ["empty loop", "controller (one finger, simulator)"]
     assert all(p["steps"] == 1000 for p in pacing)
     assert (tmp_path / "control.csv").is_file() and (tmp_path / "pacing.csv").is_file()
+    assert "real-time pacing" in (tmp_path / "summary.md").read_text()

@@ -36,6 +36,7 @@ class StepRecord:
         tau_sensed: actuator force sensors [N]. q_a: sensed actuator stroke [m].
         compute_time: read → render → filter, up to the write [s] (a simulated device's
         physics runs inside ``write`` and is not counted).
+        measurement: the measurement the step read (input joints, pad forces).
     """
 
     t: float
@@ -49,6 +50,7 @@ class StepRecord:
     tau_sensed: FloatArray
     q_a: FloatArray
     compute_time: float = 0.0
+    measurement: Measurement | None = None
 
 
 @dataclass
@@ -134,7 +136,7 @@ class Controller:
         if not faults & {Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT}:
             self._previous = meas
         record = StepRecord(meas.t, x, x_d, proxy, out.force, command, frozenset(faults),
-                            out.mode, meas.tau_a, meas.q_a, compute)
+                            out.mode, meas.tau_a, meas.q_a, compute, meas)
         self.records.append(record)
         return record
 

@@ -1,0 +1,256 @@
+"""One simulated trial: a subject, a rendering condition and a scenario, run in closed loop
+on the simulated device; its trace and its metrics.
+
+A *condition* is a strategy with its constraints (every condition is saturated at the
+device's force limit). The rendered torques of a trial are:
+
+- ``gamma_cmd``: what the renderer commanded, γ_r = J⁻ᵀ[τ_a; 0] (before the safety filter);
+- ``gamma_act``: what the device actually applied, from the sensed actuator force;
+- ``gamma_best``: the best renderable torque at the same pose — the saturated ForceSpace
+  solution for this step's γ_d — so that strategies on different trajectories can be
+  compared where they are (zero difference for ForceSpace by construction).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..constraints import ActuatorSaturation, EnergyTank
+from ..constraints.base import Constraint
+from ..control import Controller, SafetyFilter, SafetyLimits
+from ..control.controller import delivered_energy
+from ..device_description import DeviceDescription
+from ..errors import ConfigurationError
+from ..kinematics import SurrogateFinger
+from ..passivity import analyse, rendered_stiffness
+from ..render import Renderer
+from ..scenarios import Scenario
+from ..sim import FingerModel, Simulator
+from ..state import FloatArray, Proxy, RenderState
+from ..stiffness import RecursiveLeastSquares, Regularizer, StiffnessLimits
+from ..strategies import ActuatorSpace, ForceSpace, Naive, OperationalSpace, Strategy
+from .metrics import rms_ratio
+from .subjects import Subject
+
+#: The rendering conditions a study can run, by name.
+CONDITIONS = (
+    "force_space",
+    "operational_space",            # K_st = the subject's true stiffness
+    "operational_space_rls",        # K_st estimated online (recursive least squares)
+    "operational_space_rls_tank",   # the same with the EnergyTank constraint
+    "actuator_space",               # K_q from the current J
+    "actuator_space_avg",           # K_q averaged over the workspace
+    "naive",
+)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What every trial shares.
+
+    Attributes:
+        stiffness: rendering stiffness k [N·m/rad].
+        force_limit: actuator saturation [N] (also the safety filter's limit).
+        dt: control period [s].
+        tank_capacity: the energy tank's capacity [J] (conditions ``*_tank``).
+        passivity_every: analyse the rendered stiffness every this many steps.
+        solver: the QP solver.
+    """
+
+    stiffness: float = 0.5
+    force_limit: float = 25.0
+    dt: float = 1e-3
+    tank_capacity: float = 0.01
+    passivity_every: int = 10
+    solver: str = "daqp"
+
+
+def subject_device(base: DeviceDescription, subject: Subject) -> DeviceDescription:
+    """The device worn by this subject: the same exoskeleton on the subject's phalanges."""
+    kin = base.kinematics
+    if not isinstance(kin, SurrogateFinger):
+        raise ConfigurationError("study.device", "the study simulates one surrogate finger "
+                                 f"(model: surrogate_finger), got {type(kin).__name__}")
+    geometry = dataclasses.replace(kin.geometry, L1=subject.L1_mm, L2=subject.L2_mm)
+    return dataclasses.replace(base, kinematics=SurrogateFinger(geometry))
+
+
+def average_actuator_stiffness(device: DeviceDescription, k: float, grid: int = 9) -> float:
+    """K_q of ActuatorSpace averaged over the workspace: the mean of k·(‖J_a‖)² on a grid."""
+    kin = device.kinematics
+    lo, hi = kin.x_range
+    values, q = [], None
+    for x1 in np.linspace(lo[0], hi[0], grid):
+        for x2 in np.linspace(lo[1], hi[1], grid):
+            q = kin.inverse([x1, x2], q)
+            J = kin.jacobian(q, [x1, x2])
+            values.append(k * float(np.linalg.norm(J[:, 0])) ** 2)
+    return float(np.mean(values))
+
+
+def make_condition(name: str, subject: Subject, device: DeviceDescription,
+                   settings: Settings, user_stiffness: FloatArray) -> tuple[Strategy,
+                                                                          list[Constraint]]:
+    """The strategy and constraints of a condition. ``user_stiffness`` is the true ∂γ/∂x
+    of the subject's finger in this scenario (passive, plus the user's active stiffness)."""
+    k = settings.stiffness
+    constraints: list[Constraint] = [ActuatorSaturation(settings.force_limit)]
+    strategy: Strategy
+    if name == "force_space":
+        strategy = ForceSpace(k)
+    elif name == "operational_space":
+        strategy = OperationalSpace(k, user_stiffness)
+    elif name in ("operational_space_rls", "operational_space_rls_tank"):
+        # starts from the population's nominal passive stiffness, not the subject's
+        estimator = RecursiveLeastSquares(np.eye(2) * 0.04,
+                                          regularizer=Regularizer(StiffnessLimits()))
+        strategy = OperationalSpace(k, estimator)
+        if name.endswith("_tank"):
+            constraints.append(EnergyTank(settings.tank_capacity))
+    elif name == "actuator_space":
+        strategy = ActuatorSpace(k)
+    elif name == "actuator_space_avg":
+        strategy = ActuatorSpace(k, average_actuator_stiffness(device, k))
+    elif name == "naive":
+        strategy = Naive(k)
+    else:
+        raise ConfigurationError("condition", f"unknown condition {name!r}; known: "
+                                 f"{', '.join(CONDITIONS)}", name)
+    return strategy, constraints
+
+
+class ObservedRenderer(Renderer):
+    """A renderer that also records, at each step, the best renderable torque at that pose
+    and, every few steps, the rendered stiffness's symmetric-part eigenvalues."""
+
+    def __init__(self, strategy: Strategy, constraints: Sequence[Constraint],
+                 settings: Settings) -> None:
+        super().__init__(strategy, constraints, solver=settings.solver)
+        self._best = Renderer(ForceSpace(settings.stiffness),
+                              [ActuatorSaturation(settings.force_limit)], solver=settings.solver)
+        self._every = settings.passivity_every
+        self.best: list[FloatArray] = []
+        self.eigenvalues: list[tuple[int, FloatArray, float]] = []
+
+    def step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
+        proxy = super().step(state, x_d)
+        self.best.append(self._best.step(state, x_d).gamma)
+        i = len(self.best) - 1
+        if i % self._every == 0:
+            a = analyse(rendered_stiffness(self.strategy, state))
+            self.eigenvalues.append((i, a.symmetric_eigenvalues, a.skew_norm))
+        return proxy
+
+
+@dataclass
+class Trace:
+    """Per-step arrays of one trial (rows are control steps)."""
+
+    t: FloatArray
+    x: FloatArray
+    x_d: FloatArray
+    x_proxy: FloatArray
+    gamma_d: FloatArray
+    gamma_star: FloatArray
+    gamma_cmd: FloatArray
+    gamma_act: FloatArray
+    gamma_best: FloatArray
+    gamma_pads: FloatArray
+    force: FloatArray
+    tank: FloatArray
+    eig_steps: FloatArray
+    eig_min: FloatArray
+    eig_max: FloatArray
+    skew: FloatArray
+    delivered_energy: float
+    statuses: dict[str, int] = field(default_factory=dict)
+
+
+def simulate(base: DeviceDescription, subject: Subject, condition: str,
+             scenario_factory: Callable[[], Scenario], duration: float, settings: Settings,
+             user_stiffness: Callable[[Subject], FloatArray]) -> Trace:
+    """Run one trial in closed loop on the simulated device."""
+    device = subject_device(base, subject)
+    kin = device.kinematics
+    lo, hi = kin.x_range
+    finger = FingerModel.default(kin.n, lo, hi)
+    finger = FingerModel(subject.stiffness, subject.damping, finger.rest, lo, hi)
+    scenario = scenario_factory()
+    strategy, constraints = make_condition(condition, subject, device, settings,
+                                           user_stiffness(subject))
+    renderer = ObservedRenderer(strategy, constraints, settings)
+    sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,
+                    seed=subject.seed)
+    controller = Controller(sim, renderer, scenario, settings.dt,
+                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt))
+    steps = round(duration / settings.dt)
+    with sim:
+        for _ in range(steps):
+            controller.step()
+    return _trace(controller, renderer, kin)
+
+
+def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any) -> Trace:
+    records = [r for r in controller.records if r.proxy is not None]
+    n = kin.n
+    nan = np.full(n, np.nan)
+    rows: dict[str, list[Any]] = {k: [] for k in (
+        "t", "x", "x_d", "x_proxy", "gamma_d", "gamma_star", "gamma_cmd", "gamma_act",
+        "gamma_pads", "force", "tank")}
+    statuses: dict[str, int] = {}
+    for r in records:
+        p = r.proxy
+        assert p is not None and r.measurement is not None
+        meas = r.measurement
+        J = kin.jacobian(meas.q, r.x)
+        state = RenderState(r.x, J[:, :kin.m], J[:, kin.m:])
+        rows["t"].append(r.t)
+        rows["x"].append(r.x)
+        rows["x_d"].append(r.x_d)
+        rows["x_proxy"].append(nan if p.x is None else p.x)
+        rows["gamma_d"].append(p.gamma_d)
+        rows["gamma_star"].append(p.gamma if p.gamma_star is None else p.gamma_star)
+        rows["gamma_cmd"].append(p.gamma)
+        rows["gamma_act"].append(state.rendered_torque(meas.tau_a))
+        rows["gamma_pads"].append(kin.pad_torques(meas.pad_forces, meas.q, r.x))
+        rows["force"].append(r.force)
+        rows["tank"].append(np.nan if p.energy is None else p.energy)
+        statuses[p.status.value] = statuses.get(p.status.value, 0) + 1
+    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
+    eig = renderer.eigenvalues
+    return Trace(
+        **arrays, gamma_best=np.asarray(renderer.best, dtype=np.float64)[:len(records)],
+        eig_steps=np.array([e[0] for e in eig], dtype=np.float64),
+        eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
+        skew=np.array([e[2] for e in eig]), delivered_energy=delivered_energy(
+            controller.records), statuses=statuses)
+
+
+def trace_metrics(trace: Trace) -> dict[str, float]:
+    """Every scalar metric of a trial (per joint j0, j1 and overall)."""
+    out: dict[str, float] = {}
+
+    def put(name: str, error: FloatArray, reference: FloatArray) -> None:
+        per_joint, overall = rms_ratio(error, reference)
+        out[name] = overall
+        for j, v in enumerate(per_joint):
+            out[f"{name}_j{j}"] = float(v)
+
+    put("torque_error", trace.gamma_act - trace.gamma_d, trace.gamma_d)
+    put("pose_error", trace.x - trace.x_d, trace.x_d)
+    put("same_pose_error", trace.gamma_cmd - trace.gamma_best, trace.gamma_best)
+    put("fsr_error", trace.gamma_pads - trace.gamma_star, trace.gamma_star)
+    out["delivered_energy"] = trace.delivered_energy
+    out["eig_min"] = float(np.min(trace.eig_min)) if trace.eig_min.size else float("nan")
+    out["active_fraction"] = float(np.mean(trace.eig_min < -1e-9 * np.maximum(
+        np.abs(trace.eig_max), 1e-12))) if trace.eig_min.size else float("nan")
+    out["skew_max"] = float(np.max(trace.skew)) if trace.skew.size else float("nan")
+    out["fallbacks"] = float(sum(v for k, v in trace.statuses.items()
+                                 if k not in ("ok", "degenerate")))
+    return out
