@@ -385,7 +385,17 @@ def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
 
 @app.command()
 def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
-    """Check a configuration: every field, the device file, the solver."""
+    """Check a run or study configuration: every field, the device file, the solver."""
+    if "study" in config.stem:
+        from .study import load_study, tasks
+
+        try:
+            st = load_study(config)
+        except ConfigFileError as exc:
+            raise _fail(2, str(exc)) from None
+        console.print(f"[green]ok[/] {st.path}: study on {st.device.name}, "
+                      f"{st.spec.subjects} subjects, {len(tasks(st))} trials", highlight=False)
+        return
     cfg = _load(config)
     console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
                   f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
@@ -459,6 +469,53 @@ def _read(log: Path) -> LogData:
         raise _fail(2, f"{log}: file not found") from None
     except Exception as exc:  # a corrupt or foreign file
         raise _fail(2, f"{log}: not a readable qprender log ({exc})") from None
+
+
+@app.command()
+def study(
+    config: Annotated[Path, typer.Argument(help="study configuration (YAML), e.g. "
+                                                "devices/index_finger/configs/study.yaml")],
+    subjects: Annotated[int | None, typer.Option(min=2, help="simulated subjects "
+                                                 "(default: the config's)")] = None,
+    cycles: Annotated[int | None, typer.Option(min=1, help="tracking cycles (default: "
+                                               "the config's)")] = None,
+    jobs: Annotated[int, typer.Option(min=1, help="parallel processes (workers with "
+                                      "--backend dask)")] = 1,
+    backend: Annotated[str, typer.Option(help="joblib (local processes) or dask")] = "joblib",
+    scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
+                                                  "a local cluster)")] = None,
+    out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
+        "qprender-study"),
+) -> None:
+    """Reproduce the paper's experiments in simulation: virtual grasping and trajectory
+    tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
+    from .study import load_study, run_study, tasks
+
+    if backend not in ("joblib", "dask"):
+        raise _fail(2, f"--backend must be joblib or dask, got {backend!r}")
+    try:
+        spec = load_study(config)
+    except ConfigFileError as exc:
+        raise _fail(2, str(exc)) from None
+    if subjects is not None:
+        spec = spec.with_subjects(subjects)
+    if cycles is not None:
+        spec = spec.with_cycles(cycles)
+    total = len(tasks(spec))
+    console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
+                  f"{jobs} {'worker' if backend == 'dask' else 'process'}(es), {backend}",
+                  highlight=False)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
+                  console=console, transient=True) as progress:
+        bar = progress.add_task("trials", total=total)
+        try:
+            run_study(spec, out, jobs, backend, scheduler,
+                      progress=lambda done, _n: progress.update(bar, completed=done))
+        except RuntimeError as exc:
+            raise _fail(2, str(exc)) from None
+    console.print((out / "summary.md").read_text(encoding="utf-8"), highlight=False,
+                  markup=False)
+    console.print(f"wrote {out}/: summary.md, metrics.csv, ttests.csv, figures", highlight=False)
 
 
 @app.command()

@@ -17,14 +17,16 @@ from qprender.resources import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEVICES = ("index_finger", "hand")
-CONFIGS = sorted(p for d in DEVICES for p in (ROOT / "devices" / d / "configs").glob("*.yaml"))
+CONFIGS = sorted(p for d in DEVICES for p in (ROOT / "devices" / d / "configs").glob("*.yaml")
+                 if "study" not in p.stem)  # study configs: tests/test_study.py
 GOOD = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml").read_text()
 runner = CliRunner()
 
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_every_strategy_and_scenario_has_a_shipped_config(device: str) -> None:
-    names = {p.stem for p in (ROOT / "devices" / device / "configs").glob("*.yaml")}
+    names = {p.stem for p in (ROOT / "devices" / device / "configs").glob("*.yaml")
+             if "study" not in p.stem}
     for scenario in ("free", "grasp", "tracking"):
         for strategy in ("force-space", "operational-space", "actuator-space", "naive"):
             assert f"{scenario}-{strategy}" in names

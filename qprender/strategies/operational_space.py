@@ -65,6 +65,12 @@ class OperationalSpace(Strategy):
             self._estimator = None
             self._fixed = K
 
+    @property
+    def estimator(self) -> StiffnessEstimator | None:
+        """The online K_st estimator (``None`` when K_st is a fixed matrix); the control
+        loop feeds it the sensed device torque each step."""
+        return self._estimator
+
     def proxy_torque(self, state: RenderState, z: FloatArray) -> FloatArray:
         """γ* = K_i (x* − x)."""
         gamma: FloatArray = self.stiffness_diagonal(state.n) * (z - state.x)

@@ -28,7 +28,7 @@ from ..control.controller import delivered_energy
 from ..device_description import DeviceDescription
 from ..errors import ConfigurationError
 from ..kinematics import SurrogateFinger
-from ..passivity import analyse, rendered_stiffness
+from ..passivity import Verdict, analyse, rendered_stiffness
 from ..render import Renderer
 from ..scenarios import Scenario
 from ..sim import FingerModel, Simulator
@@ -59,6 +59,8 @@ class Settings:
         force_limit: actuator saturation [N] (also the safety filter's limit).
         dt: control period [s].
         tank_capacity: the energy tank's capacity [J] (conditions ``*_tank``).
+        tank_initial: its level at start [J]; 0 (empty) means the device may only give
+            back energy it has first absorbed from the finger.
         passivity_every: analyse the rendered stiffness every this many steps.
         solver: the QP solver.
     """
@@ -67,6 +69,7 @@ class Settings:
     force_limit: float = 25.0
     dt: float = 1e-3
     tank_capacity: float = 0.01
+    tank_initial: float = 0.0
     passivity_every: int = 10
     solver: str = "daqp"
 
@@ -112,7 +115,7 @@ def make_condition(name: str, subject: Subject, device: DeviceDescription,
                                           regularizer=Regularizer(StiffnessLimits()))
         strategy = OperationalSpace(k, estimator)
         if name.endswith("_tank"):
-            constraints.append(EnergyTank(settings.tank_capacity))
+            constraints.append(EnergyTank(settings.tank_capacity, settings.tank_initial))
     elif name == "actuator_space":
         strategy = ActuatorSpace(k)
     elif name == "actuator_space_avg":
@@ -136,7 +139,7 @@ class ObservedRenderer(Renderer):
                               [ActuatorSaturation(settings.force_limit)], solver=settings.solver)
         self._every = settings.passivity_every
         self.best: list[FloatArray] = []
-        self.eigenvalues: list[tuple[int, FloatArray, float]] = []
+        self.eigenvalues: list[tuple[int, FloatArray, float, bool]] = []
 
     def step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
         proxy = super().step(state, x_d)
@@ -144,16 +147,22 @@ class ObservedRenderer(Renderer):
         i = len(self.best) - 1
         if i % self._every == 0:
             a = analyse(rendered_stiffness(self.strategy, state))
-            self.eigenvalues.append((i, a.symmetric_eigenvalues, a.skew_norm))
+            self.eigenvalues.append((i, a.symmetric_eigenvalues, a.skew_norm,
+                                     a.verdict is Verdict.ACTIVE))
         return proxy
 
 
 @dataclass
 class Trace:
-    """Per-step arrays of one trial (rows are control steps)."""
+    """Per-step arrays of one trial (rows are control steps); ``eig_*``, ``skew`` and
+    ``active`` (the rendered stiffness's symmetric part has a negative eigenvalue) are
+    sampled at steps ``eig_steps``. ``x`` is the pose the controller reconstructed from its
+    sensors (quantised: 0.35–1.1° in the PIP), ``x_true`` the simulated finger's own pose;
+    pose errors use ``x_true``."""
 
     t: FloatArray
     x: FloatArray
+    x_true: FloatArray
     x_d: FloatArray
     x_proxy: FloatArray
     gamma_d: FloatArray
@@ -163,11 +172,13 @@ class Trace:
     gamma_best: FloatArray
     gamma_pads: FloatArray
     force: FloatArray
+    q_a: FloatArray
     tank: FloatArray
     eig_steps: FloatArray
     eig_min: FloatArray
     eig_max: FloatArray
     skew: FloatArray
+    active: FloatArray
     delivered_energy: float
     statuses: dict[str, int] = field(default_factory=dict)
 
@@ -187,22 +198,28 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,
                     seed=subject.seed)
+    estimator = strategy.estimator if isinstance(strategy, OperationalSpace) else None
     controller = Controller(sim, renderer, scenario, settings.dt,
-                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt))
+                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt),
+                            estimator=estimator)
     steps = round(duration / settings.dt)
+    truth = []
     with sim:
         for _ in range(steps):
+            truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    return _trace(controller, renderer, kin)
+    return _trace(controller, renderer, kin, truth)
 
 
-def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any) -> Trace:
-    records = [r for r in controller.records if r.proxy is not None]
+def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any,
+           truth: list[FloatArray]) -> Trace:
+    rendered = [i for i, r in enumerate(controller.records) if r.proxy is not None]
+    records = [controller.records[i] for i in rendered]
     n = kin.n
     nan = np.full(n, np.nan)
     rows: dict[str, list[Any]] = {k: [] for k in (
         "t", "x", "x_d", "x_proxy", "gamma_d", "gamma_star", "gamma_cmd", "gamma_act",
-        "gamma_pads", "force", "tank")}
+        "gamma_pads", "force", "q_a", "tank")}
     statuses: dict[str, int] = {}
     for r in records:
         p = r.proxy
@@ -220,16 +237,27 @@ def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any) -> Trac
         rows["gamma_act"].append(state.rendered_torque(meas.tau_a))
         rows["gamma_pads"].append(kin.pad_torques(meas.pad_forces, meas.q, r.x))
         rows["force"].append(r.force)
+        rows["q_a"].append(r.q_a)
         rows["tank"].append(np.nan if p.energy is None else p.energy)
         statuses[p.status.value] = statuses.get(p.status.value, 0) + 1
     arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
     eig = renderer.eigenvalues
     return Trace(
-        **arrays, gamma_best=np.asarray(renderer.best, dtype=np.float64)[:len(records)],
+        **arrays, x_true=np.asarray([truth[i] for i in rendered], dtype=np.float64),
+        gamma_best=np.asarray(renderer.best, dtype=np.float64)[:len(records)],
         eig_steps=np.array([e[0] for e in eig], dtype=np.float64),
         eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
-        skew=np.array([e[2] for e in eig]), delivered_energy=delivered_energy(
+        skew=np.array([e[2] for e in eig]),
+        active=np.array([float(e[3]) for e in eig]), delivered_energy=delivered_energy(
             controller.records), statuses=statuses)
+
+
+def energy_curve(trace: Trace) -> FloatArray:
+    """Cumulative energy the actuators delivered to the finger [J], per step (as
+    :func:`~qprender.control.controller.delivered_energy`)."""
+    work = np.einsum("ij,ij->i", trace.force[:-1], np.diff(trace.q_a, axis=0))
+    curve: FloatArray = np.concatenate(([0.0], np.cumsum(np.nan_to_num(work))))
+    return curve
 
 
 def trace_metrics(trace: Trace) -> dict[str, float]:
@@ -243,13 +271,13 @@ def trace_metrics(trace: Trace) -> dict[str, float]:
             out[f"{name}_j{j}"] = float(v)
 
     put("torque_error", trace.gamma_act - trace.gamma_d, trace.gamma_d)
-    put("pose_error", trace.x - trace.x_d, trace.x_d)
+    put("pose_error", trace.x_true - trace.x_d, trace.x_d)
     put("same_pose_error", trace.gamma_cmd - trace.gamma_best, trace.gamma_best)
     put("fsr_error", trace.gamma_pads - trace.gamma_star, trace.gamma_star)
     out["delivered_energy"] = trace.delivered_energy
     out["eig_min"] = float(np.min(trace.eig_min)) if trace.eig_min.size else float("nan")
-    out["active_fraction"] = float(np.mean(trace.eig_min < -1e-9 * np.maximum(
-        np.abs(trace.eig_max), 1e-12))) if trace.eig_min.size else float("nan")
+    out["active_fraction"] = float(np.mean(trace.active)) if trace.active.size else float(
+        "nan")
     out["skew_max"] = float(np.max(trace.skew)) if trace.skew.size else float("nan")
     out["fallbacks"] = float(sum(v for k, v in trace.statuses.items()
                                  if k not in ("ok", "degenerate")))

@@ -1,0 +1,180 @@
+"""The study configuration (YAML), validated with pydantic: every error names the file, the
+line and the dotted field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from ..device_description import DeviceDescription, StrictModel, load_device
+from ..errors import QPRenderError
+from ..kinematics import SurrogateFinger
+from ..yamlio import ConfigFileError, read_yaml, validate_file
+from .experiment import CONDITIONS, Settings
+from .subjects import Population
+
+Positive = Annotated[float, Field(gt=0)]
+Range = Annotated[list[Positive], Field(min_length=2, max_length=2)]
+Pair = Annotated[list[float], Field(min_length=2, max_length=2)]
+Condition = Literal[CONDITIONS]  # type: ignore[valid-type]
+
+
+def _ordered(value: list[float]) -> list[float]:
+    if value[0] > value[1]:
+        raise ValueError(f"must be [low, high], got {value}")
+    return value
+
+
+class PopulationConfig(StrictModel):
+    """Uniform ranges subjects are drawn from (DESIGN §8)."""
+
+    stiffness: Range = Field(default_factory=lambda: [0.03, 0.05])
+    damping: Range = Field(default_factory=lambda: [0.002, 0.01])
+    L1_mm: Range = Field(default_factory=lambda: [42.0, 48.0])
+    L2_mm: Range = Field(default_factory=lambda: [22.0, 28.0])
+
+    _check = field_validator("stiffness", "damping", "L1_mm", "L2_mm")(_ordered)
+
+    def build(self) -> Population:
+        return Population(tuple(self.stiffness), tuple(self.damping),  # type: ignore[arg-type]
+                          tuple(self.L1_mm), tuple(self.L2_mm))  # type: ignore[arg-type]
+
+
+class GraspConfig(StrictModel):
+    """Virtual grasping (paper §IV-B)."""
+
+    conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
+        default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
+                                 "operational_space_rls_tank", "actuator_space", "naive"])
+    limits_deg: Pair = Field(default_factory=lambda: [30.0, 30.0])
+    start_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
+    squeeze_deg: Pair = Field(default_factory=lambda: [42.0, 50.0])
+    closing_time: Positive = 2.0
+    active_stiffness: Positive = 0.2
+    duration: Positive = 3.0
+
+
+class InsideTrajectory(StrictModel):
+    """A sinusoid along the reachable curve: the MCP swing is given, the PIP follows the
+    curve of the nominal subject (fitted over the swing)."""
+
+    mcp_center_deg: float = 22.5
+    mcp_amplitude_deg: Positive = 12.0
+
+
+class ExplicitTrajectory(StrictModel):
+    """A sinusoid given per joint."""
+
+    center_deg: Pair
+    amplitude_deg: Pair
+
+
+class TrackingConfig(StrictModel):
+    """Trajectory tracking (paper §IV-C), relaxed user."""
+
+    conditions: Annotated[list[Condition], Field(min_length=2)] = Field(
+        default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
+                                 "actuator_space", "actuator_space_avg", "naive"])
+    period: Positive = 4.0
+    cycles: Annotated[int, Field(ge=1)] = 3
+    inside: InsideTrajectory = InsideTrajectory()
+    beyond: ExplicitTrajectory = ExplicitTrajectory(center_deg=[25.0, 30.0],
+                                                    amplitude_deg=[15.0, 20.0])
+
+
+class SweepConfig(StrictModel):
+    """Errors and delivered energy against the rendering stiffness k."""
+
+    stiffness: Annotated[list[Positive], Field(min_length=1)] = Field(
+        default_factory=lambda: [0.1, 0.25, 0.5, 1.0, 2.0])
+    conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
+        default_factory=lambda: ["force_space", "operational_space", "actuator_space",
+                                 "naive"])
+    trajectory: Literal["inside", "beyond"] = "inside"
+    cycles: Annotated[int, Field(ge=1)] = 1
+
+
+class StudyConfig(StrictModel):
+    """A study: the device, the population, and the three experiments."""
+
+    device: str
+    seed: Annotated[int, Field(ge=0)] = 0
+    subjects: Annotated[int, Field(ge=2)] = 8
+    rate_hz: Positive = 1000.0
+    stiffness: Positive = 0.5
+    force_limit_N: Positive = 25.0
+    tank_capacity_J: Positive = 0.01
+    tank_initial_J: Annotated[float, Field(ge=0)] = 0.0
+    solver: str = "daqp"
+    population: PopulationConfig = PopulationConfig()
+    grasp: GraspConfig | None = GraspConfig()
+    tracking: TrackingConfig | None = TrackingConfig()
+    sweep: SweepConfig | None = SweepConfig()
+
+    @model_validator(mode="after")
+    def _something_to_do(self) -> StudyConfig:
+        if self.grasp is None and self.tracking is None and self.sweep is None:
+            raise ValueError("grasp, tracking and sweep are all off: nothing to run")
+        return self
+
+
+@dataclass(frozen=True)
+class Study:
+    """A loaded study: its configuration, the resolved device file and shared settings."""
+
+    path: Path
+    spec: StudyConfig
+    device_path: Path
+    device: DeviceDescription
+    settings: Settings
+
+    def with_subjects(self, subjects: int) -> Study:
+        """The same study with another number of subjects."""
+        spec = self.spec.model_copy(update={"subjects": subjects})
+        return Study(self.path, spec, self.device_path, self.device, self.settings)
+
+    def with_cycles(self, cycles: int) -> Study:
+        """The same study with ``cycles`` tracking (and sweep) cycles."""
+        update: dict[str, Any] = {}
+        if self.spec.tracking is not None:
+            update["tracking"] = self.spec.tracking.model_copy(update={"cycles": cycles})
+        if self.spec.sweep is not None:
+            update["sweep"] = self.spec.sweep.model_copy(update={"cycles": cycles})
+        return Study(self.path, self.spec.model_copy(update=update), self.device_path,
+                     self.device, self.settings)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study configuration.
+
+    Raises:
+        ConfigFileError: naming the file, the line and the dotted field.
+    """
+    p = Path(path)
+    data, marks = read_yaml(p)
+    spec = validate_file(StudyConfig, p, data, marks)
+    device_path = (p.parent / spec.device).resolve()
+    try:
+        device = load_device(device_path)
+    except ConfigFileError:
+        raise
+    except (OSError, QPRenderError) as exc:
+        raise ConfigFileError(p, marks.get(("device",)), "device", str(exc)) from None
+    if not isinstance(device.kinematics, SurrogateFinger):
+        raise ConfigFileError(p, marks.get(("device",)), "device",
+                              "the study simulates one surrogate finger (kinematics model "
+                              f"surrogate_finger), got {type(device.kinematics).__name__}")
+    from ..solvers import available_solvers
+
+    if spec.solver not in available_solvers():
+        raise ConfigFileError(p, marks.get(("solver",)), "solver",
+                              f"unknown or not installed: {spec.solver!r}; available: "
+                              f"{', '.join(available_solvers())}")
+    settings = Settings(stiffness=spec.stiffness, force_limit=spec.force_limit_N,
+                        dt=1.0 / spec.rate_hz, tank_capacity=spec.tank_capacity_J,
+                        tank_initial=spec.tank_initial_J,
+                        solver=spec.solver)
+    return Study(p, spec, device_path, device, settings)

@@ -1,0 +1,196 @@
+"""Tables, statistics, files and the markdown summary of a study."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import figures
+from .config import Study
+from .metrics import PairedTest, all_pairs
+from .runner import TaskResult, nominal_reachable, trajectory
+
+#: The tracking metrics compared with paired t-tests (Fig. 11, 12 and the same-pose error).
+TRACKING_METRICS = ("torque_error", "pose_error", "same_pose_error")
+#: The grasp metrics reported per condition.
+GRASP_METRICS = ("delivered_energy", "active_fraction", "eig_min", "skew_max", "torque_error",
+                 "fsr_error_j0", "fsr_error_j1")
+
+
+def rows(results: Sequence[TaskResult]) -> list[dict[str, Any]]:
+    """One flat row per trial: the task, the subject and every metric."""
+    out = []
+    for r in results:
+        s = r.subject
+        row: dict[str, Any] = {
+            "experiment": r.task.experiment, "trajectory": r.task.trajectory,
+            "condition": r.task.condition, "subject": r.task.subject,
+            "stiffness": r.task.stiffness, "subject_L1_mm": s.L1_mm, "subject_L2_mm": s.L2_mm,
+            "subject_K_mcp": float(s.stiffness[0]), "subject_K_pip": float(s.stiffness[1]),
+            "subject_D_mcp": float(s.damping[0]), "subject_D_pip": float(s.damping[1])}
+        row.update(r.metrics)
+        out.append(row)
+    return out
+
+
+def by_condition(table: list[dict[str, Any]], metric: str, **where: Any) -> dict[str,
+                                                                                list[float]]:
+    """metric per subject (in subject order) for each condition, among rows matching
+    ``where``."""
+    sel = [r for r in table if all(r[k] == v for k, v in where.items())]
+    out: dict[str, list[float]] = {}
+    for r in sorted(sel, key=lambda r: r["subject"]):
+        out.setdefault(r["condition"], []).append(float(r[metric]))
+    return out
+
+
+def tests_for(table: list[dict[str, Any]], metrics: Sequence[str],
+              **where: Any) -> dict[str, list[PairedTest]]:
+    return {m: all_pairs(dict(by_condition(table, m, **where)), m) for m in metrics}
+
+
+def _write_csv(path: Path, table: list[dict[str, Any]]) -> None:
+    if not table:
+        return
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
+
+
+def _fmt(values: list[float], scale: float = 1.0, digits: int = 3) -> str:
+    v = np.asarray(values) * scale
+    return f"{np.mean(v):.{digits}g} ± {np.std(v, ddof=1):.{digits}g}" if v.size > 1 else (
+        f"{np.mean(v):.{digits}g}")
+
+
+def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, Any]:
+    """Write metrics.csv (+ .parquet when pyarrow is installed), ttests.csv, sweep.csv,
+    every figure and summary.md into ``out``. Returns what was computed."""
+    out.mkdir(parents=True, exist_ok=True)
+    table = rows(results)
+    _write_csv(out / "metrics.csv", table)
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.Table.from_pylist(table), out / "metrics.parquet")
+    except ImportError:
+        pass
+    spec = study.spec
+    tests: list[PairedTest] = []
+    summary: dict[str, Any] = {"tests": {}}
+    md = [f"# Study: {study.path.name}", "",
+          f"Device `{study.device.name}`, {spec.subjects} subjects (seed {spec.seed}), "
+          f"k = {spec.stiffness} N·m/rad, saturation {spec.force_limit_N} N, solver "
+          f"{spec.solver}, {spec.rate_hz:g} Hz.", "",
+          "Errors are RMS(e)/RMS(reference) over the trial (per joint and overall), not the "
+          "paper's pointwise (τ − τ_d)/τ_d, which divides by zero where τ_d crosses 0. "
+          "Values are mean ± standard deviation over subjects.", ""]
+    if spec.grasp is not None:
+        grasp = [r for r in results if r.task.experiment == "grasp"]
+        conds = spec.grasp.conditions
+        figures.grasp_traces(grasp, out / "grasp_traces.png")
+        figures.grasp_passivity(grasp, conds, out / "grasp_passivity.png")
+        figures.fsr_check(grasp, out / "fsr_check.png")
+        md += ["## Virtual grasping", "",
+               "| condition | net energy delivered [mJ] | samples with an active R | "
+               "min eig (R+Rᵀ)/2 | max ‖(R−Rᵀ)/2‖ | torque error | FSR error MCP [%] | "
+               "FSR error PIP [%] |", "|---|---|---|---|---|---|---|---|"]
+        grasp_stats: dict[str, dict[str, list[float]]] = {}
+        for c in conds:
+            vals = {m: by_condition(table, m, experiment="grasp").get(c, [])
+                    for m in GRASP_METRICS}
+            grasp_stats[c] = vals
+            md.append(f"| {c} | {_fmt(vals['delivered_energy'], 1e3)} | "
+                      f"{_fmt(vals['active_fraction'], 100)} % | {_fmt(vals['eig_min'])} | "
+                      f"{_fmt(vals['skew_max'])} | {_fmt(vals['torque_error'])} | "
+                      f"{_fmt(vals['fsr_error_j0'], 100)} | {_fmt(vals['fsr_error_j1'], 100)} |")
+        summary["grasp"] = grasp_stats
+        energy_tests = tests_for(table, ["delivered_energy"], experiment="grasp")
+        tests += energy_tests["delivered_energy"]
+        md += ["", "Figures: `grasp_traces.png`, `grasp_passivity.png`, `fsr_check.png`.", ""]
+    if spec.tracking is not None:
+        curve = nominal_reachable(study)
+        trajectories = {name: trajectory(study, name) for name in ("inside", "beyond")}
+        tracking = [r for r in results if r.task.experiment == "tracking"]
+        figures.reachable(curve, trajectories, tracking, out / "reachable.png")
+        md += ["## Trajectory tracking", ""]
+        for name, (center, amplitude) in trajectories.items():
+            dist = curve.distance(center[None, :] + amplitude[None, :] * np.sin(
+                np.linspace(0, 2 * np.pi, 100))[:, None])
+            md += [f"### '{name}': x_d = {np.degrees(center).round(2).tolist()}° + "
+                   f"{np.degrees(amplitude).round(2).tolist()}° sin(2πt/T); largest PIP "
+                   f"distance from the holdable curve {np.degrees(dist.max()):.2f}°", "",
+                   "| condition | torque error | pose error | same-pose torque error | "
+                   "torque MCP / PIP | pose MCP / PIP |", "|---|---|---|---|---|---|"]
+            values = {m: by_condition(table, m, experiment="tracking", trajectory=name)
+                      for m in TRACKING_METRICS}
+            joint = {m: by_condition(table, m, experiment="tracking", trajectory=name)
+                     for m in ("torque_error_j0", "torque_error_j1", "pose_error_j0",
+                               "pose_error_j1")}
+            for c in spec.tracking.conditions:
+                md.append(f"| {c} | {_fmt(values['torque_error'][c])} | "
+                          f"{_fmt(values['pose_error'][c])} | "
+                          f"{_fmt(values['same_pose_error'][c])} | "
+                          f"{_fmt(joint['torque_error_j0'][c])} / "
+                          f"{_fmt(joint['torque_error_j1'][c])} | "
+                          f"{_fmt(joint['pose_error_j0'][c])} / "
+                          f"{_fmt(joint['pose_error_j1'][c])} |")
+            tt = tests_for(table, TRACKING_METRICS, experiment="tracking", trajectory=name)
+            for group in tt.values():
+                tests += [PairedTest(t.a, t.b, f"{name}:{t.metric}", t.mean_difference, t.t,
+                                     t.p, t.subjects) for t in group]
+            figures.error_bars(values, tt, f"tracking '{name}' ({spec.subjects} subjects)",
+                               out / f"tracking_{name}_errors.png")
+            figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
+            summary[f"tracking_{name}"] = values
+            md += ["", _best_lines(values), ""]
+        md += ["Figures: `reachable.png`, `tracking_*_errors.png` (bars: mean ± std; brackets: "
+               "paired t-test, * p < 0.05, ** p < 0.01), `tracking_*_traces.png`.", ""]
+    if spec.sweep is not None:
+        sweep_rows = [r for r in table if r["experiment"] == "sweep"]
+        _write_csv(out / "sweep.csv", sweep_rows)
+        figures.sweep(sweep_rows, out / "sweep.png")
+        md += [f"## Stiffness sweep ('{spec.sweep.trajectory}', {spec.sweep.cycles} cycle(s))",
+               "", "| k [N·m/rad] | lowest torque error | lowest pose error | "
+               "largest delivered energy |", "|---|---|---|---|"]
+        for k in spec.sweep.stiffness:
+            sel = [r for r in sweep_rows if r["stiffness"] == k]
+
+            def best(metric: str, highest: bool = False, sel: list[dict[str, Any]] = sel) -> str:
+                means = {c: float(np.mean([r[metric] for r in sel if r["condition"] == c]))
+                         for c in dict.fromkeys(r["condition"] for r in sel)}
+                pick = (max if highest else min)(means, key=lambda c: means[c])
+                return f"{pick} ({means[pick]:.3g})"
+
+            md.append(f"| {k:g} | {best('torque_error')} | {best('pose_error')} | "
+                      f"{best('delivered_energy', highest=True)} |")
+        md += ["", "Figure: `sweep.png`; every trial in `sweep.csv`.", ""]
+    test_rows = [{"metric": t.metric, "a": t.a, "b": t.b, "mean_difference": t.mean_difference,
+                  "t": t.t, "p": t.p, "subjects": t.subjects, "significance": t.stars}
+                 for t in tests]
+    _write_csv(out / "ttests.csv", test_rows)
+    summary["tests"] = test_rows
+    md += ["## Paired t-tests", "", "Every pair of conditions, per metric (`ttests.csv` holds "
+           "t, p and the mean difference a − b).", "",
+           "| metric | a | b | mean(a − b) | p |", "|---|---|---|---|---|"]
+    md += [f"| {t.metric} | {t.a} | {t.b} | {t.mean_difference:.3g} | "
+           + (f"{t.p:.3g}{t.stars} |" if np.isfinite(t.p) else "— (identical samples) |")
+           for t in tests]
+    (out / "summary.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    return summary
+
+
+def _best_lines(values: dict[str, dict[str, list[float]]]) -> str:
+    parts = []
+    for metric, by_c in values.items():
+        means = {c: float(np.mean(v)) for c, v in by_c.items()}
+        low, high = min(means, key=lambda c: means[c]), max(means, key=lambda c: means[c])
+        parts.append(f"lowest {metric}: **{low}**, highest: {high}")
+        del low, high
+    return "; ".join(parts) + "."

@@ -1,0 +1,209 @@
+"""The study's trials as independent tasks, and running them in parallel.
+
+Each task is a pure function of the study and the task (subjects are seeded per subject
+index, the simulator per subject), so the numbers do not depend on how many processes run
+them or in what order. joblib runs them on local processes; ``backend="dask"`` hands them to
+a Dask cluster (a local one unless a scheduler address is given).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..scenarios import Scenario, TrajectoryTracking, VirtualGrasp
+from ..sim import FingerModel
+from ..state import FloatArray
+from .config import Study
+from .experiment import Trace, simulate, trace_metrics
+from .reachable import ReachableSet, reachable_set
+from .subjects import Subject, sample_subject
+
+#: The subject whose traces are kept for the figures.
+TRACED_SUBJECT = 0
+
+
+@dataclass(frozen=True)
+class Task:
+    """One trial: experiment (``grasp``, ``tracking``, ``sweep``), trajectory (tracking and
+    sweep: ``inside`` or ``beyond``), condition, subject index, rendering stiffness."""
+
+    experiment: str
+    trajectory: str
+    condition: str
+    subject: int
+    stiffness: float
+
+    @property
+    def keep_trace(self) -> bool:
+        return self.subject == TRACED_SUBJECT and self.experiment != "sweep"
+
+
+@dataclass
+class TaskResult:
+    task: Task
+    subject: Subject
+    metrics: dict[str, float]
+    trace: Trace | None
+
+
+def tasks(study: Study) -> list[Task]:
+    """Every trial of the study, in a fixed order."""
+    s = study.spec
+    out: list[Task] = []
+    subjects = range(s.subjects)
+    if s.grasp is not None:
+        out += [Task("grasp", "", c, i, s.stiffness) for c in s.grasp.conditions
+                for i in subjects]
+    if s.tracking is not None:
+        out += [Task("tracking", traj, c, i, s.stiffness) for traj in ("inside", "beyond")
+                for c in s.tracking.conditions for i in subjects]
+    if s.sweep is not None:
+        out += [Task("sweep", s.sweep.trajectory, c, i, k) for k in s.sweep.stiffness
+                for c in s.sweep.conditions for i in subjects]
+    return out
+
+
+def nominal_reachable(study: Study) -> ReachableSet:
+    """The reachable curve of the population's nominal subject (relaxed, at rest pose)."""
+    kin = study.device.kinematics
+    lo, hi = kin.x_range
+    nominal = study.spec.population.build().nominal(kin.n)
+    rest = FingerModel.default(kin.n, lo, hi).rest
+    return reachable_set(kin, nominal.stiffness, rest, study.settings.force_limit)
+
+
+def inside_trajectory(study: Study, curve: ReachableSet) -> tuple[FloatArray, FloatArray]:
+    """Center and amplitude [rad] of the sinusoid along the nominal reachable curve: the PIP
+    line is fitted to the curve over the MCP swing."""
+    assert study.spec.tracking is not None
+    inside = study.spec.tracking.inside
+    c1, a1 = np.radians(inside.mcp_center_deg), np.radians(inside.mcp_amplitude_deg)
+    x1 = np.linspace(c1 - a1, c1 + a1, 21)
+    slope, offset = np.polyfit(x1, curve.second_joint(x1), 1)
+    return np.array([c1, slope * c1 + offset]), np.array([a1, slope * a1])
+
+
+def trajectory(study: Study, name: str) -> tuple[FloatArray, FloatArray]:
+    """(center, amplitude) [rad] of a named tracking trajectory."""
+    assert study.spec.tracking is not None
+    if name == "inside":
+        return inside_trajectory(study, nominal_reachable(study))
+    beyond = study.spec.tracking.beyond
+    return np.radians(beyond.center_deg), np.radians(beyond.amplitude_deg)
+
+
+def _scenario(study: Study, task: Task,
+              centers: dict[str, tuple[FloatArray, FloatArray]]) -> tuple[
+                  Callable[[], Scenario], float, float]:
+    """The scenario factory, duration [s] and the user's active stiffness of a task."""
+    s = study.spec
+    if task.experiment == "grasp":
+        g = s.grasp
+        assert g is not None
+
+        def grasp() -> Scenario:
+            return VirtualGrasp(g.limits_deg, g.start_deg, g.squeeze_deg, g.closing_time,
+                                g.active_stiffness, g.duration)
+
+        return grasp, g.duration, g.active_stiffness
+    assert s.tracking is not None
+    cycles = s.tracking.cycles if task.experiment == "tracking" else (
+        s.sweep.cycles if s.sweep is not None else 1)
+    center, amplitude = centers[task.trajectory]
+    period = s.tracking.period
+
+    def track() -> Scenario:
+        return TrajectoryTracking(center, amplitude, period, cycles)
+
+    return track, period * cycles, 0.0
+
+
+def run_task(study: Study, task: Task,
+             centers: dict[str, tuple[FloatArray, FloatArray]]) -> TaskResult:
+    """Run one trial and measure it (a top-level function: it is sent to workers)."""
+    kin_n = study.device.kinematics.n
+    subject = sample_subject(study.spec.population.build(), study.spec.seed, task.subject, kin_n)
+    factory, duration, active = _scenario(study, task, centers)
+    settings = study.settings
+    if task.stiffness != settings.stiffness:
+        from dataclasses import replace
+
+        settings = replace(settings, stiffness=task.stiffness)
+
+    def true_stiffness(sub: Subject) -> FloatArray:
+        return np.diag(sub.stiffness + active)
+
+    trace = simulate(study.device, subject, task.condition, factory, duration,
+                     settings, true_stiffness)
+    return TaskResult(task, subject, trace_metrics(trace), trace if task.keep_trace else None)
+
+
+def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = "joblib",
+              scheduler: str | None = None,
+              progress: Callable[[int, int], None] | None = None) -> list[TaskResult]:
+    """Run tasks with joblib (``jobs`` processes) or on a Dask cluster; results in task
+    order."""
+    centers = {"beyond": trajectory(study, "beyond")} if study.spec.tracking else {}
+    if study.spec.tracking is not None:
+        centers["inside"] = trajectory(study, "inside")
+    if backend == "joblib":
+        return _run_joblib(study, todo, jobs, centers, progress)
+    if backend == "dask":
+        return _run_dask(study, todo, jobs, scheduler, centers, progress)
+    raise ValueError(f"unknown backend {backend!r}: joblib or dask")
+
+
+def _run_joblib(study: Study, todo: Sequence[Task], jobs: int,
+                centers: dict[str, Any],
+                progress: Callable[[int, int], None] | None) -> list[TaskResult]:
+    if jobs == 1:
+        results = []
+        for i, t in enumerate(todo):
+            results.append(run_task(study, t, centers))
+            if progress is not None:
+                progress(i + 1, len(todo))
+        return results
+    from joblib import Parallel, delayed
+
+    out: list[TaskResult] = []
+    parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator")
+    for i, r in enumerate(parallel(delayed(run_task)(study, t, centers) for t in todo)):
+        out.append(r)
+        if progress is not None:
+            progress(i + 1, len(todo))
+    return out
+
+
+def _run_dask(study: Study, todo: Sequence[Task], jobs: int, scheduler: str | None,
+              centers: dict[str, Any],
+              progress: Callable[[int, int], None] | None) -> list[TaskResult]:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise RuntimeError("the dask backend needs the optional extra: pip install "
+                           "'qprender[dask]'") from exc
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [client.submit(run_task, study, t, centers, pure=False) for t in todo]
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[TaskResult | None] = [None] * len(futures)
+        for done, future in enumerate(as_completed(futures)):
+            results[index[future.key]] = future.result()
+            if progress is not None:
+                progress(done + 1, len(todo))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    assert all(r is not None for r in results)
+    return [r for r in results if r is not None]

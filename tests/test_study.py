@@ -1,0 +1,224 @@
+"""The study: metrics on hand-computed traces, the t-test wrapper against scipy, the
+same-pose error of ForceSpace, the reachable curve, seeding, joblib and dask giving the same
+numbers, and the whole `qprender study` on a small configuration."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+import qprender as qr
+from qprender.cli import app
+from qprender.sim import FingerModel
+from qprender.study import load_study, paired_t, reachable_set, rms_ratio, run_tasks, tasks
+from qprender.study.metrics import all_pairs
+from qprender.study.runner import Task, run_task, trajectory
+from qprender.study.subjects import Population, sample_subject, sample_subjects
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "devices" / "index_finger" / "configs"
+DEVICE = ROOT / "devices" / "index_finger" / "device.yaml"
+runner = CliRunner()
+
+
+def tiny_study(tmp_path: Path, extra: str = "") -> Path:
+    """Tracking only, two conditions, two subjects, one 1 s cycle: 8 short trials."""
+    path = tmp_path / "study-tiny.yaml"
+    path.write_text(f"""device: {DEVICE}
+subjects: 2
+grasp: null
+sweep: null
+tracking:
+  conditions: [force_space, operational_space_rls]
+  period: 1.0
+  cycles: 1
+{extra}""")
+    return path
+
+
+# --- metrics -----------------------------------------------------------------------------
+
+def test_rms_ratio_on_a_hand_computed_trace() -> None:
+    error = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    reference = np.array([[2.0, 1.0], [2.0, -1.0]])
+    per_joint, overall = rms_ratio(error, reference)
+    # per joint: RMS(e) = (1, 0), RMS(ref) = (2, 1); overall sqrt(2/4) / sqrt(10/4)
+    assert per_joint == pytest.approx([0.5, 0.0], abs=1e-15)
+    assert overall == pytest.approx(math.sqrt(0.5 / 2.5), rel=1e-15)
+
+
+def test_rms_ratio_of_a_zero_reference_is_nan_not_inf() -> None:
+    per_joint, overall = rms_ratio([[1.0, 1.0], [1.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]])
+    assert math.isnan(per_joint[0]) and per_joint[1] == 1.0
+    assert overall == pytest.approx(math.sqrt(2.0 / 1.0))
+    _, none = rms_ratio([[1.0]], [[0.0]])
+    assert math.isnan(none)
+    with pytest.raises(ValueError, match="shapes differ"):
+        rms_ratio([[1.0, 2.0]], [[1.0]])
+
+
+def test_paired_t_matches_scipy_and_the_formula() -> None:
+    a = np.array([0.82, 0.91, 0.77, 0.95, 0.88, 0.79, 0.86, 0.90])
+    b = np.array([0.80, 0.85, 0.75, 0.90, 0.86, 0.80, 0.81, 0.84])
+    test = paired_t(a, b, "fs", "os", "torque_error")
+    ref = stats.ttest_rel(a, b)
+    assert test.t == pytest.approx(float(ref.statistic), rel=1e-12)
+    assert test.p == pytest.approx(float(ref.pvalue), rel=1e-12)
+    d = a - b  # t = mean(d) / (sd(d)/√n)
+    assert test.t == pytest.approx(d.mean() / (d.std(ddof=1) / math.sqrt(d.size)), rel=1e-12)
+    assert test.mean_difference == pytest.approx(d.mean())
+    assert test.subjects == 8 and test.stars == ("**" if test.p < 0.01 else "*")
+    with pytest.raises(ValueError, match="equal-length"):
+        paired_t([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="≥ 2 subjects"):
+        paired_t([1.0], [1.0])
+    pairs = all_pairs({"a": a, "b": b, "c": a * 1.1}, "m")
+    assert [(t.a, t.b) for t in pairs] == [("a", "b"), ("a", "c"), ("b", "c")]
+
+
+# --- subjects, reachable set ---------------------------------------------------------------
+
+def test_subjects_are_seeded_per_index_and_within_the_ranges() -> None:
+    pop = Population()
+    eight = sample_subjects(pop, 8, seed=3)
+    assert [s.index for s in eight] == list(range(8))
+    again = sample_subject(pop, 3, 5)
+    assert np.array_equal(again.stiffness, eight[5].stiffness) and again.seed == eight[5].seed
+    assert sample_subjects(pop, 2, seed=3)[1].L1_mm == eight[1].L1_mm  # count-independent
+    assert sample_subject(pop, 4, 5).L1_mm != eight[5].L1_mm
+    for s in eight:
+        assert np.all((s.stiffness >= 0.03) & (s.stiffness <= 0.05))
+        assert np.all((s.damping >= 0.002) & (s.damping <= 0.01))
+        assert 42.0 <= s.L1_mm <= 48.0 and 22.0 <= s.L2_mm <= 28.0
+
+
+def test_the_reachable_curve_is_where_the_passive_joint_carries_no_torque() -> None:
+    kin = qr.load_device(DEVICE).kinematics
+    lo, hi = kin.x_range
+    finger = FingerModel.default(2, lo, hi)
+    K = np.array([0.03, 0.05])
+    curve = reachable_set(kin, K, finger.rest, 25.0)
+    assert curve.x.shape[0] > 40 and curve.within_limit.all()
+    for x in curve.x[::5]:
+        J = kin.jacobian(kin.inverse(x), x)
+        gamma = K * (x - finger.rest)
+        # J_pᵀ K_f (x − x₀) = 0 to the root finder's tolerance, relative to the torque
+        assert abs(J[:, 1] @ gamma) <= 1e-7 * np.abs(J[:, 1]).sum() * max(
+            np.abs(gamma).max(), 1e-9)
+    # the rest pose holds with zero force and lies on the curve
+    assert curve.second_joint(finger.rest[0]) == pytest.approx(finger.rest[1], abs=1e-6)
+    assert curve.distance(finger.rest)[0] < 1e-6
+
+
+# --- trials ------------------------------------------------------------------------------
+
+def test_force_space_same_pose_error_is_zero_by_construction(tmp_path: Path) -> None:
+    study = load_study(tiny_study(tmp_path))
+    centers = {"inside": trajectory(study, "inside")}
+    result = run_task(study, Task("tracking", "inside", "force_space", 0, 0.5), centers)
+    assert result.metrics["same_pose_error"] <= 1e-12
+    assert result.metrics["fallbacks"] == 0
+    other = run_task(study, Task("tracking", "inside", "actuator_space", 0, 0.5), centers)
+    assert other.metrics["same_pose_error"] > 1e-3  # the metric can tell strategies apart
+
+
+def test_the_inside_trajectory_stays_on_the_holdable_curve(tmp_path: Path) -> None:
+    from qprender.study.runner import nominal_reachable
+
+    study = load_study(tiny_study(tmp_path))
+    curve = nominal_reachable(study)
+    center, amplitude = trajectory(study, "inside")
+    phase = np.linspace(0, 2 * np.pi, 50)[:, None]
+    assert np.degrees(curve.distance(center + amplitude * np.sin(phase)).max()) < 0.5
+    beyond = trajectory(study, "beyond")
+    assert np.degrees(curve.distance(beyond[0] + beyond[1] * np.sin(phase)).max()) > 10
+
+
+def test_same_seed_different_jobs_gives_identical_numbers(tmp_path: Path) -> None:
+    study = load_study(tiny_study(tmp_path))
+    todo = tasks(study)
+    assert len(todo) == 8
+    one = run_tasks(study, todo, jobs=1)
+    two = run_tasks(study, todo, jobs=2)
+    assert [r.task for r in one] == [r.task for r in two] == todo
+    for a, b in zip(one, two, strict=True):
+        assert a.metrics.keys() == b.metrics.keys()
+        for key in a.metrics:
+            assert a.metrics[key] == b.metrics[key] or (
+                math.isnan(a.metrics[key]) and math.isnan(b.metrics[key])), key
+
+
+def test_the_dask_backend_on_a_local_cluster_gives_the_joblib_numbers(tmp_path: Path) -> None:
+    study = load_study(tiny_study(tmp_path))
+    todo = tasks(study)[:4]
+    local = run_tasks(study, todo, jobs=1)
+    dask = run_tasks(study, todo, jobs=2, backend="dask")
+    for a, b in zip(local, dask, strict=True):
+        assert a.task == b.task
+        assert {k: v for k, v in a.metrics.items() if not math.isnan(v)} == {
+            k: v for k, v in b.metrics.items() if not math.isnan(v)}
+
+
+# --- the command -------------------------------------------------------------------------
+
+def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["study", str(CONFIGS / "study-quick.yaml"), "--jobs", "2",
+                                 "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for name in ("metrics.csv", "metrics.parquet", "ttests.csv", "sweep.csv", "summary.md",
+                 "grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachable.png",
+                 "tracking_inside_errors.png", "tracking_beyond_errors.png",
+                 "tracking_inside_traces.png", "tracking_beyond_traces.png", "sweep.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    with (out / "metrics.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    study = load_study(CONFIGS / "study-quick.yaml")
+    assert len(table) == len(tasks(study)) == 6 * 2 + 6 * 2 * 2 + 2 * 4 * 2
+    assert {r["experiment"] for r in table} == {"grasp", "tracking", "sweep"}
+    for r in table:  # every trial ran its controller on solver answers only
+        assert float(r["fallbacks"]) == 0.0
+        assert math.isfinite(float(r["delivered_energy"]))
+    summary = (out / "summary.md").read_text()
+    for heading in ("## Virtual grasping", "## Trajectory tracking", "## Stiffness sweep",
+                    "## Paired t-tests"):
+        assert heading in summary
+    with (out / "ttests.csv").open() as fh:
+        t_rows = list(csv.DictReader(fh))
+    # grasp energy over 6 conditions, and 3 metrics × 2 trajectories over 6 conditions
+    assert len(t_rows) == 15 + 2 * 3 * 15
+
+
+def test_the_full_study_config_validates() -> None:
+    result = runner.invoke(app, ["validate", str(CONFIGS / "study.yaml")])
+    assert result.exit_code == 0, result.output
+    assert "8 subjects, 304 trials" in result.output.replace("\n", " ")
+
+
+@pytest.mark.parametrize(("extra", "field"), [
+    ("  bogus: 1\n", "tracking.bogus"),
+    ("seed: -1\n", "seed"),
+    ("solver: nope\n", "solver"),
+])
+def test_a_bad_study_config_names_the_field(tmp_path: Path, extra: str, field: str) -> None:
+    path = tiny_study(tmp_path, extra)
+    result = runner.invoke(app, ["study", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert field in result.output and "Traceback" not in result.output
+
+
+def test_an_unknown_condition_and_a_hand_device_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "study-bad.yaml"
+    path.write_text(f"device: {DEVICE}\ngrasp:\n  conditions: [force_space, nope]\n")
+    result = runner.invoke(app, ["study", str(path)])
+    assert result.exit_code == 2 and "grasp.conditions.1" in result.output
+    hand = ROOT / "devices" / "hand" / "device.yaml"
+    path.write_text(f"device: {hand}\n")
+    result = runner.invoke(app, ["study", str(path)])
+    assert result.exit_code == 2 and "one surrogate finger" in result.output
