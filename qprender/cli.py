@@ -47,7 +47,7 @@ errors = Console(stderr=True, soft_wrap=True)
 
 
 def _fail(code: int, message: str) -> typer.Exit:
-    errors.print(f"[bold red]error:[/] {message}", highlight=False)
+    errors.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     return typer.Exit(code)
 
 
@@ -502,9 +502,10 @@ def study(
     if cycles is not None:
         spec = spec.with_cycles(cycles)
     total = len(tasks(spec))
+    unit = ("worker" if backend == "dask" else "process") + ("" if jobs == 1 else (
+        "s" if backend == "dask" else "es"))
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
-                  f"{jobs} {'worker' if backend == 'dask' else 'process'}(es), {backend}",
-                  highlight=False)
+                  f"{jobs} {unit} ({backend})", highlight=False)
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
                   console=console, transient=True) as progress:
         bar = progress.add_task("trials", total=total)

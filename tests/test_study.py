@@ -222,3 +222,16 @@ def test_an_unknown_condition_and_a_hand_device_are_refused(tmp_path: Path) -> N
     path.write_text(f"device: {hand}\n")
     result = runner.invoke(app, ["study", str(path)])
     assert result.exit_code == 2 and "one surrogate finger" in result.output
+
+
+def test_the_dask_backend_without_dask_says_what_to_install(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import now fails
+    result = runner.invoke(app, ["study", str(tiny_study(tmp_path)), "--backend", "dask",
+                                 "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "pip install 'qprender[dask]'" in result.output.replace("\n", "")
+    bad = runner.invoke(app, ["study", str(tiny_study(tmp_path)), "--backend", "ray"])
+    assert bad.exit_code == 2 and "joblib or dask" in bad.output
