@@ -149,9 +149,11 @@ def _time_renderer(renderer: qr.Renderer, problem: Problem, warmup: int
     return np.array(times), proxies
 
 
-def floor_times(strat_name: str, problem: Problem, warmup: int) -> np.ndarray:
-    """The same closed form written directly in numpy with preallocated arrays (equality
-    only): the floor no framework can beat."""
+def floor_times(strat_name: str, problem: Problem, warmup: int,
+                limit: np.ndarray | None = None) -> np.ndarray:
+    """The same closed form written directly in numpy with preallocated arrays: the floor
+    no framework can beat. With ``limit``, the command is clipped to it — the exact
+    saturated solution here, since every problem separates per actuator."""
     n, m = problem.n, problem.m
     gamma = np.empty(n)
     out = []
@@ -172,6 +174,8 @@ def floor_times(strat_name: str, problem: Problem, warmup: int) -> np.ndarray:
             y = np.linalg.solve(B.T @ B, B.T @ gamma)
             gamma -= B @ y
             tau = Ja.T @ (gamma if strat_name == "force_space" else k * gamma)
+        if limit is not None:
+            np.clip(tau, -limit, limit, out=tau)
         t1 = time.perf_counter_ns()
         del tau
         if i >= warmup:
@@ -243,7 +247,8 @@ def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
         for strat_name in ("force_space", "operational_space", "actuator_space"):
             strat = strategy(strat_name, problem)
             limit = saturation_limit(strat, problem)
-            floor = floor_times(strat_name, problem, warmup)
+            floors = {"equality": floor_times(strat_name, problem, warmup),
+                      "saturation": floor_times(strat_name, problem, warmup, limit)}
             for constraint_name, constraints in (("equality", []),
                                                  ("saturation", [qr.ActuatorSaturation(limit)])):
                 reference = [qr.render(s, x, strat, constraints, solver="closed-form").tau_a
@@ -261,7 +266,7 @@ def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
                     peer = peer_times(renderer, solver, problem, warmup) \
                         if solver != "closed-form" else None
                     med = float(np.median(times))
-                    fl = float(np.median(floor)) if constraint_name == "equality" else None
+                    fl = float(np.median(floors[constraint_name]))
                     pe = None if peer is None else float(np.median(peer))
                     cells.append(Cell(
                         problem.name, strat_name, constraint_name, solver, len(times), med,

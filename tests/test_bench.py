@@ -31,8 +31,7 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
         assert c["success_rate"] >= floor, c
         if c["constraints"] == "saturation":
             assert 0.3 <= c["saturated_fraction"] <= 0.7
-        else:
-            assert c["floor_median_us"] is not None
+        assert c["floor_median_us"] > 0 and c["ratio_to_floor"] > 0
     assert (tmp_path / "render.csv").is_file() and (tmp_path / "render.png").stat().st_size > 0
     assert data["machine"]["cores"] and data["scalar_floor_us"] > 0
     for c in cells:

@@ -97,9 +97,8 @@ def average_actuator_stiffness(device: DeviceDescription, k: float, grid: int = 
     return float(np.mean(values))
 
 
-def make_condition(name: str, subject: Subject, device: DeviceDescription,
-                   settings: Settings, user_stiffness: FloatArray) -> tuple[Strategy,
-                                                                          list[Constraint]]:
+def make_condition(name: str, device: DeviceDescription, settings: Settings,
+                   user_stiffness: FloatArray) -> tuple[Strategy, list[Constraint]]:
     """The strategy and constraints of a condition. ``user_stiffness`` is the true ∂γ/∂x
     of the subject's finger in this scenario (passive, plus the user's active stiffness)."""
     k = settings.stiffness
@@ -193,7 +192,7 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
     finger = FingerModel.default(kin.n, lo, hi)
     finger = FingerModel(subject.stiffness, subject.damping, finger.rest, lo, hi)
     scenario = scenario_factory()
-    strategy, constraints = make_condition(condition, subject, device, settings,
+    strategy, constraints = make_condition(condition, device, settings,
                                            user_stiffness(subject))
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,

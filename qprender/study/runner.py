@@ -9,7 +9,7 @@ a Dask cluster (a local one unless a scheduler address is given).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -128,11 +128,7 @@ def run_task(study: Study, task: Task,
     kin_n = study.device.kinematics.n
     subject = sample_subject(study.spec.population.build(), study.spec.seed, task.subject, kin_n)
     factory, duration, active = _scenario(study, task, centers)
-    settings = study.settings
-    if task.stiffness != settings.stiffness:
-        from dataclasses import replace
-
-        settings = replace(settings, stiffness=task.stiffness)
+    settings = replace(study.settings, stiffness=task.stiffness)
 
     def true_stiffness(sub: Subject) -> FloatArray:
         return np.diag(sub.stiffness + active)
