@@ -203,14 +203,20 @@ class FreeMotionConfig(StrictModel):
     duration: Positive = 4.0
 
 
-class VirtualGraspConfig(StrictModel):
-    name: Literal["virtual_grasp"]
+class GraspSettings(StrictModel):
+    """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
+    (shared by run and study configurations)."""
+
     limits_deg: Pair = Field(default_factory=lambda: [30.0, 30.0])
     start_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
     squeeze_deg: Pair = Field(default_factory=lambda: [42.0, 50.0])
     closing_time: Positive = 2.0
     active_stiffness: Positive = 0.2
     duration: Positive = 3.0
+
+
+class VirtualGraspConfig(GraspSettings):
+    name: Literal["virtual_grasp"]
 
 
 class TrajectoryConfig(StrictModel):

@@ -9,6 +9,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from ..config import GraspSettings
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import QPRenderError
 from ..kinematics import SurrogateFinger
@@ -43,18 +44,12 @@ class PopulationConfig(StrictModel):
                           tuple(self.L1_mm), tuple(self.L2_mm))  # type: ignore[arg-type]
 
 
-class GraspConfig(StrictModel):
-    """Virtual grasping (paper §IV-B)."""
+class GraspConfig(GraspSettings):
+    """Virtual grasping (paper §IV-B): the run configuration's grasp, and the conditions."""
 
     conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
         default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
                                  "operational_space_rls_tank", "actuator_space", "naive"])
-    limits_deg: Pair = Field(default_factory=lambda: [30.0, 30.0])
-    start_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
-    squeeze_deg: Pair = Field(default_factory=lambda: [42.0, 50.0])
-    closing_time: Positive = 2.0
-    active_stiffness: Positive = 0.2
-    duration: Positive = 3.0
 
 
 class InsideTrajectory(StrictModel):
