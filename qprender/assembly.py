@@ -18,7 +18,6 @@ from .control import Controller, ForceLoop, SafetyFilter, SafetyLimits
 from .device import Command, CommandMode, Device
 from .render import Renderer
 from .sim import FingerModel, Simulator, relaxed
-from .strategies import OperationalSpace
 
 
 def build_simulator(run: Run, seed: int | None = None,
@@ -104,6 +103,5 @@ def build_controller(run: Run, device: Device, sim: Simulator | None) -> Control
     max_speed = sim.max_speed if sim is not None else run.device.actuator.max_speed_m_s
     force_loop = ForceLoop(fl.kp, fl.ki, max_speed, device.m) \
         if device.command_mode is CommandMode.PWM else None
-    estimator = run.strategy.estimator if isinstance(run.strategy, OperationalSpace) else None
     return Controller(device, renderer, run.scenario, run.dt,
-                      SafetyFilter(limits, device.m, run.dt), force_loop, estimator)
+                      SafetyFilter(limits, device.m, run.dt), force_loop)

@@ -199,3 +199,29 @@ def test_hand_simulator_runs() -> None:
     assert all(r.proxy.status is qr.Status.OK for r in records)
     truth = sim.truth()
     assert np.abs(truth.J[:, 5:].T @ truth.gamma_dev).max() < 1e-12
+
+
+def test_the_controller_feeds_the_strategys_own_stiffness_estimator() -> None:
+    """An OperationalSpace with an online K_st estimator gets it updated by the loop without
+    the caller passing the estimator again."""
+    from qprender.control import Controller
+    from qprender.stiffness import RecursiveLeastSquares
+
+    sim = Simulator(DEVICES / "index_finger" / "device.yaml", seed=0)
+    estimator = RecursiveLeastSquares(np.eye(2) * 0.04)
+    calls = []
+    update = estimator.update
+
+    def counted(x: np.ndarray, gamma: np.ndarray) -> None:
+        calls.append(1)
+        update(x, gamma)
+
+    estimator.update = counted  # type: ignore[method-assign]
+    controller = Controller(sim, qr.Renderer(qr.OperationalSpace(0.5, estimator)),
+                            VirtualGrasp(duration=0.1), sim.dt)
+    assert controller.estimator is estimator
+    for _ in range(50):
+        controller.step()
+    assert len(calls) == 50
+    plain = Controller(sim, qr.Renderer(qr.ForceSpace(0.5)), VirtualGrasp(), sim.dt)
+    assert plain.estimator is None

@@ -20,6 +20,7 @@ from ..errors import KinematicsError
 from ..render import Renderer
 from ..scenarios.base import Scenario
 from ..state import FloatArray, Proxy, RenderState, Status
+from ..strategies import OperationalSpace
 from .force_loop import ForceLoop
 from .safety import Fault, Mode, SafetyFilter, SafetyLimits
 
@@ -64,7 +65,8 @@ class Controller:
         safety: the :class:`SafetyFilter` (default: limits from the device's force limit).
         dt: control period [s].
         force_loop: the PI loop, required for PWM devices.
-        estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque).
+        estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque);
+            by default the renderer's own, when its strategy estimates K_st online.
     """
 
     device: Device
@@ -85,6 +87,8 @@ class Controller:
             self.safety = SafetyFilter(SafetyLimits(max_force=limit), kin.m, self.dt)
         if self.device.command_mode is CommandMode.PWM and self.force_loop is None:
             raise ValueError("a PWM device needs a ForceLoop")
+        if self.estimator is None and isinstance(self.renderer.strategy, OperationalSpace):
+            self.estimator = self.renderer.strategy.estimator
         self.scenario.reset()
 
     def step(self, now: float | None = None, deadline_misses: int = 0) -> StepRecord:

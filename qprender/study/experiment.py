@@ -197,10 +197,8 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,
                     seed=subject.seed)
-    estimator = strategy.estimator if isinstance(strategy, OperationalSpace) else None
     controller = Controller(sim, renderer, scenario, settings.dt,
-                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt),
-                            estimator=estimator)
+                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt))
     steps = round(duration / settings.dt)
     truth = []
     with sim:
