@@ -31,11 +31,13 @@ ACTIVE_RTOL = 1e-5
 
 @dataclass(frozen=True)
 class Verdict:
-    """What the guard found. ``reason`` is empty when ``ok``."""
+    """What the guard found. ``reason`` is empty when ``ok``; ``tau_a`` is the checked
+    command M z + c of an accepted z."""
 
     ok: bool
     residuals: Residuals
     reason: str = ""
+    tau_a: FloatArray | None = None
 
 
 def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
@@ -174,4 +176,4 @@ def check(
             return Verdict(False, residuals, "actuator limit exceeded")
     if opt is not None and not opt <= 1.0:
         return Verdict(False, residuals, f"not optimal ({opt:.3g}× tolerance)")
-    return Verdict(True, residuals)
+    return Verdict(True, residuals, tau_a=tau)

@@ -139,13 +139,15 @@ class ClosedForm:
 
 @dataclass(frozen=True)
 class StrategyTerms:
-    """What a strategy contributes at one state: objective, underactuation rows, maps."""
+    """What a strategy contributes at one state: objective, underactuation rows, maps, and
+    the desired torque γ_d = K_i (x_d − x) it was built for."""
 
     objective: Objective
     equality: Equality
     actuator_map: AffineMap
     pose_map: AffineMap | None
     closed_form: Callable[[], ClosedForm]
+    gamma_d: FloatArray
 
 
 @dataclass(frozen=True)

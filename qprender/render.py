@@ -116,7 +116,7 @@ class Renderer:
                 rows.G, rows.lower, rows.upper)
         return RenderProblem(
             qp=qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
-            gamma_d=self.strategy.desired_torque(state, xd), closed_form=terms.closed_form,
+            gamma_d=terms.gamma_d, closed_form=terms.closed_form,
             actuator_limit=np.min(limits, axis=0) if limits else None,
             rank_deficient=deficient,
         )
@@ -161,8 +161,8 @@ class Renderer:
             deficient = (problem.rank_deficient or (bool(cache) and cache[0].rank_deficient)
                          or state.degenerate)
             status = Status.DEGENERATE if deficient else Status.OK
-            return self._emit(state, problem, result.z, status, result, verdict.residuals, "",
-                              t0, t1, t2)
+            return self._emit(state, problem, result.z, status, result, verdict, "", t0, t1,
+                              t2)
         reason = verdict.reason if verdict is not None else "solver reported failure"
         reason = f"{result.message}: {reason}" if result.message else reason
         return self._fallback(state, problem, closed_form(), result, reason, t0, t1)
@@ -185,17 +185,19 @@ class Renderer:
                 z = reduction.z_of(tau)
                 verdict = guard.check(problem, z, data_checked=True)
                 if verdict.ok:
-                    return self._emit(state, problem, z, Status.FALLBACK, result,
-                                      verdict.residuals, reason, t0, t1)
+                    return self._emit(state, problem, z, Status.FALLBACK, result, verdict,
+                                      reason, t0, t1)
                 reason += f"; projected closed form rejected too: {verdict.reason}"
         return self._emit_zero(state, Status.ZERO_FORCE, reason, t0, t1, problem, result)
 
     def _emit(self, state: RenderState, problem: RenderProblem, z: FloatArray, status: Status,
-              result: SolverResult, residuals: Residuals, message: str, t0: float,
+              result: SolverResult, verdict: guard.Verdict, message: str, t0: float,
               t1: float, t2: float | None = None) -> Proxy:
-        """The proxy of an accepted z. The solve time ends at ``t2`` (the backend's
-        return) when given, else now (a fallback counts its own work)."""
-        tau = problem.actuator_map(z)
+        """The proxy of a z the guard accepted (its command is the verdict's). The solve
+        time ends at ``t2`` (the backend's return) when given, else now (a fallback counts
+        its own work)."""
+        assert verdict.ok and verdict.tau_a is not None
+        tau = verdict.tau_a
         if problem.actuator_limit is not None:  # remove round-off beyond the limit
             tau = np.clip(tau, -problem.actuator_limit, problem.actuator_limit)
         gamma = state.rendered_torque(tau)
@@ -209,7 +211,7 @@ class Renderer:
             z=z, tau_a=tau, gamma=gamma, gamma_d=problem.gamma_d, status=status,
             solver=self.solver, x=pose, iterations=result.iterations, build_time=t1 - t0,
             solve_time=(time.perf_counter() if t2 is None else t2) - t1,
-            residuals=residuals, message=message,
+            residuals=verdict.residuals, message=message,
             energy=None if tank is None else tank.energy,
             gamma_star=self.strategy.proxy_torque(state, z),
         )

@@ -60,4 +60,5 @@ class ActuatorSpace(Strategy):
             actuator_map=AffineMap(M, np.zeros(m)),
             pose_map=None,
             closed_form=closed_form,
+            gamma_d=self.desired_torque(state, x_d),
         )

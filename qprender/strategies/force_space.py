@@ -45,4 +45,5 @@ class ForceSpace(Strategy):
             actuator_map=AffineMap(state.J_a.T.copy(), np.zeros(state.m)),
             pose_map=None,
             closed_form=closed_form,
+            gamma_d=gamma_d,
         )

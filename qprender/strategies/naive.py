@@ -24,11 +24,13 @@ class Naive(Strategy):
 
     def terms(self, state: RenderState, x_d: FloatArray) -> StrategyTerms:
         m = state.m
-        tau = state.J_a.T @ self.desired_torque(state, x_d)
+        gamma_d = self.desired_torque(state, x_d)
+        tau = state.J_a.T @ gamma_d
         return StrategyTerms(
             objective=Objective(np.eye(m), -tau),
             equality=Equality(np.zeros((0, m)), np.zeros(0)),
             actuator_map=AffineMap(np.eye(m), np.zeros(m)),
             pose_map=None,
             closed_form=lambda: ClosedForm(tau.copy(), state.degenerate),
+            gamma_d=gamma_d,
         )

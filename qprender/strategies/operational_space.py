@@ -108,4 +108,5 @@ class OperationalSpace(Strategy):
             actuator_map=AffineMap(M, -(M @ x)),
             pose_map=AffineMap(np.eye(n), np.zeros(n)),
             closed_form=closed_form,
+            gamma_d=self.desired_torque(state, x_d),
         )
