@@ -336,9 +336,9 @@ def bench(
     rows = bench_render.to_rows(cells)
     control = {"steps": bench_control.to_rows(steps), "pacing": bench_control.to_rows(pacing),
                "miss_ratio": bench_control.miss_ratio(pacing)}
-    (out / "render.json").write_text(json.dumps(
-        {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows,
-         "control": control}, indent=1), encoding="utf-8")
+    report = {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows,
+              "control": control}
+    (out / "render.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     for name, table_rows in (("render", rows), ("control", control["steps"]),
                              ("pacing", control["pacing"])):
         with (out / f"{name}.csv").open("w", newline="", encoding="utf-8") as fh:
@@ -346,9 +346,8 @@ def bench(
             writer.writeheader()
             writer.writerows(table_rows)
     bench_render.plot(cells, out / "render.png")
-    (out / "summary.md").write_text(bench_render.to_markdown(
-        json.loads((out / "render.json").read_text(encoding="utf-8")), all_rows=True),
-        encoding="utf-8")
+    (out / "summary.md").write_text(bench_render.to_markdown(report, all_rows=True),
+                                    encoding="utf-8")
     console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv, "
                   f"{out / 'render.png'} and {out / 'summary.md'}", highlight=False)
     failed = [c for c in cells if c.states == 0]

@@ -18,7 +18,7 @@ from qprender.cli import app
 from qprender.sim import FingerModel
 from qprender.study import load_study, paired_t, reachable_set, rms_ratio, run_tasks, tasks
 from qprender.study.metrics import all_pairs
-from qprender.study.runner import Task, run_task, trajectory
+from qprender.study.runner import Task, run_task, trajectories
 from qprender.study.subjects import Population, sample_subject, sample_subjects
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,7 +120,7 @@ def test_the_reachable_curve_is_where_the_passive_joint_carries_no_torque() -> N
 
 def test_force_space_same_pose_error_is_zero_by_construction(tmp_path: Path) -> None:
     study = load_study(tiny_study(tmp_path))
-    centers = {"inside": trajectory(study, "inside")}
+    centers = trajectories(study)
     result = run_task(study, Task("tracking", "inside", "force_space", 0, 0.5), centers)
     assert result.metrics["same_pose_error"] <= 1e-12
     assert result.metrics["fallbacks"] == 0
@@ -133,10 +133,10 @@ def test_the_inside_trajectory_stays_on_the_holdable_curve(tmp_path: Path) -> No
 
     study = load_study(tiny_study(tmp_path))
     curve = nominal_reachable(study)
-    center, amplitude = trajectory(study, "inside")
+    center, amplitude = trajectories(study)["inside"]
     phase = np.linspace(0, 2 * np.pi, 50)[:, None]
     assert np.degrees(curve.distance(center + amplitude * np.sin(phase)).max()) < 0.5
-    beyond = trajectory(study, "beyond")
+    beyond = trajectories(study)["beyond"]
     assert np.degrees(curve.distance(beyond[0] + beyond[1] * np.sin(phase)).max()) > 10
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from . import figures
 from .config import Study
 from .metrics import PairedTest, all_pairs
-from .runner import TaskResult, nominal_reachable, trajectory
+from .runner import TaskResult, nominal_reachable, trajectories
 
 #: The tracking metrics compared with paired t-tests (Fig. 11, 12 and the same-pose error).
 TRACKING_METRICS = ("torque_error", "pose_error", "same_pose_error")
@@ -116,11 +116,11 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         md += ["", "Figures: `grasp_traces.png`, `grasp_passivity.png`, `fsr_check.png`.", ""]
     if spec.tracking is not None:
         curve = nominal_reachable(study)
-        trajectories = {name: trajectory(study, name) for name in ("inside", "beyond")}
+        paths = trajectories(study, curve)
         tracking = [r for r in results if r.task.experiment == "tracking"]
-        figures.reachable(curve, trajectories, tracking, out / "reachable.png")
+        figures.reachable(curve, paths, tracking, out / "reachable.png")
         md += ["## Trajectory tracking", ""]
-        for name, (center, amplitude) in trajectories.items():
+        for name, (center, amplitude) in paths.items():
             dist = curve.distance(center[None, :] + amplitude[None, :] * np.sin(
                 np.linspace(0, 2 * np.pi, 100))[:, None])
             md += [f"### '{name}': x_d = {np.degrees(center).round(2).tolist()}° + "

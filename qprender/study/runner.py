@@ -87,13 +87,18 @@ def inside_trajectory(study: Study, curve: ReachableSet) -> tuple[FloatArray, Fl
     return np.array([c1, slope * c1 + offset]), np.array([a1, slope * a1])
 
 
-def trajectory(study: Study, name: str) -> tuple[FloatArray, FloatArray]:
-    """(center, amplitude) [rad] of a named tracking trajectory."""
-    assert study.spec.tracking is not None
-    if name == "inside":
-        return inside_trajectory(study, nominal_reachable(study))
-    beyond = study.spec.tracking.beyond
-    return np.radians(beyond.center_deg), np.radians(beyond.amplitude_deg)
+def trajectories(study: Study, curve: ReachableSet | None = None) -> dict[
+        str, tuple[FloatArray, FloatArray]]:
+    """(center, amplitude) [rad] of the tracking trajectories 'inside' (along ``curve``,
+    by default the nominal subject's reachable curve) and 'beyond'; empty without
+    tracking."""
+    tracking = study.spec.tracking
+    if tracking is None:
+        return {}
+    curve = nominal_reachable(study) if curve is None else curve
+    return {"inside": inside_trajectory(study, curve),
+            "beyond": (np.radians(tracking.beyond.center_deg),
+                       np.radians(tracking.beyond.amplitude_deg))}
 
 
 def _scenario(study: Study, task: Task,
@@ -143,9 +148,7 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
               progress: Callable[[int, int], None] | None = None) -> list[TaskResult]:
     """Run tasks with joblib (``jobs`` processes) or on a Dask cluster; results in task
     order."""
-    centers = {"beyond": trajectory(study, "beyond")} if study.spec.tracking else {}
-    if study.spec.tracking is not None:
-        centers["inside"] = trajectory(study, "inside")
+    centers = trajectories(study)
     if backend == "joblib":
         return _run_joblib(study, todo, jobs, centers, progress)
     if backend == "dask":
@@ -156,13 +159,6 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
 def _run_joblib(study: Study, todo: Sequence[Task], jobs: int,
                 centers: dict[str, Any],
                 progress: Callable[[int, int], None] | None) -> list[TaskResult]:
-    if jobs == 1:
-        results = []
-        for i, t in enumerate(todo):
-            results.append(run_task(study, t, centers))
-            if progress is not None:
-                progress(i + 1, len(todo))
-        return results
     from joblib import Parallel, delayed
 
     out: list[TaskResult] = []
