@@ -56,6 +56,17 @@ def drain(bus: can.BusABC) -> list[can.Message]:
     return frames
 
 
+def driven_pair(name: str, force: float) -> tuple[CanDevice, Emulator, Simulator, can.BusABC]:
+    """A host–emulator pair that has been commanded ``force`` for 5 periods, and a sniffer on
+    its bus with those frames already drained."""
+    host, emulator, sim = pair(name)
+    sniffer = open_bus("virtual", name, 1_000_000)
+    for _ in range(5):
+        host.write(Command.of("force", [force]))
+    drain(sniffer)
+    return host, emulator, sim, sniffer
+
+
 def close(host: CanDevice, emulator: Emulator) -> None:
     host.close()
     emulator.bus.shutdown()
@@ -205,11 +216,7 @@ def test_a_send_that_raises_leads_to_the_safe_state_within_one_period() -> None:
 
 
 def test_close_sends_a_final_disable_frame() -> None:
-    host, emulator, sim = pair("bye")
-    sniffer = open_bus("virtual", "bye", 1_000_000)
-    for _ in range(5):
-        host.write(Command.of("force", [3.0]))
-    drain(sniffer)
+    host, emulator, sim, sniffer = driven_pair("bye", 3.0)
     host.close()
     last = sniffer.recv(timeout=0.0)
     assert last is not None and last.arbitration_id == 0x100
@@ -239,11 +246,7 @@ def test_the_bus_ignores_environment_and_canrc(tmp_path: Path,
 
 
 def test_estop_sends_zero_force_and_disable_then_closes() -> None:
-    host, emulator, sim = pair("estop")
-    sniffer = open_bus("virtual", "estop", 1_000_000)
-    for _ in range(5):
-        host.write(Command.of("force", [4.0]))
-    drain(sniffer)
+    host, emulator, sim, sniffer = driven_pair("estop", 4.0)
     host.estop()
     frames = [PROTOCOL.decode(m.arbitration_id, bytes(m.data)) for m in drain(sniffer)]
     commands = [f for f in frames if f.name == "COMMAND"]
