@@ -11,6 +11,7 @@ Wall time per step, physics included, is reported beside it.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -91,6 +92,9 @@ class _Idle:
 
 class EmptyLoop:
     """A loop body that does nothing, paced by the same runner as the controller."""
+
+    def start(self, clock: Callable[[], float] | None = None) -> None:
+        """Nothing to arm."""
 
     def step(self, now: float | None = None, deadline_misses: int = 0) -> _Idle:
         return _Idle()

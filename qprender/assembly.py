@@ -15,7 +15,7 @@ from .can.emulator import Emulator
 from .can.protocol import Protocol
 from .config import CanDeviceConfig, EmulatorConfig, Run, SimDeviceConfig, SimulationConfig
 from .control import Controller, ForceLoop, SafetyFilter, SafetyLimits
-from .device import Command, CommandMode, Device
+from .device import CommandMode, Device
 from .render import Renderer
 from .sim import FingerModel, Simulator, relaxed
 
@@ -74,8 +74,7 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
                            run.device.actuator.force_limit_N, spec.timeout,
                            spec.heartbeat_period, calibration=calibration)
         stack.enter_context(device)
-        device.write(Command.zero(device.command_mode, device.m, enable=False))
-        return device, None
+        return device, None  # armed by the controller right before the loop
     sim = build_simulator(run, seed, spec.emulator, relaxed_user)
     device_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
     stack.callback(device_bus.shutdown)
@@ -87,9 +86,7 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
                        spec.timeout, spec.heartbeat_period, clock=lambda: sim.t,
                        after_write=emulator.step, calibration=calibration)
     stack.enter_context(device)
-    # handshake: a disabled command, answered with the first STATE frame
-    device.write(Command.zero(mode, device.m, enable=False))
-    return device, sim
+    return device, sim  # armed by the controller right before the loop (the handshake)
 
 
 def build_controller(run: Run, device: Device, sim: Simulator | None) -> Controller:

@@ -6,7 +6,6 @@ fault (the safety filter latched the safe state, or the device failed).
 
 from __future__ import annotations
 
-import signal
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
@@ -33,6 +32,7 @@ from .config import (
 from .control import Controller, Mode, MonotonicClock
 from .control.controller import delivered_energy
 from .control.runner import RunStats, run_realtime, run_simulated
+from .control.signals import StopSignals
 from .device import device_kinds
 from .errors import QPRenderError
 from .log import LogData, RunLog, read_log
@@ -148,12 +148,15 @@ def run(
         "duration": cfg.duration, "seed": None if sim is None else sim.seed})
     start = time.perf_counter()
     logged_events = 0
-    previous_term = _on_sigterm(_interrupt)
+    signals = StopSignals()
     try:
-        with stack, Progress(TextColumn("[progress.description]{task.description}"),
-                              BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-                              TimeRemainingColumn(), console=console,
-                              transient=True) as progress:
+        with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
+                                      BarColumn(),
+                                      TextColumn("{task.completed}/{task.total} steps"),
+                                      TimeRemainingColumn(), console=console,
+                                      transient=True) as progress:
+            # closing runs in reverse: the shield goes up before any device is closed
+            stack.callback(signals.shield)
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
@@ -167,20 +170,27 @@ def run(
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
-            if pace:
-                stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick)
-            else:
-                stats = run_simulated(controller, steps, tick)
+            try:
+                if pace:
+                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick)
+                else:
+                    stats = run_simulated(controller, steps, tick)
+            finally:
+                signals.shield()
     except QPRenderError as exc:
         where = f" (log: {log_path})" if log_path else ""
         raise _fail(1, f"runtime fault: {exc}{where}") from None
     except KeyboardInterrupt:
         where = f" (log: {log_path})" if log_path else ""
-        raise _fail(1, f"interrupted: the device was sent zero force and closed{where}"
-                    ) from None
+        name = signals.received.name if signals.received is not None else "SIGINT"
+        closing = ("the device was sent zero force and closed" if device.final_frame_sent
+                   else "the final zero-force frame could not be sent: the device's "
+                   "watchdog must stop it")
+        raise _fail(1, f"interrupted by {name}: {closing}{where}") from None
     finally:
-        _on_sigterm(previous_term)
         if run_log is not None:
+            for event in device.events:
+                run_log.device_event(event)
             run_log.close()
     wall = time.perf_counter() - start
     console.print(_summary(controller, stats, wall, controller.records[-1].t
@@ -222,16 +232,15 @@ def emulate(
     console.print(f"emulating {cfg.device.name} on {spec.interface}:{spec.channel} at "
                   f"{spec.bitrate} bit/s, {1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
     start, k = clock.now(), 0
-    previous_term = _on_sigterm(_interrupt)
     try:
-        while duration is None or k * cfg.dt < duration:
-            clock.sleep_until(start + k * cfg.dt)
-            emulator.step()
-            k += 1
+        with StopSignals():
+            while duration is None or k * cfg.dt < duration:
+                clock.sleep_until(start + k * cfg.dt)
+                emulator.step()
+                k += 1
     except KeyboardInterrupt:
         pass
     finally:
-        _on_sigterm(previous_term)
         bus.shutdown()
     faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
     console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
@@ -530,20 +539,6 @@ def info() -> None:
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
     table.add_row("default run", str(default_config()))
     console.print(table)
-
-
-def _on_sigterm(handler: Any) -> Any:
-    """Install a SIGTERM handler; returns the previous one (None outside the main thread,
-    where Python does not allow handlers: Ctrl-C and exceptions still close the device)."""
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except (ValueError, TypeError):
-        return None
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    """SIGTERM: unwind like Ctrl-C, so that every device is closed (zero force) on the way."""
-    raise KeyboardInterrupt
 
 
 def main() -> None:

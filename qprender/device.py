@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 import importlib
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -77,6 +78,15 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class DeviceEvent:
+    """Something a device did or saw outside the control steps (the handshake, the final
+    frame), at ``t`` on the device's clock [s]."""
+
+    t: float
+    what: str
+
+
+@dataclass(frozen=True)
 class Command:
     """One command per actuator.
 
@@ -110,11 +120,15 @@ class Device(ABC):
 
     #: Registry name of the backend.
     kind: str = ""
+    #: Set by ``close()`` when its zero-force, disabled command reached the device.
+    final_frame_sent: bool = False
 
     def __init__(self, kinematics: Kinematics, command_mode: CommandMode) -> None:
         self.kinematics = kinematics
         self.command_mode = command_mode
         self._closed = False
+        #: what the device did outside the control steps (logged by ``qprender run``)
+        self.events: list[DeviceEvent] = []
 
     @property
     def m(self) -> int:
@@ -142,6 +156,20 @@ class Device(ABC):
             raise ConfigurationError("command.value", f"needs {self.m} values, got "
                                      f"{command.value.shape}", command.value)
         self._write(command)
+
+    def now(self) -> float:
+        """The device's clock [s], the time base of :attr:`Measurement.t` (default: the
+        host's ``time.monotonic()``; a simulator returns its simulated time)."""
+        return time.monotonic()
+
+    def arm(self) -> None:  # noqa: B027
+        """The connect handshake, called right before the first control period (default:
+        nothing to do). A device with a watchdog starts its heartbeat here, so that nothing
+        slow lies between arming and the loop.
+
+        Raises:
+            DeviceError: the device cannot be armed (it names why).
+        """
 
     def estop(self) -> None:
         """Emergency stop: zero force and disabled at once, then close. Safe to call more

@@ -2,8 +2,12 @@
 
 Channels: ``/control`` (one message per control step: t, x, x_d, x*, γ_d, γ*, γ_r, τ_a*,
 τ_a sensed, the command, status, mode, faults), ``/solver`` (solver, status, iterations,
-build and solve time) and ``/safety`` (every safety event with its cause). The resolved
-configuration and its SHA-256 are stored as metadata. The writer flushes (finishes the
+build and solve time), ``/safety`` (every safety event with its cause) and ``/device``
+(what the device did outside the steps: the handshake, the final disable frame). Every
+message carries the measurement's time ``t`` and the host's monotonic clock ``host_t``; the
+log time of a message is strictly increasing in the order the messages were written, so a
+log reads back in step order whatever the device's clock did. The resolved configuration,
+its SHA-256 and the qprender version are stored as metadata. The writer flushes (finishes the
 chunk and flushes the file) at least every ``flush_interval`` seconds of wall time, so a
 crash loses at most that much.
 """
@@ -24,8 +28,10 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
+from . import __version__
 from .control.controller import StepRecord
 from .control.safety import SafetyEvent
+from .device import DeviceEvent
 
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
 
@@ -34,7 +40,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "qprender.ControlStep",
         "type": "object",
         "properties": {
-            "t": {"type": "number", "description": "time [s]"},
+            "t": {"type": "number", "description": "the measurement's time [s]"},
+            "host_t": {"type": ["number", "null"], "description": "host monotonic clock [s]"},
             "x": {**_VEC, "description": "finger pose [rad]"},
             "x_d": {**_VEC, "description": "desired pose [rad]"},
             "x_star": {**_VEC, "description": "proxy pose [rad] (OperationalSpace)"},
@@ -51,6 +58,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "status": {"type": ["string", "null"], "description": "renderer status"},
             "mode": {"type": "string", "description": "safety filter mode"},
             "faults": {"type": "array", "items": {"type": "string"}},
+            "detail": {"type": "string", "description": "the error a fault came from"},
         },
     },
     "/solver": {
@@ -66,10 +74,21 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "/safety": {
         "title": "qprender.SafetyEvent",
         "type": "object",
-        "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
-                       "action": {"type": "string"}},
+        "properties": {"t": {"type": "number"}, "host_t": {"type": ["number", "null"]},
+                       "fault": {"type": "string"}, "action": {"type": "string"},
+                       "detail": {"type": "string"}},
+    },
+    "/device": {
+        "title": "qprender.DeviceEvent",
+        "type": "object",
+        "properties": {"t": {"type": "number", "description": "device clock [s]"},
+                       "what": {"type": "string"}},
     },
 }
+
+
+def _num(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
 
 
 def _vec(a: Any) -> list[float | None] | None:
@@ -102,15 +121,20 @@ class RunLog:
         text = json.dumps(config, sort_keys=True, default=str)
         self.config_hash = hashlib.sha256(text.encode()).hexdigest()
         self._writer.add_metadata("config", {"yaml_resolved": text, "sha256": self.config_hash})
+        self._writer.add_metadata("qprender", {"version": __version__})
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self._seq = 0
+        self._stamp = 0
         self._closed = False
 
     def _add(self, topic: str, t: float, payload: dict[str, Any]) -> None:
-        stamp = max(round(t * 1e9), 0) if math.isfinite(t) else 0
-        self._writer.add_message(self._channels[topic], stamp,
-                                 json.dumps(payload).encode(), stamp, self._seq)
+        # log time: strictly increasing in write order (a clock that jumps back, or a NaN
+        # time, cannot reorder the log); publish time: the measurement's own time
+        self._stamp += 1
+        published = max(round(t * 1e9), 0) if math.isfinite(t) else 0
+        self._writer.add_message(self._channels[topic], self._stamp,
+                                 json.dumps(payload).encode(), published, self._seq)
         self._seq += 1
         now = time.monotonic()
         if now - self._last_flush >= self.flush_interval:
@@ -131,7 +155,8 @@ class RunLog:
             "tau_a_sensed": _vec(r.tau_sensed), "q_a": _vec(r.q_a), "force": _vec(r.force),
             "command": _vec(r.command.value), "enable": bool(r.command.enable),
             "status": None if p is None else p.status.value, "mode": r.mode.value,
-            "faults": sorted(f.value for f in r.faults),
+            "faults": sorted(f.value for f in r.faults), "detail": r.detail,
+            "host_t": _num(r.host_t),
         })
         if p is not None:
             self._add("/solver", r.t, {
@@ -142,7 +167,12 @@ class RunLog:
 
     def event(self, e: SafetyEvent) -> None:
         """Log one safety event."""
-        self._add("/safety", e.t, {"t": e.t, "fault": e.fault.value, "action": e.action})
+        self._add("/safety", e.t, {"t": e.t, "host_t": _num(e.host_t), "fault": e.fault.value,
+                                   "action": e.action, "detail": e.detail})
+
+    def device_event(self, e: DeviceEvent) -> None:
+        """Log what the device did outside the steps (the handshake, the final frame)."""
+        self._add("/device", e.t, {"t": e.t, "what": e.what})
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
@@ -184,6 +214,12 @@ def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         if first is None and SCHEMAS["/control"]["properties"].get(key, {}).get(
                 "type") == "array":
             out[key] = np.full((len(values), 0), np.nan)  # a vector that is never present
+        elif isinstance(first, list) and any(isinstance(e, str) for v in values if v
+                                             for e in v):
+            # a list of names (the faults of a step): one string per row, names joined by "|"
+            out[key] = np.array(["|".join(v) if v else "" for v in values], dtype=object)
+        elif isinstance(first, list) and not any(v for v in values if v):
+            out[key] = np.array(["" for _ in values], dtype=object)  # lists that stay empty
         elif isinstance(first, list):
             width = max(len(v) for v in values if v is not None)
             out[key] = np.array([[np.nan if e is None else e for e in v] if v is not None
@@ -214,6 +250,5 @@ def read_log(path: str | Path) -> LogData:
                     rows[channel.topic].append(json.loads(message.data))
         except McapError:
             pass  # the unflushed tail of a crashed run
-    order = np.argsort([r["t"] for r in rows["/control"]], kind="stable")
-    control = [rows["/control"][i] for i in order]
-    return LogData(config, _stack(control), _stack(rows["/solver"]), rows["/safety"])
+    # the file's order is the order of the steps (log times increase in write order)
+    return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"])

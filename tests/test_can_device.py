@@ -83,18 +83,21 @@ def test_closed_loop_over_can_matches_the_in_process_simulator() -> None:
         renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
         ctrl = Controller(device, renderer, scenario, DT,
                           SafetyFilter(SafetyLimits(25.0, hold_periods=3), 1, DT))
+        ctrl.start()  # over CAN: the handshake, answered with the first STATE
         for _ in range(500):
             ctrl.step()
-        return np.array([r.x for r in ctrl.records])
+        return np.array([[r.t, *r.x] for r in ctrl.records])
 
     quiet = noiseless()
     host, emulator, _ = pair("loop", device=quiet)
     over_can = run(host)
     close(host, emulator)
-    in_process = run(Simulator(quiet, seed=0))
-    # step 0 over CAN has no state yet (held at zero force, as the in-process ramp is)
-    assert np.isfinite(over_can[1:]).all()
-    err = np.abs(over_can[1:] - in_process[1:])
+    sim = Simulator(quiet, seed=0)
+    sim.write(Command.zero(CommandMode.FORCE, 1, enable=False))  # as the handshake's period
+    in_process = run(sim)
+    assert np.allclose(over_can[:, 0], in_process[:, 0])
+    assert np.isfinite(over_can).all()
+    err = np.abs(over_can[:, 1:] - in_process[:, 1:])
     assert np.degrees(err.max()) < 0.05
 
 
@@ -130,10 +133,19 @@ def test_emulator_silence_makes_the_host_go_safe() -> None:
     for _ in range(20):
         ctrl.step()
     host.after_write = lambda: sim.write(Command.of("force", [0.0]))  # time runs, no frames
-    for _ in range(10):
-        ctrl.step()
+    records = [ctrl.step() for _ in range(10)]
+    # record 0 still reads the last STATE sent; from record 1 on the timestamp does not
+    # advance, and the device itself reports STALE once no STATE came for `timeout`
+    # (2.5 ms: from record 3 on)
+    first = next(i for i, r in enumerate(records) if r.faults)
+    assert first == 1
+    stale_bit = [bool(r.measurement is not None and r.measurement.status & DeviceStatus.STALE)
+                 for r in records]
+    assert stale_bit[:5] == [False, False, False, True, True]
     assert ctrl.safety is not None and ctrl.safety.mode is Mode.SAFE
     assert ctrl.safety.events[-1].fault.value == "stale_measurement"
+    safe = next(i for i, r in enumerate(records) if r.mode is Mode.SAFE)
+    assert safe == first + 3  # 3 periods held (hold_periods), the 4th is the safe state
     close(host, emulator)
 
 
@@ -270,3 +282,94 @@ def test_shutdown_with_frames_in_flight() -> None:
     emulator.step()
     assert not sim._enabled
     emulator.bus.shutdown()
+
+
+def send_state(bus: can.BusABC, status: int, counter: int, node: int = 1) -> None:
+    values = {"stroke": 0.001, "force": 0.0, "q_passive": -0.01, "status": status,
+              "counter": counter}
+    fid, data, _ = PROTOCOL.encode("STATE", values, node)
+    bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+
+@pytest.mark.parametrize("bits", [1, 2, 4, 8, 2 | 8])
+def test_every_state_status_bit_reaches_the_measurement(bits: int) -> None:
+    host, emulator, _ = pair(f"bits{bits}")
+    host.arm()
+    rogue = open_bus("virtual", f"bits{bits}", 1_000_000)
+    send_state(rogue, bits, (host._counters[0].last or 0) + 1)
+    status = host.read().status
+    assert int(status) & bits == bits
+    rogue.shutdown()
+    close(host, emulator)
+
+
+def test_a_fault_frame_of_the_wrong_length_is_still_a_fault() -> None:
+    host, emulator, _ = pair("shortfault")
+    host.arm()
+    assert not host.read().status & DeviceStatus.FAULT
+    rogue = open_bus("virtual", "shortfault", 1_000_000)
+    rogue.send(can.Message(arbitration_id=PROTOCOL.frame_id("FAULT", 1), data=b"\x01",
+                           is_extended_id=False))
+    assert host.read().status & DeviceStatus.FAULT and host.bad_frames == 1
+    rogue.shutdown()
+    close(host, emulator)
+
+
+@pytest.mark.parametrize("state", [3, 4])
+def test_a_device_heartbeat_in_fault_or_safe_is_a_fault(state: int) -> None:
+    host, emulator, _ = pair(f"hb{state}")
+    host.arm()
+    rogue = open_bus("virtual", f"hb{state}", 1_000_000)
+    fid, data, _ = PROTOCOL.encode("DEVICE_HEARTBEAT", {"state": state, "counter": 0}, 1)
+    rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    assert host.read().status & DeviceStatus.FAULT
+    rogue.shutdown()
+    close(host, emulator)
+
+
+def test_arming_after_a_long_start_up_clears_the_firmware_latch() -> None:
+    """The firmware latched NEVER_ARMED (then the host took 300 ms to build its loop):
+    arm() clears it, and the loop's first periods are enabled, not a safe state."""
+    host, emulator, sim = pair("late", heartbeat_timeout=0.05)
+    host.write(Command.zero(CommandMode.FORCE, 1, enable=False))  # an early hello
+    for _ in range(300):
+        emulator.step()  # the host is busy: no heartbeat
+    assert (1, FaultCode.HOST_HEARTBEAT_TIMEOUT) in emulator.faults_sent
+    renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
+    scenario = TrajectoryTracking(center=np.radians([20, 15]), amplitude=np.radians([8, 4]))
+    ctrl = Controller(host, renderer, scenario, DT, SafetyFilter(SafetyLimits(25.0), 1, DT))
+    ctrl.start()
+    records = [ctrl.step() for _ in range(50)]
+    assert all(r.mode is Mode.ARMED for r in records), [r.faults for r in records if r.faults]
+    assert sim._enabled and all(n.latched is None for n in emulator.nodes)
+    assert any("armed" in e.what for e in host.events)
+    close(host, emulator)
+
+
+def test_arming_a_silent_device_fails_with_a_message() -> None:
+    t = [0.0]
+
+    def tick() -> float:
+        t[0] += 0.01
+        return t[0]
+
+    bus = open_bus("virtual", "nobody", 1_000_000)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, bus, clock=tick, arm_timeout=0.1,
+                     after_write=lambda: None)
+    with pytest.raises(qr.device.DeviceError, match=r"did not arm.*node 1 sent no STATE"):
+        host.arm()
+    host.close()
+
+
+class OSErrorBus(FailingBus):
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise OSError(105, "No buffer space available")
+
+
+def test_close_never_raises_for_a_failed_final_frame() -> None:
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, OSErrorBus(), clock=lambda: 0.0)
+    host.write(Command.of("force", [1.0]))  # does not raise either
+    assert host.send_failed and "No buffer space" in host.last_error
+    host.close()
+    assert host.closed and not host.final_frame_sent
+    assert "final disable frame failed" in host.events[-1].what

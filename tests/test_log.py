@@ -51,3 +51,36 @@ def test_a_crash_loses_at_most_the_unflushed_tail(tmp_path: Path) -> None:
         log.step(ctrl.step())
     # no close(): as if the process died here
     assert read_log(path).steps == 50
+
+
+def test_a_log_with_faults_and_a_clock_that_jumps_back_reads_back_in_step_order(
+        tmp_path: Path) -> None:
+    """Faults (a list of names per step), error details, device events, and measurement
+    times that go backwards or are NaN: every step reads back, in the order it ran."""
+    from dataclasses import replace
+
+    from qprender.control import Fault
+    from qprender.control.safety import SafetyEvent
+    from qprender.device import DeviceEvent
+
+    sim = Simulator(DEVICE, seed=3)
+    renderer = qr.Renderer(qr.ForceSpace(0.5), [qr.ActuatorSaturation(25.0)])
+    ctrl = Controller(sim, renderer, VirtualGrasp(closing_time=0.2), 1e-3,
+                      SafetyFilter(SafetyLimits(max_force=25.0), 1, 1e-3))
+    ctrl.start()
+    path = tmp_path / "faulty.mcap"
+    times = [0.003, 0.001, float("nan"), 0.002, 0.010]
+    with RunLog(path, {"note": "faults"}, flush_interval=0.0) as log:
+        for k, t in enumerate(times):
+            record = replace(ctrl.step(), t=t, host_t=100.0 + k,
+                             faults=frozenset({Fault.SOLVER_FALLBACK, Fault.KINEMATICS})
+                             if k == 1 else frozenset(), detail="boom" if k == 1 else "")
+            log.step(record)
+        log.event(SafetyEvent(0.001, Fault.KINEMATICS, "holding", 101.0, "boom"))
+        log.device_event(DeviceEvent(0.011, "final disable frame sent to every node"))
+    data = read_log(path)
+    assert data.steps == 5
+    assert data.control["host_t"].tolist() == [100.0, 101.0, 102.0, 103.0, 104.0]
+    assert data.control["faults"].tolist() == ["", "kinematics|solver_fallback", "", "", ""]
+    assert data.control["detail"][1] == "boom"
+    assert data.safety[0]["detail"] == "boom" and data.safety[0]["host_t"] == 101.0

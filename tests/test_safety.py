@@ -41,19 +41,71 @@ def test_engage_ramp_and_slew_limit() -> None:
     assert np.all(np.array(outs) <= np.array(ramp) + 1e-12)
 
 
-def test_hold_then_safe_latched_until_rearm() -> None:
+def test_hold_decays_to_zero_then_safe_latched_until_rearm() -> None:
     f = SafetyFilter(replace(LIMITS, engage_time=0.0), 1, DT)
     for k in range(20):
         f.filter(k * DT, [5.0])
     held = [f.filter(0.02 + k * DT, [5.0], frozenset({Fault.STALE_MEASUREMENT}))
             for k in range(LIMITS.hold_periods)]
-    assert all(o.mode is Mode.HOLDING and o.force[0] == 5.0 for o in held)
+    assert all(o.mode is Mode.HOLDING and o.enable for o in held)
+    H = LIMITS.hold_periods
+    # a linear decay from the last command: 5·(H+1−k)/(H+1), never the old command again
+    assert [o.force[0] for o in held] == pytest.approx([5.0 * (H + 1 - k) / (H + 1)
+                                                        for k in range(1, H + 1)])
     out = f.filter(0.03, [5.0], frozenset({Fault.STALE_MEASUREMENT}))
     assert out.mode is Mode.SAFE and out.force[0] == 0.0 and not out.enable
     assert f.filter(0.04, [5.0]).mode is Mode.SAFE  # latched: a good sample is not enough
     assert [e.fault for e in f.events] == [Fault.STALE_MEASUREMENT, Fault.STALE_MEASUREMENT]
-    f.rearm(0.05)
+    f.rearm()
     assert f.filter(0.05, [5.0]).mode is Mode.ARMED
+
+
+@settings(max_examples=200)
+@given(origin=st.floats(1e3, 1e7), engage=st.floats(0.005, 0.5),
+       slew=st.floats(100.0, 1e5))
+def test_engage_ramp_holds_on_any_clock_origin(origin: float, engage: float,
+                                               slew: float) -> None:
+    """A device's clock reads seconds since boot: the ramp still starts from zero at the
+    first sample and never exceeds k·dt/engage_time · max_force."""
+    limits = SafetyLimits(25.0, max_slew=slew, engage_time=engage)
+    f = SafetyFilter(limits, 1, DT)
+    for k in range(int(engage / DT) + 3):
+        out = f.filter(origin + k * DT, [100.0]).force[0]
+        assert out <= min(1.0, k * DT / engage) * 25.0 + 1e-9
+
+
+def test_rearm_ramps_again_from_zero_on_a_late_clock() -> None:
+    f = SafetyFilter(LIMITS, 1, DT)
+    for k in range(200):
+        f.filter(5e4 + k * DT, [10.0])
+    f.filter(5e4 + 0.2, [10.0], frozenset({Fault.DEVICE_FAULT}))
+    f.rearm()
+    assert f.filter(5e4 + 0.3, [10.0]).force[0] == 0.0
+    assert f.filter(5e4 + 0.301, [10.0]).force[0] <= DT / LIMITS.engage_time * 20.0 + 1e-12
+
+
+def test_an_intermittent_fault_reaches_the_safe_state() -> None:
+    """NaN on every second sample: each fault clears within the hold, but more than
+    max_window_faults faulty periods in the window trip the safe state."""
+    limits = replace(LIMITS, engage_time=0.0, fault_window=100, max_window_faults=10)
+    f = SafetyFilter(limits, 1, DT)
+    modes = []
+    for k in range(60):
+        faults = frozenset({Fault.NON_FINITE_MEASUREMENT}) if k % 2 else frozenset()
+        modes.append(f.filter(k * DT, [5.0], faults).mode)
+    assert modes[21] is Mode.SAFE and Mode.SAFE not in modes[:21]
+    assert "faulty periods" in f.events[-1].action
+
+
+def test_overload_trips_on_the_window_of_deadline_misses() -> None:
+    """A loop needing 1.5 periods per step misses every other tick, never 2 in a row; the
+    window count trips it."""
+    limits = replace(LIMITS, engage_time=0.0, max_deadline_misses=2, fault_window=100,
+                     max_window_misses=20)
+    f = SafetyFilter(limits, 1, DT)
+    modes = [f.filter(k * DT, [5.0], missed=k % 2).mode for k in range(100)]
+    assert Mode.SAFE in modes and Mode.SAFE not in modes[:41]
+    assert f.events[-1].fault is Fault.DEADLINE_MISSES
 
 
 def test_a_fault_that_clears_within_the_hold_resumes() -> None:

@@ -7,12 +7,19 @@
   (:class:`~qprender.can.protocol.Protocol`).
 - Receives use timeouts. Rolling counters detect lost, repeated and stale frames;
   out-of-range values and wrong-length frames are counted as faults, not crashes.
-- A send that raises, a ``FAULT`` frame, or no valid ``STATE`` for longer than ``timeout``
-  makes the next :meth:`read` report ``FAULT``/``STALE``, so the controller's safety filter
-  goes to the safe state within one control period. Safety never relies on python-can's
+- Every status bit of every node's ``STATE`` is passed on (saturated, stale, fault,
+  disabled). A send that raises, a ``FAULT`` frame (even one of the wrong length), a
+  ``DEVICE_HEARTBEAT`` in the fault or safe state, or no valid ``STATE`` for longer than
+  ``timeout`` makes the next :meth:`read` report ``FAULT``/``STALE``; the controller's
+  safety filter reacts (docs/safety.md). Safety never relies on python-can's
   ``send_periodic``: the host heartbeat is sent by :meth:`write` itself.
+- :meth:`arm` is the connect handshake, run right before the first control period: it
+  forgets what came before, sends disabled commands with the heartbeat until every node
+  answers with a fresh ``STATE`` without the fault bit (the firmware clears its latch on a
+  disabled command after a fresh heartbeat), and fails with a message otherwise.
 - :meth:`close` sends a final zero-force, disabled command to every node before the bus is
-  shut down.
+  shut down, and never raises for a failed send (``final_frame_sent`` says whether it went
+  out).
 """
 
 from __future__ import annotations
@@ -25,10 +32,30 @@ from typing import Any
 import can
 import numpy as np
 
-from ..device import Command, CommandMode, Device, DeviceError, DeviceStatus, Measurement
+from ..device import (
+    Command,
+    CommandMode,
+    Device,
+    DeviceError,
+    DeviceEvent,
+    DeviceStatus,
+    Measurement,
+)
 from ..kinematics import Kinematics
 from .calibration import Calibration
-from .protocol import CounterCheck, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
+from .protocol import (
+    CounterCheck,
+    DeviceState,
+    FaultCode,
+    Mode,
+    Protocol,
+    ProtocolError,
+    RollingCounter,
+)
+
+#: STATE status bits a node may report (the DBC's; the same values as DeviceStatus)
+_STATUS_BITS = int(DeviceStatus.SENSOR_SATURATED | DeviceStatus.STALE | DeviceStatus.FAULT
+                   | DeviceStatus.DISABLED)
 
 
 def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.BusABC:
@@ -57,9 +84,11 @@ class CanDevice(Device):
         command_mode: force set-points or PWM duty, as the firmware runs.
         force_limit: the largest force set-point sent [N].
         timeout: no valid state for this long makes the measurement stale [s].
+        heartbeat_period: period of ``HOST_HEARTBEAT`` [s].
         clock: monotonic time [s] (injected in tests).
         after_write: called after each command is sent (the in-process emulator's step).
         calibration: sensor offsets to remove from every reading.
+        arm_timeout: how long :meth:`arm` waits for every node [s].
     """
 
     kind = "can"
@@ -69,7 +98,7 @@ class CanDevice(Device):
                  timeout: float = 0.005, heartbeat_period: float = 0.01,
                  clock: Callable[[], float] = time.monotonic,
                  after_write: Callable[[], None] | None = None,
-                 calibration: Calibration | None = None) -> None:
+                 calibration: Calibration | None = None, arm_timeout: float = 0.5) -> None:
         super().__init__(kinematics, command_mode)
         if protocol.nodes < kinematics.m:
             raise DeviceError(f"the protocol has {protocol.nodes} nodes for {kinematics.m} "
@@ -79,30 +108,94 @@ class CanDevice(Device):
             heartbeat_period
         self.after_write = after_write
         self.calibration = calibration
+        self.arm_timeout = arm_timeout
         m = kinematics.m
         self._state = [np.zeros(3) for _ in range(m)]  # stroke, force, q_passive
         self._status = [0] * m
+        self._heartbeat = [DeviceState.INIT] * m
         self._pads = [np.zeros(2) for _ in range(m)]
         self._received_at: list[float | None] = [None] * m
         self._counters = [RollingCounter(16) for _ in range(m)]
         self._tx = 0
         self._next_heartbeat = -np.inf
         self.send_failed = False
+        self.last_error = ""
         self.device_faults: list[tuple[int, FaultCode | int]] = []
         self.bad_frames = 0
         self.lost_frames = 0
         self.repeated_frames = 0
+        self.final_frame_sent = False
+
+    def now(self) -> float:
+        """The host's clock [s], the time base of every measurement."""
+        return self.clock()
+
+    def arm(self) -> None:
+        """The connect handshake (see the module docstring).
+
+        Raises:
+            DeviceError: a node did not answer, or kept its fault latched, within
+                ``arm_timeout``; the message names the node and what it reported.
+        """
+        self._drain()
+        if self.device_faults:
+            self.events.append(DeviceEvent(self.clock(), "before arming, the device had "
+                                           f"reported {self._faults_text()}"))
+        self.device_faults.clear()
+        self.send_failed = False
+        self._received_at = [None] * self.m
+        self._counters = [RollingCounter(16) for _ in range(self.m)]
+        self._next_heartbeat = -np.inf  # a heartbeat with the first disabled command
+        disabled = Command.zero(self.command_mode, self.m, enable=False)
+        start = self.clock()
+        while True:
+            armed_at = self.clock()
+            self._write(disabled)
+            if self.after_write is None:
+                time.sleep(0.001)
+            self._drain()
+            waiting = [i + 1 for i in range(self.m) if not self._ready(i, armed_at)]
+            if not waiting and not self.send_failed:
+                self.device_faults.clear()  # the latches the handshake cleared
+                self.events.append(DeviceEvent(self.clock(), "armed: every node answered "
+                                               "the disabled handshake"))
+                return
+            if self.clock() - start > self.arm_timeout:
+                why = (f"sending failed ({self.last_error})" if self.send_failed else
+                       ", ".join(self._node_text(i - 1) for i in waiting))
+                raise DeviceError(f"the device did not arm within {self.arm_timeout:g} s: "
+                                  f"{why}")
+
+    def _ready(self, i: int, since: float) -> bool:
+        t = self._received_at[i]
+        return (t is not None and t >= since and not self._status[i] & int(DeviceStatus.FAULT)
+                and self._heartbeat[i] not in (DeviceState.FAULT, DeviceState.SAFE))
+
+    def _node_text(self, i: int) -> str:
+        if self._received_at[i] is None:
+            return f"node {i + 1} sent no STATE"
+        faults = [str(c.name if isinstance(c, FaultCode) else c).lower()
+                  for n, c in self.device_faults if n == i + 1]
+        return (f"node {i + 1} reports status {self._status[i]} (heartbeat "
+                f"{self._heartbeat[i].name.lower()})"
+                + (f", faults: {', '.join(faults)}" if faults else ""))
+
+    def _faults_text(self) -> str:
+        return ", ".join(f"node {n}: {c.name.lower() if isinstance(c, FaultCode) else c}"
+                         for n, c in self.device_faults)
 
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
         self._drain()
         now = self.clock()
         status = DeviceStatus.OK
-        stale = any(t is None or now - t > self.timeout for t in self._received_at)
+        for bits in self._status:
+            status |= DeviceStatus(bits & _STATUS_BITS)
+        stale = any(t is None or not now - t <= self.timeout for t in self._received_at)
         if stale:
             status |= DeviceStatus.STALE
-        if self.send_failed or self.device_faults or any(s & int(DeviceStatus.FAULT)
-                                                         for s in self._status):
+        if (self.send_failed or self.device_faults
+                or any(h in (DeviceState.FAULT, DeviceState.SAFE) for h in self._heartbeat)):
             status |= DeviceStatus.FAULT
         m = self.m
         q_a = np.array([self._state[i][0] for i in range(m)])
@@ -137,13 +230,21 @@ class CanDevice(Device):
 
     def _close(self) -> None:
         try:
+            self.send_failed = False
             for i in range(self.m):
                 self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
                                        "counter": self._tx % 16}, i + 1)
+            self.final_frame_sent = not self.send_failed
+            self.events.append(DeviceEvent(self.clock(), "final disable frame sent to every "
+                                           "node" if self.final_frame_sent else
+                                           f"final disable frame failed: {self.last_error}"))
             if self.after_write is not None:
                 self.after_write()
         finally:
-            self.bus.shutdown()
+            try:
+                self.bus.shutdown()
+            except Exception as exc:  # a bus that fails to shut down is already gone
+                self.events.append(DeviceEvent(self.clock(), f"bus shutdown failed: {exc}"))
 
     # --- internals -----------------------------------------------------------------------
     def _send(self, name: str, values: dict[str, float], node: int) -> None:
@@ -151,8 +252,9 @@ class CanDevice(Device):
         try:
             self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
                           timeout=self.timeout)
-        except can.CanError:
+        except Exception as exc:  # CanError, OSError, a serial error: never raised here
             self.send_failed = True  # the next read reports FAULT: the safe state follows
+            self.last_error = f"{type(exc).__name__}: {exc}"
 
     def _drain(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
@@ -163,9 +265,14 @@ class CanDevice(Device):
                 decoded = self.protocol.decode(msg.arbitration_id, bytes(msg.data))
             except ProtocolError:
                 self.bad_frames += 1
+                name, node = self.protocol.message_of(msg.arbitration_id)
+                if name == "FAULT" and 1 <= node <= self.m:  # still a fault, whatever its form
+                    self.device_faults.append((node, -1))
                 continue
             i = decoded.node - 1
-            if decoded.name == "FAULT" and 0 <= i < self.m:
+            if decoded.name == "DEVICE_HEARTBEAT" and 0 <= i < self.m:
+                self._heartbeat[i] = DeviceState(int(decoded.values["state"]))
+            elif decoded.name == "FAULT" and 0 <= i < self.m:
                 code = int(decoded.values["code"])
                 self.device_faults.append((decoded.node, FaultCode(code) if code in
                                            FaultCode._value2member_map_ else code))

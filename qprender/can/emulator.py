@@ -14,6 +14,7 @@ real interfaces ``qprender emulate`` paces it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -21,10 +22,7 @@ import numpy as np
 
 from ..device import Command, CommandMode, DeviceStatus
 from ..sim import Simulator
-from .protocol import FaultCode, Mode, Protocol, ProtocolError, RollingCounter
-
-#: DEVICE_HEARTBEAT.state values
-STATE_READY, STATE_RUNNING, STATE_FAULT, STATE_SAFE = 1, 2, 3, 4
+from .protocol import DeviceState, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
 
 
 @dataclass
@@ -48,23 +46,27 @@ class Emulator:
         simulator: the simulated hand or finger (one node per actuator).
         heartbeat_timeout: host silence that trips the safe state [s].
         heartbeat_period: period of ``DEVICE_HEARTBEAT`` [s].
+        clock: the firmware's clock [s] (default: the simulator's time, for lockstep; a
+            device process of its own passes ``time.monotonic``).
     """
 
     def __init__(self, bus: can.BusABC, protocol: Protocol, simulator: Simulator,
-                 heartbeat_timeout: float = 0.05, heartbeat_period: float = 0.01) -> None:
+                 heartbeat_timeout: float = 0.05, heartbeat_period: float = 0.01,
+                 clock: Callable[[], float] | None = None) -> None:
         self.bus, self.protocol, self.sim = bus, protocol, simulator
+        self.clock: Callable[[], float] = clock or simulator.now
         self.heartbeat_timeout, self.heartbeat_period = heartbeat_timeout, heartbeat_period
         self.nodes = [_Node() for _ in range(simulator.m)]
         self.last_heartbeat: float | None = None
         self.faults_sent: list[tuple[int, FaultCode]] = []
         self.frames_rejected = 0
-        self._next_heartbeat = 0.0
-        self._started = simulator.t
+        self._next_heartbeat = -float("inf")
+        self._started = self.clock()
 
     # --- one period ------------------------------------------------------------------
     def step(self) -> None:
         """Receive, apply the contract, advance the simulator one period, send the state."""
-        now = self.sim.t
+        now = self.clock()
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self._receive(msg, now)
         silent_since = self.last_heartbeat if self.last_heartbeat is not None else self._started
@@ -130,7 +132,7 @@ class Emulator:
         meas = self.sim.read()
         pads = meas.pad_forces.reshape(self.sim.m, -1) if meas.pad_forces.size else \
             np.zeros((self.sim.m, 2))
-        now = self.sim.t
+        now = self.clock()
         heartbeat = now >= self._next_heartbeat - 1e-12
         if heartbeat:
             self._next_heartbeat = now + self.heartbeat_period
@@ -147,8 +149,8 @@ class Emulator:
             self._send("PADS", {"fsr_proximal": pads[i, 0], "fsr_middle": pads[i, 1],
                                 "counter": c}, i + 1)
             if heartbeat:
-                state = (STATE_SAFE if node.latched is not None else
-                         STATE_RUNNING if node.enable else STATE_READY)
-                self._send("DEVICE_HEARTBEAT", {"state": state, "counter": node.tx % 256},
+                state = (DeviceState.SAFE if node.latched is not None else
+                         DeviceState.RUNNING if node.enable else DeviceState.READY)
+                self._send("DEVICE_HEARTBEAT", {"state": int(state), "counter": node.tx % 256},
                            i + 1)
             node.tx += 1

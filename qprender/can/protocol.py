@@ -49,6 +49,16 @@ class FaultCode(enum.IntEnum):
     NEVER_ARMED = 5
 
 
+class DeviceState(enum.IntEnum):
+    """The ``state`` signal of ``DEVICE_HEARTBEAT``."""
+
+    INIT = 0
+    READY = 1
+    RUNNING = 2
+    FAULT = 3
+    SAFE = 4
+
+
 class ProtocolError(DeviceError):
     """A frame that cannot be trusted.
 
@@ -99,6 +109,10 @@ class Protocol:
                     raise ValueError(f"{self.path}: id 0x{fid:03x} of {name} node {node} "
                                      f"collides with {self._by_id[fid]}")
                 self._by_id[fid] = (name, node)
+
+    def message_of(self, frame_id: int) -> tuple[str, int]:
+        """(message name, node) of a frame id; ``("", 0)`` for an id not in the database."""
+        return self._by_id.get(frame_id, ("", 0))
 
     def message(self, name: str) -> Message:
         """The DBC message ``name``."""

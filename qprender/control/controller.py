@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
-from ..errors import KinematicsError
 from ..render import Renderer
 from ..scenarios.base import Scenario
 from ..state import FloatArray, Proxy, RenderState, Status
@@ -38,6 +38,8 @@ class StepRecord:
         compute_time: read → render → filter, up to the write [s] (a simulated device's
         physics runs inside ``write`` and is not counted).
         measurement: the measurement the step read (input joints, pad forces).
+        host_t: the host's monotonic clock at the read [s].
+        detail: what went wrong, when an error inside the step became a fault.
     """
 
     t: float
@@ -52,11 +54,37 @@ class StepRecord:
     q_a: FloatArray
     compute_time: float = 0.0
     measurement: Measurement | None = None
+    host_t: float = float("nan")
+    detail: str = ""
+
+
+#: Periods the device may report DISABLED while it is commanded enabled (the round trip of
+#: a command); one more is a device fault.
+DISABLED_GRACE = 3
+
+#: Faults after which the step does not render.
+_NO_RENDER = frozenset({Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT,
+                        Fault.LINK_LOST, Fault.DEVICE_FAULT})
+
+
+def _lost_measurement(n_a: int, n_p: int, pads: int) -> Measurement:
+    nan = float("nan")
+    return Measurement(nan, np.full(n_a, nan), np.full(n_p, nan), np.full(n_a, nan),
+                       np.full(pads, nan), DeviceStatus.FAULT)
+
+
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
 
 
 @dataclass
 class Controller:
     """The control loop's step, over the device interface only.
+
+    Nothing inside :meth:`step` escapes as an exception: a failed read or write is a lost
+    link (the safe state), an error in the kinematics a ``kinematics`` fault, any other
+    error a ``step_error`` fault (both hold, then the safe state). On a hand, a fault of
+    any finger applies to the whole hand (docs/safety.md).
 
     Args:
         device: any :class:`~qprender.device.Device`.
@@ -67,6 +95,7 @@ class Controller:
         force_loop: the PI loop, required for PWM devices.
         estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque);
             by default the renderer's own, when its strategy estimates K_st online.
+        records: the list that receives every step's record.
     """
 
     device: Device
@@ -79,6 +108,9 @@ class Controller:
     records: list[StepRecord] = field(default_factory=list)
     _previous: Measurement | None = None
     _x: FloatArray | None = None
+    _clock: Callable[[], float] = time.monotonic
+    _enabled_streak: int = 0
+    _link_lost: bool = False
 
     def __post_init__(self) -> None:
         kin = self.device.kinematics
@@ -91,58 +123,106 @@ class Controller:
             self.estimator = self.renderer.strategy.estimator
         self.scenario.reset()
 
+    def start(self, clock: Callable[[], float] | None = None) -> None:
+        """Arm right before the first period: the device's handshake
+        (:meth:`~qprender.device.Device.arm`), then the safety filter's engage ramp from
+        zero. ``clock`` is the runner's clock [s] (the real-time runner passes its own, so
+        that the age of a sample is measured on it); default ``time.monotonic``."""
+        self._clock = clock or time.monotonic
+        self.device.arm()
+        assert self.safety is not None
+        self.safety.rearm()
+
     def step(self, now: float | None = None, deadline_misses: int = 0) -> StepRecord:
-        """One period. ``now`` is the device's clock [s] (default: the measurement's own
-        timestamp, so a simulated device, whose time is simulated, is never stale);
-        ``deadline_misses`` the current run of consecutive missed deadlines."""
+        """One period.
+
+        Args:
+            now: the tick's time on the runner's clock [s] (the real-time runner's); the
+                time the step takes after it adds to the sample's age. ``None`` on a
+                simulated clock.
+            deadline_misses: deadlines missed just before this step.
+        """
         start = time.perf_counter()
         assert self.safety is not None
-        kin, m = self.device.kinematics, self.device.kinematics.m
-        meas = self.device.read()
+        dev, kin = self.device, self.device.kinematics
+        m, limits = kin.m, self.safety.limits
         faults: set[Fault] = set()
-        if not meas.is_finite():
-            faults.add(Fault.NON_FINITE_MEASUREMENT)
-        if meas.status & DeviceStatus.FAULT:
-            faults.add(Fault.DEVICE_FAULT)
-        clock = meas.t if now is None else now
-        prev = self._previous
-        if (meas.status & DeviceStatus.STALE
-                or clock - meas.t > self.safety.limits.stale_after
-                or (prev is not None and meas.t <= prev.t)):
-            faults.add(Fault.STALE_MEASUREMENT)
-        if deadline_misses >= self.safety.limits.max_deadline_misses:
-            faults.add(Fault.DEADLINE_MISSES)
+        detail = ""
+        host_t = self._clock()
+        try:
+            meas = dev.read()
+            age = dev.now() - meas.t
+        except Exception as exc:  # a closed bus, a driver error: the link is lost
+            meas, age = _lost_measurement(m, kin.n - m, 2 * m), 0.0
+            faults.add(Fault.LINK_LOST)
+            detail = _describe(exc)
+        if not faults:
+            faults |= self._status_faults(meas, age, now)
         x = np.full(kin.n, np.nan)
         x_d = np.full(kin.n, np.nan)
         proxy: Proxy | None = None
         desired = np.full(m, np.nan)
-        if not faults & {Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT}:
+        if not faults & _NO_RENDER:
+            stage = Fault.KINEMATICS
             try:
                 x = kin.forward(meas.q, self._x)
                 J = kin.jacobian(meas.q, x)
-            except KinematicsError:
-                faults.add(Fault.KINEMATICS)
-            else:
+                prev = self._previous
                 qdot_a = np.zeros(m) if prev is None else (meas.q_a - prev.q_a) / self.dt
                 state = RenderState(x, J[:, :m], J[:, m:], qdot_a=qdot_a, dt=self.dt)
+                stage = Fault.STEP_ERROR
                 x_d = np.asarray(self.scenario.target(meas.t, x), dtype=np.float64)
                 if self.estimator is not None:
                     self.estimator.update(x, state.rendered_torque(meas.tau_a))
                 proxy = self.renderer.step(state, x_d)
+            except Exception as exc:  # nothing escapes the step: a fault with a reaction
+                faults.add(stage)
+                detail = _describe(exc)
+                proxy = None
+            else:
                 if not proxy.status.is_solver_answer:
                     faults.add(Fault.SOLVER_FALLBACK)
                 desired = proxy.tau_a
                 self._x = x
-        out = self.safety.filter(meas.t, desired, frozenset(faults))
+        if now is not None and age + (self._clock() - now) > limits.stale_after:
+            faults.add(Fault.STALE_MEASUREMENT)  # the step overran: its sample is too old
+            detail = detail or f"the step ended {1e3 * (self._clock() - now):.1f} ms after its tick"
+        out = self.safety.filter(meas.t, desired, frozenset(faults), deadline_misses, host_t,
+                                 detail)
         command = self._command(out.force, out.enable, out.mode, meas)
         compute = time.perf_counter() - start  # the controller's own work, before the write
-        self.device.write(command)
-        if not faults & {Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT}:
+        try:
+            dev.write(command)
+        except Exception as exc:
+            self._link_lost = True  # the next step trips the safe state
+            detail = detail or _describe(exc)
+        self._enabled_streak = self._enabled_streak + 1 if command.enable else 0
+        if not out.faults & _NO_RENDER:
             self._previous = meas
-        record = StepRecord(meas.t, x, x_d, proxy, out.force, command, frozenset(faults),
-                            out.mode, meas.tau_a, meas.q_a, compute, meas)
+        record = StepRecord(meas.t, x, x_d, proxy, out.force, command, out.faults,
+                            out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
         self.records.append(record)
         return record
+
+    def _status_faults(self, meas: Measurement, age: float, now: float | None) -> set[Fault]:
+        """The faults a measurement shows: its values, its device status, its age."""
+        faults: set[Fault] = set()
+        if self._link_lost:
+            faults.add(Fault.LINK_LOST)
+        if not meas.is_finite():
+            faults.add(Fault.NON_FINITE_MEASUREMENT)
+        status = meas.status
+        if status & DeviceStatus.FAULT:
+            faults.add(Fault.DEVICE_FAULT)
+        if status & DeviceStatus.DISABLED and self._enabled_streak > DISABLED_GRACE:
+            faults.add(Fault.DEVICE_FAULT)  # the device disabled itself
+        assert self.safety is not None
+        elapsed = 0.0 if now is None else self._clock() - now
+        prev = self._previous
+        if (status & DeviceStatus.STALE or not age + elapsed <= self.safety.limits.stale_after
+                or (prev is not None and not meas.t > prev.t)):
+            faults.add(Fault.STALE_MEASUREMENT)
+        return faults
 
     def _command(self, force: FloatArray, enable: bool, mode: Mode,
                  meas: Measurement) -> Command:
@@ -153,18 +233,24 @@ class Controller:
         if mode is Mode.SAFE or not enable:
             self.force_loop.reset()
             return Command(CommandMode.PWM, np.zeros(dev.m), False)
-        return Command(CommandMode.PWM, self.force_loop.update(force, meas.tau_a, self.dt),
-                       enable)
+        duty = self.force_loop.update(force, meas.tau_a, self.dt)
+        if not np.isfinite(duty).all():  # a non-finite sensed force: no duty at all
+            self.force_loop.reset()
+            duty = np.zeros(dev.m)
+        return Command(CommandMode.PWM, duty, enable)
 
 
 def run(device: Device, renderer: Renderer, scenario: Scenario, steps: int, dt: float,
         force_loop: ForceLoop | None = None, safety: SafetyFilter | None = None,
         estimator: Any = None) -> list[StepRecord]:
     """``steps`` control steps on a simulated clock (as fast as the machine goes)."""
-    controller = Controller(device, renderer, scenario, dt, safety, force_loop, estimator)
+    records: list[StepRecord] = []
+    controller = Controller(device, renderer, scenario, dt, safety, force_loop, estimator,
+                            records)
+    controller.start()
     for _ in range(steps):
         controller.step()
-    return controller.records
+    return records
 
 
 def delivered_energy(records: list[StepRecord]) -> float:

@@ -1,10 +1,13 @@
 """Loop runners: a simulated clock (as fast as possible, deterministic) and real-time pacing.
 
-Real-time pacing sleeps until shortly before each tick, then spins (``time.sleep`` wakes
-50–100 µs late here). After a stall it does not catch up with a burst of steps: the ticks
-that passed are skipped and counted as deadline misses, and the controller is told how many
-consecutive ticks were missed (K in a row trip the safe state). Timing is tested with an
-injected clock, never with wall-clock thresholds.
+Both call the loop body's ``start`` (the device's arming handshake) immediately before the
+first period, so that nothing slow (building the log, the progress display) lies between
+arming and the loop. Real-time pacing sleeps until shortly before each tick, then spins
+(``time.sleep`` wakes 50–100 µs late here). After a stall it does not catch up with a burst
+of steps: the ticks that passed are skipped and counted as deadline misses, and the step is
+told how many were missed just before it (the safety filter counts them in a row and over a
+window) and the tick's time on the runner's clock (the sample's age at the write is measured
+from it). Timing is tested with an injected clock, never with wall-clock thresholds.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ class Timed(Protocol):
 class LoopBody(Protocol):
     """Anything the real-time runner can pace: a :class:`Controller`, or an empty loop to
     compare pacing against."""
+
+    def start(self, clock: Callable[[], float] | None = None) -> None: ...
 
     def step(self, now: float | None = None, deadline_misses: int = 0) -> Timed: ...
 
@@ -83,6 +88,7 @@ def run_simulated(controller: Controller, steps: int,
                   progress: Callable[[int], None] | None = None) -> RunStats:
     """The simulated clock: the device's own time base, one step after the other."""
     stats = RunStats()
+    controller.start()
     for i in range(steps):
         record = controller.step()
         stats.compute.append(record.compute_time)
@@ -97,23 +103,21 @@ def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
                  progress: Callable[[int], None] | None = None) -> RunStats:
     """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall."""
     stats = RunStats()
+    controller.start(clock.now)
     start = clock.now()
     tick = 0
-    consecutive = 0
     while stats.steps < steps:
         deadline = start + tick * dt
         clock.sleep_until(deadline)
         now = clock.now()
         late = now - deadline
+        missed = 0
         if late >= dt:  # the tick's slot has passed: skip the missed ticks, no burst
             missed = int(late // dt)
             tick += missed
             stats.deadline_misses += missed
-            consecutive += missed
             late -= missed * dt
-        else:
-            consecutive = 0
-        record = controller.step(now=None, deadline_misses=consecutive)
+        record = controller.step(now=now, deadline_misses=missed)
         stats.compute.append(record.compute_time)
         stats.lateness.append(late)
         stats.steps += 1

@@ -165,9 +165,14 @@ class Simulator(Device):
         for _ in range(self.substeps):
             self._substep(h)
 
+    def now(self) -> float:
+        """Simulated time [s]: a simulated sample is never older than its step."""
+        return self._t
+
     def _close(self) -> None:
         self._command = np.zeros(self.kinematics.m)
         self._enabled = False
+        self.final_frame_sent = True
 
     # --- ground truth and scenario hooks -------------------------------------------------
     @property
