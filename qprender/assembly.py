@@ -68,13 +68,16 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
     # a real device must be calibrated for this very description; the emulator may be
     calibration = load_calibration(run.device, required=spec.emulator is None and
                                    not skip_calibration)
-    if spec.emulator is None:
-        host_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
-        device = CanDevice(run.device.kinematics, protocol, host_bus, _mode(run),
+    if not spec.in_process:  # real hardware, or the emulator in a process of its own
+        host_bus = open_bus(spec.interface, spec.channel, spec.bitrate, **spec.options)
+        mode = _mode(run) if spec.emulator is None else (
+            CommandMode.FORCE if spec.emulator.actuator == "force_source" else CommandMode.PWM)
+        device = CanDevice(run.device.kinematics, protocol, host_bus, mode,
                            run.device.actuator.force_limit_N, spec.timeout,
                            spec.heartbeat_period, calibration=calibration)
         stack.enter_context(device)
         return device, None  # armed by the controller right before the loop
+    assert spec.emulator is not None
     sim = build_simulator(run, seed, spec.emulator, relaxed_user)
     device_bus = open_bus(spec.interface, spec.channel, spec.bitrate)
     stack.callback(device_bus.shutdown)
@@ -93,7 +96,8 @@ def build_controller(run: Run, device: Device, sim: Simulator | None) -> Control
     """The controller of a configuration on an opened device."""
     s = run.spec.safety
     limits = SafetyLimits(s.max_force_N, s.max_slew_N_per_s, s.engage_time, s.hold_periods,
-                          s.max_deadline_misses, s.stale_after)
+                          s.max_deadline_misses, s.stale_after, s.fault_window,
+                          s.max_window_faults, s.max_window_misses)
     settings: dict[str, Any] = dict(run.spec.solver.settings)
     renderer = Renderer(run.strategy, run.constraints, solver=run.solver, **settings)
     fl = run.spec.control.force_loop

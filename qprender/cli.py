@@ -24,6 +24,7 @@ from .can.calibration import calibrate as calibrate_device
 from .can.device import CanDevice, open_bus
 from .can.emulator import Emulator
 from .can.protocol import Protocol
+from .can.slcan_peer import PseudoTerminal, SlcanPeer
 from .config import (
     CanDeviceConfig,
     Run,
@@ -94,7 +95,7 @@ def _summary(controller: Controller, stats: RunStats, wall: float, sim_time: flo
     for event in controller.safety.events:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
     table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
-    table.add_row("simulated / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
+    table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
     return table
 
 
@@ -131,7 +132,7 @@ def run(
     controller = build_controller(cfg, device, sim)
     pace = cfg.spec.control.realtime if realtime is None else realtime
     if sim is None:
-        pace = True  # real hardware is always paced in real time
+        pace = True  # real hardware (or an emulator of its own) is always paced
     elif isinstance(device, CanDevice) and pace:
         stack.close()
         raise _fail(2, "--realtime: the in-process emulator runs in lockstep on the "
@@ -170,11 +171,16 @@ def run(
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
+            def latched() -> bool:  # the safe state is latched: end the run, close
+                assert controller.safety is not None
+                return controller.safety.mode is Mode.SAFE
+
             try:
                 if pace:
-                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick)
+                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick,
+                                         latched)
                 else:
-                    stats = run_simulated(controller, steps, tick)
+                    stats = run_simulated(controller, steps, tick, latched)
             finally:
                 signals.shield()
     except QPRenderError as exc:
@@ -194,7 +200,7 @@ def run(
             run_log.close()
     wall = time.perf_counter() - start
     console.print(_summary(controller, stats, wall, controller.records[-1].t
-                           if controller.records else 0.0))
+                           - controller.records[0].t + cfg.dt if controller.records else 0.0))
     if log_path is not None:
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)
@@ -212,36 +218,70 @@ def emulate(
                                                "with an emulator section")],
     duration: Annotated[float | None, typer.Option(help="stop after this long [s] "
                                                          "(default: until Ctrl-C)")] = None,
+    report: Annotated[Path | None, typer.Option(help="write what the firmware saw as JSON "
+                                                     "when it stops")] = None,
 ) -> None:
-    """Run the device emulator (the simulated finger behind the CAN protocol) on the bus of
-    a configuration, paced at the control rate: the device side of a two-adapter bench."""
+    """Run the device emulator (the simulated finger behind the CAN protocol) in this
+    process, on its own clock, paced at the control rate: the device side of a
+    two-process bench. With interface slcan it serves a pseudo-terminal at the config's
+    channel, as a USB-CAN adapter would; `qprender run` on the same config is the host."""
+    import json
+    import time
 
     cfg = _load(config)
     spec = cfg.spec.device
     if not isinstance(spec, CanDeviceConfig) or spec.emulator is None or cfg.dbc is None:
         raise _fail(2, f"{cfg.path}: device: emulate needs device.kind: can with an "
                        "emulator section")
+    if spec.interface == "virtual" and duration is None:
+        raise _fail(2, f"{cfg.path}: device.interface: virtual is in-process only; a bench "
+                       "needs slcan (a pseudo-terminal) or a real adapter")
     sim = build_simulator(cfg, None, spec.emulator)
+    stack = ExitStack()
     try:
-        bus = open_bus(spec.interface, spec.channel, spec.bitrate)
-    except QPRenderError as exc:
+        if spec.interface == "slcan":
+            pty = stack.enter_context(PseudoTerminal(spec.channel))
+            bus: Any = SlcanPeer(pty.master)
+            where = f"slcan on {spec.channel} -> {pty.path}"
+        else:
+            bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+            where = f"{spec.interface}:{spec.channel}"
+    except (QPRenderError, OSError) as exc:
+        stack.close()
         raise _fail(1, f"cannot open the bus: {exc}") from None
-    emulator = Emulator(bus, Protocol(cfg.dbc, nodes=cfg.device.kinematics.m), sim,
-                        spec.emulator.heartbeat_timeout, spec.heartbeat_period)
+    stack.callback(bus.shutdown)
     clock = MonotonicClock()
-    console.print(f"emulating {cfg.device.name} on {spec.interface}:{spec.channel} at "
-                  f"{spec.bitrate} bit/s, {1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
+    emulator = Emulator(bus, Protocol(cfg.dbc, nodes=cfg.device.kinematics.m), sim,
+                        spec.emulator.heartbeat_timeout, spec.heartbeat_period,
+                        clock=clock.now)
+    console.print(f"emulating {cfg.device.name} on {where} at {spec.bitrate} bit/s, "
+                  f"{1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
     start, k = clock.now(), 0
     try:
-        with StopSignals():
+        with stack, StopSignals():
             while duration is None or k * cfg.dt < duration:
                 clock.sleep_until(start + k * cfg.dt)
                 emulator.step()
                 k += 1
     except KeyboardInterrupt:
         pass
-    finally:
-        bus.shutdown()
+    trace = emulator.trace
+    if report is not None:
+        def rel(t: float | None) -> float | None:
+            return None if t is None else t - start
+
+        last = trace.last
+        report.write_text(json.dumps({
+            "periods": k, "frames_rejected": emulator.frames_rejected,
+            "dropped": int(getattr(bus, "dropped", 0)),
+            "commands": trace.commands, "enabled": trace.enabled,
+            "first_enabled_at": rel(trace.first_enabled_at), "max_abs_command": trace.max_abs,
+            "last_command": None if last is None else {
+                "t": rel(last[0]), "node": last[1], "enable": last[2], "value": last[3]},
+            "last_heartbeat": rel(emulator.last_heartbeat),
+            "faults": [{"t": rel(t), "node": n, "code": c} for t, n, c in trace.fault_times],
+            "early": trace.early, "wall": time.monotonic() - start,
+        }), encoding="utf-8")
     faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
     console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
                   f"{faults or 'none'}", highlight=False)

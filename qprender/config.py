@@ -62,16 +62,23 @@ class SimDeviceConfig(SimulationConfig):
 
 
 class EmulatorConfig(SimulationConfig):
-    """The in-process device emulator on the same (virtual) bus, for tests and demos."""
+    """The device emulator: in-process on ``interface: virtual`` (tests and demos), or the
+    device side of a two-process bench (``qprender emulate``)."""
 
-    heartbeat_timeout: Positive = 0.05
+    heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = 0.05
     sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
         default_factory=dict)
 
 
 class CanDeviceConfig(StrictModel):
     """The exoskeleton on a CAN bus. ``interface``, ``channel`` and ``bitrate`` have no
-    defaults and are never taken from the environment or ~/.canrc."""
+    defaults and are never taken from the environment or ~/.canrc; ``options`` go to the
+    python-can interface as they are (e.g. ``sleep_after_open: 0`` for ``slcan``).
+
+    With an ``emulator`` section on ``interface: virtual``, ``qprender run`` steps the
+    emulator in-process, in lockstep. On any other interface the emulator runs in a process
+    of its own (``qprender emulate``) and ``run`` is the host alone, as with real hardware.
+    """
 
     kind: Literal["can"]
     description: str
@@ -79,9 +86,15 @@ class CanDeviceConfig(StrictModel):
     interface: str
     channel: str
     bitrate: Annotated[int, Field(gt=0)]
-    timeout: Positive = 0.005
-    heartbeat_period: Positive = 0.01
+    options: dict[str, str | int | float | bool] = Field(default_factory=dict)
+    timeout: Annotated[float, Field(gt=0, le=0.05)] = 0.005
+    heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
     emulator: EmulatorConfig | None = None
+
+    @property
+    def in_process(self) -> bool:
+        """The emulator runs in this process, in lockstep (``interface: virtual``)."""
+        return self.emulator is not None and self.interface == "virtual"
 
 
 DeviceConfig = Annotated[SimDeviceConfig | CanDeviceConfig, Field(discriminator="kind")]
@@ -247,14 +260,19 @@ class ControlConfig(StrictModel):
 
 
 class SafetyConfig(StrictModel):
-    """Limits of the safety filter (see docs/safety.md)."""
+    """Limits of the safety filter (see docs/safety.md). The watchdog fields are bounded
+    to ranges that keep each reaction within a fraction of a second; ``max_force_N`` may
+    not exceed the actuator's rating (checked against the device description)."""
 
     max_force_N: Positive
     max_slew_N_per_s: Positive = 5000.0
-    engage_time: NonNegative = 0.2
-    hold_periods: Annotated[int, Field(ge=0)] = 5
-    max_deadline_misses: Annotated[int, Field(ge=1)] = 5
-    stale_after: Positive = 0.005
+    engage_time: Annotated[float, Field(ge=0, le=5.0)] = 0.2
+    hold_periods: Annotated[int, Field(ge=0, le=50)] = 5
+    max_deadline_misses: Annotated[int, Field(ge=1, le=50)] = 5
+    stale_after: Annotated[float, Field(gt=0, le=0.1)] = 0.005
+    fault_window: Annotated[int, Field(ge=10, le=100_000)] = 1000
+    max_window_faults: Annotated[int, Field(ge=1)] = 100
+    max_window_misses: Annotated[int, Field(ge=1)] = 200
 
 
 class RunConfig(StrictModel):
@@ -359,6 +377,7 @@ def _build(path: Path, spec: RunConfig) -> Run:
                                       sc.period, sc.cycles,
                                       None if sc.phase_deg is None else
                                       _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
+    _check_against_rating(spec, device)
     dt = 1.0 / spec.control.rate_hz
     duration = spec.control.duration or scenario.duration
     dbc = None
@@ -367,12 +386,45 @@ def _build(path: Path, spec: RunConfig) -> Run:
             dev_path.parent / "can.dbc"
         if not dbc.is_file():
             raise ConfigurationError("device.dbc", f"message database not found: {dbc}")
-        if spec.device.emulator is not None and spec.device.interface != "virtual":
-            raise ConfigurationError("device.emulator", "the in-process emulator needs "
-                                     "interface: virtual (use `qprender emulate` on a "
-                                     f"second adapter for {spec.device.interface!r})")
+        if spec.device.interface == "virtual" and spec.device.emulator is None:
+            raise ConfigurationError("device.emulator", "interface: virtual is in-process "
+                                     "only: it needs an emulator section (nothing else can "
+                                     "answer on it)")
     return Run(path, spec, device, dbc, strategy, constraints, scenario, spec.solver.name,
                dt, duration)
+
+
+def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
+    """Limits that the device cannot honour are refused before anything is opened."""
+    rating = device.actuator.force_limit_N
+    if spec.safety.max_force_N > rating:
+        raise ConfigurationError("safety.max_force_N", f"{spec.safety.max_force_N:g} N is "
+                                 f"above the actuator's rating of {rating:g} N "
+                                 f"({device.name})", spec.safety.max_force_N)
+    saturation = [(i, c) for i, c in enumerate(spec.constraints)
+                  if isinstance(c, SaturationConfig)]
+    for i, c in saturation:
+        limit = max(np.ravel(c.limit))
+        if limit > rating:
+            raise ConfigurationError(f"constraints.{i}.limit", f"{limit:g} N is above the "
+                                     f"actuator's rating of {rating:g} N ({device.name})",
+                                     c.limit)
+    d = spec.device
+    if isinstance(d, CanDeviceConfig):
+        if d.emulator is None and not saturation:
+            raise ConfigurationError("constraints", "a real device needs an "
+                                     "actuator_saturation constraint (the renderer's own "
+                                     "limit, checked on every answer)")
+        if d.emulator is not None and d.heartbeat_period >= d.emulator.heartbeat_timeout / 2:
+            raise ConfigurationError("device.heartbeat_period", f"{d.heartbeat_period:g} s "
+                                     "must be under half the firmware's heartbeat timeout "
+                                     f"({d.emulator.heartbeat_timeout:g} s)",
+                                     d.heartbeat_period)
+    s = spec.safety
+    if s.max_window_faults >= s.fault_window or s.max_window_misses >= s.fault_window:
+        raise ConfigurationError("safety.fault_window", f"must be larger than "
+                                 "max_window_faults and max_window_misses (got "
+                                 f"{s.fault_window})", s.fault_window)
 
 
 def _estimator(cfg: FixedKst | DifferenceQuotientKst | RlsKst, n: int) -> Any:

@@ -22,9 +22,10 @@ NonNegativeFloat = Annotated[float, Field(ge=0)]
 
 
 class StrictModel(BaseModel):
-    """Unknown keys are errors; strings are never coerced into numbers or booleans."""
+    """Unknown keys are errors; strings are never coerced into numbers or booleans; NaN and
+    infinities (YAML's ``.nan``, ``.inf``) are refused everywhere."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class Range(StrictModel):

@@ -80,9 +80,11 @@ def can_config(device_dir: Path, emulator: bool, offsets: bool = False) -> Path:
                             "    heartbeat_timeout: 0.05\n    finger: {rest_deg: [0.0, 0.0]}\n"
                             "    initial_pose_deg: [0.0, 0.0]\n"
                             "    sensor_offsets: {force: [0.4], pot: [0.02], fsr: [0.3, -0.2]}")
-    if not emulator:
+    if not emulator:  # a real device: an adapter's interface, and no emulator section
         head, _, _ = text.partition("  emulator:")
         text = head + text.partition("  emulator:")[2].split("\n\n", 1)[1]
+        text = text.replace("interface: virtual", "interface: socketcan").replace(
+            "channel: qprender-demo", "channel: can0")
     path = device_dir / "configs" / "test-can.yaml"
     path.write_text(text)
     return path

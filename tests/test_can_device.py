@@ -134,14 +134,12 @@ def test_emulator_silence_makes_the_host_go_safe() -> None:
         ctrl.step()
     host.after_write = lambda: sim.write(Command.of("force", [0.0]))  # time runs, no frames
     records = [ctrl.step() for _ in range(10)]
-    # record 0 still reads the last STATE sent; from record 1 on the timestamp does not
-    # advance, and the device itself reports STALE once no STATE came for `timeout`
-    # (2.5 ms: from record 3 on)
+    # record 0 still reads the last STATE sent; then the same sample comes back (fresh
+    # enough), until the device itself reports STALE: no STATE for `timeout` (2.5 ms)
     first = next(i for i, r in enumerate(records) if r.faults)
-    assert first == 1
     stale_bit = [bool(r.measurement is not None and r.measurement.status & DeviceStatus.STALE)
                  for r in records]
-    assert stale_bit[:5] == [False, False, False, True, True]
+    assert first == 3 and stale_bit[:5] == [False, False, False, True, True]
     assert ctrl.safety is not None and ctrl.safety.mode is Mode.SAFE
     assert ctrl.safety.events[-1].fault.value == "stale_measurement"
     safe = next(i for i, r in enumerate(records) if r.mode is Mode.SAFE)

@@ -17,8 +17,9 @@ from qprender.resources import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEVICES = ("index_finger", "hand")
+# study configs: tests/test_study.py; the two-process bench: tests/test_hil_bench.py
 CONFIGS = sorted(p for d in DEVICES for p in (ROOT / "devices" / d / "configs").glob("*.yaml")
-                 if "study" not in p.stem)  # study configs: tests/test_study.py
+                 if "study" not in p.stem and "bench" not in p.stem)
 GOOD = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml").read_text()
 runner = CliRunner()
 
@@ -229,21 +230,21 @@ def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.Monk
     sniffer = open_bus("virtual", "qprender-demo", 1_000_000)
     real = cli.run_simulated
 
-    def interrupted(controller, steps, progress=None):  # type: ignore[no-untyped-def]
+    def interrupted(controller, steps, progress=None, stop=None):  # type: ignore[no-untyped-def]
         def tick(i: int) -> None:
             if progress is not None:
                 progress(i)
             if i == 20:
                 os.kill(os.getpid(), signal.SIGTERM)
 
-        return real(controller, steps, tick)
+        return real(controller, steps, tick, stop)
 
     monkeypatch.setattr(cli, "run_simulated", interrupted)
     config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
     try:
         result = runner.invoke(app, ["run", str(config), "--no-log"])
         assert result.exit_code == 1, result.output
-        assert "interrupted" in result.output
+        assert "interrupted by SIGTERM: the device was sent zero force" in result.output
         frames: list[can.Message] = []
         while (msg := sniffer.recv(timeout=0.0)) is not None:
             frames.append(msg)
@@ -263,7 +264,8 @@ def test_can_configs_need_explicit_bus_settings(tmp_path: Path) -> None:
                                       .read_text())
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "device.bitrate: required field is missing" in result.output
-    path = write(tmp_path, text.replace("interface: virtual", "interface: socketcan"))
+    # the virtual bus is in-process only: without the emulator nothing answers on it
+    path = write(tmp_path, re.sub(r"  emulator:\n(    .*\n)+", "", text))
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "device.emulator" in result.output
 
@@ -275,3 +277,57 @@ def test_emulate_runs_the_firmware_and_reports_a_silent_host() -> None:
     assert "80 periods" in result.output and "never_armed" in result.output
     result = runner.invoke(app, ["emulate", str(CONFIGS[0])])
     assert result.exit_code == 2 and "emulate needs device.kind: can" in result.output
+
+
+CAN = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+       ).read_text()
+
+
+@pytest.mark.parametrize("text,field", [
+    (GOOD.replace("max_force_N: 25.0", "max_force_N: 1000.0"), "safety.max_force_N"),
+    (GOOD.replace("limit: 25.0", "limit: 300.0"), "constraints.0.limit"),
+    (GOOD.replace("max_force_N: 25.0", "max_force_N: .inf"), "safety.max_force_N"),
+    (GOOD.replace("engage_time: 0.2", "engage_time: .inf"), "safety.engage_time"),
+    (GOOD.replace("max_force_N: 25.0", "max_force_N: 25.0\n  stale_after: .nan"),
+     "safety.stale_after"),
+    (GOOD.replace("max_force_N: 25.0", "max_force_N: 25.0\n  hold_periods: 1000000"),
+     "safety.hold_periods"),
+    (GOOD.replace("max_force_N: 25.0", "max_force_N: 25.0\n  max_deadline_misses: 1000000"),
+     "safety.max_deadline_misses"),
+    (CAN.replace("heartbeat_timeout: 0.05", "heartbeat_timeout: 1.0e9"),
+     "device.emulator.heartbeat_timeout"),
+    (CAN.replace("heartbeat_timeout: 0.05", "heartbeat_timeout: .inf"),
+     "device.emulator.heartbeat_timeout"),
+    (CAN.replace("timeout: 0.0025", "timeout: 100.0"), "device.timeout"),
+    (CAN.replace("  timeout: 0.0025", "  timeout: 0.0025\n  heartbeat_period: 0.03"),
+     "device.heartbeat_period"),
+    (CAN.replace("  timeout: 0.0025", "  timeout: 0.0025\n  heartbeat_period: 0.025")
+     .replace("heartbeat_timeout: 0.05", "heartbeat_timeout: 0.04"),
+     "device.heartbeat_period"),
+], ids=["force-above-rating", "saturation-above-rating", "inf-force", "inf-engage",
+        "nan-stale", "hold-1e6", "misses-1e6", "heartbeat-1e9", "heartbeat-inf",
+        "can-timeout-100", "heartbeat-period-long", "heartbeat-vs-timeout"])
+def test_limits_are_checked_against_the_device_and_bounded(tmp_path: Path, text: str,
+                                                           field: str) -> None:
+    """Each bad limit is refused by `validate` and by `run` (exit 2, the field named) before
+    any device is opened."""
+    assert text not in (GOOD, CAN)
+    path = write(tmp_path, text)
+    (tmp_path / "can.dbc").write_text((ROOT / "devices" / "index_finger" / "can.dbc")
+                                      .read_text())
+    for command in (["validate", str(path)], ["run", str(path), "--no-log"]):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 2, result.output
+        assert field in result.output, result.output
+        assert "Traceback" not in result.output
+
+
+def test_a_real_device_needs_saturation(tmp_path: Path) -> None:
+    text = re.sub(r"  emulator:\n(    .*\n)+", "", CAN).replace("interface: virtual",
+                                                              "interface: socketcan")
+    text = re.sub(r"constraints:\n(  - .*\n(    .*\n)*)", "constraints: []\n", text)
+    path = write(tmp_path, text)
+    (tmp_path / "can.dbc").write_text((ROOT / "devices" / "index_finger" / "can.dbc")
+                                      .read_text())
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2 and "actuator_saturation" in result.output, result.output

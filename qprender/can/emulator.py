@@ -24,6 +24,43 @@ from ..device import Command, CommandMode, DeviceStatus
 from ..sim import Simulator
 from .protocol import DeviceState, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
 
+#: How many enabled commands :class:`CommandTrace` keeps from the first one on.
+EARLY_COMMANDS = 2000
+
+
+@dataclass
+class CommandTrace:
+    """What the firmware saw of the host's commands, in bounded memory (for the bench's
+    report). Times are on the emulator's clock [s].
+
+    Attributes:
+        commands: COMMAND frames applied. enabled: those with ``enable`` set.
+        first_enabled_at: when the first enabled command came. max_abs: the largest
+        enabled set-point. last: (t, node, enable, value) of the last command. early:
+        (t − first_enabled_at, node, value) of the first EARLY_COMMANDS enabled commands.
+        fault_times: (t, node, code) of every latched fault.
+    """
+
+    commands: int = 0
+    enabled: int = 0
+    first_enabled_at: float | None = None
+    max_abs: float = 0.0
+    last: tuple[float, int, bool, float] | None = None
+    early: list[tuple[float, int, float]] = field(default_factory=list)
+    fault_times: list[tuple[float, int, str]] = field(default_factory=list)
+
+    def command(self, t: float, node: int, enable: bool, value: float) -> None:
+        self.commands += 1
+        self.last = (t, node, enable, value)
+        if not enable:
+            return
+        self.enabled += 1
+        self.max_abs = max(self.max_abs, abs(value))
+        if self.first_enabled_at is None:
+            self.first_enabled_at = t
+        if len(self.early) < EARLY_COMMANDS:
+            self.early.append((t - self.first_enabled_at, node, value))
+
 
 @dataclass
 class _Node:
@@ -60,6 +97,7 @@ class Emulator:
         self.last_heartbeat: float | None = None
         self.faults_sent: list[tuple[int, FaultCode]] = []
         self.frames_rejected = 0
+        self.trace = CommandTrace()
         self._next_heartbeat = -float("inf")
         self._started = self.clock()
 
@@ -110,9 +148,11 @@ class Emulator:
             if not enable and fresh:
                 node.latched = None
             node.enable = False
+            self.trace.command(now, i + 1, False, 0.0)  # what was applied: nothing
             return
         node.mode, node.enable = mode, enable
         node.command = v["force_setpoint"] if mode is Mode.FORCE else v["pwm_duty"]
+        self.trace.command(now, i + 1, enable and mode is not Mode.DISABLED, node.command)
         limit = self.sim.force_limit if mode is Mode.FORCE else 1.0
         if abs(node.command) > limit:
             self._latch(i, FaultCode.COMMAND_OUT_OF_RANGE)
@@ -122,6 +162,7 @@ class Emulator:
         if node.latched is None:
             node.latched, node.enable, node.command = code, False, 0.0
             self.faults_sent.append((i + 1, code))
+            self.trace.fault_times.append((self.clock(), i + 1, code.name.lower()))
             self._send("FAULT", {"code": int(code), "detail": 0}, i + 1)
 
     def _send(self, name: str, values: dict[str, float], node: int) -> None:

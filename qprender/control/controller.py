@@ -219,8 +219,10 @@ class Controller:
         assert self.safety is not None
         elapsed = 0.0 if now is None else self._clock() - now
         prev = self._previous
+        # a sample older than stale_after, or one whose time went back; the same sample
+        # twice (an asynchronous device sent nothing new this period) is fine while fresh
         if (status & DeviceStatus.STALE or not age + elapsed <= self.safety.limits.stale_after
-                or (prev is not None and not meas.t > prev.t)):
+                or (prev is not None and not meas.t >= prev.t)):
             faults.add(Fault.STALE_MEASUREMENT)
         return faults
 

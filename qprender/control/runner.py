@@ -85,8 +85,10 @@ class RunStats:
 
 
 def run_simulated(controller: Controller, steps: int,
-                  progress: Callable[[int], None] | None = None) -> RunStats:
-    """The simulated clock: the device's own time base, one step after the other."""
+                  progress: Callable[[int], None] | None = None,
+                  stop: Callable[[], bool] | None = None) -> RunStats:
+    """The simulated clock: the device's own time base, one step after the other (until
+    ``steps``, or until ``stop()`` is true after a step)."""
     stats = RunStats()
     controller.start()
     for i in range(steps):
@@ -96,12 +98,16 @@ def run_simulated(controller: Controller, steps: int,
         stats.steps += 1
         if progress is not None:
             progress(i)
+        if stop is not None and stop():
+            break
     return stats
 
 
 def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
-                 progress: Callable[[int], None] | None = None) -> RunStats:
-    """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall."""
+                 progress: Callable[[int], None] | None = None,
+                 stop: Callable[[], bool] | None = None) -> RunStats:
+    """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall. Ends
+    after ``steps``, or when ``stop()`` is true after a step."""
     stats = RunStats()
     controller.start(clock.now)
     start = clock.now()
@@ -124,4 +130,6 @@ def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
         tick += 1
         if progress is not None:
             progress(stats.steps - 1)
+        if stop is not None and stop():
+            break
     return stats

@@ -21,7 +21,9 @@ STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SI
 
 
 class StopSignals:
-    """A context manager that installs the handlers and restores the previous ones.
+    """A context manager that installs the handlers and, when no stop signal came,
+    restores the previous ones on exit (after a stop signal they stay: the process is
+    ending, and a late second signal is ignored too).
 
     Outside the main thread Python allows no handlers: nothing is installed there (Ctrl-C
     and exceptions still close the devices).
@@ -57,6 +59,10 @@ class StopSignals:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
+        if self.received is not None:
+            # the process is on its way out: a late second signal must not raise (and
+            # change the exit code) after the handlers were restored, so they stay
+            return
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
         self._previous.clear()

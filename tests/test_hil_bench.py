@@ -1,0 +1,157 @@
+"""The two-process hardware-in-the-loop bench (DESIGN §7): the emulator in its own process
+and on its own clock, `qprender run` in another, linked by SLCAN over a pseudo-terminal (no
+network). The host runs exactly its real-hardware path: paced on time.monotonic(), the
+arming handshake, the watchdogs, the signals. Each test reads what the firmware saw from
+the emulator's JSON report."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "devices" / "index_finger" / "configs" / "bench-slcan.yaml"
+DT = 1 / 250
+ENGAGE, MAX_FORCE, HEARTBEAT_TIMEOUT = 0.2, 25.0, 0.05
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(sys.platform != "linux",
+                                                   reason="pseudo-terminals: Linux")]
+
+
+def qprender(*args: str, **kw: Any) -> subprocess.Popen[str]:
+    env = {**os.environ, "COLUMNS": "100", "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "qprender", *args], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, **kw)
+
+
+class Bench:
+    """An emulator process serving a pseudo-terminal in ``folder``, and the config."""
+
+    def __init__(self, folder: Path, seconds: float = 30.0) -> None:
+        self.folder = folder
+        self.link = folder / "slcan"
+        text = CONFIG.read_text().replace("/tmp/qprender-bench-slcan", str(self.link))
+        text = text.replace("../device.yaml", str(ROOT / "devices" / "index_finger"
+                                                  / "device.yaml"))
+        self.config = folder / "bench.yaml"
+        self.config.write_text(text)
+        self.report = folder / "report.json"
+        self.emulator = qprender("emulate", str(self.config), "--duration", str(seconds),
+                                 "--report", str(self.report))
+        deadline = time.monotonic() + 20
+        while not self.link.exists():
+            assert self.emulator.poll() is None, self.emulator.communicate()
+            assert time.monotonic() < deadline, "the emulator did not start"
+            time.sleep(0.05)
+
+    def host(self, *args: str) -> subprocess.Popen[str]:
+        return qprender("run", str(self.config), "--log", str(self.folder / "run.mcap"),
+                        *args)
+
+    def stop(self) -> dict[str, Any]:
+        """Stop the emulator (Ctrl-C) and read its report."""
+        if self.emulator.poll() is None:
+            self.emulator.send_signal(signal.SIGINT)
+        out, err = self.emulator.communicate(timeout=20)
+        assert self.emulator.returncode == 0, out + err
+        report: dict[str, Any] = json.loads(self.report.read_text())
+        return report
+
+
+@pytest.fixture
+def bench(tmp_path: Path) -> Any:
+    b = Bench(tmp_path)
+    yield b
+    if b.emulator.poll() is None:
+        b.emulator.kill()
+        b.emulator.communicate()
+
+
+def wait_armed(bench: Bench, host: subprocess.Popen[str], timeout: float = 20.0) -> None:
+    """Until the host's log has steps (it armed and runs), so that a signal hits the loop."""
+    from qprender.log import read_log
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert host.poll() is None, host.communicate()
+        log = bench.folder / "run.mcap"
+        if log.exists() and log.stat().st_size > 20_000 and read_log(log).steps > 100:
+            return
+        time.sleep(0.1)
+    raise AssertionError("the host never ran")
+
+
+def faults_after(report: dict[str, Any], t: float) -> list[dict[str, Any]]:
+    return [f for f in report["faults"] if f["t"] is not None and f["t"] > t]
+
+
+def test_the_host_arms_ramps_up_and_ends_with_the_final_frame(bench: Bench) -> None:
+    host = bench.host("--duration", "2")
+    out, err = host.communicate(timeout=60)
+    assert host.returncode == 0, out + err
+    report = bench.stop()
+    # armed after the firmware had latched NEVER_ARMED (the host started late): it ran
+    assert report["enabled"] >= 0.9 * 2.0 / DT, report
+    # the engage ramp, on the firmware's clock: never above the ramp from the first command
+    for t, _node, value in report["early"]:
+        assert abs(value) <= min(1.0, (t + 2 * DT) / ENGAGE) * MAX_FORCE + 0.011, (t, value)
+    # the last command was the final disable frame, before the heartbeat stopped
+    last = report["last_command"]
+    assert last["enable"] is False and last["value"] == 0.0
+    lapses = [f for f in report["faults"] if f["code"] == "host_heartbeat_timeout"]
+    assert all(f["t"] > last["t"] for f in lapses)
+
+
+@pytest.mark.parametrize("signals", [["SIGINT"], ["SIGTERM"], ["SIGHUP"],
+                                     ["SIGTERM", "SIGINT"], ["SIGHUP", "SIGTERM"]])
+def test_a_stop_signal_ends_with_the_final_frame(bench: Bench, signals: list[str]) -> None:
+    """Also a second signal 1 ms after the first: it never interrupts the shutdown."""
+    host = bench.host("--duration", "60")
+    wait_armed(bench, host)
+    for k, name in enumerate(signals):
+        if k:
+            time.sleep(0.001)
+        host.send_signal(getattr(signal, name))
+    out, err = host.communicate(timeout=30)
+    assert host.returncode == 1, out + err
+    assert f"interrupted by {signals[0]}: the device was sent zero force" in err
+    report = bench.stop()
+    assert report["enabled"] > 0
+    last = report["last_command"]
+    assert last["enable"] is False and last["value"] == 0.0, report
+
+
+def test_a_killed_host_is_stopped_by_the_firmware_watchdog(bench: Bench) -> None:
+    """SIGKILL: no final frame can be sent; the firmware zeroes the force within its
+    heartbeat timeout (plus one of its periods)."""
+    host = bench.host("--duration", "60")
+    wait_armed(bench, host)
+    host.kill()
+    host.communicate(timeout=30)
+    time.sleep(0.5)
+    report = bench.stop()
+    last = report["last_command"]
+    assert last["enable"] is True  # the host died mid-run
+    lapse = next(f for f in report["faults"] if f["code"] == "host_heartbeat_timeout"
+                 and f["t"] > report["last_heartbeat"])
+    assert lapse["t"] - report["last_heartbeat"] <= HEARTBEAT_TIMEOUT + 2 * DT
+
+
+def test_a_silent_device_makes_the_host_go_safe(bench: Bench) -> None:
+    """The emulator process dies: the host sees no STATE, reacts within its timeout and
+    hold, latches the safe state and exits 1 naming the cause."""
+    host = bench.host("--duration", "60")
+    wait_armed(bench, host)
+    bench.emulator.kill()
+    bench.emulator.communicate()
+    out, err = host.communicate(timeout=30)
+    assert host.returncode == 1, out + err
+    assert "stale_measurement" in err or "link_lost" in err, err
