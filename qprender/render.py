@@ -221,14 +221,28 @@ class Renderer:
                    result: SolverResult | None = None) -> Proxy:
         n, m = state.n, state.m
         tau = np.zeros(m)
+        prev = self._previous_command(m)
+        for c in self.constraints:  # a rate limit is honoured on the way to zero too
+            bounded = c.toward_zero(prev)
+            if bounded is not None and np.isfinite(bounded).all():
+                tau = bounded if not tau.any() else np.where(np.abs(bounded) > np.abs(tau),
+                                                             bounded, tau)
+        limits = [lim for c in self.constraints if (lim := c.actuator_limit(m)) is not None]
+        if limits:  # the hard limit wins over the rate limit
+            lim = np.min(limits, axis=0)
+            tau = np.clip(tau, -lim, lim)
         self._tau_prev = tau
         gamma_d = np.zeros(n)
         if problem is not None and np.all(np.isfinite(problem.gamma_d)):
             gamma_d = problem.gamma_d
         d = n if problem is None else problem.qp.d
         tank = self.tank
+        gamma = np.zeros(n)
+        if tau.any():
+            rendered = state.rendered_torque(tau)
+            gamma = rendered if np.isfinite(rendered).all() else gamma
         return Proxy(
-            z=np.zeros(d), tau_a=tau, gamma=np.zeros(n), gamma_d=gamma_d, status=status,
+            z=np.zeros(d), tau_a=tau, gamma=gamma, gamma_d=gamma_d, status=status,
             solver=self.solver, x=None, iterations=None if result is None else result.iterations,
             build_time=t1 - t0, solve_time=time.perf_counter() - t1,
             residuals=Residuals(np.nan, np.nan, None), message=message,

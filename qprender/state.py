@@ -175,8 +175,10 @@ class Status(str, enum.Enum):
       pseudo-inverse (minimum-norm) solution, and it passed the guard.
     - ``FALLBACK``: the solver failed or its answer was rejected by the guard; the command is
       the closed form projected onto the constraints (see ``Proxy.message``).
-    - ``ZERO_FORCE``: not even the projected closed form was acceptable; τ_a = 0.
-    - ``INVALID_INPUT``: the target or the user stiffness held NaN/inf; τ_a = 0.
+    - ``ZERO_FORCE``: not even the projected closed form was acceptable; τ_a = 0, or as
+      near zero as an :class:`~qprender.ActuatorRateLimit` allows from the last command.
+    - ``INVALID_INPUT``: the target or the user stiffness held NaN/inf; τ_a as for
+      ``ZERO_FORCE``.
     """
 
     OK = "ok"

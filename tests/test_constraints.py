@@ -6,6 +6,8 @@ units (N for actuator rows, rad for pose rows).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -296,3 +298,35 @@ class TestEnergyTank:
         state = qr.RenderState([0.1, 0.2], [[60.0], [-10.0]], [[1.8], [-10.0]])
         with pytest.raises(qr.ConfigurationError, match="qdot_a"):
             renderer.step(state, [0.3, 0.3])
+
+
+@pytest.mark.parametrize("bad", ["nan-target", "lying-solver"])
+def test_the_rate_limit_holds_across_a_fallback_to_zero(bad: str) -> None:
+    """An invalid target or an answer the guard rejects: the command goes to zero at most
+    max_step per step, not at once (the rate limit's previous command is what was emitted)."""
+    from qprender.solvers.base import Backend, SolverResult
+
+    case = make_case(0, 2, 1)
+    renderer = qr.Renderer(qr.ForceSpace(200.0), [qr.ActuatorSaturation(25.0),
+                                                  qr.ActuatorRateLimit(0.5)])
+    x_d = case.x_d
+    taus = [renderer.step(case.state, x_d).tau_a[0] for _ in range(60)]
+    assert abs(taus[-1]) > 5.0  # built up at 0.5 per step
+    if bad == "lying-solver":
+        class Liar(Backend):
+            name = "liar"
+
+            def solve_qp(self, qp: Any) -> SolverResult:
+                return SolverResult(np.full(qp.d, np.nan), True)
+
+        renderer._backend = Liar()  # every answer rejected: the projected fallback
+    prev = taus[-1]
+    for _ in range(5):
+        proxy = renderer.step(case.state, np.full(2, np.nan) if bad == "nan-target" else x_d)
+        tau = proxy.tau_a[0]
+        assert abs(tau - prev) <= 0.5 + 1e-12
+        if bad == "nan-target":  # no answer at all: towards zero, at the rate limit
+            assert proxy.status is qr.Status.INVALID_INPUT and abs(tau) == abs(prev) - 0.5
+        else:  # every answer rejected: the projected closed form, within the rate rows
+            assert proxy.status is qr.Status.FALLBACK
+        prev = tau

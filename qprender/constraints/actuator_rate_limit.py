@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from ..problem import InequalityRows
+from ..state import FloatArray
 from ..validation import broadcast, positive_parameter
 from .base import Constraint, RowContext
 
@@ -27,6 +29,13 @@ class ActuatorRateLimit(Constraint):
     def rows(self, ctx: RowContext) -> InequalityRows:
         step = broadcast(self.max_step, ctx.state.m, "max_step")
         return InequalityRows.on_map(ctx.actuator_map, ctx.tau_prev - step, ctx.tau_prev + step)
+
+    def toward_zero(self, tau_prev: FloatArray) -> FloatArray:
+        """Zero force, reached at most ``max_step`` per step: a renderer that cannot trust
+        any answer still honours the rate limit on its way to zero."""
+        step = broadcast(self.max_step, tau_prev.size, "max_step")
+        out: FloatArray = np.clip(0.0, tau_prev - step, tau_prev + step)
+        return out
 
     def __repr__(self) -> str:
         return f"ActuatorRateLimit(max_step={self.max_step.tolist()})"

@@ -49,3 +49,8 @@ class Constraint(ABC):
     def actuator_limit(self, m: int) -> FloatArray | None:
         """A hard per-actuator |τ_a| bound this constraint guarantees, if any."""
         return None
+
+    def toward_zero(self, tau_prev: FloatArray) -> FloatArray | None:
+        """When no answer can be trusted, the command nearest zero this constraint allows
+        from ``tau_prev`` (``None``: zero itself, the default)."""
+        return None
