@@ -3,8 +3,15 @@
 Tolerances (stated once, used everywhere, including the tests):
 
 - a row ``lower ≤ g z ≤ upper`` or ``a z = b`` holds when its violation is at most
-  ``FEAS_ATOL + FEAS_RTOL · max(|bound|, ‖g‖₁ ‖z‖∞)`` (units of the row: N·m for torque
-  rows, N for actuator rows, rad for pose rows);
+  ``min(FEAS_ATOL + FEAS_RTOL · max(|bound|, ‖g‖₁ ‖z‖∞), FEAS_CAP)`` (units of the row: N·m
+  for torque rows, N for actuator rows, rad for pose rows, J for the tank's): relative to
+  the row's scale, and never more than FEAS_CAP however large z is;
+- always (the hot path too), the command τ_a must be within
+  ``CMD_ATOL + CMD_RTOL · max(‖τ_exact‖∞, 1 N)`` of the exact optimum's command: the
+  closed form for equality-only problems, the exact per-actuator clip when the problem
+  separates per actuator (one finger, a hand of one-actuator fingers with per-actuator
+  rows), otherwise the refined active-set optimum below. A feasible answer of the wrong
+  size or sign never reaches the actuator as ``ok``;
 - with ``verify``, an equality-only answer must be within ``OPT_ATOL + OPT_RTOL · ‖z_cf‖∞``
   of the closed form z_cf; with inequality rows it must be as close to the exact optimum
   found by :func:`refined_optimum` (a primal active-set method started from z's near-active
@@ -19,10 +26,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .problem import QP, ClosedForm, RenderProblem
+from .projection import reduce_to_actuators
 from .state import FloatArray, Residuals
 
 FEAS_ATOL = 1e-9
 FEAS_RTOL = 1e-7
+#: The largest tolerance on any row, in the row's units, however large z is.
+FEAS_CAP = 1e-6
+#: The command check of every step [N]: loose enough for interior-point accuracy (3e-5
+#: relative was measured), tight enough that a wrong answer is never "ok".
+CMD_ATOL = 1e-6
+CMD_RTOL = 1e-4
 OPT_ATOL = 1e-9
 OPT_RTOL = 1e-7
 #: Rows this close to a bound (relative) are candidates for the active set in verification.
@@ -57,7 +71,8 @@ def equality_violation(qp: QP, z: FloatArray) -> float:
     if qp.A.shape[0] == 0:
         return 0.0
     res = np.abs(qp.A @ z - qp.b)
-    tol = FEAS_ATOL + FEAS_RTOL * np.maximum(np.abs(qp.b), _row_scale(qp.A, z))
+    tol = np.minimum(FEAS_ATOL + FEAS_RTOL * np.maximum(np.abs(qp.b), _row_scale(qp.A, z)),
+                     FEAS_CAP)
     return float((res / tol).max())
 
 
@@ -69,7 +84,7 @@ def inequality_violation(qp: QP, z: FloatArray) -> float:
     # an infinite bound gives −inf here (never violated); bounds are never NaN (checked)
     violation = np.maximum(gz - qp.upper, qp.lower - gz)
     bound = np.maximum(_finite_magnitude(qp.upper), _finite_magnitude(qp.lower))
-    tol = FEAS_ATOL + FEAS_RTOL * np.maximum(bound, _row_scale(qp.G, z))
+    tol = np.minimum(FEAS_ATOL + FEAS_RTOL * np.maximum(bound, _row_scale(qp.G, z)), FEAS_CAP)
     return max(float((violation / tol).max()), 0.0)
 
 
@@ -108,9 +123,9 @@ def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:
             side[idx[int(np.argmin(signed))]] = 0
             continue
         gzr = qp.G @ zr
-        tol = FEAS_ATOL + FEAS_RTOL * np.maximum(
+        tol = np.minimum(FEAS_ATOL + FEAS_RTOL * np.maximum(
             np.maximum(np.where(fin_up, np.abs(qp.upper), 0.0),
-                       np.where(fin_lo, np.abs(qp.lower), 0.0)), _row_scale(qp.G, zr))
+                       np.where(fin_lo, np.abs(qp.lower), 0.0)), _row_scale(qp.G, zr)), FEAS_CAP)
         over = np.where(fin_up, gzr - qp.upper, -np.inf) / tol
         under = np.where(fin_lo, qp.lower - gzr, -np.inf) / tol
         worst = np.maximum(over, under)
@@ -131,20 +146,50 @@ def optimality_error(qp: QP, z: FloatArray) -> float:
     return float(np.max(np.abs(z - zr), initial=0.0)) / tol
 
 
+def exact_command(problem: RenderProblem, z: FloatArray,
+                  closed_form: Callable[[], ClosedForm]) -> FloatArray | None:
+    """The command of the exact optimum (see the module docstring); ``None`` when none is
+    found."""
+    qp = problem.qp
+    cf = closed_form()
+    if not qp.has_inequalities:
+        return problem.actuator_map(cf.z)
+    reduction = reduce_to_actuators(problem, cf)
+    if reduction.separable:
+        return reduction.clip()
+    zr = refined_optimum(qp, z)
+    return None if zr is None else problem.actuator_map(zr)
+
+
+def command_error(problem: RenderProblem, z: FloatArray, tau: FloatArray,
+                  closed_form: Callable[[], ClosedForm]) -> float:
+    """|τ_a − τ_exact|∞ over ``CMD_ATOL + CMD_RTOL · max(‖τ_exact‖∞, 1)`` (inf when no exact
+    optimum is found); ≤ 1 passes."""
+    exact = exact_command(problem, z, closed_form)
+    if exact is None or not np.isfinite(exact).all():
+        return float("inf")
+    tol = CMD_ATOL + CMD_RTOL * max(float(np.max(np.abs(exact), initial=0.0)), 1.0)
+    return float(np.max(np.abs(tau - exact), initial=0.0)) / tol
+
+
 def check(
     problem: RenderProblem,
     z: FloatArray,
     verify: bool = False,
     closed_form: Callable[[], ClosedForm] | None = None,
     data_checked: bool = False,
+    optimal: bool = True,
 ) -> Verdict:
     """Accept or reject a decision variable z for ``problem``.
 
     Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and
-    within the actuator limit; the equality rows; every inequality row; with ``verify``,
-    optimality (distance to the closed form for equality-only problems, to the refined
-    active-set optimum otherwise). ``data_checked`` skips the first check when the caller
-    has just made it.
+    within the actuator limit; the equality rows; every inequality row; the command against
+    the exact optimum's (:func:`command_error`); with ``verify``, optimality of z itself
+    (distance to the closed form for equality-only problems, to the refined active-set
+    optimum otherwise). ``data_checked`` skips the first check when the caller has just
+    made it. ``closed_form`` is the problem's (cached) closed form. ``optimal=False``
+    skips the command check (for the renderer's own fallback, a safe projection that is not
+    the optimum when rows couple actuators).
     """
     qp = problem.qp
     if not data_checked and not qp.is_finite():
@@ -174,6 +219,10 @@ def check(
         lim = problem.actuator_limit
         if not np.all(np.abs(tau) <= lim + FEAS_ATOL + FEAS_RTOL * lim):
             return Verdict(False, residuals, "actuator limit exceeded")
+    cmd = command_error(problem, z, tau, closed_form or problem.closed_form) if optimal else 0.0
+    if not cmd <= 1.0:
+        return Verdict(False, residuals, f"command off the exact optimum's ({cmd:.3g}× "
+                       "tolerance)")
     if opt is not None and not opt <= 1.0:
         return Verdict(False, residuals, f"not optimal ({opt:.3g}× tolerance)")
     return Verdict(True, residuals, tau_a=tau)

@@ -183,7 +183,7 @@ class Renderer:
             tau = reduction.project() if problem.qp.has_inequalities else reduction.tau0
             if tau is not None:
                 z = reduction.z_of(tau)
-                verdict = guard.check(problem, z, data_checked=True)
+                verdict = guard.check(problem, z, data_checked=True, optimal=False)
                 if verdict.ok:
                     return self._emit(state, problem, z, Status.FALLBACK, result, verdict,
                                       reason, t0, t1)

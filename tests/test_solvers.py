@@ -107,7 +107,7 @@ class LyingBackend(Backend):
     ("mode", "verify", "expected"),
     [
         ("suboptimal", True, qr.Status.FALLBACK),
-        ("suboptimal", False, qr.Status.OK),  # feasible: only verify can tell
+        ("suboptimal", False, qr.Status.FALLBACK),  # feasible, but its command is checked
         ("infeasible", False, qr.Status.FALLBACK),
         ("nan", False, qr.Status.FALLBACK),
         ("huge", False, qr.Status.FALLBACK),

@@ -1,0 +1,85 @@
+"""The output guard on the hot path (verify off, as the device loop runs it): a feasible
+answer that is wrong never reaches the actuator as ``ok``, and row tolerances are bounded
+absolutely as well as relatively."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender import guard
+from qprender.problem import QP, RenderProblem
+from qprender.solvers import available_solvers
+from qprender.solvers.base import Backend, SolverResult
+
+from .generators import hand_case, make_case
+
+#: Every backend that qprender can run here, native and generic.
+SOLVERS = [s for s in available_solvers() if s != "closed-form"]
+
+
+class Flipped(Backend):
+    """A real backend whose answer is negated: for ForceSpace with a symmetric saturation
+    it stays feasible (A z = 0 holds for −z, |τ| ≤ limit too), but its command has the wrong
+    sign. Reported as solved."""
+
+    name = "flipped"
+
+    def __init__(self, inner: Backend) -> None:
+        self.inner = inner
+
+    def solve(self, problem: RenderProblem) -> SolverResult:
+        result = self.inner.solve(problem)
+        assert result.z is not None
+        return SolverResult(-result.z, True, result.iterations, "solved")
+
+    def solve_qp(self, qp: QP) -> SolverResult:  # pragma: no cover - not used here
+        raise NotImplementedError
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("problem", ["finger", "hand", "finger+tank"])
+def test_a_feasible_answer_of_the_wrong_sign_is_rejected_on_the_hot_path(
+        solver: str, problem: str) -> None:
+    case = make_case(3, 2, 1) if problem != "hand" else hand_case(3, 5)
+    constraints: list[qr.Constraint] = [qr.ActuatorSaturation(1e3)]
+    if problem == "finger+tank":  # a row that couples: the refined active-set check
+        constraints.append(qr.EnergyTank(capacity=10.0))
+    renderer = qr.Renderer(qr.ForceSpace(case.k), constraints, solver=solver)
+    honest = qr.render(case.state, case.x_d, qr.ForceSpace(case.k), constraints,
+                       solver="closed-form")
+    assert np.max(np.abs(honest.tau_a)) > 1e-3
+    renderer._backend = Flipped(renderer._backend)
+    proxy = renderer.step(case.state, case.x_d)
+    assert proxy.status is qr.Status.FALLBACK, proxy.message
+    assert "command off the exact optimum" in proxy.message
+    np.testing.assert_allclose(proxy.tau_a, honest.tau_a, rtol=1e-7, atol=1e-9)
+
+
+def test_row_tolerance_is_capped_however_large_z_is() -> None:
+    """A row of scale ‖g‖₁‖z‖∞ = 1e5 violated by 1e-4: relative tolerance alone (1e-2)
+    would pass it."""
+    qp = QP(np.eye(2), np.zeros(2), np.zeros((0, 2)), np.zeros(0),
+            np.array([[100.0, 0.0]]), np.array([-np.inf]), np.array([1e5]))
+    z = np.array([1e3 + 1e-6, 0.0])  # g z = 1e5 + 1e-4
+    assert guard.inequality_violation(qp, z) == pytest.approx(1e-4 / guard.FEAS_CAP)
+    assert guard.inequality_violation(qp, np.array([1e3, 0.0])) == 0.0
+
+
+def test_only_the_row_check_catches_a_slightly_violated_rate_row() -> None:
+    """τ just beyond the rate limit: its command is within the command check's tolerance
+    of the exact one, so the inequality rows are what rejects it."""
+    case = make_case(3, 2, 1)
+    renderer = qr.Renderer(qr.ForceSpace(case.k), [qr.ActuatorRateLimit(0.5)])
+    problem = renderer.build(case.state, case.x_d)
+    exact = renderer.step(case.state, case.x_d)  # at the rate limit (from zero)
+    assert abs(abs(exact.tau_a[0]) - 0.5) < 1e-12
+    from qprender.projection import reduce_to_actuators
+
+    reduction = reduce_to_actuators(problem, problem.closed_form())
+    z = reduction.z_of(exact.tau_a * (1 + 2e-5))  # 1e-5 N beyond the row
+    verdict = guard.check(problem, z)
+    assert not verdict.ok and "inequality rows violated" in verdict.reason
+    assert guard.command_error(problem, z, problem.actuator_map(z),
+                               problem.closed_form) <= 1.0
