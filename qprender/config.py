@@ -22,7 +22,7 @@ from . import strategies as strat
 from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
 from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
-from .solvers import available_solvers
+from .solvers import available_solvers, loop_solvers
 from .stiffness import (
     DifferenceQuotient,
     FixedStiffness,
@@ -204,6 +204,11 @@ class SolverConfig(StrictModel):
         if name not in names:
             raise ValueError(f"unknown or unavailable solver {name!r}; available here: "
                              f"{', '.join(names)}")
+        loop = loop_solvers()
+        if name not in loop:
+            raise ValueError(f"{name} has no iteration or time limit that qprender can set, "
+                             "so it cannot run the device loop (it runs in `qprender bench` "
+                             f"and through the API); bounded solvers here: {', '.join(loop)}")
         return name
 
 

@@ -157,9 +157,13 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     qp = problem.qp
     M, c = problem.actuator_map
     d, m, p = qp.d, M.shape[0], qp.A.shape[0]
-    C = np.vstack((qp.A, M))
-    kkt = np.block([[qp.P, C.T], [C, np.zeros((p + m, p + m))]])
-    rhs = np.zeros((d + p + m, m))
+    k = d + p + m
+    kkt = np.zeros((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M], filled in place
+    kkt[:d, :d] = qp.P
+    kkt[d:d + p, :d] = qp.A
+    kkt[d + p:, :d] = M
+    kkt[:d, d:] = kkt[d:, :d].T
+    rhs = np.zeros((k, m))
     rhs[d + p:, :] = np.eye(m)
     try:
         sol = np.linalg.solve(kkt, rhs)
@@ -169,7 +173,7 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     z0 = closed.z
     tau0 = M @ z0 + c
     MW = M @ W
-    exact = bool(np.all(np.isfinite(MW)) and np.allclose(MW, np.eye(m), rtol=0.0, atol=1e-9))
+    exact = bool(np.max(np.abs(MW - np.eye(m))) <= 1e-9)  # False for NaN too
     R = qp.G @ W
     offset = qp.G @ (z0 - W @ tau0)
     return ActuatorReduction(

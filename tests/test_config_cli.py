@@ -331,3 +331,11 @@ def test_a_real_device_needs_saturation(tmp_path: Path) -> None:
                                       .read_text())
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "actuator_saturation" in result.output, result.output
+
+
+def test_an_unbounded_solver_is_refused_for_the_loop(tmp_path: Path) -> None:
+    path = write(tmp_path, GOOD.replace("name: daqp", "name: quadprog"))
+    assert "quadprog" in path.read_text()
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2, result.output
+    assert "quadprog has no iteration or time limit" in result.output

@@ -22,8 +22,7 @@ CONFIG = ROOT / "devices" / "index_finger" / "configs" / "bench-slcan.yaml"
 DT = 1 / 250
 ENGAGE, MAX_FORCE, HEARTBEAT_TIMEOUT = 0.2, 25.0, 0.05
 
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(sys.platform != "linux",
-                                                   reason="pseudo-terminals: Linux")]
+pytestmark = pytest.mark.slow
 
 
 def qprender(*args: str, **kw: Any) -> subprocess.Popen[str]:

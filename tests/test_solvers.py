@@ -139,3 +139,36 @@ def test_solver_settings_override_ours() -> None:
     assert proxy.status is qr.Status.FALLBACK and "osqp solved" in proxy.message
     exact = qr.render(case.state, case.x_d, qr.ForceSpace(case.k), solver="closed-form")
     np.testing.assert_allclose(proxy.tau_a, exact.tau_a, rtol=1e-9)
+
+
+#: A badly scaled QP found by fuzzing: proxqp took 20 s on it without an iteration limit.
+HANG_P = [[6.19446590499703e+20, 2.455517021336875e+21],
+          [2.455517021336875e+21, 2.833279214314577e+22]]
+HANG_Q = [-43941848.495229736, 97187411.93773535]
+HANG_G = [[-1880110227.972521, -4229849899.8983803],
+          [0.04861061569816705, 0.021328074047249568],
+          [31.1437256680701, -30.044390830626483],
+          [2.5893174442760174e-10, -1.6641271744314747e-10]]
+HANG_H = [19311.342391243183, 181786.16554049277, -92578.3077069566, 120941.6806457922]
+
+
+def test_the_fuzzed_qp_that_hung_proxqp_ends_within_its_bound() -> None:
+    from qprender.solvers.generic import BOUNDS
+
+    qp = qr.QP(np.array(HANG_P), np.array(HANG_Q), np.zeros((0, 2)), np.zeros(0),
+               np.array(HANG_G), np.full(4, -np.inf), np.array(HANG_H))
+    result = make_backend("proxqp").solve_qp(qp)
+    assert result.iterations is not None
+    assert result.iterations <= BOUNDS["proxqp"]["max_iter"]
+
+
+def test_every_loop_solver_is_bounded_and_quadprog_is_refused() -> None:
+    from qprender.solvers import loop_solvers
+
+    loop = loop_solvers()
+    assert "quadprog" not in loop and "closed-form" in loop and "daqp" in loop
+    for name in loop:
+        if name == "closed-form":
+            continue
+        settings = make_backend(name).settings  # type: ignore[attr-defined]
+        assert any(k in settings for k in ("max_iter", "iter_limit")), name

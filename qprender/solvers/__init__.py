@@ -1,7 +1,7 @@
 """QP solver backends, one file each, and the registry that names them."""
 
 from .base import Backend, SolverResult
-from .registry import CLOSED_FORM, GENERIC_PREFIX, available_solvers, make_backend
+from .registry import CLOSED_FORM, GENERIC_PREFIX, available_solvers, loop_solvers, make_backend
 
 __all__ = [
     "CLOSED_FORM",
@@ -9,5 +9,6 @@ __all__ = [
     "Backend",
     "SolverResult",
     "available_solvers",
+    "loop_solvers",
     "make_backend",
 ]

@@ -29,6 +29,12 @@ class SolverResult:
     message: str = ""
 
 
+#: Every solve that can run the device loop is bounded: a time limit of its own [s] (the
+#: loop then misses deadlines and trips the safe state; the device's watchdog never starves
+#: on a solver that does not return) where the solver has one, and an iteration limit.
+SOLVE_TIME_LIMIT = 0.05
+
+
 class Backend(ABC):
     """A QP solver behind one name. Instances are stateful (workspace, warm start)."""
 

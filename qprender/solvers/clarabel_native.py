@@ -19,7 +19,7 @@ import clarabel
 import numpy as np
 
 from ..problem import QP
-from .base import Backend, SolverResult, one_sided
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, one_sided
 from .sparse_pattern import DensePattern, UpperPattern
 
 #: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
@@ -35,7 +35,8 @@ SETTINGS: dict[str, Any] = {
     "iterative_refinement_reltol": 1e-15,
     "iterative_refinement_abstol": 1e-15,
     "iterative_refinement_max_iter": 30,
-    "max_iter": 100,
+    "max_iter": 100,  # the bounds of a solve (docs/solvers.md)
+    "time_limit": SOLVE_TIME_LIMIT,
 }
 
 

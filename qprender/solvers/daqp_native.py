@@ -14,10 +14,12 @@ import daqp
 import numpy as np
 
 from ..problem import QP
-from .base import Backend, SolverResult, stacked_constraints
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, stacked_constraints
 
 #: Settings chosen so that answers agree with the closed form to 1e-9 (see docs/solvers.md).
-SETTINGS: dict[str, float] = {"primal_tol": 1e-10, "dual_tol": 1e-12}
+#: The bounds of a solve (docs/solvers.md): iterations and time.
+SETTINGS: dict[str, float] = {"primal_tol": 1e-10, "dual_tol": 1e-12, "iter_limit": 1000,
+                              "time_limit": SOLVE_TIME_LIMIT}
 
 _EQUALITY, _INEQUALITY = 5, 0
 

@@ -19,11 +19,11 @@ import qpsolvers
 
 from ..problem import QP
 from ..state import FloatArray
-from .base import Backend, SolverResult, one_sided
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, one_sided
 
 #: Per-solver settings that make answers agree with the closed form to 1e-7.
 TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": False, "max_iter": 20000},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": False},
     "clarabel": {"tol_gap_abs": 1e-13, "tol_gap_rel": 1e-13, "tol_feas": 1e-13,
                  "tol_ktratio": 1e-11, "static_regularization_constant": 1e-10,
                  "iterative_refinement_reltol": 1e-15, "iterative_refinement_abstol": 1e-15,
@@ -35,6 +35,19 @@ TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
     "quadprog": {},
 }
 
+#: The bounds qprender sets on each solve (docs/solvers.md): iterations, and time where the
+#: solver has a limit of its own. A solver missing here cannot be bounded, and cannot run
+#: the device loop (it still runs in ``qprender bench`` and through the API).
+BOUNDS: dict[str, dict[str, Any]] = {
+    "osqp": {"max_iter": 20000, "time_limit": SOLVE_TIME_LIMIT},
+    "clarabel": {"max_iter": 100, "time_limit": SOLVE_TIME_LIMIT},
+    "daqp": {"iter_limit": 1000, "time_limit": SOLVE_TIME_LIMIT},
+    # outer iterations; a fuzzed, badly scaled QP took 20 s unbounded, 1.6 s at 1000 and
+    # 13 ms at 100 here (tests/test_solvers.py)
+    "proxqp": {"max_iter": 100},
+    "piqp": {"max_iter": 250},
+}
+
 
 
 class GenericBackend(Backend):
@@ -44,7 +57,8 @@ class GenericBackend(Backend):
 
     def __init__(self, solver: str, **settings: Any) -> None:
         self.solver = solver
-        self.settings = {**TIGHT_SETTINGS.get(solver, {}), **settings}
+        self.settings = {**TIGHT_SETTINGS.get(solver, {}), **BOUNDS.get(solver, {}),
+                         **settings}
         self.reset()
 
     def reset(self) -> None:
@@ -74,4 +88,8 @@ class GenericBackend(Backend):
             self._previous = z
         else:
             self._previous = None
-        return SolverResult(z, bool(solution.found), None, f"qpsolvers:{self.solver}")
+        info = solution.extras.get("info") if isinstance(solution.extras, dict) else None
+        iterations = getattr(info, "iter_ext", getattr(info, "iter", None))
+        return SolverResult(z, bool(solution.found),
+                            None if iterations is None else int(iterations),
+                            f"qpsolvers:{self.solver}")

@@ -19,7 +19,7 @@ import numpy as np
 import osqp
 
 from ..problem import QP
-from .base import Backend, SolverResult, stacked_constraints
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, stacked_constraints
 from .sparse_pattern import DensePattern, UpperPattern
 
 #: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
@@ -28,7 +28,8 @@ SETTINGS: dict[str, Any] = {
     "eps_rel": 1e-10,
     "polishing": False,
     "polish_refine_iter": 5,
-    "max_iter": 20000,
+    "max_iter": 20000,  # the bounds of a solve (docs/solvers.md)
+    "time_limit": SOLVE_TIME_LIMIT,
     "warm_starting": True,
     "verbose": False,
 }

@@ -55,6 +55,19 @@ def available_solvers() -> list[str]:
     return names
 
 
+def loop_solvers() -> list[str]:
+    """The solver names allowed in the device loop here: every solve is bounded (an
+    iteration limit, and a time limit where the solver has one). ``quadprog`` and any
+    solver without a limit qprender can set are left out."""
+    from .generic import BOUNDS
+
+    def bounded(name: str) -> bool:
+        inner = name[len(GENERIC_PREFIX):] if name.startswith(GENERIC_PREFIX) else name
+        return name == CLOSED_FORM or name in _NATIVE or inner in BOUNDS
+
+    return [n for n in available_solvers() if bounded(n)]
+
+
 def _factory(name: str) -> Callable[..., Backend]:
     if name == CLOSED_FORM:
         from .closed_form import ClosedFormBackend
