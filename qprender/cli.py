@@ -6,6 +6,7 @@ fault (the safety filter latched the safe state, or the device failed).
 
 from __future__ import annotations
 
+import hashlib
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
@@ -19,7 +20,7 @@ from rich.table import Table
 
 from . import __version__
 from .assembly import build_controller, build_device, build_simulator
-from .can.calibration import CalibrationError, calibration_path
+from .can.calibration import CalibrationError, calibration_path, description_hash
 from .can.calibration import calibrate as calibrate_device
 from .can.device import CanDevice, open_bus
 from .can.emulator import Emulator
@@ -57,6 +58,20 @@ def _load(path: Path | None) -> Run:
         return load_config(path or default_config())
     except ConfigFileError as exc:
         raise _fail(2, str(exc)) from None
+
+
+def provenance(cfg: Run, device: Any) -> dict[str, Any]:
+    """What else decides a run besides its config: the device description and the
+    calibration applied (their SHA-256 enter the log's config hash) and the version."""
+    calibration = getattr(device, "calibration", None)
+    cal_file = calibration_path(cfg.device)
+    return {
+        "device_description": str(cfg.device.path),
+        "device_sha256": description_hash(cfg.device),
+        "calibration_sha256": (hashlib.sha256(cal_file.read_bytes()).hexdigest()
+                               if calibration is not None and cal_file.is_file() else None),
+        "qprender": __version__,
+    }
 
 
 def _summary(controller: Controller, stats: RunStats, wall: float, sim_time: float) -> Table:
@@ -146,7 +161,8 @@ def run(
         f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
     run_log = None if log_path is None else RunLog(log_path, {
         "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
-        "duration": cfg.duration, "seed": None if sim is None else sim.seed})
+        "duration": cfg.duration, "seed": None if sim is None else sim.seed,
+        **provenance(cfg, device)})
     start = time.perf_counter()
     logged_events = 0
     signals = StopSignals()

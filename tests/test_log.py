@@ -84,3 +84,27 @@ def test_a_log_with_faults_and_a_clock_that_jumps_back_reads_back_in_step_order(
     assert data.control["faults"].tolist() == ["", "kinematics|solver_fallback", "", "", ""]
     assert data.control["detail"][1] == "boom"
     assert data.safety[0]["detail"] == "boom" and data.safety[0]["host_t"] == 101.0
+
+
+def test_the_config_hash_covers_the_device_description(tmp_path: Path) -> None:
+    """A 30 N and a 300 N device with the same run config log different hashes."""
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+    from qprender.log import read_log as read
+
+    root = Path(__file__).resolve().parents[1] / "devices" / "index_finger"
+    config = (root / "configs" / "grasp-force-space.yaml").read_text()
+    hashes = []
+    for rating in ("30.0", "300.0"):
+        folder = tmp_path / rating
+        (folder / "configs").mkdir(parents=True)
+        (folder / "device.yaml").write_text((root / "device.yaml").read_text().replace(
+            "force_limit_N: 30.0", f"force_limit_N: {rating}"))
+        (folder / "configs" / "run.yaml").write_text(config)
+        log = folder / "run.mcap"
+        result = CliRunner().invoke(app, ["run", str(folder / "configs" / "run.yaml"),
+                                          "--duration", "0.01", "--log", str(log)])
+        assert result.exit_code == 0, result.output
+        hashes.append(read(log).config["sha256"])
+    assert hashes[0] != hashes[1]

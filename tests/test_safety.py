@@ -41,6 +41,14 @@ def test_engage_ramp_and_slew_limit() -> None:
     assert np.all(np.array(outs) <= np.array(ramp) + 1e-12)
 
 
+def test_the_slew_limit_binds() -> None:
+    """No ramp, a step in the desired force: the set-point moves max_slew·dt per period."""
+    f = SafetyFilter(replace(LIMITS, engage_time=0.0, max_slew=500.0), 1, DT)
+    outs = [f.filter(k * DT, [15.0]).force[0] for k in range(40)]
+    assert outs[:3] == pytest.approx([0.5, 1.0, 1.5])
+    assert outs[-1] == pytest.approx(15.0) and max(outs) <= 15.0
+
+
 def test_hold_decays_to_zero_then_safe_latched_until_rearm() -> None:
     f = SafetyFilter(replace(LIMITS, engage_time=0.0), 1, DT)
     for k in range(20):
@@ -150,6 +158,8 @@ class Recording(Simulator):
             return replace(m, q_p=np.full_like(m.q_p, value))
         if slot == "tau_a":
             return replace(m, tau_a=np.full_like(m.tau_a, value))
+        if slot == "pads":
+            return replace(m, pad_forces=np.full_like(m.pad_forces, value))
         if slot == "t":
             return replace(m, t=m.t - 1.0)  # an old sample: stale
         if slot == "fault":
@@ -183,7 +193,7 @@ BAD_VALUES = st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1e9])
 @settings(max_examples=60)
 @given(
     schedule=st.dictionaries(st.integers(0, 59), st.tuples(
-        st.sampled_from(["q_a", "q_p", "tau_a", "t", "fault", "target"]), BAD_VALUES),
+        st.sampled_from(["q_a", "q_p", "tau_a", "pads", "t", "fault", "target"]), BAD_VALUES),
         max_size=12),
     actuator=st.sampled_from(["force_source", "geared"]),
 )
@@ -202,6 +212,11 @@ def test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe(
         assert np.isfinite(cmd.value).all()
         bound = LIMITS.max_force if actuator == "force_source" else 1.0
         assert np.all(np.abs(cmd.value) <= bound + 1e-12)
+    # every non-finite reading is seen as such (whichever slot it is in)
+    for k, (slot, value) in reads.items():
+        if slot in ("q_a", "q_p", "tau_a", "pads") and not np.isfinite(value) and \
+                ctrl.records[k].mode is not Mode.SAFE:
+            assert Fault.NON_FINITE_MEASUREMENT in ctrl.records[k].faults, (k, slot)
     faulty_steps = [r for r in ctrl.records if r.faults]
     assert ctrl.safety is not None
     if faulty_steps:
