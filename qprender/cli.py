@@ -347,6 +347,9 @@ def bench(
                                                         "minute)")] = False,
     out: Annotated[Path, typer.Option(help="folder for JSON, CSV and PNG")] = Path(
         "qprender-bench"),
+    soak: Annotated[float | None, typer.Option(
+        help="instead: the soak, this many simulated seconds (3600: an hour) of random "
+             "targets, stiffness and faults; every command and reaction checked")] = None,
 ) -> None:
     """Time Renderer.step for every strategy × solver × problem × constraints, check every
     answer against the exact reference, and compare with the numpy floor and qpsolvers."""
@@ -355,6 +358,22 @@ def bench(
     import warnings
 
     from .resources import benchmark_module
+
+    if soak is not None:
+        if not soak > 0:
+            raise _fail(2, f"--soak: must be > 0 s (got {soak})")
+        report = benchmark_module("soak").soak(soak)
+        table = Table(title="soak", show_header=False)
+        for key, value in report.rows().items():
+            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        console.print(table)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "soak.json").write_text(json.dumps(report.rows(), indent=1), encoding="utf-8")
+        console.print(f"wrote {out / 'soak.json'}", highlight=False)
+        if not report.ok():
+            raise _fail(1, "the soak found commands outside the limits or faults without "
+                           "a reaction")
+        return
 
     bench_render: Any = benchmark_module("render")
     bench_control: Any = benchmark_module("control")

@@ -81,7 +81,8 @@ MUTATIONS = (
              "and np.isfinite(self.pad_forces).all())", ")",
              ("tests/test_safety.py",)),
     Mutation("device-fault-bit", "qprender/control/controller.py",
-             "        if status & DeviceStatus.FAULT:\n            faults.add(Fault.DEVICE_FAULT)\n",
+             "        if status & DeviceStatus.FAULT:\n"
+             "            faults.add(Fault.DEVICE_FAULT)\n",
              "", ("tests/test_controller_faults.py",)),
     Mutation("disabled-bit", "qprender/control/controller.py",
              "        if status & DeviceStatus.DISABLED and self._enabled_streak > DISABLED_GRACE:",

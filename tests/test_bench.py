@@ -48,3 +48,14 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
     assert all(p["steps"] == 1000 for p in pacing)
     assert (tmp_path / "control.csv").is_file() and (tmp_path / "pacing.csv").is_file()
     assert "real-time pacing" in (tmp_path / "summary.md").read_text()
+
+
+def test_a_short_soak_finds_no_unsafe_command_and_memory_stays_flat() -> None:
+    """Random targets, stiffness and injected faults for 3 simulated seconds (the hour is
+    `qprender bench --soak 3600`): every command within limits, every fault reacted to."""
+    from qprender.resources import benchmark_module
+
+    report = benchmark_module("soak").soak(3.0, seed=1, fault_rate=0.02)
+    assert report.injected_faults > 50 and report.safe_states > 0
+    assert report.ok(), report
+    assert report.rss_end_mb - report.rss_start_mb <= 20.0

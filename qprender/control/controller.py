@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, MutableSequence, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,7 +95,8 @@ class Controller:
         force_loop: the PI loop, required for PWM devices.
         estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque);
             by default the renderer's own, when its strategy estimates K_st online.
-        records: the list that receives every step's record.
+        records: receives every step's record (a list by default; a bounded
+            ``collections.deque`` keeps memory flat over any run length).
     """
 
     device: Device
@@ -105,7 +106,7 @@ class Controller:
     safety: SafetyFilter | None = None
     force_loop: ForceLoop | None = None
     estimator: Any = None
-    records: list[StepRecord] = field(default_factory=list)
+    records: MutableSequence[StepRecord] = field(default_factory=list)
     _previous: Measurement | None = None
     _x: FloatArray | None = None
     _clock: Callable[[], float] = time.monotonic
@@ -255,7 +256,7 @@ def run(device: Device, renderer: Renderer, scenario: Scenario, steps: int, dt: 
     return records
 
 
-def delivered_energy(records: list[StepRecord]) -> float:
+def delivered_energy(records: Sequence[StepRecord]) -> float:
     """Work of the actuators on the finger over a run [J]: Σ force_k · (q_a,k+1 − q_a,k), from
     the filtered force set-points and the sensed stroke."""
     total = 0.0
@@ -265,7 +266,7 @@ def delivered_energy(records: list[StepRecord]) -> float:
     return total
 
 
-def status_counts(records: list[StepRecord]) -> dict[Status, int]:
+def status_counts(records: Sequence[StepRecord]) -> dict[Status, int]:
     """How many steps ended in each renderer status."""
     out: dict[Status, int] = {}
     for r in records:
