@@ -425,6 +425,12 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
                                      "must be under half the firmware's heartbeat timeout "
                                      f"({d.emulator.heartbeat_timeout:g} s)",
                                      d.heartbeat_period)
+    coupling = [c.name for c in spec.constraints
+                if isinstance(c, EnergyTankConfig | JointLimitsConfig)]
+    if spec.solver.name == "closed-form" and device.kinematics.m > 1 and coupling:
+        raise ConfigurationError("solver.name", "closed-form cannot solve rows that couple "
+                                 f"the {device.kinematics.m} actuators ({', '.join(coupling)}); "
+                                 "use daqp, osqp or clarabel", spec.solver.name)
     s = spec.safety
     if s.max_window_faults >= s.fault_window or s.max_window_misses >= s.fault_window:
         raise ConfigurationError("safety.fault_window", f"must be larger than "

@@ -18,7 +18,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -198,6 +198,8 @@ class LogData:
     control: dict[str, np.ndarray]
     solver: dict[str, np.ndarray]
     safety: list[dict[str, Any]]
+    device: list[dict[str, Any]] = field(default_factory=list)
+    version: str = ""
 
     @property
     def steps(self) -> int:
@@ -236,11 +238,14 @@ def read_log(path: str | Path) -> LogData:
     a log whose run crashed (no footer) reads too."""
     rows: dict[str, list[dict[str, Any]]] = {topic: [] for topic in SCHEMAS}
     config: dict[str, str] = {}
+    version = ""
     with Path(path).open("rb") as f:
         try:
             for record in NonSeekingReader(f).iter_metadata():
                 if record.name == "config":
                     config = dict(record.metadata)
+                elif record.name == "qprender":
+                    version = record.metadata.get("version", "")
         except McapError:
             pass  # a truncated file: the metadata record comes after the messages
         f.seek(0)
@@ -251,4 +256,5 @@ def read_log(path: str | Path) -> LogData:
         except McapError:
             pass  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
-    return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"])
+    return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"],
+                   rows["/device"], version)

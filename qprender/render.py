@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 from . import guard
 from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
-from .errors import ConfigurationError, NonFiniteInput, QPRenderError
+from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
 from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_rows
 from .projection import reduce_to_actuators
 from .solvers import make_backend
@@ -170,9 +170,9 @@ class Renderer:
     def _solve(self, problem: RenderProblem) -> SolverResult:
         try:
             return self._backend.solve(problem)
-        except QPRenderError:
-            raise
-        except Exception as exc:  # a third-party solver failing on bad data is a status
+        except UnsupportedProblem:
+            raise  # a usage error (closed-form on coupled rows), not a solver's failure
+        except Exception as exc:  # a solver failing on bad data, ours or third-party: a status
             self._backend.reset()
             return SolverResult(None, False, None, f"{type(exc).__name__}: {exc}")
 

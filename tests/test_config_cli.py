@@ -48,6 +48,10 @@ def test_every_shipped_config_runs_and_logs_every_step(config: Path, tmp_path: P
     assert "run summary" in result.output and str(log) in result.output.replace("\n", "")
     data = read_log(log)
     assert data.steps == 250  # duration × rate
+    assert data.version == qr.__version__
+    if "can" in config.stem:  # the handshake and the final frame are in the log
+        what = [e["what"] for e in data.device]
+        assert what[0].startswith("armed") and what[-1].startswith("final disable frame sent")
     assert data.config["sha256"] and "strategy" in data.config["yaml_resolved"]
 
 
@@ -339,3 +343,18 @@ def test_an_unbounded_solver_is_refused_for_the_loop(tmp_path: Path) -> None:
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2, result.output
     assert "quadprog has no iteration or time limit" in result.output
+
+
+def test_closed_form_on_coupled_rows_of_a_hand_is_refused_at_load(tmp_path: Path) -> None:
+    hand = (ROOT / "devices" / "hand" / "configs" / "grasp-force-space.yaml").read_text()
+    text = hand.replace("name: daqp", "name: closed-form").replace(
+        "constraints:\n", "constraints:\n  - name: energy_tank\n    capacity: 1.0\n", 1)
+    assert "closed-form" in text and "energy_tank" in text
+    path = tmp_path / "configs" / "run.yaml"
+    path.parent.mkdir()
+    path.write_text(text)
+    (tmp_path / "device.yaml").write_text((ROOT / "devices" / "hand" / "device.yaml")
+                                          .read_text())
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2 and "solver.name" in result.output, result.output
+    assert "closed-form cannot solve rows that couple" in result.output

@@ -172,3 +172,17 @@ def test_every_loop_solver_is_bounded_and_quadprog_is_refused() -> None:
             continue
         settings = make_backend(name).settings  # type: ignore[attr-defined]
         assert any(k in settings for k in ("max_iter", "iter_limit")), name
+
+
+def test_a_backend_raising_our_own_error_is_a_fallback_not_an_exception() -> None:
+    class Broken(Backend):
+        name = "broken"
+
+        def solve_qp(self, qp: qr.QP) -> SolverResult:
+            raise qr.errors.QPRenderError("workspace corrupted")
+
+    state = qr.RenderState([0.1, 0.2], J_A, J_P)
+    renderer = qr.Renderer(qr.ForceSpace(1.0), [qr.ActuatorSaturation(50.0)])
+    renderer._backend = Broken()
+    proxy = renderer.step(state, [0.4, 0.5])
+    assert proxy.status is qr.Status.FALLBACK and "workspace corrupted" in proxy.message

@@ -185,9 +185,10 @@ class Controller:
                     faults.add(Fault.SOLVER_FALLBACK)
                 desired = proxy.tau_a
                 self._x = x
-        if now is not None and age + (self._clock() - now) > limits.stale_after:
-            faults.add(Fault.STALE_MEASUREMENT)  # the step overran: its sample is too old
-            detail = detail or f"the step ended {1e3 * (self._clock() - now):.1f} ms after its tick"
+        late = 0.0 if now is None else self._clock() - now
+        if age + late > limits.stale_after:  # the step overran: its sample is too old
+            faults.add(Fault.STALE_MEASUREMENT)
+            detail = detail or f"the step ended {1e3 * late:.1f} ms after its tick"
         out = self.safety.filter(meas.t, desired, frozenset(faults), deadline_misses, host_t,
                                  detail)
         command = self._command(out.force, out.enable, out.mode, meas)
