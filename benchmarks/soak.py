@@ -155,7 +155,7 @@ def soak(seconds: float = 3600.0, seed: int = 0, segment: float = 0.5,
         steps = round(seconds / run.dt)
         per_segment = max(1, round(segment / run.dt))
         unreacted = out_of_limits = safe_states = rearms = events = 0
-        compute = np.zeros(steps)
+        compute = np.full(steps, 0.0)  # pages committed now, not during the run
         gc_watch = _GcWatch()
         gc.callbacks.append(gc_watch)
         if trace:

@@ -154,3 +154,22 @@ def test_a_silent_device_makes_the_host_go_safe(bench: Bench) -> None:
     out, err = host.communicate(timeout=30)
     assert host.returncode == 1, out + err
     assert "stale_measurement" in err or "link_lost" in err, err
+
+
+def test_a_stalled_host_is_stopped_by_the_firmware_then_goes_safe(bench: Bench) -> None:
+    """The host stops for 0.3 s (SIGSTOP: as a solver that does not return): the firmware's
+    watchdog zeroes the force within its timeout; when the host runs again it sees the
+    missed deadlines and the device's fault, latches the safe state and exits 1, with the
+    final frame."""
+    host = bench.host("--duration", "60")
+    wait_armed(bench, host)
+    host.send_signal(signal.SIGSTOP)
+    time.sleep(0.3)
+    host.send_signal(signal.SIGCONT)
+    out, err = host.communicate(timeout=30)
+    assert host.returncode == 1, out + err
+    assert "deadline_misses" in err or "device_fault" in err, err
+    report = bench.stop()
+    lapses = [f for f in report["faults"] if f["code"] == "host_heartbeat_timeout"]
+    assert lapses, report["faults"]
+    assert report["last_command"]["enable"] is False
