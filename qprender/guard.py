@@ -20,6 +20,7 @@ Tolerances (stated once, used everywhere, including the tests):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -166,10 +167,15 @@ def command_error(problem: RenderProblem, z: FloatArray, tau: FloatArray,
     """|τ_a − τ_exact|∞ over ``CMD_ATOL + CMD_RTOL · max(‖τ_exact‖∞, 1)`` (inf when no exact
     optimum is found); ≤ 1 passes."""
     exact = exact_command(problem, z, closed_form)
-    if exact is None or not np.isfinite(exact).all():
+    if exact is None:
         return float("inf")
-    tol = CMD_ATOL + CMD_RTOL * max(float(np.max(np.abs(exact), initial=0.0)), 1.0)
-    return float(np.max(np.abs(tau - exact), initial=0.0)) / tol
+    # a handful of actuators: plain floats are cheaper than numpy reductions here
+    size = max((abs(v) for v in exact.tolist()), default=0.0)
+    error = max((abs(a - b) for a, b in zip(tau.tolist(), exact.tolist(), strict=True)),
+                default=0.0)
+    if not (math.isfinite(size) and math.isfinite(error)):
+        return float("inf")
+    return error / (CMD_ATOL + CMD_RTOL * max(size, 1.0))
 
 
 def check(

@@ -64,15 +64,19 @@ class ActuatorReduction:
         if m == 1:
             return True
         H = self.hessian
-        scale = float(np.max(np.abs(np.diag(H)))) or 1.0
-        off = H - np.diag(np.diag(H))
-        if np.max(np.abs(off)) > SEPARABLE_RTOL * scale:
+        diag = np.diag(H)
+        scale = float(np.max(np.abs(diag))) or 1.0
+        if np.max(np.abs(H - np.diag(diag))) > SEPARABLE_RTOL * scale:
             return False
-        for row in self.R:
-            big = np.abs(row) > SEPARABLE_RTOL * max(float(np.max(np.abs(row))), 1e-300)
-            if np.count_nonzero(big) > 1:
-                return False
-        return True
+        return not bool(np.any(np.count_nonzero(self._support(), axis=1) > 1))
+
+    def _support(self) -> np.ndarray:
+        """Which actuators each row touches (its coefficients above SEPARABLE_RTOL of the
+        row's largest), shape of R."""
+        A = np.abs(self.R)
+        peak = A.max(axis=1, initial=0.0)
+        support: np.ndarray = SEPARABLE_RTOL * np.maximum(peak, 1e-300)[:, None] < A
+        return support
 
     def intervals(self) -> tuple[FloatArray, FloatArray, bool]:
         """Per-actuator [lo, hi] from the rows that touch one actuator each.
@@ -82,21 +86,34 @@ class ActuatorReduction:
         """
         m = self.tau0.shape[0]
         lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
+        if self.R.shape[0] == 0:
+            return lo, hi, True
+        support = self._support()
+        count = np.count_nonzero(support, axis=1)
+        lb, ub = self.lower, self.upper
+        empty = count == 0  # rows on no actuator: 0 must lie within their bounds
         consistent = True
-        for row, lb, ub in zip(self.R, self.lower, self.upper, strict=True):
-            peak = float(np.max(np.abs(row))) if row.size else 0.0
-            support = np.flatnonzero(np.abs(row) > SEPARABLE_RTOL * max(peak, 1e-300))
-            if peak == 0.0 or support.size == 0:
-                tol = INTERVAL_TOL * max(1.0, abs(lb) if np.isfinite(lb) else 1.0,
-                                         abs(ub) if np.isfinite(ub) else 1.0)
-                consistent &= bool(lb <= tol and ub >= -tol)
-                continue
-            if support.size > 1:
-                continue
-            j = int(support[0])
-            a = row[j]
-            b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
-            lo[j], hi[j] = max(lo[j], b1), min(hi[j], b2)
+        if empty.any():
+            l0, u0 = lb[empty], ub[empty]
+            tol = INTERVAL_TOL * np.maximum(1.0, np.maximum(
+                np.where(np.isfinite(l0), np.abs(l0), 1.0),
+                np.where(np.isfinite(u0), np.abs(u0), 1.0)))
+            consistent = bool(np.all((l0 <= tol) & (u0 >= -tol)))
+        single = count == 1
+        if m == 1:  # one actuator: every row with a coefficient bounds it
+            a = self.R[single, 0]
+            if a.size:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    lo[0] = np.max(np.where(a > 0, lb[single] / a, ub[single] / a))
+                    hi[0] = np.min(np.where(a > 0, ub[single] / a, lb[single] / a))
+        elif single.any():
+            j = np.argmax(support[single], axis=1)
+            a = self.R[single][np.arange(j.size), j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                b1 = np.where(a > 0, lb[single] / a, ub[single] / a)
+                b2 = np.where(a > 0, ub[single] / a, lb[single] / a)
+            np.maximum.at(lo, j, b1)
+            np.minimum.at(hi, j, b2)
         return lo, hi, consistent
 
     def clip(self) -> FloatArray | None:
@@ -115,9 +132,8 @@ class ActuatorReduction:
         if not consistent or np.any(lo > hi):
             return None
         tau = np.clip(self.tau0, lo, hi)
-        coupled = [i for i, row in enumerate(self.R)
-                   if np.count_nonzero(np.abs(row) > SEPARABLE_RTOL * max(
-                       float(np.max(np.abs(row))), 1e-300)) > 1]
+        coupled = np.flatnonzero(np.count_nonzero(self._support(), axis=1) > 1).tolist() \
+            if self.R.shape[0] else []
         for _ in range(20 if len(coupled) > 1 else 1):
             for i in coupled:
                 tau = _project_row_in_box(tau, self.R[i], self.lower[i], self.upper[i], lo, hi)

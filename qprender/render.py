@@ -22,7 +22,7 @@ from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
 from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_rows
 from .projection import reduce_to_actuators
-from .solvers import make_backend
+from .solvers import CLOSED_FORM, make_backend
 from .solvers.base import SolverResult
 from .state import FloatArray, Proxy, RenderState, Residuals, Status
 from .strategies.base import Strategy, target_vector
@@ -74,6 +74,7 @@ class Renderer:
         self.solver = solver
         self.verify = verify
         self._backend = make_backend(solver, **solver_settings)
+        self._exact_backend = solver == CLOSED_FORM
         self._tau_prev: FloatArray | None = None
 
     @property
@@ -154,9 +155,11 @@ class Renderer:
         t2 = time.perf_counter()
         verdict = None
         if result.z is not None and result.found:
-            # "solved" is never trusted (the guard checks it); "failed" always is
+            # "solved" is never trusted (the guard checks it); "failed" always is. The
+            # closed-form backend's answer is the exact optimum by construction (the very
+            # formula the command check compares with): its rows are checked, not that.
             verdict = guard.check(problem, result.z, self.verify, closed_form,
-                                  data_checked=True)
+                                  data_checked=True, optimal=not self._exact_backend)
         if verdict is not None and verdict.ok and result.z is not None:
             deficient = (problem.rank_deficient or (bool(cache) and cache[0].rank_deficient)
                          or state.degenerate)
