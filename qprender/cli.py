@@ -286,19 +286,32 @@ def emulate(
         def rel(t: float | None) -> float | None:
             return None if t is None else t - start
 
-        last = trace.last
+        final = trace.last
         report.write_text(json.dumps({
             "periods": k, "frames_rejected": emulator.frames_rejected,
             "dropped": int(getattr(bus, "dropped", 0)),
             "commands": trace.commands, "enabled": trace.enabled,
             "first_enabled_at": rel(trace.first_enabled_at), "max_abs_command": trace.max_abs,
-            "last_command": None if last is None else {
-                "t": rel(last[0]), "node": last[1], "enable": last[2], "value": last[3]},
+            "last_command": None if final is None else {
+                "t": rel(final[0]), "node": final[1], "enable": final[2], "value": final[3]},
             "last_heartbeat": rel(emulator.last_heartbeat),
             "faults": [{"t": rel(t), "node": n, "code": c} for t, n, c in trace.fault_times],
             "early": trace.early, "wall": time.monotonic() - start,
         }), encoding="utf-8")
-    faults = ", ".join(f"node {n}: {code.name.lower()}" for n, code in emulator.faults_sent)
+    last = trace.last
+    after_final = last is not None and not last[2]  # the host's last command disabled it
+
+    def describe(t: float, node: int, code: str) -> str:
+        when = f"{t - start:.3f} s"
+        if code == "never_armed":
+            return f"node {node}: never_armed at {when} (no host yet)"
+        if code == "host_heartbeat_timeout" and after_final and last is not None \
+                and t >= last[0]:
+            return f"node {node}: host_heartbeat_timeout at {when} (after the host's final " \
+                   "disable frame)"
+        return f"node {node}: {code} at {when}"
+
+    faults = ", ".join(describe(t, n, c) for t, n, c in trace.fault_times)
     console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
                   f"{faults or 'none'}", highlight=False)
 

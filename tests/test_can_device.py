@@ -371,3 +371,8 @@ def test_close_never_raises_for_a_failed_final_frame() -> None:
     host.close()
     assert host.closed and not host.final_frame_sent
     assert "final disable frame failed" in host.events[-1].what
+
+
+def test_a_bus_that_cannot_open_is_a_device_error_naming_it(tmp_path: Path) -> None:
+    with pytest.raises(qr.device.DeviceError, match=r"cannot open CAN interface 'slcan'"):
+        open_bus("slcan", str(tmp_path / "no-such-tty"), 1_000_000, sleep_after_open=0)

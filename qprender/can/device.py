@@ -59,7 +59,13 @@ _STATUS_BITS = int(DeviceStatus.SENSOR_SATURATED | DeviceStatus.STALE | DeviceSt
 
 
 def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.BusABC:
-    """A python-can bus built from exactly these arguments (no environment, no ~/.canrc)."""
+    """A python-can bus built from exactly these arguments (no environment, no ~/.canrc).
+
+    Raises:
+        DeviceError: an unknown interface, a driver that is not installed, or a bus that
+            cannot be opened (no adapter at ``channel``, a bad option); the message says
+            which.
+    """
     from can.interfaces import BACKENDS
 
     if interface not in BACKENDS:
@@ -70,7 +76,11 @@ def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.
         cls = getattr(importlib.import_module(module), cls_name)
     except ImportError as exc:
         raise DeviceError(f"CAN interface {interface!r} needs {exc.name!r}") from exc
-    bus: can.BusABC = cls(channel=channel, bitrate=bitrate, **options)
+    try:
+        bus: can.BusABC = cls(channel=channel, bitrate=bitrate, **options)
+    except (can.CanError, OSError, ValueError, TypeError) as exc:  # no adapter, a bad option
+        raise DeviceError(f"cannot open CAN interface {interface!r} on {channel!r}: "
+                          f"{exc}") from None
     return bus
 
 
