@@ -115,6 +115,7 @@ def test_a_stop_signal_ends_with_the_final_frame(bench: Bench, signals: list[str
     """Also a second signal 1 ms after the first: it never interrupts the shutdown."""
     host = bench.host("--duration", "60")
     wait_armed(bench, host)
+    assert host.poll() is None, host.communicate()  # still running: the signal ends it
     for k, name in enumerate(signals):
         if k:
             time.sleep(0.001)

@@ -38,3 +38,6 @@ safety:
   max_force_N: 25.0
   engage_time: 0.2
   stale_after: 0.012
+  # a VM stalls 14–90 ms now and then: 12 periods (48 ms) in a row, still under the
+  # firmware's 50 ms heartbeat timeout, before the host trips on deadline misses
+  max_deadline_misses: 12
