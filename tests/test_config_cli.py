@@ -245,6 +245,11 @@ def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.Monk
 
     monkeypatch.setattr(cli, "run_simulated", interrupted)
     config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    from qprender.control.signals import STOP_SIGNALS
+
+    # after a stop signal, `run` leaves the stop signals ignored (its process is ending);
+    # in-process here, so they are given back to pytest afterwards
+    saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
     try:
         result = runner.invoke(app, ["run", str(config), "--no-log"])
         assert result.exit_code == 1, result.output
@@ -256,7 +261,10 @@ def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.Monk
                     if f.arbitration_id == 0x100]
         assert len(commands) > 20
         assert commands[-1].values["enable"] == 0 and commands[-1].values["mode"] == 0
+        assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
     finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
         sniffer.shutdown()
 
 

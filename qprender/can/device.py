@@ -53,6 +53,10 @@ from .protocol import (
     RollingCounter,
 )
 
+#: Tries per node, and the send timeout [s], of the final disable frame.
+FINAL_FRAME_TRIES = 3
+FINAL_FRAME_TIMEOUT = 0.1
+
 #: STATE status bits a node may report (the DBC's; the same values as DeviceStatus)
 _STATUS_BITS = int(DeviceStatus.SENSOR_SATURATED | DeviceStatus.STALE | DeviceStatus.FAULT
                    | DeviceStatus.DISABLED)
@@ -240,11 +244,20 @@ class CanDevice(Device):
 
     def _close(self) -> None:
         try:
-            self.send_failed = False
+            # the final frame is worth waiting for: a longer timeout, and up to three tries
+            # per node (a repeated disabled command is harmless; a serial write can report
+            # a timeout after a stall even when its bytes went out)
+            sent = True
             for i in range(self.m):
-                self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
-                                       "counter": self._tx % 16}, i + 1)
-            self.final_frame_sent = not self.send_failed
+                for _ in range(FINAL_FRAME_TRIES):
+                    self.send_failed = False
+                    self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
+                                           "counter": self._tx % 16}, i + 1,
+                               timeout=max(self.timeout, FINAL_FRAME_TIMEOUT))
+                    if not self.send_failed:
+                        break
+                sent = sent and not self.send_failed
+            self.final_frame_sent = sent
             self.events.append(DeviceEvent(self.clock(), "final disable frame sent to every "
                                            "node" if self.final_frame_sent else
                                            f"final disable frame failed: {self.last_error}"))
@@ -257,11 +270,12 @@ class CanDevice(Device):
                 self.events.append(DeviceEvent(self.clock(), f"bus shutdown failed: {exc}"))
 
     # --- internals -----------------------------------------------------------------------
-    def _send(self, name: str, values: dict[str, float], node: int) -> None:
+    def _send(self, name: str, values: dict[str, float], node: int,
+              timeout: float | None = None) -> None:
         frame_id, data, _ = self.protocol.encode(name, values, node)
         try:
             self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
-                          timeout=self.timeout)
+                          timeout=self.timeout if timeout is None else timeout)
         except Exception as exc:  # CanError, OSError, a serial error: never raised here
             self.send_failed = True  # the next read reports FAULT: the safe state follows
             self.last_error = f"{type(exc).__name__}: {exc}"

@@ -22,8 +22,8 @@ STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SI
 
 class StopSignals:
     """A context manager that installs the handlers and, when no stop signal came,
-    restores the previous ones on exit (after a stop signal they stay: the process is
-    ending, and a late second signal is ignored too).
+    restores the previous ones on exit (after a stop signal the stop signals are ignored
+    from then on: the process is ending, and a late second signal must not change how).
 
     Outside the main thread Python allows no handlers: nothing is installed there (Ctrl-C
     and exceptions still close the devices).
@@ -60,8 +60,12 @@ class StopSignals:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         if self.received is not None:
-            # the process is on its way out: a late second signal must not raise (and
-            # change the exit code) after the handlers were restored, so they stay
+            # the process is on its way out: a late second signal must neither raise nor
+            # kill it (changing its exit code) after the final frame; ignored at the OS
+            # level, which also lasts through the interpreter's shutdown
+            for sig in self._previous:
+                signal.signal(sig, signal.SIG_IGN)
+            self._previous.clear()
             return
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
