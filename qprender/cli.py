@@ -342,6 +342,7 @@ def calibrate(
                                      relaxed_user=True)
             if isinstance(device, CanDevice):
                 device.calibration = None  # measure raw readings
+            device.arm()  # the handshake: a firmware latch from before is cleared
             result = calibrate_device(device, cfg.device, samples, hold=hold)
         except CalibrationError as exc:
             raise _fail(1, str(exc)) from None
