@@ -256,7 +256,7 @@ def test_an_overrunning_step_drops_its_command() -> None:
     record = ctrl.step(now=clock.t)
     assert Fault.STALE_MEASUREMENT in record.faults and record.mode is Mode.HOLDING
     assert abs(device.sent[-1].value[0]) <= abs(before[0])  # the held, decaying command
-    assert "after its tick" in record.detail
+    assert "ms old at the write" in record.detail and "after the tick" in record.detail
 
 
 def test_a_stale_sample_trips_the_safe_state_in_a_real_time_run() -> None:

@@ -188,7 +188,8 @@ class Controller:
         late = 0.0 if now is None else self._clock() - now
         if age + late > limits.stale_after:  # the step overran: its sample is too old
             faults.add(Fault.STALE_MEASUREMENT)
-            detail = detail or f"the step ended {1e3 * late:.1f} ms after its tick"
+            detail = detail or (f"the sample was {1e3 * (age + late):.1f} ms old at the write "
+                                f"({1e3 * late:.1f} ms after the tick)")
         out = self.safety.filter(meas.t, desired, frozenset(faults), deadline_misses, host_t,
                                  detail)
         command = self._command(out.force, out.enable, out.mode, meas)
