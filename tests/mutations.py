@@ -88,7 +88,7 @@ MUTATIONS = (
              "        if status & DeviceStatus.DISABLED and self._enabled_streak > DISABLED_GRACE:",
              "        if False:", ("tests/test_controller_faults.py",)),
     Mutation("stale-age", "qprender/control/controller.py",
-             "        if now is not None and age + (self._clock() - now) > limits.stale_after:",
+             "        if age + late > limits.stale_after:",
              "        if False:",
              ("tests/test_controller_faults.py::test_an_overrunning_step_drops_its_command",)),
     Mutation("step-errors", "qprender/control/controller.py",
