@@ -120,7 +120,7 @@ MUTATIONS = (
               "bounded",)),
     Mutation("signal-shield", "qprender/control/signals.py",
              "        if self._shielded:\n", "        if False:\n",
-             ("tests/test_hil_bench.py::test_a_stop_signal_ends_with_the_final_frame",)),
+             ("tests/test_signals.py",)),
 )
 
 
