@@ -27,14 +27,13 @@ def restore_handlers() -> Iterator[None]:
 def test_only_the_first_signal_unwinds(first: signal.Signals, second: signal.Signals) -> None:
     stops = StopSignals()
     closed = False
-    with pytest.raises(KeyboardInterrupt):
-        with stops:
-            try:
-                os.kill(os.getpid(), first)  # handled before kill returns, in this thread
-                raise AssertionError("the first signal did not unwind")
-            finally:  # the shutdown: a second signal arrives in the middle of it
-                os.kill(os.getpid(), second)
-                closed = True
+    with pytest.raises(KeyboardInterrupt), stops:
+        try:
+            os.kill(os.getpid(), first)  # handled before kill returns, in this thread
+            raise AssertionError("the first signal did not unwind")
+        finally:  # the shutdown: a second signal arrives in the middle of it
+            os.kill(os.getpid(), second)
+            closed = True
     assert closed and stops.received is first and stops.ignored == 1
     # after a stop signal they stay ignored (the process is ending)
     assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
