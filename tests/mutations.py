@@ -105,7 +105,7 @@ MUTATIONS = (
     Mutation("final-frame", "qprender/can/device.py",
              '                    self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,\n'
              '                                           "counter": self._tx % 16}, i + 1,\n'
-             '                               timeout=max(self.timeout, FINAL_FRAME_TIMEOUT))\n',
+             '                               timeout=FINAL_FRAME_TIMEOUT)\n',
              "                    pass\n", ("tests/test_can_device.py",)),
     Mutation("firmware-watchdog", "qprender/can/emulator.py",
              "        if now - silent_since > self.heartbeat_timeout:", "        if False:",

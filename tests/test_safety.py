@@ -265,3 +265,25 @@ def test_fewer_than_k_consecutive_misses_do_not_trip() -> None:
     stats = run_realtime(ctrl, 30, DT, FakeClock({5: 0.0025, 20: 0.0025}))
     assert stats.deadline_misses == 4
     assert ctrl.safety is not None and ctrl.safety.mode is not Mode.SAFE
+
+
+def test_the_paced_loop_runs_without_the_garbage_collector() -> None:
+    """No collection pause inside the paced loop (a full one over a long run's records took
+    over 100 ms, longer than the firmware's heartbeat timeout); restored afterwards."""
+    import gc
+
+    class Probe:
+        def __init__(self) -> None:
+            self.seen: list[bool] = []
+
+        def start(self, clock: object = None) -> None:
+            pass
+
+        def step(self, now: float | None = None, deadline_misses: int = 0) -> object:
+            self.seen.append(gc.isenabled())
+            return type("Done", (), {"compute_time": 0.0})()
+
+    probe = Probe()
+    assert gc.isenabled()
+    run_realtime(probe, 5, DT, FakeClock({}))
+    assert probe.seen == [False] * 5 and gc.isenabled()

@@ -53,6 +53,10 @@ from .protocol import (
     RollingCounter,
 )
 
+#: How long a send may wait for the driver [s]: a failed send trips the safe state, so not
+#: as short as the STATE timeout (a serial write reports a timeout after a 12 ms stall of
+#: the host even when its bytes went out), and well under the firmware's heartbeat timeout.
+SEND_TIMEOUT = 0.03
 #: Tries per node, and the send timeout [s], of the final disable frame.
 FINAL_FRAME_TRIES = 3
 FINAL_FRAME_TIMEOUT = 0.1
@@ -253,7 +257,7 @@ class CanDevice(Device):
                     self.send_failed = False
                     self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
                                            "counter": self._tx % 16}, i + 1,
-                               timeout=max(self.timeout, FINAL_FRAME_TIMEOUT))
+                               timeout=FINAL_FRAME_TIMEOUT)
                     if not self.send_failed:
                         break
                 sent = sent and not self.send_failed
@@ -275,7 +279,7 @@ class CanDevice(Device):
         frame_id, data, _ = self.protocol.encode(name, values, node)
         try:
             self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
-                          timeout=self.timeout if timeout is None else timeout)
+                          timeout=SEND_TIMEOUT if timeout is None else timeout)
         except Exception as exc:  # CanError, OSError, a serial error: never raised here
             self.send_failed = True  # the next read reports FAULT: the safe state follows
             self.last_error = f"{type(exc).__name__}: {exc}"

@@ -12,8 +12,10 @@ from it). Timing is tested with an injected clock, never with wall-clock thresho
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -109,6 +111,31 @@ def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
     """Paced at 1/dt against ``clock``: skip (and count) ticks missed after a stall. Ends
     after ``steps``, or when ``stop()`` is true after a step."""
     stats = RunStats()
+    with _collector_paused():
+        _paced(controller, steps, dt, clock, stats, progress, stop)
+    return stats
+
+
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """No garbage-collection pause inside the paced loop: what set-up allocated is frozen
+    out of the collector's view, and the collector is off until the loop ends (a full
+    collection over a long run's records took over 100 ms here, longer than the firmware's
+    heartbeat timeout)."""
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+        gc.unfreeze()
+
+
+def _paced(controller: LoopBody, steps: int, dt: float, clock: Clock, stats: RunStats,
+           progress: Callable[[int], None] | None, stop: Callable[[], bool] | None) -> None:
     controller.start(clock.now)
     start = clock.now()
     tick = 0
@@ -132,4 +159,3 @@ def run_realtime(controller: LoopBody, steps: int, dt: float, clock: Clock,
             progress(stats.steps - 1)
         if stop is not None and stop():
             break
-    return stats
