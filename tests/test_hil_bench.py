@@ -19,7 +19,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "devices" / "index_finger" / "configs" / "bench-slcan.yaml"
-DT = 1 / 250
+DT = 1 / 200
 ENGAGE, MAX_FORCE, HEARTBEAT_TIMEOUT = 0.2, 25.0, 0.05
 
 pytestmark = pytest.mark.slow

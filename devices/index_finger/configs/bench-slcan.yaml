@@ -5,7 +5,7 @@
 # and in another:                        qprender run bench-slcan.yaml
 # The emulator creates `channel` as a link to its pseudo-terminal. The host runs exactly as
 # it would on real hardware (paced, host clock, arming handshake, watchdogs). SLCAN costs
-# about 0.5 ms per host step here, so the bench runs at 250 Hz.
+# about 0.9 ms per host step here, so the bench runs at 200 Hz.
 device:
   kind: can
   description: ../device.yaml
@@ -13,7 +13,7 @@ device:
   channel: /tmp/qprender-bench-slcan
   bitrate: 1000000
   options: {sleep_after_open: 0, timeout: 0}   # a pseudo-terminal: no adapter reset, no blocking reads
-  timeout: 0.012                     # s without a valid STATE frame: stale (3 periods)
+  timeout: 0.015                     # s without a valid STATE frame: stale (3 periods)
   emulator:
     actuator: force_source
     seed: 0
@@ -32,12 +32,12 @@ scenario:
   limits_deg: [30.0, 30.0]
 
 control:
-  rate_hz: 250
+  rate_hz: 200
 
 safety:
   max_force_N: 25.0
   engage_time: 0.2
-  stale_after: 0.012
-  # a VM stalls 14–90 ms now and then: 12 periods (48 ms) in a row, still under the
+  stale_after: 0.015
+  # a VM stalls 14–90 ms now and then: 9 periods (45 ms) in a row, still under the
   # firmware's 50 ms heartbeat timeout, before the host trips on deadline misses
-  max_deadline_misses: 12
+  max_deadline_misses: 9
