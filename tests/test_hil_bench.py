@@ -74,18 +74,35 @@ def bench(tmp_path: Path) -> Any:
         b.emulator.communicate()
 
 
-def wait_armed(bench: Bench, host: subprocess.Popen[str], timeout: float = 20.0) -> None:
-    """Until the host's log has steps (it armed and runs), so that a signal hits the loop."""
+def wait_armed(bench: Bench, host: subprocess.Popen[str], timeout: float = 20.0) -> bool:
+    """Until the host's log has steps (it armed and runs), so that a signal hits the loop.
+    False when the host tripped its own deadline watchdog first: this VM stalls 14–90 ms
+    now and then, and a stall in the first second of a run is a correct trip, not what the
+    test is about."""
     from qprender.log import read_log
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        assert host.poll() is None, host.communicate()
+        if host.poll() is not None:
+            out, err = host.communicate()
+            assert "deadline_misses" in err, out + err  # any other end is a failure
+            return False
         log = bench.folder / "run.mcap"
         if log.exists() and log.stat().st_size > 20_000 and read_log(log).steps > 100:
-            return
+            return True
         time.sleep(0.1)
     raise AssertionError("the host never ran")
+
+
+def running_host(bench: Bench, tries: int = 3) -> subprocess.Popen[str]:
+    """A host that armed and runs; started again (at most ``tries`` times) when a VM stall
+    tripped its deadline watchdog before the test could act."""
+    for _ in range(tries):
+        (bench.folder / "run.mcap").unlink(missing_ok=True)  # never an earlier try's log
+        host = bench.host("--duration", "60")
+        if wait_armed(bench, host):
+            return host
+    raise AssertionError(f"the host tripped on deadline misses {tries} times in a row")
 
 
 def faults_after(report: dict[str, Any], t: float) -> list[dict[str, Any]]:
@@ -113,9 +130,7 @@ def test_the_host_arms_ramps_up_and_ends_with_the_final_frame(bench: Bench) -> N
                                      ["SIGTERM", "SIGINT"], ["SIGHUP", "SIGTERM"]])
 def test_a_stop_signal_ends_with_the_final_frame(bench: Bench, signals: list[str]) -> None:
     """Also a second signal 1 ms after the first: it never interrupts the shutdown."""
-    host = bench.host("--duration", "60")
-    wait_armed(bench, host)
-    assert host.poll() is None, host.communicate()  # still running: the signal ends it
+    host = running_host(bench)
     for k, name in enumerate(signals):
         if k:
             time.sleep(0.001)
@@ -132,8 +147,7 @@ def test_a_stop_signal_ends_with_the_final_frame(bench: Bench, signals: list[str
 def test_a_killed_host_is_stopped_by_the_firmware_watchdog(bench: Bench) -> None:
     """SIGKILL: no final frame can be sent; the firmware zeroes the force within its
     heartbeat timeout (plus one of its periods)."""
-    host = bench.host("--duration", "60")
-    wait_armed(bench, host)
+    host = running_host(bench)
     host.kill()
     host.communicate(timeout=30)
     time.sleep(0.5)
@@ -148,8 +162,7 @@ def test_a_killed_host_is_stopped_by_the_firmware_watchdog(bench: Bench) -> None
 def test_a_silent_device_makes_the_host_go_safe(bench: Bench) -> None:
     """The emulator process dies: the host sees no STATE, reacts within its timeout and
     hold, latches the safe state and exits 1 naming the cause."""
-    host = bench.host("--duration", "60")
-    wait_armed(bench, host)
+    host = running_host(bench)
     bench.emulator.kill()
     bench.emulator.communicate()
     out, err = host.communicate(timeout=30)
@@ -162,8 +175,7 @@ def test_a_stalled_host_is_stopped_by_the_firmware_then_goes_safe(bench: Bench) 
     watchdog zeroes the force within its timeout; when the host runs again it sees the
     missed deadlines and the device's fault, latches the safe state and exits 1, with the
     final frame."""
-    host = bench.host("--duration", "60")
-    wait_armed(bench, host)
+    host = running_host(bench)
     host.send_signal(signal.SIGSTOP)
     time.sleep(0.3)
     host.send_signal(signal.SIGCONT)
