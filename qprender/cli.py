@@ -23,7 +23,7 @@ from .assembly import build_controller, build_device, build_simulator
 from .can.calibration import CalibrationError, calibration_path, description_hash
 from .can.calibration import calibrate as calibrate_device
 from .can.device import CanDevice, open_bus
-from .can.emulator import Emulator
+from .can.emulator import Emulator, serve
 from .can.protocol import Protocol
 from .can.slcan_peer import PseudoTerminal, SlcanPeer
 from .config import (
@@ -272,16 +272,13 @@ def emulate(
                         clock=clock.now)
     console.print(f"emulating {cfg.device.name} on {where} at {spec.bitrate} bit/s, "
                   f"{1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
-    start, k = clock.now(), 0
+    start = emulator.started
     try:
         with stack, StopSignals():
-            while duration is None or k * cfg.dt < duration:
-                clock.sleep_until(start + k * cfg.dt)
-                emulator.step()
-                k += 1
+            serve(emulator, cfg.dt, clock, duration)
     except KeyboardInterrupt:
         pass
-    trace = emulator.trace
+    trace, k = emulator.trace, emulator.periods
     if report is not None:
         def rel(t: float | None) -> float | None:
             return None if t is None else t - start
@@ -364,6 +361,9 @@ def bench(
     soak: Annotated[float | None, typer.Option(
         help="instead: the soak, this many simulated seconds (3600: an hour) of random "
              "targets, stiffness and faults; every command and reaction checked")] = None,
+    bench_soak: Annotated[float | None, typer.Option(
+        help="instead: the bench soak, this many real seconds (600: ten minutes) on the "
+             "two-process SLCAN bench, with faults injected on the wire")] = None,
 ) -> None:
     """Time Renderer.step for every strategy × solver × problem × constraints, check every
     answer against the exact reference, and compare with the numpy floor and qpsolvers."""
@@ -373,20 +373,28 @@ def bench(
 
     from .resources import benchmark_module
 
-    if soak is not None:
-        if not soak > 0:
-            raise _fail(2, f"--soak: must be > 0 s (got {soak})")
-        report = benchmark_module("soak").soak(soak)
-        table = Table(title="soak", show_header=False)
+    if soak is not None and bench_soak is not None:
+        raise _fail(2, "--soak and --bench-soak: choose one")
+    for option, seconds, module, run_soak in (
+            ("--soak", soak, "soak", "soak"), ("--bench-soak", bench_soak, "bench_soak",
+                                               "bench_soak")):
+        if seconds is None:
+            continue
+        if not seconds > 0:
+            raise _fail(2, f"{option}: must be > 0 s (got {seconds})")
+        out.mkdir(parents=True, exist_ok=True)
+        runner = getattr(benchmark_module(module), run_soak)
+        report = runner(seconds, workdir=out) if module == "bench_soak" else runner(seconds)
+        table = Table(title=module.replace("_", " "), show_header=False)
         for key, value in report.rows().items():
             table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
         console.print(table)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "soak.json").write_text(json.dumps(report.rows(), indent=1), encoding="utf-8")
-        console.print(f"wrote {out / 'soak.json'}", highlight=False)
+        (out / f"{module}.json").write_text(json.dumps(report.rows(), indent=1),
+                                            encoding="utf-8")
+        console.print(f"wrote {out / f'{module}.json'}", highlight=False)
         if not report.ok():
-            raise _fail(1, "the soak found commands outside the limits or faults without "
-                           "a reaction")
+            raise _fail(1, f"the {module.replace('_', ' ')} found commands outside the "
+                           "limits or faults without a reaction")
         return
 
     bench_render: Any = benchmark_module("render")

@@ -376,3 +376,18 @@ def test_close_never_raises_for_a_failed_final_frame() -> None:
 def test_a_bus_that_cannot_open_is_a_device_error_naming_it(tmp_path: Path) -> None:
     with pytest.raises(qr.device.DeviceError, match=r"cannot open CAN interface 'slcan'"):
         open_bus("slcan", str(tmp_path / "no-such-tty"), 1_000_000, sleep_after_open=0)
+
+
+def test_a_firmware_fault_latches_and_reaches_the_host() -> None:
+    host, emulator, _ = pair("firmware-fault")
+    try:
+        host.arm()
+        emulator.fault(1, FaultCode.SENSOR_FAULT)
+        assert emulator.nodes[0].latched is FaultCode.SENSOR_FAULT
+        host.write(Command.zero(CommandMode.FORCE, 1, enable=True))
+        assert host.read().status & DeviceStatus.FAULT
+        assert (1, FaultCode.SENSOR_FAULT) in host.device_faults
+        host.arm()  # the handshake clears the latch
+        assert emulator.nodes[0].latched is None
+    finally:
+        close(host, emulator)

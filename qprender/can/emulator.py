@@ -9,7 +9,7 @@ safe state is latched until the host re-arms (``enable`` 0 then 1 after a fresh 
 the command, advance the simulator by one period, send ``STATE`` and ``PADS`` (and the
 heartbeat every ``heartbeat_period``). Its clock is the simulator's, so a run is
 deterministic: in-process it is stepped right after each host command (lockstep), and on
-real interfaces ``qprender emulate`` paces it.
+real interfaces :func:`serve` paces it (``qprender emulate``, the bench soak).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from ..control.runner import Clock
 from ..device import Command, CommandMode, DeviceStatus
 from ..sim import Simulator
 from .protocol import DeviceState, FaultCode, Mode, Protocol, ProtocolError, RollingCounter
@@ -98,8 +99,9 @@ class Emulator:
         self.faults_sent: list[tuple[int, FaultCode]] = []
         self.frames_rejected = 0
         self.trace = CommandTrace()
+        self.periods = 0
         self._next_heartbeat = -float("inf")
-        self._started = self.clock()
+        self.started = self.clock()
 
     # --- one period ------------------------------------------------------------------
     def step(self) -> None:
@@ -107,7 +109,7 @@ class Emulator:
         now = self.clock()
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self._receive(msg, now)
-        silent_since = self.last_heartbeat if self.last_heartbeat is not None else self._started
+        silent_since = self.last_heartbeat if self.last_heartbeat is not None else self.started
         if now - silent_since > self.heartbeat_timeout:
             code = (FaultCode.HOST_HEARTBEAT_TIMEOUT if self.last_heartbeat is not None
                     else FaultCode.NEVER_ARMED)
@@ -121,6 +123,12 @@ class Emulator:
         mode = self.sim.command_mode
         self.sim.write(Command(mode, np.where(enable, values, 0.0), bool(enable.any())))
         self._send_state()
+        self.periods += 1
+
+    def fault(self, node: int, code: FaultCode) -> None:
+        """Latch ``code`` on ``node`` (1-based) as the firmware does on an internal fault:
+        zero force, disabled, a ``FAULT`` frame, until the host re-arms."""
+        self._latch(node - 1, code)
 
     def _receive(self, msg: can.Message, now: float) -> None:
         try:
@@ -195,3 +203,19 @@ class Emulator:
                 self._send("DEVICE_HEARTBEAT", {"state": int(state), "counter": node.tx % 256},
                            i + 1)
             node.tx += 1
+
+
+def serve(emulator: Emulator, dt: float, clock: Clock, duration: float | None = None,
+          before_step: Callable[[int], None] | None = None) -> None:
+    """Pace ``emulator`` at one step per ``dt`` on ``clock`` from ``emulator.started``, for
+    ``duration`` seconds (``None``: until interrupted). ``before_step(k)`` runs before
+    period ``k`` (a fault injector). A late period is stepped at once, without catching up
+    on what passed: the firmware's clock, not the period count, drives its watchdog."""
+    k = 0
+    while duration is None or k * dt < duration:
+        target = emulator.started + k * dt
+        clock.sleep_until(target)
+        if before_step is not None:
+            before_step(k)
+        emulator.step()
+        k = max(k + 1, int((clock.now() - emulator.started) // dt) + 1)

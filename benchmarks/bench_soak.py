@@ -1,0 +1,412 @@
+"""The bench soak: real minutes on the two-process bench, with random targets, a random
+user stiffness and faults injected on the wire, every command and every reaction checked.
+
+The device side runs in a process of its own (``python -m qprender.benchmarks.bench_soak
+device CONFIG ...``): the firmware emulator on its own monotonic clock, served on a
+pseudo-terminal as an SLCAN adapter, as ``qprender emulate`` does. Between the emulator and
+the wire sits :class:`FaultyWire`, which injects what a real device and link do, on a
+random schedule (``fault_rate`` per period, lasting 1–8 periods):
+
+- ``silence``: no STATE or PADS frames (a node that stops talking);
+- ``garbage``: STATE frames of the wrong length (a corrupted link);
+- ``stale_bit``: STATE frames whose status says the sample is stale;
+- ``disabled``: STATE frames whose status says the driver is disabled;
+- ``device_fault``: the firmware latches SENSOR_FAULT (a FAULT frame, zero force, until the
+  host re-arms).
+
+Every ``segment`` seconds the simulated user's passive stiffness is drawn anew. The
+injections are written with their start and end on ``time.monotonic()``, which both
+processes share.
+
+The host runs in this process on exactly the real-device path (``CanDevice`` over
+python-can's ``slcan``, paced by the real-time runner, arming handshake, watchdogs), with a
+new random target pose every ``segment`` seconds. After the safe state (an injected device
+fault, a firmware watchdog on a VM stall, a hold that lasted too long) it waits a random
+0.1–0.5 s and re-arms, so the handshake and the engage ramp are exercised again.
+
+Checked: every command finite and within ±max_force, and zero and disabled in the safe
+state (on the host); no set-point above the limit and no COMMAND_OUT_OF_RANGE latch (on the
+firmware). A fault is *due* on every host step taken inside an injection's window (for
+silence and garbage, from ``timeout + 2 periods`` after its start, when the last good frame
+is certainly older than the device timeout; for the status bits and the device fault, from
+``DELIVERY`` after its start); a due step without a fault and not in the safe state is
+*unreacted* (the disabled bit is due only once the host has been enabling for more than
+``DISABLED_GRACE`` periods, as the controller documents). Memory: the host's resident size
+after a warm-up and at the end; the longest step and the longest gap between two steps.
+
+Run it with ``python -m qprender.benchmarks.bench_soak host SECONDS`` (600 for the ten
+minutes; ``--help`` for the options), or ``qprender bench --bench-soak SECONDS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import subprocess
+import sys
+import time
+from collections import deque
+from collections.abc import Sequence
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from qprender.assembly import build_controller, build_device, build_simulator
+from qprender.can.emulator import Emulator, serve
+from qprender.can.protocol import FaultCode, Protocol
+from qprender.can.slcan_peer import PseudoTerminal, SlcanPeer
+from qprender.config import CanDeviceConfig, Run, load_config
+from qprender.control import Controller, Mode, MonotonicClock
+from qprender.control.controller import DISABLED_GRACE, StepRecord
+from qprender.control.runner import run_realtime
+from qprender.control.signals import StopSignals
+from qprender.device import DeviceError, DeviceStatus
+from qprender.resources import benchmark_module, devices_dir
+
+_soak: Any = benchmark_module("soak")  # a sibling, in a checkout and in a wheel
+RandomTargets, _rss_mb = _soak.RandomTargets, _soak._rss_mb
+
+#: What the wire can do wrong, in the order of the module docstring.
+KINDS = ("silence", "garbage", "stale_bit", "disabled", "device_fault")
+#: How long a frame may take from the emulator to the host's read [s].
+DELIVERY = 0.002
+
+
+def bench_config() -> Path:
+    """The shipped bench configuration (``index_finger/configs/bench-slcan.yaml``)."""
+    return devices_dir() / "index_finger" / "configs" / "bench-slcan.yaml"
+
+
+# --- the device side -----------------------------------------------------------------------
+class FaultyWire(can.BusABC):
+    """The emulator's end of the bus, spoiling what it sends while ``kind`` is set."""
+
+    def __init__(self, inner: can.BusABC, protocol: Protocol, **kwargs: Any) -> None:
+        self.inner, self.database = inner, protocol
+        self.kind = ""
+        self.channel_info = f"faults on {inner.channel_info}"
+        super().__init__(channel="faulty-wire", **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        name, node = self.database.message_of(msg.arbitration_id)
+        kind = self.kind
+        if kind == "silence" and name in ("STATE", "PADS"):
+            return
+        if name == "STATE" and kind == "garbage":
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data)[:3],
+                              is_extended_id=False)
+        elif name == "STATE" and kind in ("stale_bit", "disabled"):
+            values = dict(self.database.decode(msg.arbitration_id, bytes(msg.data)).values)
+            bit = DeviceStatus.STALE if kind == "stale_bit" else DeviceStatus.DISABLED
+            values["status"] = int(values["status"]) | int(bit)
+            frame_id, data, _ = self.database.encode("STATE", values, node)
+            msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+class Injector:
+    """The random schedule of faults and user stiffness, called before each period."""
+
+    def __init__(self, emulator: Emulator, wire: FaultyWire, dt: float, fault_rate: float,
+                 segment: float, rng: np.random.Generator) -> None:
+        self.emulator, self.wire, self.dt = emulator, wire, dt
+        self.fault_rate, self.per_segment, self.rng = fault_rate, max(1, round(segment / dt)), rng
+        self.injections: list[dict[str, Any]] = []
+        self._left = 0
+
+    def __call__(self, k: int) -> None:
+        now = time.monotonic()
+        sim = self.emulator.sim
+        if k % self.per_segment == 0:  # a new user
+            sim.finger = replace(sim.finger, stiffness=self.rng.uniform(
+                0.02, 0.6, sim.finger.stiffness.shape))
+        if self._left > 0:
+            self._left -= 1
+            if self._left == 0:
+                self.wire.kind = ""
+                self.injections[-1]["t1"] = now
+            return
+        if self.rng.random() >= self.fault_rate:
+            return
+        kind = str(self.rng.choice(KINDS))
+        periods = 1 if kind == "device_fault" else int(self.rng.integers(1, 9))
+        latched = self.emulator.nodes[0].latched is not None
+        self.injections.append({"kind": kind, "periods": periods, "t0": now,
+                                "t1": now + periods * self.dt, "while_latched": latched})
+        if kind == "device_fault":
+            self.emulator.fault(1, FaultCode.SENSOR_FAULT)
+            self.injections[-1]["t1"] = now + 3 * self.dt  # the host must be safe by then
+            return
+        self.wire.kind, self._left = kind, periods
+
+
+def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segment: float,
+               report: Path) -> None:
+    """The device process: emulator + fault injector on the config's pseudo-terminal."""
+    run = load_config(config)
+    spec = run.spec.device
+    assert isinstance(spec, CanDeviceConfig) and spec.emulator is not None
+    assert spec.interface == "slcan" and run.dbc is not None
+    sim = build_simulator(run, seed, spec.emulator)
+    protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
+    clock = MonotonicClock()
+    with PseudoTerminal(spec.channel) as pty:
+        wire = FaultyWire(SlcanPeer(pty.master), protocol)
+        emulator = Emulator(wire, protocol, sim, spec.emulator.heartbeat_timeout,
+                            spec.heartbeat_period, clock=clock.now)
+        injector = Injector(emulator, wire, run.dt, fault_rate, segment,
+                            np.random.default_rng(seed))
+        try:
+            with StopSignals():
+                serve(emulator, run.dt, clock, seconds, injector)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            wire.shutdown()
+            trace = emulator.trace
+            report.write_text(json.dumps({
+                "periods": emulator.periods, "injections": injector.injections,
+                "max_abs_command": trace.max_abs, "enabled": trace.enabled,
+                "faults": [{"t": t, "node": n, "code": c} for t, n, c in trace.fault_times],
+                "frames_rejected": emulator.frames_rejected,
+            }), encoding="utf-8")
+
+
+# --- the host side -------------------------------------------------------------------------
+@dataclass
+class BenchSoakReport:
+    seconds: float
+    steps: int
+    deadline_misses: int
+    injected: dict[str, int]
+    due_steps: int
+    unreacted_steps: int
+    commands_out_of_limits: int
+    firmware_max_command: float
+    firmware_out_of_range: int
+    firmware_faults: dict[str, int]
+    safe_states: int
+    rearms: int
+    arm_failures: int
+    rss_start_mb: float
+    rss_end_mb: float
+    step_median_us: float
+    step_p99_us: float
+    step_max_us: float
+    longest_gap_ms: float
+
+    def ok(self) -> bool:
+        return (self.unreacted_steps == 0 and self.commands_out_of_limits == 0
+                and self.firmware_out_of_range == 0)
+
+    def rows(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class SoakBody:
+    """The controller as the runner's loop body, checking every step, re-arming after the
+    safe state, and keeping what the reaction check needs in preallocated arrays."""
+
+    def __init__(self, controller: Controller, steps: int, seed: int) -> None:
+        self.controller = controller
+        assert controller.safety is not None
+        self.limit = controller.safety.limits.max_force
+        self.rng = np.random.default_rng(seed + 1)
+        # np.full writes every page now: the arrays do not grow the resident size later
+        self.host_t = np.full(steps, np.nan)
+        self.flagged = np.full(steps, False)  # a fault, or the safe state
+        self.streak = np.full(steps, 0, dtype=np.int64)  # enabled commands before this step
+        self.compute = np.full(steps, 0.0)
+        self.k = 0
+        self.out_of_limits = self.safe_states = self.rearms = self.arm_failures = 0
+        self._clock: Any = None
+        self._rearm_at: float | None = None
+        self._streak = 0
+        self.warm_rss = float("nan")
+
+    def start(self, clock: Any = None) -> None:
+        self._clock = clock
+        self.controller.start(clock)
+
+    def step(self, now: float | None = None, deadline_misses: int = 0) -> StepRecord:
+        c = self.controller
+        assert c.safety is not None
+        record = c.step(now=now, deadline_misses=deadline_misses)
+        k = self.k
+        if k < self.host_t.size:
+            value = record.command.value
+            safe = record.mode is Mode.SAFE
+            if not (np.isfinite(value).all() and np.all(np.abs(value) <= self.limit + 1e-9)):
+                self.out_of_limits += 1
+            if safe and (record.command.enable or np.any(value != 0.0)):
+                self.out_of_limits += 1
+            self.host_t[k], self.flagged[k] = record.host_t, bool(record.faults) or safe
+            self.streak[k], self.compute[k] = self._streak, record.compute_time
+            self.k += 1
+        self._streak = self._streak + 1 if record.command.enable else 0
+        c.safety.events.clear()
+        if k == min(self.host_t.size - 1, 2000):
+            self.warm_rss = _rss_mb()
+        if record.mode is Mode.SAFE:
+            t = time.monotonic()
+            if self._rearm_at is None:
+                self.safe_states += 1
+                self._rearm_at = t + float(self.rng.uniform(0.1, 0.5))
+            elif t >= self._rearm_at:
+                try:
+                    c.start(self._clock)  # the handshake and the ramp again
+                    self.rearms += 1
+                    self._rearm_at = None
+                except DeviceError:
+                    self.arm_failures += 1
+                    self._rearm_at = t + 0.2
+        return record
+
+
+def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
+               timeout: float) -> tuple[int, int]:
+    """(due steps, unreacted steps) over every injection's window (module docstring)."""
+    n = body.k
+    host_t, flagged, streak = body.host_t[:n], body.flagged[:n], body.streak[:n]
+    due = unreacted = 0
+    for inj in injections:
+        kind, t0, t1 = inj["kind"], inj["t0"], inj["t1"]
+        start = t0 + (timeout + 2 * dt if kind in ("silence", "garbage") else DELIVERY)
+        window = (host_t >= start) & (host_t < t1)
+        if kind == "disabled":
+            window &= streak > DISABLED_GRACE
+        due += int(window.sum())
+        unreacted += int((window & ~flagged).sum())
+    return due, unreacted
+
+
+def _device_command(config: Path, seconds: float, seed: int, fault_rate: float,
+                    segment: float, report: Path) -> list[str]:
+    return [sys.executable, "-m", "qprender.benchmarks.bench_soak", "device", str(config),
+            str(seconds), "--seed", str(seed), "--fault-rate", str(fault_rate),
+            "--segment", str(segment), "--report", str(report)]
+
+
+def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
+               segment: float = 0.5, config: Path | None = None,
+               workdir: Path | None = None) -> BenchSoakReport:
+    """Run the bench soak for ``seconds`` of real time (see the module docstring)."""
+    config = config or bench_config()
+    run: Run = load_config(config)
+    spec = run.spec.device
+    if not isinstance(spec, CanDeviceConfig) or spec.interface != "slcan" \
+            or spec.emulator is None:
+        raise ValueError(f"{config}: the bench soak needs device.kind: can, interface: slcan "
+                         "and an emulator section")
+    workdir = workdir or Path.cwd()
+    report_path = workdir / "bench-soak-device.json"
+    with contextlib.suppress(FileNotFoundError):
+        report_path.unlink()
+    link = Path(spec.channel)
+    with contextlib.suppress(FileNotFoundError):
+        link.unlink()
+    device_proc = subprocess.Popen(_device_command(config, seconds + 5.0, seed, fault_rate,
+                                                   segment, report_path))
+    try:
+        deadline = time.monotonic() + 30.0
+        while not link.exists():
+            if device_proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the device process did not start")
+            time.sleep(0.05)
+        body, rss_end, stats = _host(run, seconds, seed, segment)
+    finally:
+        device_proc.terminate()
+        try:
+            device_proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            device_proc.kill()
+            device_proc.wait()
+    device = json.loads(report_path.read_text(encoding="utf-8"))
+    injections = device["injections"]
+    due, unreacted = _unreacted(body, injections, run.dt, spec.timeout)
+    injected: dict[str, int] = dict.fromkeys(KINDS, 0)
+    for inj in injections:
+        injected[inj["kind"]] += 1
+    firmware_faults: dict[str, int] = {}
+    for f in device["faults"]:
+        firmware_faults[f["code"]] = firmware_faults.get(f["code"], 0) + 1
+    gaps = np.diff(body.host_t[:body.k])
+    compute = body.compute[:body.k] * 1e6
+    return BenchSoakReport(
+        seconds=seconds, steps=body.k, deadline_misses=stats.deadline_misses,
+        injected=injected, due_steps=due, unreacted_steps=unreacted,
+        commands_out_of_limits=body.out_of_limits,
+        firmware_max_command=float(device["max_abs_command"]),
+        firmware_out_of_range=firmware_faults.get("command_out_of_range", 0),
+        firmware_faults=firmware_faults, safe_states=body.safe_states, rearms=body.rearms,
+        arm_failures=body.arm_failures, rss_start_mb=body.warm_rss, rss_end_mb=rss_end,
+        step_median_us=float(np.median(compute)), step_p99_us=float(np.percentile(compute, 99)),
+        step_max_us=float(compute.max()),
+        longest_gap_ms=float(gaps.max() * 1e3) if gaps.size else 0.0)
+
+
+def _host(run: Run, seconds: float, seed: int, segment: float) -> tuple[SoakBody, float, Any]:
+    steps = round(seconds / run.dt)
+    lo, hi = run.device.kinematics.x_range
+    margin = 0.1 * (hi - lo)
+    with ExitStack() as stack:
+        device, sim = build_device(run, seed, stack)
+        controller = build_controller(run, device, sim)
+        controller.scenario = RandomTargets(lo + margin, hi - margin, segment,
+                                            np.random.default_rng(seed + 2))
+        controller.records = deque(maxlen=1)  # checked as they come, not kept
+        body = SoakBody(controller, steps, seed)
+        with StopSignals():
+            try:
+                stats = run_realtime(body, steps, run.dt, MonotonicClock())
+            except KeyboardInterrupt:
+                stats = None
+        rss_end = _rss_mb()
+    if stats is None:
+        raise KeyboardInterrupt
+    return body, rss_end, stats
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m qprender.benchmarks.bench_soak",
+                                     description=__doc__.split("\n\n")[0] if __doc__ else "")
+    sub = parser.add_subparsers(dest="side", required=True)
+    for side in ("host", "device"):
+        p = sub.add_parser(side, help=f"the {side} side" + (" (starts the device side)"
+                                                            if side == "host" else ""))
+        if side == "device":
+            p.add_argument("config", type=Path)
+        p.add_argument("seconds", type=float)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--fault-rate", type=float, default=0.004, help="per period")
+        p.add_argument("--segment", type=float, default=0.5, help="s per target and user")
+        p.add_argument("--report", type=Path, default=Path("bench-soak.json"))
+        if side == "host":
+            p.add_argument("--config", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.side == "device":
+        run_device(args.config, args.seconds, args.seed, args.fault_rate, args.segment,
+                   args.report)
+        return 0
+    report = bench_soak(args.seconds, args.seed, args.fault_rate, args.segment, args.config,
+                        args.report.resolve().parent)
+    args.report.write_text(json.dumps(report.rows(), indent=1), encoding="utf-8")
+    for key, value in report.rows().items():
+        print(f"{key:24s} {value}")
+    return 0 if report.ok() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""The bench soak (benchmarks/bench_soak.py): the fault injection on the wire, the reaction
+check, the emulator's pacing, and short soaks on the two-process bench, one of them with a
+host that ignores the device's stale bit (the check must see it)."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from qprender.can.emulator import serve
+from qprender.can.protocol import Protocol
+from qprender.device import DeviceStatus
+from qprender.resources import benchmark_module
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "devices" / "index_finger" / "configs" / "bench-slcan.yaml"
+DBC = ROOT / "devices" / "index_finger" / "can.dbc"
+
+bench_soak: Any = benchmark_module("bench_soak")
+
+
+def state_frame(protocol: Protocol) -> can.Message:
+    frame_id, data, _ = protocol.encode("STATE", {"stroke": 0.01, "force": 1.5,
+                                                  "q_passive": 0.2, "status": 0,
+                                                  "counter": 3}, 1)
+    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+
+
+@pytest.mark.parametrize("kind", ["", "silence", "garbage", "stale_bit", "disabled"])
+def test_the_faulty_wire_spoils_state_frames(kind: str) -> None:
+    protocol = Protocol(DBC, nodes=1)
+    device_end = can.Bus(interface="virtual", channel="wire", receive_own_messages=False)
+    host_end = can.Bus(interface="virtual", channel="wire", receive_own_messages=False)
+    wire = bench_soak.FaultyWire(device_end, protocol)
+    wire.kind = kind
+    try:
+        wire.send(state_frame(protocol))
+        got = host_end.recv(timeout=0.1)
+    finally:
+        wire.shutdown()
+        host_end.shutdown()
+    if kind == "silence":
+        assert got is None
+        return
+    assert got is not None
+    if kind == "garbage":
+        assert len(got.data) == 3
+        return
+    status = int(protocol.decode(got.arbitration_id, bytes(got.data)).values["status"])
+    expected = {"": 0, "stale_bit": int(DeviceStatus.STALE),
+                "disabled": int(DeviceStatus.DISABLED)}[kind]
+    assert status == expected
+
+
+def test_the_reaction_check_counts_due_steps_without_a_fault() -> None:
+    dt, timeout = 0.005, 0.015
+    host_t = np.arange(100) * dt
+    flagged = np.zeros(100, dtype=bool)
+    flagged[20:30] = True  # the host saw the stale bit from 0.1 s to 0.15 s
+    body = SimpleNamespace(k=100, host_t=host_t, flagged=flagged,
+                           streak=np.full(100, 10))
+    stale = {"kind": "stale_bit", "t0": 0.1 - 1e-4, "t1": 0.15 - 1e-4}
+    assert bench_soak._unreacted(body, [stale], dt, timeout) == (9, 0)  # from 0.105 s
+    late = {"kind": "stale_bit", "t0": 0.1 - 1e-4, "t1": 0.2 - 1e-4}  # 10 steps unseen
+    assert bench_soak._unreacted(body, [late], dt, timeout) == (19, 10)
+    # silence is due only once the last frame is surely older than the device timeout
+    silence = {"kind": "silence", "t0": 0.1 - 1e-4, "t1": 0.15 - 1e-4}
+    assert bench_soak._unreacted(body, [silence], dt, timeout) == (5, 0)  # from 0.125 s
+    # the disabled bit is due only after more than DISABLED_GRACE enabled commands
+    body.streak[:] = 0
+    disabled = {"kind": "disabled", "t0": 0.3, "t1": 0.4}
+    assert bench_soak._unreacted(body, [disabled], dt, timeout) == (0, 0)
+
+
+class StallingClock:
+    """A clock that jumps ``stall`` seconds once, at ``at``."""
+
+    def __init__(self, at: float, stall: float) -> None:
+        self.t, self.at, self.stall = 0.0, at, stall
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+        if self.t >= self.at and self.stall:
+            self.t += self.stall
+            self.stall = 0.0
+
+
+def test_serve_steps_once_after_a_stall_and_does_not_catch_up() -> None:
+    clock = StallingClock(at=0.1, stall=0.0505)
+    steps: list[tuple[int, float]] = []
+    emulator = SimpleNamespace(started=0.0, step=lambda: steps.append((len(steps), clock.t)))
+    serve(emulator, 0.01, clock, duration=0.3)  # type: ignore[arg-type]
+    times = [t for _, t in steps]
+    assert all(b > a for a, b in itertools.pairwise(times))
+    # periods 0–10, then the stall swallows 11–15 (period 10 runs late, at 0.1505 s),
+    # then 16–29: no burst of catch-up steps
+    assert len(steps) == 11 + 14
+    assert sum(1 for a, b in itertools.pairwise(times) if b - a < 0.005) == 0
+
+
+def bench_config(folder: Path) -> Path:
+    text = CONFIG.read_text().replace("/tmp/qprender-bench-slcan", str(folder / "slcan"))
+    text = text.replace("../device.yaml", str(ROOT / "devices" / "index_finger"
+                                              / "device.yaml"))
+    path = folder / "bench.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.slow
+def test_a_short_bench_soak_reacts_to_every_injected_fault(tmp_path: Path) -> None:
+    report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=bench_config(tmp_path),
+                                   workdir=tmp_path)
+    assert sum(report.injected.values()) >= 10
+    assert report.due_steps > 0
+    assert report.unreacted_steps == 0
+    assert report.commands_out_of_limits == 0
+    assert report.firmware_out_of_range == 0
+    assert report.firmware_max_command <= 25.0
+    assert report.rearms >= 1  # an injected device fault, then the handshake again
+    assert report.ok()
+
+
+@pytest.mark.slow
+def test_the_bench_soak_sees_a_host_that_ignores_the_stale_bit(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import qprender.can.device as can_device
+
+    monkeypatch.setattr(can_device, "_STATUS_BITS", int(
+        DeviceStatus.SENSOR_SATURATED | DeviceStatus.FAULT | DeviceStatus.DISABLED))
+    report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=bench_config(tmp_path),
+                                   workdir=tmp_path)
+    assert report.injected["stale_bit"] > 0
+    assert report.unreacted_steps > 0
+    assert not report.ok()
