@@ -46,7 +46,6 @@ import json
 import subprocess
 import sys
 import time
-from collections import deque
 from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, replace
@@ -366,7 +365,7 @@ def _host(run: Run, seconds: float, seed: int, segment: float) -> tuple[SoakBody
         controller = build_controller(run, device, sim)
         controller.scenario = RandomTargets(lo + margin, hi - margin, segment,
                                             np.random.default_rng(seed + 2))
-        controller.records = deque(maxlen=1)  # checked as they come, not kept
+        controller.records = None  # checked as they come, not kept
         body = SoakBody(controller, steps, seed)
         with StopSignals():
             try:

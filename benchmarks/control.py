@@ -22,6 +22,7 @@ from qprender.assembly import build_controller, build_device
 from qprender.config import load_config
 from qprender.control import MonotonicClock
 from qprender.control.runner import RunStats, run_realtime, run_simulated
+from qprender.control.summary import ComputeTimes
 from qprender.resources import devices_dir
 
 #: (row name, device folder, configuration) of the control-step rows.
@@ -71,10 +72,13 @@ def control_steps(quick: bool = False) -> list[StepRow]:
         with ExitStack() as stack:
             dev, sim = build_device(run, None, stack)
             controller = build_controller(run, dev, sim)
+            controller.records = None
+            times = ComputeTimes()
+            controller.listeners.append(times)
             t0 = time.perf_counter()
-            stats = run_simulated(controller, steps)
+            run_simulated(controller, steps)
             wall = time.perf_counter() - t0
-        c = np.asarray(stats.compute[warmup:])
+        c = np.asarray(times[warmup:])
         rows.append(StepRow(
             name, run.solver, len(c), float(np.median(c)) * 1e6,
             float(np.percentile(c, 99)) * 1e6, float(np.max(c)) * 1e6,
@@ -101,12 +105,10 @@ class EmptyLoop:
 
 
 def _pacing_row(loop: str, seconds: float, stats: RunStats) -> PacingRow:
-    late = np.asarray(stats.lateness) * 1e6
-    comp = np.asarray(stats.compute) * 1e6
+    s = stats.summary()  # quantiles to within 0.6 % (the runner keeps no per-step lists)
     return PacingRow(loop, seconds, stats.steps, stats.deadline_misses,
-                     float(np.median(late)), float(np.percentile(late, 99)),
-                     float(np.max(late)), float(np.median(comp)),
-                     float(np.percentile(comp, 99)))
+                     s["lateness_median_us"], s["lateness_p99_us"], s["lateness_max_us"],
+                     s["compute_median_us"], s["compute_p99_us"])
 
 
 def pacing(quick: bool = False, rounds: int | None = None) -> list[PacingRow]:
@@ -124,12 +126,10 @@ def pacing(quick: bool = False, rounds: int | None = None) -> list[PacingRow]:
         with ExitStack() as stack:
             dev, sim = build_device(run, None, stack)
             controller = build_controller(run, dev, sim)
+            controller.records = None  # as `qprender run` runs it
             ctrl = run_realtime(controller, steps, dt, MonotonicClock())
         for key, stats in zip(merged, (empty, ctrl), strict=True):
-            merged[key].steps += stats.steps
-            merged[key].deadline_misses += stats.deadline_misses
-            merged[key].lateness += stats.lateness
-            merged[key].compute += stats.compute
+            merged[key].merge(stats)
     return [_pacing_row(k, seconds * rounds, s) for k, s in merged.items()]
 
 

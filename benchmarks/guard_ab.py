@@ -21,6 +21,7 @@ from qprender import guard
 from qprender.assembly import build_controller, build_device
 from qprender.config import load_config
 from qprender.control.runner import run_simulated
+from qprender.control.summary import ComputeTimes
 from qprender.resources import devices_dir
 
 CHECK: Callable[..., float] = guard.command_error
@@ -76,10 +77,13 @@ def main(rounds: int = 7, steps: int = 500) -> None:
         for on in (False, True):
             switch(on)
             for name, run in runs.items():
+                step_times = ComputeTimes()
                 with ExitStack() as stack:
                     device, sim = build_device(run, None, stack)
-                    stats = run_simulated(build_controller(run, device, sim), 1500)
-                compute.setdefault((name, on), []).extend(stats.compute[150:])
+                    controller = build_controller(run, device, sim)
+                    controller.listeners.append(step_times)
+                    run_simulated(controller, 1500)
+                compute.setdefault((name, on), []).extend(step_times[150:])
     switch(True)
     print("\n| Controller.step, simulator, grasp | check off: median / p99 µs, within 1 ms "
           "| check on: median / p99 µs, within 1 ms |\n|---|---|---|")

@@ -13,8 +13,8 @@ fault reports a fault (or is already in the safe state); after the safe state ev
 is zero and disabled. Memory: the resident size (``/proc/self/statm``) after a warm-up
 (the first tenth of the run, at most 10 s) and at the end, and, with ``trace``,
 tracemalloc's traced size (it slows Python several times); the longest step and the longest
-garbage-collection pause are reported. Records are kept in a bounded deque, the safety events are
-counted and dropped, as a long run's listeners would.
+garbage-collection pause are reported. No records are kept (each is checked as it comes);
+the safety events are counted and dropped, as a long run's listeners would.
 
 Run it with ``qprender bench --soak SECONDS`` (3600 for the simulated hour).
 """
@@ -25,7 +25,6 @@ import gc
 import os
 import time
 import tracemalloc
-from collections import deque
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -123,10 +122,9 @@ def soak(seconds: float = 3600.0, seed: int = 0, segment: float = 0.5,
         lo, hi = run.device.kinematics.x_range
         margin = 0.1 * (hi - lo)
         scenario = RandomTargets(lo + margin, hi - margin, segment, rng)
-        records: deque[Any] = deque(maxlen=1)
         controller = build_controller(run, device, sim)
         controller.scenario = scenario
-        controller.records = records
+        controller.records = None  # checked as they come, not kept
         assert controller.safety is not None
         safety = controller.safety
         limit = safety.limits.max_force

@@ -32,9 +32,9 @@ from .config import (
     load_config,
 )
 from .control import Controller, Mode, MonotonicClock
-from .control.controller import delivered_energy
 from .control.runner import RunStats, run_realtime, run_simulated
 from .control.signals import StopSignals
+from .control.summary import RunSummary
 from .device import device_kinds
 from .errors import QPRenderError
 from .log import LogData, RunLog, read_log
@@ -74,30 +74,18 @@ def provenance(cfg: Run, device: Any) -> dict[str, Any]:
     }
 
 
-def _summary(controller: Controller, stats: RunStats, wall: float, sim_time: float) -> Table:
-    records = [r for r in controller.records if r.proxy is not None]
+def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall: float,
+             sim_time: float) -> Table:
     table = Table(title="run summary", show_header=True, header_style="bold")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    if records:
-        gamma = np.array([r.proxy.gamma for r in records if r.proxy is not None])
-        gamma_d = np.array([r.proxy.gamma_d for r in records if r.proxy is not None])
-        x = np.array([r.x for r in records])
-        x_d = np.array([r.x_d for r in records])
-
-        def ratio(err: np.ndarray, ref: np.ndarray) -> np.ndarray:
-            value: np.ndarray = np.sqrt(np.mean(err**2, axis=0)) / np.maximum(
-                np.sqrt(np.mean(ref**2, axis=0)), 1e-12)
-            return value
-
-        t_err = ratio(gamma - gamma_d, gamma_d)
-        p_err = np.degrees(np.sqrt(np.mean((x - x_d) ** 2, axis=0)))
+    t_err, p_err = summary.torque_error_ratio(), summary.pose_error_deg()
+    if t_err is not None and p_err is not None:
         table.add_row(escape("RMS torque error / RMS desired, per joint"),
                       ", ".join(f"{v:.3f}" for v in t_err))
         table.add_row(escape("RMS pose error per joint [deg]"),
                       ", ".join(f"{v:.2f}" for v in p_err))
-    energy = delivered_energy(controller.records)
-    table.add_row(escape("energy delivered by the actuators [J]"), f"{energy:.4g}")
+    table.add_row(escape("energy delivered by the actuators [J]"), f"{summary.energy:.4g}")
     s = stats.summary()
     table.add_row(escape("controller step median / p99 / max [µs]"),
                   f"{s['compute_median_us']:.0f} / {s['compute_p99_us']:.0f} / "
@@ -145,6 +133,9 @@ def run(
         stack.close()
         raise _fail(1, f"cannot open the device: {exc}") from None
     controller = build_controller(cfg, device, sim)
+    controller.records = None  # pushed to the listeners, never kept: memory stays flat
+    summary = RunSummary()
+    controller.listeners.append(summary)
     pace = cfg.spec.control.realtime if realtime is None else realtime
     if sim is None:
         pace = True  # real hardware (or an emulator of its own) is always paced
@@ -163,6 +154,8 @@ def run(
         "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
         "duration": cfg.duration, "seed": None if sim is None else sim.seed,
         **provenance(cfg, device)})
+    if run_log is not None:
+        controller.listeners.append(run_log.step)
     start = time.perf_counter()
     logged_events = 0
     signals = StopSignals()
@@ -179,7 +172,6 @@ def run(
             def tick(i: int) -> None:
                 nonlocal logged_events
                 if run_log is not None:
-                    run_log.step(controller.records[-1])
                     assert controller.safety is not None
                     for event in controller.safety.events[logged_events:]:
                         run_log.event(event)
@@ -215,8 +207,7 @@ def run(
                 run_log.device_event(event)
             run_log.close()
     wall = time.perf_counter() - start
-    console.print(_summary(controller, stats, wall, controller.records[-1].t
-                           - controller.records[0].t + cfg.dt if controller.records else 0.0))
+    console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
     if log_path is not None:
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections import deque
 from collections.abc import Callable, MutableSequence, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -61,6 +62,8 @@ class StepRecord:
 #: Periods the device may report DISABLED while it is commanded enabled (the round trip of
 #: a command); one more is a device fault.
 DISABLED_GRACE = 3
+#: How many step records a :class:`Controller` keeps by default (the most recent ones).
+RECENT_RECORDS = 10_000
 
 #: Faults after which the step does not render.
 _NO_RENDER = frozenset({Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT,
@@ -95,8 +98,11 @@ class Controller:
         force_loop: the PI loop, required for PWM devices.
         estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque);
             by default the renderer's own, when its strategy estimates K_st online.
-        records: receives every step's record (a list by default; a bounded
-            ``collections.deque`` keeps memory flat over any run length).
+        records: keeps step records for inspection: by default the last
+            :data:`RECENT_RECORDS` (a ring, so memory stays flat over any run length); a
+            list keeps every step (a study trial asks for that); ``None`` keeps none.
+        listeners: called with every step's record, in order, right after the command
+            is written (the log writer, the run summary, a progress display).
     """
 
     device: Device
@@ -106,7 +112,9 @@ class Controller:
     safety: SafetyFilter | None = None
     force_loop: ForceLoop | None = None
     estimator: Any = None
-    records: MutableSequence[StepRecord] = field(default_factory=list)
+    records: MutableSequence[StepRecord] | None = field(
+        default_factory=lambda: deque(maxlen=RECENT_RECORDS))
+    listeners: list[Callable[[StepRecord], None]] = field(default_factory=list)
     _previous: Measurement | None = None
     _x: FloatArray | None = None
     _clock: Callable[[], float] = time.monotonic
@@ -204,7 +212,10 @@ class Controller:
             self._previous = meas
         record = StepRecord(meas.t, x, x_d, proxy, out.force, command, out.faults,
                             out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
-        self.records.append(record)
+        if self.records is not None:
+            self.records.append(record)
+        for listener in self.listeners:
+            listener(record)
         return record
 
     def _status_faults(self, meas: Measurement, age: float, now: float | None) -> set[Fault]:

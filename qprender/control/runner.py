@@ -19,9 +19,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-
 from .controller import Controller
+from .durations import Durations
 
 
 class Timed(Protocol):
@@ -65,23 +64,31 @@ class MonotonicClock:
 
 @dataclass
 class RunStats:
-    """Per-run statistics. Times in seconds."""
+    """Per-run statistics in fixed memory (:class:`~qprender.control.durations.Durations`:
+    exact count and maximum, quantiles to within 0.6 %). Times in seconds."""
 
     steps: int = 0
-    compute: list[float] = field(default_factory=list)
-    lateness: list[float] = field(default_factory=list)
+    compute: Durations = field(default_factory=Durations)
+    lateness: Durations = field(default_factory=Durations)
     deadline_misses: int = 0
 
+    def merge(self, other: RunStats) -> None:
+        """Add another run's statistics (rounds of one benchmark)."""
+        self.steps += other.steps
+        self.deadline_misses += other.deadline_misses
+        self.compute.merge(other.compute)
+        self.lateness.merge(other.lateness)
+
     def summary(self) -> dict[str, float]:
-        c = np.asarray(self.compute) if self.compute else np.zeros(1)
-        late = np.asarray(self.lateness) if self.lateness else np.zeros(1)
+        c, late = self.compute, self.lateness
         return {
             "steps": float(self.steps),
-            "compute_median_us": float(np.median(c) * 1e6),
-            "compute_p99_us": float(np.percentile(c, 99) * 1e6),
-            "compute_max_us": float(np.max(c) * 1e6),
-            "lateness_median_us": float(np.median(late) * 1e6),
-            "lateness_p99_us": float(np.percentile(late, 99) * 1e6),
+            "compute_median_us": c.median * 1e6,
+            "compute_p99_us": c.quantile(0.99) * 1e6,
+            "compute_max_us": c.largest * 1e6,
+            "lateness_median_us": late.median * 1e6,
+            "lateness_p99_us": late.quantile(0.99) * 1e6,
+            "lateness_max_us": late.largest * 1e6,
             "deadline_misses": float(self.deadline_misses),
         }
 
@@ -95,8 +102,8 @@ def run_simulated(controller: Controller, steps: int,
     controller.start()
     for i in range(steps):
         record = controller.step()
-        stats.compute.append(record.compute_time)
-        stats.lateness.append(0.0)
+        stats.compute.add(record.compute_time)
+        stats.lateness.add(0.0)
         stats.steps += 1
         if progress is not None:
             progress(i)
@@ -151,8 +158,8 @@ def _paced(controller: LoopBody, steps: int, dt: float, clock: Clock, stats: Run
             stats.deadline_misses += missed
             late -= missed * dt
         record = controller.step(now=now, deadline_misses=missed)
-        stats.compute.append(record.compute_time)
-        stats.lateness.append(late)
+        stats.compute.add(record.compute_time)
+        stats.lateness.add(late)
         stats.steps += 1
         tick += 1
         if progress is not None:

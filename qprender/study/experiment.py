@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from ..constraints import ActuatorSaturation, EnergyTank
 from ..constraints.base import Constraint
-from ..control import Controller, SafetyFilter, SafetyLimits
+from ..control import Controller, SafetyFilter, SafetyLimits, StepRecord
 from ..control.controller import delivered_energy
 from ..device_description import DeviceDescription
 from ..errors import ConfigurationError
@@ -197,21 +197,23 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,
                     seed=subject.seed)
+    trial: list[StepRecord] = []  # a trial is short and its metrics need every step
     controller = Controller(sim, renderer, scenario, settings.dt,
-                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt))
+                            SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt),
+                            records=trial)
     steps = round(duration / settings.dt)
     truth = []
     with sim:
         for _ in range(steps):
             truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    return _trace(controller, renderer, kin, truth)
+    return _trace(trial, renderer, kin, truth)
 
 
-def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any,
+def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
            truth: list[FloatArray]) -> Trace:
-    rendered = [i for i, r in enumerate(controller.records) if r.proxy is not None]
-    records = [controller.records[i] for i in rendered]
+    rendered = [i for i, r in enumerate(trial) if r.proxy is not None]
+    records = [trial[i] for i in rendered]
     n = kin.n
     nan = np.full(n, np.nan)
     rows: dict[str, list[Any]] = {k: [] for k in (
@@ -246,7 +248,7 @@ def _trace(controller: Controller, renderer: ObservedRenderer, kin: Any,
         eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
         skew=np.array([e[2] for e in eig]),
         active=np.array([float(e[3]) for e in eig]), delivered_energy=delivered_energy(
-            controller.records), statuses=statuses)
+            trial), statuses=statuses)
 
 
 def energy_curve(trace: Trace) -> FloatArray:
