@@ -103,10 +103,15 @@ MUTATIONS = (
              "            status |= DeviceStatus(bits & _STATUS_BITS)", "            pass",
              ("tests/test_can_device.py",)),
     Mutation("final-frame", "qprender/can/device.py",
-             '                    self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,\n'
-             '                                           "counter": self._tx % 16}, i + 1,\n'
+             '                    self._send("COMMAND", self._command_values(0.0, 0.0, '
+             'Mode.DISABLED,\n'
+             '                                                               False), i + 1,\n'
              '                               timeout=FINAL_FRAME_TIMEOUT)\n',
              "                    pass\n", ("tests/test_can_device.py",)),
+    Mutation("codec-clamp", "qprender/can/codec.py",
+             "            if v < lo or v > hi:\n                v = lo if v < lo else hi\n",
+             "            if v < lo or v > hi:\n                pass\n",
+             ("tests/test_can_protocol.py",)),
     Mutation("firmware-watchdog", "qprender/can/emulator.py",
              "        if now - silent_since > self.heartbeat_timeout:", "        if False:",
              ("tests/test_can_device.py",)),

@@ -286,7 +286,10 @@ def test_emulate_runs_the_firmware_and_reports_a_silent_host() -> None:
     config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
     result = runner.invoke(app, ["emulate", str(config), "--duration", "0.08"])
     assert result.exit_code == 0, result.output
-    assert "80 periods" in result.output and "never_armed" in result.output
+    # at most 80 periods in 0.08 s at 1 kHz: a period the process was too late for is
+    # skipped, as a firmware timer would (never caught up in a burst)
+    periods = int(re.search(r"(\d+) periods", result.output).group(1))  # type: ignore[union-attr]
+    assert 0 < periods <= 80 and "never_armed" in result.output
     result = runner.invoke(app, ["emulate", str(CONFIGS[0])])
     assert result.exit_code == 2 and "emulate needs device.kind: can" in result.output
 

@@ -25,8 +25,9 @@
 from __future__ import annotations
 
 import importlib
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import can
@@ -127,6 +128,19 @@ class CanDevice(Device):
         self.after_write = after_write
         self.calibration = calibration
         self.arm_timeout = arm_timeout
+        # signal positions in the compiled layouts: no dict per frame
+        state, pads = protocol.layout("STATE"), protocol.layout("PADS")
+        self._ix_state = tuple(state.index(n) for n in ("stroke", "force", "q_passive",
+                                                        "status", "counter"))
+        self._ix_pads = (pads.index("fsr_proximal"), pads.index("fsr_middle"))
+        self._ix_heartbeat = protocol.layout("DEVICE_HEARTBEAT").index("state")
+        self._ix_fault = protocol.layout("FAULT").index("code")
+        command = protocol.layout("COMMAND")
+        self._command_size = len(command.names)
+        self._ix_command = tuple(command.index(n) for n in ("force_setpoint", "pwm_duty",
+                                                            "mode", "enable", "counter"))
+        self._heartbeat_size = len(protocol.layout("HOST_HEARTBEAT").names)
+        self._ix_host_counter = protocol.layout("HOST_HEARTBEAT").index("counter")
         m = kinematics.m
         self._state = [np.zeros(3) for _ in range(m)]  # stroke, force, q_passive
         self._status = [0] * m
@@ -225,22 +239,29 @@ class CanDevice(Device):
             q_p, tau, pads = self.calibration.apply(q_p, tau, pads)
         return Measurement(t, q_a, q_p, tau, pads, status)
 
+    def _command_values(self, setpoint: float, duty: float, mode: Mode, enable: bool
+                        ) -> list[float]:
+        values = [0.0] * self._command_size
+        f, d, md, en, ct = self._ix_command
+        values[f], values[d], values[md], values[en] = setpoint, duty, int(mode), int(enable)
+        values[ct] = self._tx % 16
+        return values
+
     def _write(self, command: Command) -> None:
         now = self.clock()
         if now >= self._next_heartbeat:
-            self._send("HOST_HEARTBEAT", {"counter": self._tx % 256}, 0)
+            heartbeat = [0.0] * self._heartbeat_size
+            heartbeat[self._ix_host_counter] = self._tx % 256
+            self._send("HOST_HEARTBEAT", heartbeat, 0)
             self._next_heartbeat = now + self.heartbeat_period
-        mode = Mode.FORCE if command.mode is CommandMode.FORCE else Mode.PWM
-        for i in range(self.m):
-            v = float(command.value[i])
-            if not np.isfinite(v):
-                v = 0.0  # never encoded; the safety filter upstream has seen it
-            values = {"force_setpoint": 0.0, "pwm_duty": 0.0, "mode": int(mode),
-                      "enable": int(command.enable), "counter": self._tx % 16}
-            if mode is Mode.FORCE:
-                values["force_setpoint"] = float(np.clip(v, -self.force_limit, self.force_limit))
-            else:
-                values["pwm_duty"] = float(np.clip(v, -1.0, 1.0))
+        force = command.mode is CommandMode.FORCE
+        mode = Mode.FORCE if force else Mode.PWM
+        limit = self.force_limit if force else 1.0
+        for i, value in enumerate(command.value.tolist()):
+            v = value if math.isfinite(value) else 0.0  # the safety filter has seen it
+            v = -limit if v < -limit else limit if v > limit else v
+            values = self._command_values(v if force else 0.0, 0.0 if force else v, mode,
+                                          command.enable)
             self._send("COMMAND", values, i + 1)
         self._tx += 1
         if self.after_write is not None:
@@ -255,8 +276,8 @@ class CanDevice(Device):
             for i in range(self.m):
                 for _ in range(FINAL_FRAME_TRIES):
                     self.send_failed = False
-                    self._send("COMMAND", {"mode": int(Mode.DISABLED), "enable": 0,
-                                           "counter": self._tx % 16}, i + 1,
+                    self._send("COMMAND", self._command_values(0.0, 0.0, Mode.DISABLED,
+                                                               False), i + 1,
                                timeout=FINAL_FRAME_TIMEOUT)
                     if not self.send_failed:
                         break
@@ -274,9 +295,9 @@ class CanDevice(Device):
                 self.events.append(DeviceEvent(self.clock(), f"bus shutdown failed: {exc}"))
 
     # --- internals -----------------------------------------------------------------------
-    def _send(self, name: str, values: dict[str, float], node: int,
+    def _send(self, name: str, values: Sequence[float], node: int,
               timeout: float | None = None) -> None:
-        frame_id, data, _ = self.protocol.encode(name, values, node)
+        frame_id, data = self.protocol.pack(name, values, node)
         try:
             self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
                           timeout=SEND_TIMEOUT if timeout is None else timeout)
@@ -290,31 +311,33 @@ class CanDevice(Device):
                 self.bad_frames += 1
                 continue
             try:
-                decoded = self.protocol.decode(msg.arbitration_id, bytes(msg.data))
+                name, node, v = self.protocol.unpack(msg.arbitration_id, msg.data)
             except ProtocolError:
                 self.bad_frames += 1
                 name, node = self.protocol.message_of(msg.arbitration_id)
                 if name == "FAULT" and 1 <= node <= self.m:  # still a fault, whatever its form
                     self.device_faults.append((node, -1))
                 continue
-            i = decoded.node - 1
-            if decoded.name == "DEVICE_HEARTBEAT" and 0 <= i < self.m:
-                self._heartbeat[i] = DeviceState(int(decoded.values["state"]))
-            elif decoded.name == "FAULT" and 0 <= i < self.m:
-                code = int(decoded.values["code"])
-                self.device_faults.append((decoded.node, FaultCode(code) if code in
-                                           FaultCode._value2member_map_ else code))
-            elif decoded.name == "STATE" and 0 <= i < self.m:
-                check = self._counters[i].check(int(decoded.values["counter"]))
+            i = node - 1
+            if not 0 <= i < self.m:
+                continue
+            if name == "STATE":
+                stroke, force, q_passive, status, counter = self._ix_state
+                check = self._counters[i].check(int(v[counter]))
                 if check is CounterCheck.REPEATED:
                     self.repeated_frames += 1
                     continue  # a stale duplicate: not a fresh sample
                 if check is CounterCheck.LOST:
                     self.lost_frames = sum(c.lost for c in self._counters)
-                v = decoded.values
-                self._state[i] = np.array([v["stroke"], v["force"], v["q_passive"]])
-                self._status[i] = int(v["status"])
+                self._state[i] = np.array([v[stroke], v[force], v[q_passive]])
+                self._status[i] = int(v[status])
                 self._received_at[i] = self.clock()
-            elif decoded.name == "PADS" and 0 <= i < self.m:
-                v = decoded.values
-                self._pads[i] = np.array([v["fsr_proximal"], v["fsr_middle"]])
+            elif name == "PADS":
+                proximal, middle = self._ix_pads
+                self._pads[i] = np.array([v[proximal], v[middle]])
+            elif name == "DEVICE_HEARTBEAT":
+                self._heartbeat[i] = DeviceState(int(v[self._ix_heartbeat]))
+            elif name == "FAULT":
+                code = int(v[self._ix_fault])
+                self.device_faults.append((node, FaultCode(code) if code in
+                                           FaultCode._value2member_map_ else code))

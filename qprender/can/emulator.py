@@ -132,7 +132,7 @@ class Emulator:
 
     def _receive(self, msg: can.Message, now: float) -> None:
         try:
-            decoded = self.protocol.decode(msg.arbitration_id, bytes(msg.data))
+            decoded = self.protocol.decode(msg.arbitration_id, msg.data)
         except ProtocolError:
             self.frames_rejected += 1
             return
@@ -174,7 +174,9 @@ class Emulator:
             self._send("FAULT", {"code": int(code), "detail": 0}, i + 1)
 
     def _send(self, name: str, values: dict[str, float], node: int) -> None:
-        frame_id, data, _ = self.protocol.encode(name, values, node)
+        layout = self.protocol.layout(name)
+        frame_id, data = self.protocol.pack(name, [values.get(n, 0.0) for n in layout.names],
+                                            node)
         self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
     def _send_state(self) -> None:

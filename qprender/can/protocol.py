@@ -1,29 +1,29 @@
 """The finger module's CAN protocol, read from its message database (``can.dbc``).
 
 The DBC is the single source of frame layout: ids, lengths, signals, scales and ranges all
-come from it, through cantools. A frame of node n (one node per finger, 1..``nodes``) has
-the DBC's id + (n − 1); ``HOST_HEARTBEAT`` is one frame for all nodes.
+come from it, through cantools, compiled at load into :mod:`~qprender.can.codec` layouts
+(no cantools call and no dict per frame on the hot path: :meth:`Protocol.pack` and
+:meth:`Protocol.unpack`). A frame of node n (one node per finger, 1..``nodes``) has the
+DBC's id + (n − 1); ``HOST_HEARTBEAT`` is one frame for all nodes.
 
 Encoding never sends an unsafe number: a value that is NaN or inf is replaced by 0, every
-value is clamped to its signal's range, and only then is the frame encoded with
-``strict=True`` (cantools raises ``ValueError`` on NaN and silently wraps out-of-range
-values without ``strict``). Decoding checks the id, the exact length and every signal's
-range; a frame that fails is a :class:`ProtocolError` (a fault for the caller), never a
-crash.
+value is clamped to its signal's range and snapped to its grid, so nothing out of range is
+ever on the wire. Decoding checks the id, the exact length and every signal's range; a frame
+that fails is a :class:`ProtocolError` (a fault for the caller), never a crash.
 """
 
 from __future__ import annotations
 
 import enum
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import cantools
 from cantools.database.can import Database, Message
 
 from ..device import DeviceError
+from .codec import MessageLayout
 
 #: The messages the protocol needs, by name.
 MESSAGES = ("HOST_HEARTBEAT", "COMMAND", "STATE", "PADS", "FAULT", "DEVICE_HEARTBEAT")
@@ -63,7 +63,7 @@ class ProtocolError(DeviceError):
     """A frame that cannot be trusted.
 
     Attributes:
-        kind: ``unknown_id``, ``wrong_length``, ``out_of_range`` or ``undecodable``.
+        kind: ``unknown_id``, ``wrong_length`` or ``out_of_range``.
         frame_id: the frame's id.
     """
 
@@ -96,27 +96,38 @@ class Protocol:
         self.db: Database = cantools.database.load_file(str(self.path))  # type: ignore[assignment]
         self.nodes = nodes
         self._messages: dict[str, Message] = {}
+        self._layouts: dict[str, MessageLayout] = {}
         for name in MESSAGES:
             try:
                 self._messages[name] = self.db.get_message_by_name(name)
             except KeyError:
                 raise ValueError(f"{self.path}: message {name} is missing") from None
-        self._by_id: dict[int, tuple[str, int]] = {}
+            try:
+                self._layouts[name] = MessageLayout(self._messages[name])
+            except ValueError as exc:
+                raise ValueError(f"{self.path}: {exc}") from None
+        self._by_id: dict[int, tuple[str, int, MessageLayout]] = {}
         for name, msg in self._messages.items():
             for node in ([0] if name in BROADCAST else range(1, nodes + 1)):
                 fid = msg.frame_id + (0 if node == 0 else node - 1)
                 if fid in self._by_id:
                     raise ValueError(f"{self.path}: id 0x{fid:03x} of {name} node {node} "
-                                     f"collides with {self._by_id[fid]}")
-                self._by_id[fid] = (name, node)
+                                     f"collides with {self._by_id[fid][:2]}")
+                self._by_id[fid] = (name, node, self._layouts[name])
+        self._ids = {(name, node): fid for fid, (name, node, _) in self._by_id.items()}
 
     def message_of(self, frame_id: int) -> tuple[str, int]:
         """(message name, node) of a frame id; ``("", 0)`` for an id not in the database."""
-        return self._by_id.get(frame_id, ("", 0))
+        entry = self._by_id.get(frame_id)
+        return ("", 0) if entry is None else (entry[0], entry[1])
 
     def message(self, name: str) -> Message:
         """The DBC message ``name``."""
         return self._messages[name]
+
+    def layout(self, name: str) -> MessageLayout:
+        """The compiled layout of message ``name`` (its signal order and positions)."""
+        return self._layouts[name]
 
     def frame_id(self, name: str, node: int = 0) -> int:
         """The id of message ``name`` for ``node`` (0 for broadcast messages)."""
@@ -127,67 +138,47 @@ class Protocol:
             raise ValueError(f"node: must be in 1..{self.nodes} (got {node})")
         return int(base) + node - 1
 
+    def pack(self, name: str, values: Sequence[float], node: int = 0) -> tuple[int, bytes]:
+        """(id, data) of message ``name`` with ``values`` in the layout's signal order
+        (:meth:`layout`), under the encoding rules of the module docstring."""
+        fid = self._ids.get((name, 0 if name in BROADCAST else node))
+        if fid is None:
+            fid = self.frame_id(name, node)  # raises for a bad node or name
+        return fid, self._layouts[name].encode(values)[0]
+
     def encode(self, name: str, values: dict[str, float], node: int = 0
                ) -> tuple[int, bytes, list[str]]:
-        """(id, data, clamped signals): NaN/inf become 0, every value is clamped to its
-        signal's range, then ``encode(strict=True)``."""
-        msg = self._messages[name]
-        safe: dict[str, Any] = {}
-        clamped: list[str] = []
-        for sig in msg.signals:
-            raw = values.get(sig.name, 0.0)
-            v = float(raw)
-            if not math.isfinite(v):
-                v = 0.0
-                clamped.append(sig.name)
-            lo = sig.minimum if sig.minimum is not None else -math.inf
-            hi = sig.maximum if sig.maximum is not None else math.inf
-            if v < lo or v > hi:
-                v = min(max(v, lo), hi)
-                clamped.append(sig.name)
-            if sig.scale == 1 and sig.offset == 0:
-                v = round(v)
-            else:  # snap to the signal's grid, inside the range
-                steps = round((v - sig.offset) / sig.scale)
-                v = steps * sig.scale + sig.offset
-                eps = 1e-6 * abs(sig.scale)  # round-off, not a step off the grid
-                if v > hi + eps:
-                    v -= sig.scale
-                if v < lo - eps:
-                    v += sig.scale
-            safe[sig.name] = v
-        return self.frame_id(name, node), bytes(msg.encode(safe, strict=True)), clamped
+        """(id, data, clamped signals) from signal values by name (a missing one is 0):
+        NaN/inf become 0, every value is clamped to its signal's range and snapped to its
+        grid."""
+        layout = self._layouts[name]
+        data, clamped = layout.encode([values.get(n, 0.0) for n in layout.names])
+        names = [n for i, n in enumerate(layout.names) if clamped >> i & 1]
+        return self.frame_id(name, node), data, names
 
-    def decode(self, frame_id: int, data: bytes) -> Decoded:
-        """Decode a received frame, or raise :class:`ProtocolError`."""
-        if frame_id not in self._by_id:
+    def unpack(self, frame_id: int, data: bytes | bytearray
+               ) -> tuple[str, int, tuple[float, ...]]:
+        """(message name, node, values in the layout's signal order) of a received frame,
+        or raise :class:`ProtocolError`."""
+        entry = self._by_id.get(frame_id)
+        if entry is None:
             raise ProtocolError("unknown_id", frame_id, "not in the message database")
-        name, node = self._by_id[frame_id]
-        msg = self._messages[name]
-        if len(data) != msg.length:
+        name, node, layout = entry
+        if len(data) != layout.length:
             raise ProtocolError("wrong_length", frame_id,
-                                f"{name} has {msg.length} bytes, got {len(data)}")
-        try:
-            decoded = msg.decode(bytes(data), decode_choices=False, allow_truncated=False,
-                                 allow_excess=False)
-        except Exception as exc:  # cantools raises several types for bad data
-            raise ProtocolError("undecodable", frame_id, f"{name}: {exc}") from None
-        if not isinstance(decoded, dict):
-            raise ProtocolError("undecodable", frame_id, f"{name}: not a plain message")
-        values: dict[str, float] = {}
-        for sig in msg.signals:
-            raw = decoded[sig.name]
-            if not isinstance(raw, int | float):  # choices are off, so this is a bug guard
-                raise ProtocolError("undecodable", frame_id, f"{name}.{sig.name} = {raw!r}")
-            v = float(raw)
-            lo = sig.minimum if sig.minimum is not None else -math.inf
-            hi = sig.maximum if sig.maximum is not None else math.inf
-            tol = 0.5 * abs(sig.scale)
-            if not (lo - tol <= v <= hi + tol):
-                raise ProtocolError("out_of_range", frame_id,
-                                    f"{name}.{sig.name} = {v:g} outside [{lo:g}, {hi:g}]")
-            values[sig.name] = v
-        return Decoded(name, node, values)
+                                f"{name} has {layout.length} bytes, got {len(data)}")
+        values = layout.decode(data)
+        if isinstance(values, int):
+            sig = layout.signals[values]
+            raise ProtocolError("out_of_range", frame_id,
+                                f"{name}.{sig.name} outside [{sig.minimum:g}, "
+                                f"{sig.maximum:g}]")
+        return name, node, values
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
+        """Decode a received frame into values by name, or raise :class:`ProtocolError`."""
+        name, node, values = self.unpack(frame_id, data)
+        return Decoded(name, node, dict(zip(self._layouts[name].names, values, strict=True)))
 
 
 class CounterCheck(str, enum.Enum):
