@@ -142,3 +142,16 @@ def test_the_bench_soak_sees_a_host_that_ignores_the_stale_bit(
     assert report.injected["stale_bit"] > 0
     assert report.unreacted_steps > 0
     assert not report.ok()
+
+
+def test_the_cli_takes_one_soak_and_a_positive_length(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+
+    runner = CliRunner()
+    both = runner.invoke(app, ["bench", "--soak", "1", "--bench-soak", "1", "--out",
+                               str(tmp_path)])
+    assert both.exit_code == 2 and "choose one" in both.output
+    negative = runner.invoke(app, ["bench", "--bench-soak", "-1", "--out", str(tmp_path)])
+    assert negative.exit_code == 2 and "--bench-soak: must be > 0 s" in negative.output
