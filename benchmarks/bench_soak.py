@@ -1,8 +1,8 @@
 """The bench soak: real minutes on the two-process bench, with random targets, a random
 user stiffness and faults injected on the wire, every command and every reaction checked.
 
-The device side runs in a process of its own (``python -m qprender.benchmarks.bench_soak
-device CONFIG ...``): the firmware emulator on its own monotonic clock, served on a
+The device side runs in a process of its own (the ``device`` command of :func:`main`): the
+firmware emulator on its own monotonic clock, served on a
 pseudo-terminal as an SLCAN adapter, as ``qprender emulate`` does. Between the emulator and
 the wire sits :class:`FaultyWire`, which injects what a real device and link do, on a
 random schedule (``fault_rate`` per period, lasting 1–8 periods):
@@ -34,8 +34,9 @@ is certainly older than the device timeout; for the status bits and the device f
 ``DISABLED_GRACE`` periods, as the controller documents). Memory: the host's resident size
 after a warm-up and at the end; the longest step and the longest gap between two steps.
 
-Run it with ``python -m qprender.benchmarks.bench_soak host SECONDS`` (600 for the ten
-minutes; ``--help`` for the options), or ``qprender bench --bench-soak SECONDS``.
+Run it with ``qprender bench --bench-soak SECONDS`` (600 for the ten minutes), or, for the
+options (seed, fault rate, segment, config), ``python -m qprender.benchmarks.bench_soak host
+SECONDS --help`` where the package is installed.
 """
 
 from __future__ import annotations
@@ -291,9 +292,16 @@ def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
     return due, unreacted
 
 
+#: The device process loads this module the way this process did (a checkout's
+#: ``benchmarks/`` or the wheel's ``qprender.benchmarks``), never by a module path that a
+#: checkout's ``qprender/`` folder could shadow.
+_DEVICE_MAIN = ("import sys; from qprender.resources import benchmark_module; "
+                "sys.exit(benchmark_module('bench_soak').main(sys.argv[1:]))")
+
+
 def _device_command(config: Path, seconds: float, seed: int, fault_rate: float,
                     segment: float, report: Path) -> list[str]:
-    return [sys.executable, "-m", "qprender.benchmarks.bench_soak", "device", str(config),
+    return [sys.executable, "-c", _DEVICE_MAIN, "device", str(config),
             str(seconds), "--seed", str(seed), "--fault-rate", str(fault_rate),
             "--segment", str(segment), "--report", str(report)]
 
