@@ -16,9 +16,12 @@ projection of τ₀ onto the rows.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .problem import ClosedForm, RenderProblem
 from .state import FloatArray
@@ -55,6 +58,18 @@ class ActuatorReduction:
         """The decision variable that produces command ``tau`` at least cost."""
         return self.z0 + self.W @ (tau - self.tau0)
 
+    @cached_property
+    def supports(self) -> tuple[tuple[int, ...], ...]:
+        """For each row of R, the actuators it touches: its coefficients above
+        SEPARABLE_RTOL of the row's largest (plain floats: a handful of rows and
+        actuators)."""
+        out = []
+        for row in self.R.tolist():
+            peak = max((abs(a) for a in row), default=0.0)
+            cut = SEPARABLE_RTOL * max(peak, 1e-300)
+            out.append(tuple(j for j, a in enumerate(row) if abs(a) > cut))
+        return tuple(out)
+
     @property
     def separable(self) -> bool:
         """True when clipping per actuator is the exact QP solution."""
@@ -68,15 +83,7 @@ class ActuatorReduction:
         scale = float(np.max(np.abs(diag))) or 1.0
         if np.max(np.abs(H - np.diag(diag))) > SEPARABLE_RTOL * scale:
             return False
-        return not bool(np.any(np.count_nonzero(self._support(), axis=1) > 1))
-
-    def _support(self) -> np.ndarray:
-        """Which actuators each row touches (its coefficients above SEPARABLE_RTOL of the
-        row's largest), shape of R."""
-        A = np.abs(self.R)
-        peak = A.max(axis=1, initial=0.0)
-        support: np.ndarray = SEPARABLE_RTOL * np.maximum(peak, 1e-300)[:, None] < A
-        return support
+        return all(len(support) <= 1 for support in self.supports)
 
     def intervals(self) -> tuple[FloatArray, FloatArray, bool]:
         """Per-actuator [lo, hi] from the rows that touch one actuator each.
@@ -85,36 +92,21 @@ class ActuatorReduction:
         several actuators are ignored here.
         """
         m = self.tau0.shape[0]
-        lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
-        if self.R.shape[0] == 0:
-            return lo, hi, True
-        support = self._support()
-        count = np.count_nonzero(support, axis=1)
-        lb, ub = self.lower, self.upper
-        empty = count == 0  # rows on no actuator: 0 must lie within their bounds
+        lo, hi = [-math.inf] * m, [math.inf] * m
         consistent = True
-        if empty.any():
-            l0, u0 = lb[empty], ub[empty]
-            tol = INTERVAL_TOL * np.maximum(1.0, np.maximum(
-                np.where(np.isfinite(l0), np.abs(l0), 1.0),
-                np.where(np.isfinite(u0), np.abs(u0), 1.0)))
-            consistent = bool(np.all((l0 <= tol) & (u0 >= -tol)))
-        single = count == 1
-        if m == 1:  # one actuator: every row with a coefficient bounds it
-            a = self.R[single, 0]
-            if a.size:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    lo[0] = np.max(np.where(a > 0, lb[single] / a, ub[single] / a))
-                    hi[0] = np.min(np.where(a > 0, ub[single] / a, lb[single] / a))
-        elif single.any():
-            j = np.argmax(support[single], axis=1)
-            a = self.R[single][np.arange(j.size), j]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                b1 = np.where(a > 0, lb[single] / a, ub[single] / a)
-                b2 = np.where(a > 0, ub[single] / a, lb[single] / a)
-            np.maximum.at(lo, j, b1)
-            np.minimum.at(hi, j, b2)
-        return lo, hi, consistent
+        rows = zip(self.supports, self.R.tolist(), self.lower.tolist(), self.upper.tolist(),
+                   strict=True)
+        for support, row, lb, ub in rows:
+            if not support:  # a row on no actuator: 0 must lie within its bounds
+                tol = INTERVAL_TOL * max(1.0, abs(lb) if math.isfinite(lb) else 1.0,
+                                         abs(ub) if math.isfinite(ub) else 1.0)
+                consistent = consistent and lb <= tol and ub >= -tol
+            elif len(support) == 1:
+                j = support[0]
+                a = row[j]
+                b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
+                lo[j], hi[j] = max(lo[j], b1), min(hi[j], b2)
+        return np.array(lo), np.array(hi), consistent
 
     def clip(self) -> FloatArray | None:
         """The exact solution of a separable problem, or ``None`` when infeasible."""
@@ -132,8 +124,7 @@ class ActuatorReduction:
         if not consistent or np.any(lo > hi):
             return None
         tau = np.clip(self.tau0, lo, hi)
-        coupled = np.flatnonzero(np.count_nonzero(self._support(), axis=1) > 1).tolist() \
-            if self.R.shape[0] else []
+        coupled = [i for i, support in enumerate(self.supports) if len(support) > 1]
         for _ in range(20 if len(coupled) > 1 else 1):
             for i in coupled:
                 tau = _project_row_in_box(tau, self.R[i], self.lower[i], self.upper[i], lo, hi)
@@ -181,9 +172,8 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     kkt[:d, d:] = kkt[d:, :d].T
     rhs = np.zeros((k, m))
     rhs[d + p:, :] = np.eye(m)
-    try:
-        sol = np.linalg.solve(kkt, rhs)
-    except np.linalg.LinAlgError:
+    _, _, sol, info = lapack.dgesv(kkt, rhs)  # LAPACK directly: a few µs less than numpy's
+    if info != 0:  # singular
         sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
     W = sol[:d, :]
     z0 = closed.z

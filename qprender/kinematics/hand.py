@@ -37,6 +37,10 @@ class Hand(Kinematics):
         self._q_idx = [np.concatenate((np.arange(a_off[i], a_off[i + 1]),
                                        self._m + np.arange(p_off[i], p_off[i + 1])))
                        for i in range(len(self.fingers))]
+        # each finger's block of J, as an index built once (np.ix_ costs as much as a
+        # finger's own Jacobian)
+        self._blocks = [np.ix_(xi, qi) for xi, qi in zip(self._x_idx, self._q_idx,
+                                                            strict=True)]
 
     @property
     def n(self) -> int:
@@ -82,8 +86,9 @@ class Hand(Kinematics):
         qv = self._split(q, "q")
         xv = None if x is None else self._split(x, "x")
         J = np.zeros((self._n, self._n))
-        for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx, strict=True):
-            J[np.ix_(xi, qi)] = f.jacobian(qv[qi], None if xv is None else xv[xi])
+        for f, xi, qi, block in zip(self.fingers, self._x_idx, self._q_idx, self._blocks,
+                                    strict=True):
+            J[block] = f.jacobian(qv[qi], None if xv is None else xv[xi])
         return J
 
     def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:

@@ -115,7 +115,12 @@ class SurrogateFinger(Kinematics):
         self._x_lo = np.radians(g.x_lower_deg)
         self._x_hi = np.radians(g.x_upper_deg)
         self._margin = np.radians(g.margin_deg)
+        #: the workspace with its margin, as plain floats ((lo0, lo1), (hi0, hi1)) [rad]
+        self._bounds = (tuple((self._x_lo - self._margin).tolist()),
+                        tuple((self._x_hi + self._margin).tolist()))
         self._cache = _Cache()
+        self._hinge_key: tuple[float, float] | None = None
+        self._hinge_value: tuple[float, ...] = ()
         self._q_lo, self._q_hi = self._input_range()
 
     # --- interface ---------------------------------------------------------------------
@@ -183,9 +188,8 @@ class SurrogateFinger(Kinematics):
         return None
 
     def _inside(self, x: FloatArray) -> bool:
-        m = self._margin
-        return bool(self._x_lo[0] - m <= x[0] <= self._x_hi[0] + m
-                    and self._x_lo[1] - m <= x[1] <= self._x_hi[1] + m)
+        (lo0, lo1), (hi0, hi1) = self._bounds
+        return bool(lo0 <= x[0] <= hi0 and lo1 <= x[1] <= hi1)
 
     def _physical(self, q_mm: FloatArray, x: FloatArray) -> bool:
         c1, c2 = self._sliders(q_mm, x)
@@ -333,7 +337,18 @@ class SurrogateFinger(Kinematics):
 
     def _hinges(self, q_mm: FloatArray) -> tuple[float, ...]:
         """R1, R2 and their derivatives along l_x [per mm] and q_B [per rad], as scalars:
-        (R1x, R1y, R2x, R2y, dR1x_dl, dR1y_dl, dR2x_dl, dR2y_dl, dR1x_dqb, ..., dR2y_dqb)."""
+        (R1x, R1y, R2x, R2y, dR1x_dl, dR1y_dl, dR2x_dl, dR2y_dl, dR1x_dqb, ..., dR2y_dqb).
+
+        They depend on q only, so the last q's are kept: every Newton iteration of a forward
+        solve, and the Jacobian at the solution, reuse them."""
+        key = (float(q_mm[0]), float(q_mm[1]))
+        if key == self._hinge_key:
+            return self._hinge_value
+        value = self._compute_hinges(q_mm)
+        self._hinge_key, self._hinge_value = key, value
+        return value
+
+    def _compute_hinges(self, q_mm: FloatArray) -> tuple[float, ...]:
         th, dth = self._theta(float(q_mm[0]))
         crank = self.geometry.crank
         Bx = self._A[0] + crank * math.cos(th)
@@ -387,8 +402,9 @@ class SurrogateFinger(Kinematics):
         return Phi_q, Phi_x
 
     def _check_workspace(self, x: FloatArray, q: object = None, pose: object = None) -> None:
-        lo, hi = self._x_lo - self._margin, self._x_hi + self._margin
-        if not (np.all(x >= lo) and np.all(x <= hi)):
+        (lo0, lo1), (hi0, hi1) = self._bounds  # plain floats: two joints, every call
+        x0, x1 = float(x[0]), float(x[1])
+        if not (lo0 <= x0 <= hi0 and lo1 <= x1 <= hi1):
             deg = np.degrees(x)
             raise KinematicsError(
                 f"pose {np.array2string(deg, precision=2)}° is outside the workspace "

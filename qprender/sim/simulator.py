@@ -24,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.linalg import lapack
 
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..device_description import DeviceDescription, load_device
@@ -195,6 +196,10 @@ class Simulator(Device):
         kin, m = self.kinematics, self.kinematics.m
         J = kin.jacobian(self._q, self._x)
         J_a, J_p = J[:, :m], J[:, m:]
+        # one LU of J for both solves (Jᵀγ = [τ; 0] and J q̇ = ẋ), as RenderState does
+        lu, piv, info = lapack.dgetrf(J)
+        if info > 0:
+            raise np.linalg.LinAlgError("the Jacobian is singular")
         D = self.finger.damping
         gamma_u = np.asarray(self.user(self._t, self._x), dtype=np.float64)
         f = gamma_u + self.finger.passive_torque(self._x)
@@ -204,9 +209,9 @@ class Simulator(Device):
                                    dtype=np.float64)
             rhs = np.zeros(kin.n)
             rhs[:m] = self._tau
-            gamma_dev = np.linalg.solve(J.T, rhs)
+            gamma_dev = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
             xdot = (f + gamma_dev) / D
-            qdot = np.asarray(np.linalg.solve(J, xdot), dtype=np.float64)
+            qdot = lapack.dgetrs(lu, piv, xdot)[0]
             self._ldot = qdot[:m]
         else:
             ldot = self._command * self.max_speed
@@ -230,7 +235,7 @@ class Simulator(Device):
             qdot = np.concatenate((ldot, qdot_p))
             rhs = np.zeros(kin.n)
             rhs[:m] = tau
-            gamma_dev = np.linalg.solve(J.T, rhs)
+            gamma_dev = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
         q_new = self._q + h * qdot
         try:
             x_new = kin.forward(q_new, self._x)
