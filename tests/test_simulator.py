@@ -225,3 +225,22 @@ def test_the_controller_feeds_the_strategys_own_stiffness_estimator() -> None:
     assert len(calls) == 50
     plain = Controller(sim, qr.Renderer(qr.ForceSpace(0.5)), VirtualGrasp(), sim.dt)
     assert plain.estimator is None
+
+
+def test_the_physics_and_the_host_keep_their_own_kinematics() -> None:
+    """The simulated ground truth and the controller never share a warm-start cache: a
+    host-side solve (here a far-off pose) leaves the physics' warm start where the true
+    state put it, and the truth of two identical runs stays identical."""
+    desc = qr.load_device(DEVICES / "index_finger" / "device.yaml")
+    a, b = Simulator(desc, seed=3), Simulator(desc, seed=3)
+    assert a.kinematics is desc.kinematics and a._physics is not a.kinematics
+    command = Command(CommandMode.FORCE, np.array([4.0]), True)
+    lo, hi = desc.kinematics.x_range
+    far = desc.kinematics.inverse(lo + 0.9 * (hi - lo))
+    for _ in range(20):
+        warm = a._physics._cache.x.copy()  # type: ignore[attr-defined]
+        desc.kinematics.forward(far)  # the host solving somewhere else entirely
+        np.testing.assert_array_equal(a._physics._cache.x, warm)  # type: ignore[attr-defined]
+        a.write(command)
+        b.write(command)
+    np.testing.assert_array_equal(a.truth().x, b.truth().x)

@@ -17,6 +17,7 @@ sensors give at the current time (noise from a seeded generator). The equations 
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,9 +100,11 @@ class Simulator(Device):
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ConfigurationError("substeps", f"must be an integer ≥ 1 (got {substeps!r})",
                                      substeps)
-        kin = desc.kinematics
-        super().__init__(kin, CommandMode.FORCE if actuator == "force_source" else
-                         CommandMode.PWM)
+        super().__init__(desc.kinematics, CommandMode.FORCE if actuator == "force_source"
+                         else CommandMode.PWM)
+        # the physics' own copy of the model: its warm starts (and caches) follow the true
+        # state, never the controller's estimate, and the controller's never follow it
+        kin = self._physics = copy.deepcopy(desc.kinematics)
         self.description = desc
         self.actuator = actuator
         lo, hi = kin.x_range
@@ -141,7 +144,7 @@ class Simulator(Device):
 
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
-        kin, m = self.kinematics, self.kinematics.m
+        kin, m = self._physics, self._physics.m
         status = DeviceStatus.OK if self._enabled else DeviceStatus.DISABLED
         off = self.sensor_offsets
         q_a, sat1 = self._sensors["stroke"].measure(self._q[:m], self._rng, off.get("stroke", 0.0))
@@ -193,7 +196,7 @@ class Simulator(Device):
 
     # --- physics -----------------------------------------------------------------------
     def _substep(self, h: float) -> None:
-        kin, m = self.kinematics, self.kinematics.m
+        kin, m = self._physics, self._physics.m
         J = kin.jacobian(self._q, self._x)
         J_a, J_p = J[:, :m], J[:, m:]
         # one LU of J for both solves (Jᵀγ = [τ; 0] and J q̇ = ẋ), as RenderState does
