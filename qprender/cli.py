@@ -33,6 +33,7 @@ from .config import (
 )
 from .control import Controller, Mode, MonotonicClock
 from .control.runner import RunStats, run_realtime, run_simulated
+from .control.scheduling import SchedulingError, scheduled
 from .control.signals import StopSignals
 from .control.summary import RunSummary
 from .device import device_kinds
@@ -183,14 +184,20 @@ def run(
                 assert controller.safety is not None
                 return controller.safety.mode is Mode.SAFE
 
+            control = cfg.spec.control
             try:
-                if pace:
-                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(), tick,
-                                         latched)
-                else:
-                    stats = run_simulated(controller, steps, tick, latched)
+                with scheduled(control.cpu, control.realtime_priority, pace) as placed:
+                    if placed:
+                        progress.console.print(", ".join(placed), highlight=False)
+                    if pace:
+                        stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(),
+                                             tick, latched)
+                    else:
+                        stats = run_simulated(controller, steps, tick, latched)
             finally:
                 signals.shield()
+    except SchedulingError as exc:  # before the first period: nothing was commanded
+        raise _fail(2, f"{cfg.path}: {exc}") from None
     except QPRenderError as exc:
         where = f" (log: {log_path})" if log_path else ""
         raise _fail(1, f"runtime fault: {exc}{where}") from None

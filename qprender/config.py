@@ -262,6 +262,10 @@ class ControlConfig(StrictModel):
     duration: Positive | None = None
     realtime: bool = False
     force_loop: ForceLoopConfig = ForceLoopConfig()
+    #: pin the paced loop to this CPU (off by default; docs/control-loop.md)
+    cpu: Annotated[int, Field(ge=0, le=1023)] | None = None
+    #: run the paced loop under SCHED_FIFO at this priority (off by default)
+    realtime_priority: Annotated[int, Field(ge=1, le=99)] | None = None
 
 
 class SafetyConfig(StrictModel):

@@ -369,3 +369,21 @@ def test_closed_form_on_coupled_rows_of_a_hand_is_refused_at_load(tmp_path: Path
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "solver.name" in result.output, result.output
     assert "closed-form cannot solve rows that couple" in result.output
+
+
+@pytest.mark.parametrize("line,field", [
+    ("  cpu: -1", "control.cpu"), ("  realtime_priority: 0", "control.realtime_priority"),
+    ("  realtime_priority: 100", "control.realtime_priority"),
+])
+def test_scheduling_fields_are_bounded(tmp_path: Path, line: str, field: str) -> None:
+    path = write(tmp_path, GOOD.replace("  rate_hz: 1000", f"  rate_hz: 1000\n{line}"))
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2 and field in result.output, result.output
+
+
+def test_real_time_priority_is_refused_on_the_simulated_clock(tmp_path: Path) -> None:
+    path = write(tmp_path, GOOD.replace("  rate_hz: 1000",
+                                        "  rate_hz: 1000\n  realtime_priority: 10"))
+    result = runner.invoke(app, ["run", str(path), "--no-log", "--duration", "0.05"])
+    assert result.exit_code == 2, result.output
+    assert "control.realtime_priority" in result.output and "Traceback" not in result.output
