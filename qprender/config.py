@@ -23,6 +23,7 @@ from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
 from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
 from .solvers import available_solvers, loop_solvers
+from .solvers.registry import check_settings
 from .stiffness import (
     DifferenceQuotient,
     FixedStiffness,
@@ -387,6 +388,7 @@ def _build(path: Path, spec: RunConfig) -> Run:
                                       None if sc.phase_deg is None else
                                       _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
     _check_against_rating(spec, device)
+    check_settings(spec.solver.name, dict(spec.solver.settings))
     dt = 1.0 / spec.control.rate_hz
     duration = spec.control.duration or scenario.duration
     dbc = None

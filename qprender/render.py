@@ -24,6 +24,7 @@ from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_r
 from .projection import reduce_to_actuators
 from .solvers import CLOSED_FORM, make_backend
 from .solvers.base import SolverResult
+from .solvers.registry import check_settings
 from .state import FloatArray, Proxy, RenderState, Residuals, Status
 from .strategies.base import Strategy, target_vector
 
@@ -46,6 +47,8 @@ class Renderer:
         ConfigurationError: a constraint does not fit the strategy (e.g.
             :class:`~qprender.ProxyJointLimits` on a strategy without a pose variable).
         SolverNotFound: the solver name is unknown or not installed.
+        ConfigurationError: ``solver.settings`` the solver rejects (see
+            :func:`~qprender.solvers.registry.check_settings`).
     """
 
     def __init__(
@@ -73,6 +76,7 @@ class Renderer:
         self.constraints = constraints
         self.solver = solver
         self.verify = verify
+        check_settings(solver, solver_settings)  # a rejected setting fails here, not per step
         self._backend = make_backend(solver, **solver_settings)
         self._exact_backend = solver == CLOSED_FORM
         self._tau_prev: FloatArray | None = None

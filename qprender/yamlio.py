@@ -110,7 +110,27 @@ def read_yaml(path: str | Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise ConfigFileError(p, None, "", f"not valid YAML: {exc}") from None
     if data is None:
         raise ConfigFileError(p, 1, "", "the file is empty")
+    _refuse_duplicate_keys(p, node)
     return data, dict(_marks(node))
+
+
+def _refuse_duplicate_keys(path: Path, node: yaml.Node | None, where: str = "") -> None:
+    """A key given twice in one mapping is an error (YAML forbids it; PyYAML keeps the last
+    one silently, so ``max_force_N: 25`` then ``max_force_N: 30`` would mean 30)."""
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[Any, int] = {}
+        for key, value in node.value:
+            line = key.start_mark.line + 1
+            name = key.value
+            field = f"{where}.{name}" if where else str(name)
+            if name in seen:
+                raise ConfigFileError(path, line, field, f"given twice (first on line "
+                                      f"{seen[name]}); remove one")
+            seen[name] = line
+            _refuse_duplicate_keys(path, value, field)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _refuse_duplicate_keys(path, item, f"{where}.{i}" if where else str(i))
 
 
 def _line_of(loc: tuple[Any, ...], marks: dict[tuple[Any, ...], int]) -> int | None:

@@ -14,6 +14,7 @@ from qprender.cli import app
 from qprender.config import load_config
 from qprender.log import read_log
 from qprender.resources import default_config
+from qprender.yamlio import ConfigFileError
 
 ROOT = Path(__file__).resolve().parents[1]
 DEVICES = ("index_finger", "hand")
@@ -387,3 +388,43 @@ def test_real_time_priority_is_refused_on_the_simulated_clock(tmp_path: Path) ->
     result = runner.invoke(app, ["run", str(path), "--no-log", "--duration", "0.05"])
     assert result.exit_code == 2, result.output
     assert "control.realtime_priority" in result.output and "Traceback" not in result.output
+
+
+def test_a_key_given_twice_is_refused_with_both_lines(tmp_path: Path) -> None:
+    text = GOOD.replace("  max_force_N: 25.0", "  max_force_N: 25.0\n  max_force_N: 30.0")
+    path = write(tmp_path, text)
+    first = text.splitlines().index("  max_force_N: 25.0") + 1
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2, result.output
+    assert f"run.yaml:{first + 1}: safety.max_force_N: given twice (first on line {first})" \
+        in result.output.replace("\n", "")
+    nested = GOOD.replace("    limit: 25.0", "    limit: 25.0\n    limit: 20.0")
+    result = runner.invoke(app, ["validate", str(write(tmp_path, nested))])
+    assert result.exit_code == 2 and "constraints.0.limit: given twice" in result.output
+    # the device description is read the same way
+    device = (ROOT / "devices" / "index_finger" / "device.yaml").read_text()
+    twice = tmp_path / "twice.yaml"
+    twice.write_text(device.replace("name: ", "name: x\nname: ", 1))
+    with pytest.raises(ConfigFileError, match="name: given twice"):
+        qr.load_device(twice)
+
+
+@pytest.mark.parametrize("solver,settings", [("osqp", "{bogus: 3}"), ("daqp", "{bogus: 3}"),
+                                             ("clarabel", "{bogus: 3}"),
+                                             ("closed-form", "{bogus: 3}")])
+def test_solver_settings_the_solver_rejects_are_refused(tmp_path: Path, solver: str,
+                                                         settings: str) -> None:
+    text = GOOD.replace("  name: daqp", f"  name: {solver}\n  settings: {settings}")
+    path = write(tmp_path, text)
+    for command in (["validate", str(path)], ["run", str(path), "--no-log"]):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 2, result.output
+        assert "solver.settings" in result.output and "bogus" in result.output
+    # settings the solver takes still pass
+    good = GOOD.replace("  name: daqp", "  name: osqp\n  settings: {eps_abs: 1.0e-9}")
+    assert runner.invoke(app, ["validate", str(write(tmp_path, good))]).exit_code == 0
+
+
+def test_the_api_refuses_settings_the_solver_rejects() -> None:
+    with pytest.raises(qr.ConfigurationError, match=r"solver\.settings: osqp rejects"):
+        qr.Renderer(qr.ForceSpace(0.5), [], solver="osqp", bogus=1)

@@ -30,6 +30,11 @@ class DAQPBackend(Backend):
     name = "daqp"
 
     def __init__(self, **settings: float) -> None:
+        known = set(daqp.Model().settings)  # DAQP itself ignores names it does not know
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise ValueError(f"unknown daqp settings {unknown}; daqp has: "
+                             f"{', '.join(sorted(known))}")
         self.settings = {**SETTINGS, **settings}
         self.reset()
 

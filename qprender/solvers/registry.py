@@ -14,7 +14,7 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
-from ..errors import SolverNotFound
+from ..errors import ConfigurationError, SolverNotFound
 from .base import Backend
 
 CLOSED_FORM = "closed-form"
@@ -109,3 +109,45 @@ def make_backend(name: str, **settings: Any) -> Backend:
     if not isinstance(name, str):
         raise SolverNotFound(repr(name), available_solvers())
     return _factory(name)(**settings)
+
+
+def check_settings(name: str, settings: dict[str, Any]) -> None:
+    """Refuse solver settings the solver does not take, before any control step.
+
+    The backend is built with ``settings`` and solves a one-variable QP (min ½z² − z with
+    z ≤ 0.5): a setting the solver rejects, or one under which it cannot solve even that
+    (no answer, or one off by more than 1 %), is an error here instead of a fallback on
+    every step. The answer's accuracy is not judged here (loose tolerances are a choice;
+    the guard checks every answer). A solver that silently ignores unknown settings (some
+    qpsolvers back-ends do) passes: qprender cannot see those.
+
+    Raises:
+        ConfigurationError: field ``solver.settings``, naming the solver and its complaint.
+        SolverNotFound: the name is unknown here.
+    """
+    import numpy as np
+
+    from ..problem import QP
+
+    if not settings:
+        return
+    field = "solver.settings"
+    try:
+        backend = make_backend(name, **settings)
+    except SolverNotFound:
+        raise
+    except Exception as exc:  # TypeError (no settings at all), or the backend's own check
+        raise ConfigurationError(field, f"{name} does not take {sorted(settings)}: {exc}",
+                                 settings) from None
+    probe = QP(np.eye(1), np.array([-1.0]), np.zeros((0, 1)), np.zeros(0), np.eye(1),
+               np.array([-np.inf]), np.array([0.5]))
+    try:
+        result = backend.solve_qp(probe)
+    except Exception as exc:
+        raise ConfigurationError(field, f"{name} rejects {sorted(settings)}: "
+                                 f"{type(exc).__name__}: {exc}", settings) from None
+    z = None if result.z is None else float(np.asarray(result.z).reshape(-1)[0])
+    if not result.found or z is None or not abs(z - 0.5) <= 5e-3:
+        raise ConfigurationError(field, f"with {settings}, {name} cannot solve a one-variable "
+                                 f"test QP (got z = {z}, expected 0.5; {result.message})",
+                                 settings)
