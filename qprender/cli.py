@@ -6,6 +6,7 @@ fault (the safety filter latched the safe state, or the device failed).
 
 from __future__ import annotations
 
+import enum
 import hashlib
 from contextlib import ExitStack
 from pathlib import Path
@@ -41,12 +42,37 @@ from .errors import QPRenderError
 from .log import LogData, RunLog, read_log
 from .resources import default_config, devices_dir
 from .solvers import available_solvers
-from .yamlio import ConfigFileError
+from .yamlio import ConfigFileError, is_study, read_yaml
 
+# Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
+# arguments prints the help instead of "Missing command."
 app = typer.Typer(add_completion=False, help=__doc__.splitlines()[0] if __doc__ else None,
-                  pretty_exceptions_enable=False)
+                  pretty_exceptions_enable=False, rich_markup_mode="markdown",
+                  no_args_is_help=True)
 console = Console()
 errors = Console(stderr=True, soft_wrap=True)
+
+
+class StudyBackend(str, enum.Enum):
+    """Where the trials of `qprender study` run."""
+
+    JOBLIB = "joblib"
+    DASK = "dask"
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"qprender {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool | None, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="print the version and exit")] = None,
+) -> None:
+    """qprender: rendering strategies for underactuated hand exoskeletons."""
 
 
 def _fail(code: int, message: str) -> typer.Exit:
@@ -113,7 +139,7 @@ def run(
                                                   help="pace at the control rate")] = None,
     seed: Annotated[int | None, typer.Option(help="seed of the simulated sensor noise")] = None,
     log: Annotated[Path | None, typer.Option(help="MCAP log file (default: "
-                                                  "qprender-logs/<config>-<time>.mcap)")] = None,
+                                                  "`qprender-logs/<config>-<time>.mcap`)")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="write no log")] = False,
 ) -> None:
     """Run the control loop of a configuration, log it, and print a summary."""
@@ -489,7 +515,11 @@ def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
 @app.command()
 def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
     """Check a run or study configuration: every field, the device file, the solver."""
-    if "study" in config.stem:
+    try:
+        data, _ = read_yaml(config)
+    except ConfigFileError as exc:
+        raise _fail(2, str(exc)) from None
+    if is_study(data):
         from .study import load_study, tasks
 
         try:
@@ -584,7 +614,8 @@ def study(
                                                "the config's)")] = None,
     jobs: Annotated[int, typer.Option(min=1, help="parallel processes (workers with "
                                       "--backend dask)")] = 1,
-    backend: Annotated[str, typer.Option(help="joblib (local processes) or dask")] = "joblib",
+    backend: Annotated[StudyBackend, typer.Option(
+        help="joblib (local processes) or dask")] = StudyBackend.JOBLIB,
     scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
                                                   "a local cluster)")] = None,
     out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
@@ -594,8 +625,9 @@ def study(
     tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
     from .study import load_study, run_study, tasks
 
-    if backend not in ("joblib", "dask"):
-        raise _fail(2, f"--backend must be joblib or dask, got {backend!r}")
+    if scheduler is not None and backend is not StudyBackend.DASK:
+        raise _fail(2, "--scheduler: a Dask scheduler needs --backend dask")
+    backend_name = backend.value
     try:
         spec = load_study(config)
     except ConfigFileError as exc:
@@ -605,15 +637,15 @@ def study(
     if cycles is not None:
         spec = spec.with_cycles(cycles)
     total = len(tasks(spec))
-    unit = ("worker" if backend == "dask" else "process") + ("" if jobs == 1 else (
-        "s" if backend == "dask" else "es"))
+    dask = backend is StudyBackend.DASK
+    unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
-                  f"{jobs} {unit} ({backend})", highlight=False)
+                  f"{jobs} {unit} ({backend_name})", highlight=False)
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
                   console=console, transient=True) as progress:
         bar = progress.add_task("trials", total=total)
         try:
-            run_study(spec, out, jobs, backend, scheduler,
+            run_study(spec, out, jobs, backend_name, scheduler,
                       progress=lambda done, _n: progress.update(bar, completed=done))
         except RuntimeError as exc:
             raise _fail(2, str(exc)) from None

@@ -31,7 +31,7 @@ from .stiffness import (
     Regularizer,
     StiffnessLimits,
 )
-from .yamlio import ConfigFileError, read_yaml, validate_file
+from .yamlio import ConfigFileError, is_study, read_yaml, validate_file
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -464,6 +464,9 @@ def load_config(path: str | Path) -> Run:
     """
     p = Path(path)
     data, marks = read_yaml(p)
+    if is_study(data):
+        raise ConfigFileError(p, None, "", "this is a study configuration: run it with "
+                              "`qprender study`")
     spec = validate_file(RunConfig, p, data, marks)
     try:
         return _build(p, spec)

@@ -33,11 +33,14 @@ class ConfigFileError(QPRenderError, ValueError):
         field: dotted path of the offending field ('' for the whole file).
     """
 
-    def __init__(self, file: str | Path, line: int | None, field: str, message: str) -> None:
+    def __init__(self, file: str | Path, line: int | None, field: str, message: str,
+                 more: tuple[str, ...] = ()) -> None:
         where = f"{file}:{line}" if line is not None else f"{file}"
         text = f"{where}: {field}: {message}" if field else f"{where}: {message}"
-        super().__init__(text)
+        super().__init__("\n".join((text, *more)))
         self.file, self.line, self.field = str(file), line, field
+        #: the further errors of the same file, one ``file:line: field: message`` each
+        self.more = more
 
 
 class Yaml12Loader(yaml.SafeLoader):
@@ -87,10 +90,12 @@ def _marks(node: yaml.Node | None,
 
 
 def read_yaml(path: str | Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
-    """The data of a YAML file and the line of every entry (path tuple → 1-based line).
+    """The data of a YAML file (a mapping) and the line of every entry (path tuple →
+    1-based line).
 
     Raises:
-        ConfigFileError: the file is missing, unreadable, empty, or not valid YAML.
+        ConfigFileError: the file is missing, unreadable, not text, empty, not valid YAML,
+            not a mapping at the top, or has a key twice in one mapping.
     """
     p = Path(path)
     try:
@@ -99,6 +104,9 @@ def read_yaml(path: str | Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise ConfigFileError(p, None, "", "file not found") from None
     except OSError as exc:
         raise ConfigFileError(p, None, "", f"cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigFileError(p, None, "", "not a text file (a YAML configuration is UTF-8 "
+                              "text; is this a log?)") from None
     try:
         node = yaml.compose(text, Loader=Yaml12Loader)  # a SafeLoader
         data = yaml.load(text, Loader=Yaml12Loader)
@@ -110,6 +118,9 @@ def read_yaml(path: str | Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise ConfigFileError(p, None, "", f"not valid YAML: {exc}") from None
     if data is None:
         raise ConfigFileError(p, 1, "", "the file is empty")
+    if not isinstance(data, dict):
+        raise ConfigFileError(p, 1, "", "not a configuration: the top level must be a "
+                              f"mapping of fields, not a {type(data).__name__}")
     _refuse_duplicate_keys(p, node)
     return data, dict(_marks(node))
 
@@ -167,7 +178,8 @@ def validate_file(model: type[M], path: str | Path, data: Any = None,
     """Read ``path`` (unless ``data`` is given) and validate it as ``model``.
 
     Raises:
-        ConfigFileError: naming the file, the line and the dotted field of the first error.
+        ConfigFileError: naming the file, the line and the dotted field of the first error;
+            every further error follows on a line of its own (``more``).
     """
     if data is None:
         data, marks = read_yaml(path)
@@ -175,20 +187,39 @@ def validate_file(model: type[M], path: str | Path, data: Any = None,
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        error = exc.errors()[0]
-        loc = tuple(error["loc"])
-        if error["type"] == "union_tag_invalid":  # point at the tag field itself
-            loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
-        # drop pydantic's type tags ("constrained-float", "list[...]") and discriminator
-        # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields
-        clean = tuple(part for part in loc
-                      if not (isinstance(part, str) and re.search(r"[\[\]\-\s:]", part)))
-        clean = tuple(part for part in clean if part in _path_keys(marks) or isinstance(part, int)
-                      or part == clean[-1])
-        field = ".".join(str(part) for part in clean)
-        raise ConfigFileError(path, _line_of(clean, marks), field,
-                              _describe(dict(error))) from None
+        found = []
+        for error in exc.errors():
+            entry = _locate(dict(error), marks)
+            if entry not in found:
+                found.append(entry)
+        (line, field, message), rest = found[0], found[1:]
+        more = tuple(f"{path}:{ln}: {fd}: {msg}" if ln is not None else f"{path}: {fd}: {msg}"
+                     for ln, fd, msg in rest)
+        raise ConfigFileError(path, line, field, message, more) from None
+
+
+def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int]
+            ) -> tuple[int | None, str, str]:
+    """(line, dotted field, message) of one pydantic error."""
+    loc = tuple(error["loc"])
+    if error["type"] == "union_tag_invalid":  # point at the tag field itself
+        loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
+    # drop pydantic's type tags ("constrained-float", "list[...]") and discriminator
+    # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields
+    clean = tuple(part for part in loc
+                  if not (isinstance(part, str) and re.search(r"[\[\]\-\s:]", part)))
+    clean = tuple(part for part in clean if part in _path_keys(marks) or isinstance(part, int)
+                  or part == clean[-1])
+    field = ".".join(str(part) for part in clean)
+    return _line_of(clean, marks), field, _describe(error)
 
 
 def _path_keys(marks: dict[tuple[Any, ...], int]) -> set[Any]:
     return {part for key in marks for part in key}
+
+
+def is_study(data: Any) -> bool:
+    """Whether the data of a configuration file is a study's (its ``device`` is the path of
+    a device description and it names no strategy) rather than a run's."""
+    return isinstance(data, dict) and isinstance(data.get("device"), str) \
+        and "strategy" not in data

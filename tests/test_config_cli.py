@@ -428,3 +428,59 @@ def test_solver_settings_the_solver_rejects_are_refused(tmp_path: Path, solver: 
 def test_the_api_refuses_settings_the_solver_rejects() -> None:
     with pytest.raises(qr.ConfigurationError, match=r"solver\.settings: osqp rejects"):
         qr.Renderer(qr.ForceSpace(0.5), [], solver="osqp", bogus=1)
+
+
+def test_validate_tells_a_run_from_a_study_by_content_not_by_name(tmp_path: Path) -> None:
+    study = (ROOT / "devices" / "index_finger" / "configs" / "study-quick.yaml").read_text()
+    (tmp_path / "device.yaml").write_text(
+        (ROOT / "devices" / "index_finger" / "device.yaml").read_text())
+    quick = tmp_path / "quick.yaml"  # a study without "study" in its name
+    quick.write_text(study.replace("../device.yaml", "device.yaml"))
+    result = runner.invoke(app, ["validate", str(quick)])
+    assert result.exit_code == 0 and "study on" in result.output, result.output
+    grasp = write(tmp_path, GOOD).rename(tmp_path / "my-study-grasp.yaml")  # a run
+    result = runner.invoke(app, ["validate", str(grasp)])
+    assert result.exit_code == 0 and "force_space on" in result.output, result.output
+    result = runner.invoke(app, ["study", str(grasp), "--out", str(tmp_path / "s")])
+    assert result.exit_code == 2 and "this is a run configuration" in result.output
+    result = runner.invoke(app, ["run", str(quick), "--no-log"])
+    assert result.exit_code == 2 and "this is a study configuration" in result.output
+
+
+def test_every_validation_error_is_shown_with_its_line(tmp_path: Path) -> None:
+    text = GOOD.replace("  stiffness: 0.5", "  stiffnes: 0.5")
+    path = write(tmp_path, text)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if "stiffnes:" in row)
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    assert "strategy.stiffness: required field is missing" in result.output
+    assert f"run.yaml:{line}: strategy.stiffnes: unknown field" in result.output
+
+
+def test_files_that_are_not_configurations_get_one_line(tmp_path: Path) -> None:
+    log = tmp_path / "x.mcap"
+    log.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    result = runner.invoke(app, ["validate", str(log)])
+    assert result.exit_code == 2 and "not a text file" in result.output, result.output
+    table = tmp_path / "run.csv"
+    table.write_text("t,x0,x1\n" + "".join(f"{i},0.1,0.2\n" for i in range(20000)))
+    result = runner.invoke(app, ["validate", str(table)])
+    assert result.exit_code == 2 and "not a configuration" in result.output, result.output[:300]
+    assert len(result.output) < 400  # not the whole file back
+
+
+def test_cli_conventions_version_help_units_and_choices() -> None:
+    from qprender import __version__
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"qprender {__version__}"
+    bare = runner.invoke(app, [])
+    assert "Usage" in bare.output and "run" in bare.output and "Missing command" not in \
+        bare.output
+    assert "run length [s]" in runner.invoke(app, ["run", "--help"]).output
+    assert "<config>-<time>" in runner.invoke(app, ["run", "--help"]).output
+    quick = str(ROOT / "devices" / "index_finger" / "configs" / "study-quick.yaml")
+    bogus = runner.invoke(app, ["study", quick, "--backend", "bogus"])
+    assert bogus.exit_code == 2 and "joblib" in bogus.output
+    lone = runner.invoke(app, ["study", quick, "--scheduler", "tcp://127.0.0.1:1"])
+    assert lone.exit_code == 2 and "--scheduler" in lone.output

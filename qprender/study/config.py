@@ -13,7 +13,7 @@ from ..config import GraspSettings
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import QPRenderError
 from ..kinematics import SurrogateFinger
-from ..yamlio import ConfigFileError, read_yaml, validate_file
+from ..yamlio import ConfigFileError, is_study, read_yaml, validate_file
 from .experiment import CONDITIONS, Settings
 from .subjects import Population
 
@@ -150,6 +150,9 @@ def load_study(path: str | Path) -> Study:
     """
     p = Path(path)
     data, marks = read_yaml(p)
+    if not is_study(data):
+        raise ConfigFileError(p, None, "", "this is a run configuration: run it with "
+                              "`qprender run`")
     spec = validate_file(StudyConfig, p, data, marks)
     device_path = (p.parent / spec.device).resolve()
     try:
