@@ -39,7 +39,7 @@ from .control.signals import StopSignals
 from .control.summary import RunSummary
 from .device import device_kinds
 from .errors import QPRenderError
-from .log import LogData, RunLog, read_log
+from .log import LogData, LogFormatError, RunLog, read_log
 from .resources import default_config, devices_dir
 from .solvers import available_solvers
 from .yamlio import ConfigFileError, is_study, read_yaml
@@ -546,6 +546,10 @@ def plot(
 
     data = _read(log)
     folder = out or log.with_suffix("")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _fail(1, f"--out: cannot create {folder}: {exc.strerror}") from None
     for path in plot_run(data, folder):
         console.print(f"wrote {path}", highlight=False)
 
@@ -565,7 +569,7 @@ def export(
     if csv is not None:
         import csv as csv_module
 
-        with csv.open("w", newline="", encoding="utf-8") as f:
+        with _writable(csv).open("w", newline="", encoding="utf-8") as f:
             writer = csv_module.writer(f)
             writer.writerow(header)
             writer.writerows(zip(*table, strict=True))
@@ -576,7 +580,7 @@ def export(
             import pyarrow.parquet as pq
         except ImportError:
             raise _fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
-        pq.write_table(pa.table(dict(zip(header, table, strict=True))), parquet)
+        pq.write_table(pa.table(dict(zip(header, table, strict=True))), _writable(parquet))
         console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
 
 
@@ -596,12 +600,33 @@ def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:
 
 
 def _read(log: Path) -> LogData:
+    """A log with at least one control step, or a one-line error (exit 2: not a log; exit
+    1: a log without steps). A truncated log is read up to where it ends, with a warning."""
     try:
-        return read_log(log)
+        data = read_log(log)
     except FileNotFoundError:
         raise _fail(2, f"{log}: file not found") from None
+    except LogFormatError:
+        raise _fail(2, f"{log}: not an MCAP log of qprender run (plot and export read the "
+                       ".mcap a run writes)") from None
     except Exception as exc:  # a corrupt or foreign file
         raise _fail(2, f"{log}: not a readable qprender log ({exc})") from None
+    if data.steps == 0:
+        cut = " (it ends before the first one: truncated)" if data.truncated else ""
+        raise _fail(1, f"{log}: the log holds no control steps{cut}")
+    if data.truncated:
+        errors.print(f"[yellow]warning:[/] {escape(str(log))} ends early (a run that was "
+                     f"killed): {data.steps} steps read", highlight=False)
+    return data
+
+
+def _writable(path: Path) -> Path:
+    """``path`` with its folder created, or a one-line error (exit 1)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _fail(1, f"cannot create {path.parent}: {exc.strerror}") from None
+    return path
 
 
 @app.command()

@@ -32,6 +32,7 @@ from . import __version__
 from .control.controller import StepRecord
 from .control.safety import SafetyEvent
 from .device import DeviceEvent
+from .errors import QPRenderError
 
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
 
@@ -200,6 +201,8 @@ class LogData:
     safety: list[dict[str, Any]]
     device: list[dict[str, Any]] = field(default_factory=list)
     version: str = ""
+    #: the file ended before its footer (a run that was killed): what was flushed is here
+    truncated: bool = False
 
     @property
     def steps(self) -> int:
@@ -233,13 +236,30 @@ def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return out
 
 
+#: The first bytes of every MCAP file.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogFormatError(QPRenderError, ValueError):
+    """A file that is not a qprender MCAP log."""
+
+
 def read_log(path: str | Path) -> LogData:
     """Read a qprender MCAP log back into arrays. Reads sequentially, so the flushed part of
-    a log whose run crashed (no footer) reads too."""
+    a log whose run crashed (no footer) reads too (``truncated`` is then set).
+
+    Raises:
+        FileNotFoundError: no such file.
+        LogFormatError: the file is not an MCAP log (a CSV export, a config).
+    """
     rows: dict[str, list[dict[str, Any]]] = {topic: [] for topic in SCHEMAS}
     config: dict[str, str] = {}
     version = ""
+    truncated = False
     with Path(path).open("rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise LogFormatError(f"{path}: not an MCAP log (no MCAP header)")
+        f.seek(0)
         try:
             for record in NonSeekingReader(f).iter_metadata():
                 if record.name == "config":
@@ -254,7 +274,7 @@ def read_log(path: str | Path) -> LogData:
                 if channel.topic in rows:
                     rows[channel.topic].append(json.loads(message.data))
         except McapError:
-            pass  # the unflushed tail of a crashed run
+            truncated = True  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
     return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"],
-                   rows["/device"], version)
+                   rows["/device"], version, truncated)

@@ -206,3 +206,15 @@ def test_a_database_the_codec_cannot_compile_is_refused_at_load(tmp_path: Path) 
     bad.write_text(text)
     with pytest.raises(ValueError, match=r"COMMAND\.force_setpoint: range"):
         Protocol(bad)
+
+
+def test_the_bus_load_table_runs_where_the_package_is_installed(tmp_path: Path) -> None:
+    """docs/can-protocol.md's `python -m qprender.can.busload`, from a folder that is not
+    the repository (an installed package finds its own shipped DBC)."""
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "qprender.can.busload"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "five fingers, everything at 1 kHz" in result.stdout

@@ -108,3 +108,44 @@ def test_the_config_hash_covers_the_device_description(tmp_path: Path) -> None:
         assert result.exit_code == 0, result.output
         hashes.append(read(log).config["sha256"])
     assert hashes[0] != hashes[1]
+
+
+def test_plot_and_export_refuse_what_is_not_a_log_and_survive_truncation(
+        tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+
+    runner = CliRunner()
+    log = tmp_path / "run.mcap"
+    assert runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log)]).exit_code == 0
+    # a CSV (or any other file) is not a log: one line, exit 2, no KeyError
+    csv = tmp_path / "deep" / "er" / "run.csv"  # a folder that does not exist yet
+    exported = runner.invoke(app, ["export", str(log), "--csv", str(csv)])
+    assert exported.exit_code == 0 and csv.is_file(), exported.output
+    result = runner.invoke(app, ["plot", str(csv)])
+    assert result.exit_code == 2 and "not an MCAP log" in result.output, result.output
+    # a log cut before its first step: an error, not "0 rows"
+    data = log.read_bytes()
+    head = tmp_path / "head.mcap"
+    head.write_bytes(data[:1200])
+    result = runner.invoke(app, ["export", str(head), "--csv", str(tmp_path / "h.csv")])
+    assert result.exit_code == 1 and "no control steps" in result.output, result.output
+    # a log cut in the middle (one chunk per step here): the steps before the cut, with a
+    # warning
+    chunked = tmp_path / "chunked.mcap"
+    ctrl = Controller(Simulator(DEVICE, seed=3), qr.Renderer(qr.ForceSpace(0.5)),
+                      VirtualGrasp(), 1e-3)
+    with RunLog(chunked, {}, flush_interval=0.0) as writer:
+        for _ in range(40):
+            writer.step(ctrl.step())
+    half = tmp_path / "half.mcap"
+    half.write_bytes(chunked.read_bytes()[:len(chunked.read_bytes()) // 2])
+    assert read_log(half).truncated and not read_log(chunked).truncated
+    assert 0 < read_log(half).steps < 40
+    result = runner.invoke(app, ["export", str(half), "--csv", str(tmp_path / "half.csv")])
+    assert result.exit_code == 0 and "ends early" in result.output, result.output
+    # an output folder that cannot be created: one line, exit 1
+    result = runner.invoke(app, ["plot", str(log), "--out", "/proc/qprender-cannot"])
+    assert result.exit_code == 1 and "cannot create" in result.output, result.output
+    assert "Traceback" not in result.output

@@ -234,4 +234,5 @@ def test_the_dask_backend_without_dask_says_what_to_install(
     assert result.exit_code == 2
     assert "pip install 'qprender[dask]'" in result.output.replace("\n", "")
     bad = runner.invoke(app, ["study", str(tiny_study(tmp_path)), "--backend", "ray"])
-    assert bad.exit_code == 2 and "joblib or dask" in bad.output
+    # a choice: typer names the value and the choices
+    assert bad.exit_code == 2 and all(w in bad.output for w in ("'ray'", "joblib", "dask"))

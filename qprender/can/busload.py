@@ -12,8 +12,8 @@ analysis", Real-Time Systems 35, 2007):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
+from ..resources import devices_dir
 from .protocol import Protocol
 
 
@@ -55,7 +55,7 @@ def load(streams: list[Traffic], bitrate: float = 1e6) -> float:
 
 def main() -> None:
     """Print the worst-case bus load of the shipped protocol at 1 Mbit/s."""
-    dbc = Path(__file__).resolve().parents[2] / "devices" / "index_finger" / "can.dbc"
+    dbc = devices_dir() / "index_finger" / "can.dbc"  # a checkout's devices/, or the wheel's
     proto = Protocol(dbc, nodes=5)
     print("| case | streams | worst-case load at 1 Mbit/s |")
     print("|---|---|---|")
