@@ -15,8 +15,8 @@ random schedule (``fault_rate`` per period, lasting 1–8 periods):
   host re-arms).
 
 Every ``segment`` seconds the simulated user's passive stiffness is drawn anew. The
-injections are written with their start and end on ``time.monotonic()``, which both
-processes share.
+injections are written with their start (when the first spoiled frame went out on the
+wire) and end on ``time.monotonic()``, which both processes share.
 
 The host runs in this process on exactly the real-device path (``CanDevice`` over
 python-can's ``slcan``, paced by the real-time runner, arming handshake, watchdogs), with a
@@ -84,18 +84,35 @@ def bench_config() -> Path:
 
 # --- the device side -----------------------------------------------------------------------
 class FaultyWire(can.BusABC):
-    """The emulator's end of the bus, spoiling what it sends while ``kind`` is set."""
+    """The emulator's end of the bus, spoiling what it sends while ``kind`` is set. The
+    time the first spoiled frame went out (or, for silence, would have) is written into
+    ``injection["t0"]``: the reaction is measured from the wire, not from the decision
+    (the emulator process may be descheduled in between)."""
 
     def __init__(self, inner: can.BusABC, protocol: Protocol, **kwargs: Any) -> None:
         self.inner, self.database = inner, protocol
         self.kind = ""
+        self.injection: dict[str, Any] | None = None
         self.channel_info = f"faults on {inner.channel_info}"
         super().__init__(channel="faulty-wire", **kwargs)
+
+    def spoil(self, kind: str, injection: dict[str, Any] | None) -> None:
+        """Spoil frames as ``kind`` from now on ("" for none), timing ``injection``."""
+        self.kind, self.injection = kind, injection
+
+    def _mark(self) -> None:
+        if self.injection is not None and not self.injection.get("sent"):
+            self.injection["t0"], self.injection["sent"] = time.monotonic(), True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         name, node = self.database.message_of(msg.arbitration_id)
         kind = self.kind
         if kind == "silence" and name in ("STATE", "PADS"):
+            self._mark()
+            return
+        if kind == "device_fault" and name == "FAULT":
+            self.inner.send(msg, timeout)
+            self._mark()
             return
         if name == "STATE" and kind == "garbage":
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data)[:3],
@@ -107,6 +124,8 @@ class FaultyWire(can.BusABC):
             frame_id, data, _ = self.database.encode("STATE", values, node)
             msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
         self.inner.send(msg, timeout)
+        if kind and name == "STATE":
+            self._mark()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return self.inner.recv(timeout), False
@@ -135,7 +154,7 @@ class Injector:
         if self._left > 0:
             self._left -= 1
             if self._left == 0:
-                self.wire.kind = ""
+                self.wire.spoil("", None)
                 self.injections[-1]["t1"] = now
             return
         if self.rng.random() >= self.fault_rate:
@@ -143,13 +162,17 @@ class Injector:
         kind = str(self.rng.choice(KINDS))
         periods = 1 if kind == "device_fault" else int(self.rng.integers(1, 9))
         latched = self.emulator.nodes[0].latched is not None
-        self.injections.append({"kind": kind, "periods": periods, "t0": now,
-                                "t1": now + periods * self.dt, "while_latched": latched})
+        injection = {"kind": kind, "periods": periods, "t0": now, "sent": False,
+                     "t1": now + periods * self.dt, "while_latched": latched}
+        self.injections.append(injection)
         if kind == "device_fault":
-            self.emulator.fault(1, FaultCode.SENSOR_FAULT)
-            self.injections[-1]["t1"] = now + 3 * self.dt  # the host must be safe by then
+            self.wire.spoil(kind, injection)
+            self.emulator.fault(1, FaultCode.SENSOR_FAULT)  # its FAULT frame marks t0
+            self.wire.spoil("", None)
+            injection["t1"] = injection["t0"] + 3 * self.dt  # the host must be safe by then
             return
-        self.wire.kind, self._left = kind, periods
+        self.wire.spoil(kind, injection)
+        self._left = periods
 
 
 def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segment: float,
@@ -282,6 +305,8 @@ def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
     host_t, flagged, streak = body.host_t[:n], body.flagged[:n], body.streak[:n]
     due = unreacted = 0
     for inj in injections:
+        if not inj.get("sent", True):
+            continue  # nothing went out (a firmware already latched sends no FAULT frame)
         kind, t0, t1 = inj["kind"], inj["t0"], inj["t1"]
         start = t0 + (timeout + 2 * dt if kind in ("silence", "garbage") else DELIVERY)
         window = (host_t >= start) & (host_t < t1)

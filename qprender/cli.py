@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 import hashlib
+import re
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
@@ -683,6 +684,8 @@ def study(
 def info() -> None:
     """Version, solvers available here, devices known."""
     table = Table(show_header=False)
+    table.add_column(no_wrap=True)
+    table.add_column(overflow="fold")  # paths are folded, never cut with "…"
     table.add_row("qprender", __version__)
     table.add_row("solvers", ", ".join(available_solvers()))
     table.add_row("device backends", ", ".join(device_kinds()))
@@ -691,6 +694,63 @@ def info() -> None:
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
     table.add_row("default run", str(default_config()))
     console.print(table)
+
+
+def shipped_configs() -> list[Path]:
+    """The run and study configurations shipped with qprender (``<device>/configs/*.yaml``)."""
+    return sorted(devices_dir().glob("*/configs/*.yaml"))
+
+
+def copy_config(source: Path, folder: Path) -> Path:
+    """Copy a configuration into ``folder``, its relative paths (the device description,
+    the message database) made absolute so that the copy works where it lands."""
+    text = source.read_text(encoding="utf-8")
+    data, _ = read_yaml(source)
+    device = data.get("device")
+    relative = [device] if isinstance(device, str) else [
+        device.get(key) for key in ("description", "dbc") if isinstance(device, dict)]
+    for value in relative:
+        if isinstance(value, str) and not Path(value).is_absolute():
+            absolute = str((source.parent / value).resolve()).replace("\\", "\\\\")
+            text = re.sub(rf"(:\s*){re.escape(value)}(\s|$)", rf"\g<1>{absolute}\g<2>", text,
+                          count=1)
+    target = folder / source.name
+    target.write_text(text, encoding="utf-8")
+    return target
+
+
+@app.command()
+def configs(
+    copy: Annotated[str | None, typer.Option(
+        help="copy this one (e.g. `index_finger/grasp-force-space.yaml`) into `--to`, as a "
+             "starting point")] = None,
+    to: Annotated[Path, typer.Option(help="folder to copy into")] = Path("."),
+    force: Annotated[bool, typer.Option("--force", help="overwrite a file of the same "
+                                                        "name")] = False,
+) -> None:
+    """List the shipped configurations, or copy one into a folder of yours."""
+    folder = devices_dir()
+    names = {f"{p.parent.parent.name}/{p.name}": p for p in shipped_configs()}
+    if copy is None:
+        console.print(f"shipped configurations (in {folder}):", highlight=False, soft_wrap=True)
+        for name in names:
+            console.print(f"  {name}", highlight=False)
+        console.print("copy one to start from: qprender configs --copy NAME", highlight=False)
+        return
+    source = names.get(copy) or names.get(copy.removesuffix(".yaml") + ".yaml")
+    if source is None:
+        raise _fail(2, f"--copy: no shipped configuration {copy!r}; `qprender configs` "
+                       "lists them")
+    target = to / source.name
+    if target.exists() and not force:
+        raise _fail(2, f"{target} exists (--force to overwrite)")
+    try:
+        to.mkdir(parents=True, exist_ok=True)
+        written = copy_config(source, to)
+    except OSError as exc:
+        raise _fail(1, f"cannot write {target}: {exc.strerror}") from None
+    command = "study" if is_study(read_yaml(written)[0]) else "run"
+    console.print(f"wrote {written} (try it: qprender {command} {written})", highlight=False)
 
 
 def main() -> None:

@@ -38,13 +38,16 @@ def test_the_faulty_wire_spoils_state_frames(kind: str) -> None:
     device_end = can.Bus(interface="virtual", channel="wire", receive_own_messages=False)
     host_end = can.Bus(interface="virtual", channel="wire", receive_own_messages=False)
     wire = bench_soak.FaultyWire(device_end, protocol)
-    wire.kind = kind
+    injection: dict[str, Any] = {"t0": -1.0, "sent": False}
+    wire.spoil(kind, injection)
     try:
         wire.send(state_frame(protocol))
         got = host_end.recv(timeout=0.1)
     finally:
         wire.shutdown()
         host_end.shutdown()
+    # the injection is timed from the first spoiled frame on the wire
+    assert injection["sent"] is bool(kind) and (injection["t0"] > 0) is bool(kind)
     if kind == "silence":
         assert got is None
         return

@@ -484,3 +484,28 @@ def test_cli_conventions_version_help_units_and_choices() -> None:
     assert bogus.exit_code == 2 and "joblib" in bogus.output
     lone = runner.invoke(app, ["study", quick, "--scheduler", "tcp://127.0.0.1:1"])
     assert lone.exit_code == 2 and "--scheduler" in lone.output
+
+
+def test_shipped_configs_are_listed_and_copied_to_work_anywhere(tmp_path: Path) -> None:
+    listed = runner.invoke(app, ["configs"])
+    assert listed.exit_code == 0
+    for name in ("index_finger/grasp-force-space.yaml", "hand/grasp-force-space-can.yaml",
+                 "index_finger/study-quick.yaml"):
+        assert name in listed.output
+    for name in ("index_finger/grasp-force-space-can", "index_finger/study-quick.yaml"):
+        copied = runner.invoke(app, ["configs", "--copy", name, "--to", str(tmp_path)])
+        assert copied.exit_code == 0, copied.output
+    for copy in ("grasp-force-space-can.yaml", "study-quick.yaml"):
+        # the copy's relative paths were made absolute: it validates where it landed
+        result = runner.invoke(app, ["validate", str(tmp_path / copy)])
+        assert result.exit_code == 0, result.output
+    again = runner.invoke(app, ["configs", "--copy", "index_finger/study-quick.yaml", "--to",
+                                str(tmp_path)])
+    assert again.exit_code == 2 and "--force" in again.output
+    unknown = runner.invoke(app, ["configs", "--copy", "nothing.yaml"])
+    assert unknown.exit_code == 2 and "qprender configs" in unknown.output
+
+
+def test_info_folds_long_paths_instead_of_cutting_them() -> None:
+    result = CliRunner().invoke(app, ["info"], terminal_width=80)
+    assert result.exit_code == 0 and "…" not in result.output
