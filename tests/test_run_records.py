@@ -89,6 +89,8 @@ def test_the_run_summary_agrees_with_the_list_based_oracle() -> None:
     pose = np.degrees(np.sqrt(np.mean((x - x_d) ** 2, axis=0)))
     assert summary.steps == 600 and summary.rendered == len(rendered)
     np.testing.assert_allclose(summary.torque_error_ratio(), ratio, rtol=1e-9)
+    overall = np.sqrt(np.sum((gamma - gamma_d) ** 2) / np.sum(gamma_d**2))
+    assert math.isclose(summary.torque_error_overall() or 0.0, overall, rel_tol=1e-9)
     np.testing.assert_allclose(summary.pose_error_deg(), pose, rtol=1e-9)
     assert math.isclose(summary.energy, delivered_energy(trial), rel_tol=1e-9, abs_tol=1e-15)
     assert summary.device_time(ctrl.dt) == trial[-1].t - trial[0].t + ctrl.dt
@@ -97,6 +99,7 @@ def test_the_run_summary_agrees_with_the_list_based_oracle() -> None:
 def test_an_empty_summary_reports_nothing() -> None:
     summary = RunSummary()
     assert summary.torque_error_ratio() is None and summary.pose_error_deg() is None
+    assert summary.torque_error_overall() is None
     assert summary.energy == 0.0 and summary.device_time(1e-3) == 0.0
 
 

@@ -73,6 +73,15 @@ class RunSummary:
             np.sqrt(self._torque_ref2 / self.rendered), 1e-12)
         return ratio
 
+    def torque_error_overall(self) -> float | None:
+        """RMS‖γ_r − γ_d‖ / RMS‖γ_d‖ over every joint at once (``None`` before a rendered
+        step): the one number to compare runs by, lower is better. A per-joint ratio can
+        be large on a joint whose desired torque is small."""
+        if self._torque_err2 is None or self._torque_ref2 is None:
+            return None
+        return float(math.sqrt(float(self._torque_err2.sum()))
+                     / max(math.sqrt(float(self._torque_ref2.sum())), 1e-12))
+
     def pose_error_deg(self) -> FloatArray | None:
         """RMS(x − x_d) per joint [deg] (``None`` before a rendered step)."""
         if self._pose_err2 is None:
