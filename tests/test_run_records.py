@@ -160,3 +160,17 @@ def test_the_snippet_of_docs_control_loop_runs() -> None:
         exec(compile(block.split("```")[0], "docs/control-loop.md", "exec"), namespace)
         summary = namespace["summary"]
         assert isinstance(summary, RunSummary) and summary.steps == 2000
+
+
+def test_the_run_summary_gives_the_overall_torque_error_first() -> None:
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+
+    result = CliRunner().invoke(app, ["run", "--no-log", "--duration", "0.2"],
+                                terminal_width=100)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    overall = next(i for i, row in enumerate(lines) if "all joints (lower is better)" in row)
+    per_joint = next(i for i, row in enumerate(lines) if "the same per joint" in row)
+    assert overall < per_joint
