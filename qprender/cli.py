@@ -110,9 +110,9 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
     t_err, p_err = summary.torque_error_ratio(), summary.pose_error_deg()
     overall = summary.torque_error_overall()
     if t_err is not None and p_err is not None and overall is not None:
-        table.add_row(escape("RMS torque error / RMS desired, all joints (lower is better)"),
+        table.add_row(escape("RMS torque error / RMS desired (lower is better)"),
                       f"{overall:.3f}")
-        table.add_row(escape("  the same per joint (large where little torque is asked)"),
+        table.add_row(escape("  per joint (large where little is asked)"),
                       ", ".join(f"{v:.3f}" for v in t_err))
         table.add_row(escape("RMS pose error per joint [deg]"),
                       ", ".join(f"{v:.2f}" for v in p_err))

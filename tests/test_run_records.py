@@ -76,7 +76,7 @@ def test_the_run_summary_agrees_with_the_list_based_oracle() -> None:
         summary = RunSummary()
         ctrl.listeners.append(summary)
         ctrl.start()
-        for _ in range(600):
+        for _ in range(1500):  # through contact with the virtual object
             ctrl.step()
     # the oracle: what `qprender run` computed from the kept records before
     rendered = [r for r in trial if r.proxy is not None]
@@ -87,9 +87,11 @@ def test_the_run_summary_agrees_with_the_list_based_oracle() -> None:
     ratio = np.sqrt(np.mean((gamma - gamma_d) ** 2, axis=0)) / np.maximum(
         np.sqrt(np.mean(gamma_d**2, axis=0)), 1e-12)
     pose = np.degrees(np.sqrt(np.mean((x - x_d) ** 2, axis=0)))
-    assert summary.steps == 600 and summary.rendered == len(rendered)
+    assert summary.steps == 1500 and summary.rendered == len(rendered)
     np.testing.assert_allclose(summary.torque_error_ratio(), ratio, rtol=1e-9)
-    overall = np.sqrt(np.sum((gamma - gamma_d) ** 2) / np.sum(gamma_d**2))
+    overall = np.sqrt(np.sum((gamma - gamma_d) ** 2)) / max(np.sqrt(np.sum(gamma_d**2)),
+                                                             1e-12)
+    assert overall > 0.0  # the grasp is in contact: the check is not 0 against 0
     assert math.isclose(summary.torque_error_overall() or 0.0, overall, rel_tol=1e-9)
     np.testing.assert_allclose(summary.pose_error_deg(), pose, rtol=1e-9)
     assert math.isclose(summary.energy, delivered_energy(trial), rel_tol=1e-9, abs_tol=1e-15)
@@ -167,10 +169,9 @@ def test_the_run_summary_gives_the_overall_torque_error_first() -> None:
 
     from qprender.cli import app
 
-    result = CliRunner().invoke(app, ["run", "--no-log", "--duration", "0.2"],
-                                terminal_width=100)
+    result = CliRunner().invoke(app, ["run", "--no-log", "--duration", "0.2"])
     assert result.exit_code == 0, result.output
-    lines = result.output.splitlines()
-    overall = next(i for i, row in enumerate(lines) if "all joints (lower is better)" in row)
-    per_joint = next(i for i, row in enumerate(lines) if "the same per joint" in row)
-    assert overall < per_joint
+    text = " ".join(result.output.replace("│", " ").split())  # cells may wrap
+    first, then = "RMS torque error / RMS desired (lower is better)", "per joint (large where"
+    assert first in text and then in text, text
+    assert text.index(first) < text.index(then)
