@@ -33,7 +33,7 @@ from .config import (
     Run,
     load_config,
 )
-from .control import Controller, Mode, MonotonicClock
+from .control import Controller, Fault, Mode, MonotonicClock
 from .control.runner import RunStats, run_realtime, run_simulated
 from .control.scheduling import SchedulingError, scheduled
 from .control.signals import StopSignals
@@ -252,8 +252,17 @@ def run(
     if controller.safety.mode is Mode.SAFE:
         last = controller.safety.events[-1]
         where = f" (log: {log_path})" if log_path else ""
+        advice = ""
+        if last.fault is Fault.DEADLINE_MISSES:
+            summary_ = stats.summary()
+            advice = (f". This machine missed {stats.deadline_misses} deadlines of "
+                      f"{1e6 * cfg.dt:.0f} µs (controller step p99 "
+                      f"{summary_['compute_p99_us']:.0f} µs, lateness p99 "
+                      f"{summary_['lateness_p99_us']:.0f} µs). Try a lower control.rate_hz, "
+                      "control.cpu and control.realtime_priority (docs/control-loop.md), "
+                      "fewer other processes, or the simulated clock (--no-realtime)")
         raise _fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
-                       f"{last.fault.value} ({last.action}){where}")
+                       f"{last.fault.value} ({last.action}){where}{advice}")
 
 
 @app.command()

@@ -509,3 +509,13 @@ def test_shipped_configs_are_listed_and_copied_to_work_anywhere(tmp_path: Path) 
 def test_info_folds_long_paths_instead_of_cutting_them() -> None:
     result = CliRunner().invoke(app, ["info"], terminal_width=80)
     assert result.exit_code == 0 and "…" not in result.output
+
+
+def test_a_rate_the_machine_cannot_hold_ends_with_advice(tmp_path: Path) -> None:
+    # 20 kHz: a 50 µs period, far below one controller step in Python
+    path = write(tmp_path, GOOD.replace("  rate_hz: 1000", "  rate_hz: 20000"))
+    result = runner.invoke(app, ["run", str(path), "--no-log", "--realtime",
+                                 "--duration", "0.2"])
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert "deadline_misses" in text and "Try a lower control.rate_hz" in text, text
