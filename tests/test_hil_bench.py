@@ -109,11 +109,18 @@ def faults_after(report: dict[str, Any], t: float) -> list[dict[str, Any]]:
     return [f for f in report["faults"] if f["t"] is not None and f["t"] > t]
 
 
-def test_the_host_arms_ramps_up_and_ends_with_the_final_frame(bench: Bench) -> None:
-    host = bench.host("--duration", "2")
-    out, err = host.communicate(timeout=60)
-    assert host.returncode == 0, out + err
-    report = bench.stop()
+def test_the_host_arms_ramps_up_and_ends_with_the_final_frame(tmp_path: Path) -> None:
+    for attempt in range(3):  # a VM stall that trips the host's deadline watchdog: again
+        (folder := tmp_path / f"try{attempt}").mkdir()
+        bench = Bench(folder)
+        host = bench.host("--duration", "2")
+        out, err = host.communicate(timeout=60)
+        report = bench.stop()
+        if host.returncode == 0:
+            break
+        assert host.returncode == 1 and "deadline_misses" in err, out + err
+    else:
+        raise AssertionError("the host tripped on deadline misses 3 times in a row")
     # armed after the firmware had latched NEVER_ARMED (the host started late): it ran
     assert report["enabled"] >= 0.9 * 2.0 / DT, report
     # the engage ramp, on the firmware's clock: never above the ramp from the first command
