@@ -388,6 +388,7 @@ def _build(path: Path, spec: RunConfig) -> Run:
                                       None if sc.phase_deg is None else
                                       _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
     _check_against_rating(spec, device)
+    _check_against_workspace(spec, device, n)
     check_settings(spec.solver.name, dict(spec.solver.settings))
     dt = 1.0 / spec.control.rate_hz
     duration = spec.control.duration or scenario.duration
@@ -403,6 +404,30 @@ def _build(path: Path, spec: RunConfig) -> Run:
                                      "answer on it)")
     return Run(path, spec, device, dbc, strategy, constraints, scenario, spec.solver.name,
                dt, duration)
+
+
+def _check_against_workspace(spec: RunConfig, device: DeviceDescription, n: int) -> None:
+    """Scenario poses the finger cannot take are refused (a grasp object at 300° would
+    validate and run as nonsense): the object and the start of a grasp, and the extremes
+    center ± amplitude of a trajectory, lie within the device's joint range."""
+    lo, hi = (np.degrees(v) for v in device.kinematics.x_range)
+    sc = spec.scenario
+    poses: list[tuple[str, np.ndarray]] = []
+    if isinstance(sc, VirtualGraspConfig):
+        poses = [("limits_deg", np.resize(np.asarray(sc.limits_deg, dtype=float), n)),
+                 ("start_deg", np.resize(np.asarray(sc.start_deg, dtype=float), n))]
+    else:
+        center = np.resize(np.asarray(sc.center_deg, dtype=float), n)
+        amplitude = np.abs(np.resize(np.asarray(sc.amplitude_deg, dtype=float), n))
+        poses = [("center_deg", center - amplitude), ("center_deg", center + amplitude)]
+    for name, pose in poses:
+        bad = np.flatnonzero((pose < lo - 1e-9) | (pose > hi + 1e-9))
+        if bad.size:
+            j = int(bad[0])
+            what = "" if name != "center_deg" else " (center ± amplitude)"
+            raise ConfigurationError(
+                f"scenario.{name}", f"{pose[j]:g}°{what} on joint {j} is outside the joint "
+                f"range {lo[j]:g}–{hi[j]:g}° of {device.name}", pose[j])
 
 
 def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:

@@ -519,3 +519,16 @@ def test_a_rate_the_machine_cannot_hold_ends_with_advice(tmp_path: Path) -> None
     assert result.exit_code == 1, result.output
     text = " ".join(result.output.split())
     assert "deadline_misses" in text and "Try a lower control.rate_hz" in text, text
+
+
+def test_scenario_poses_outside_the_joint_range_are_refused(tmp_path: Path) -> None:
+    path = write(tmp_path, GOOD.replace("limits_deg: [30.0, 30.0]", "limits_deg: [300.0, 30.0]"))
+    result = runner.invoke(app, ["validate", str(path)])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "scenario.limits_deg: 300° on joint 0 is outside" in text
+    tracking = (ROOT / "devices" / "index_finger" / "configs" / "tracking-force-space.yaml"
+                ).read_text().replace("amplitude_deg: [10.0, 4.0]", "amplitude_deg: [40.0, 4.0]")
+    assert "amplitude_deg: [40.0, 4.0]" in tracking
+    result = runner.invoke(app, ["validate", str(write(tmp_path, tracking))])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "(center ± amplitude) on joint 0" in text, text
