@@ -454,23 +454,8 @@ def bench(
             steps = bench_control.control_steps(quick)
             progress.update(task, description="real-time pacing against an empty loop")
             pacing = bench_control.pacing(quick)
-    table = Table(title="Renderer.step [µs] (median / p99), success = within 1e-6 of "
-                        "the exact reference", header_style="bold")
-    for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "build",
-                "solve", "it", "max dev", "success", "÷ floor", "÷ peer"):
-        table.add_column(col, justify="right" if col not in ("problem", "strategy",
-                                                               "solver", "constr.") else "left")
-
-    def f(v: float | None, fmt: str) -> str:
-        return "—" if v is None else format(v, fmt)
-
-    for c in cells:
-        table.add_row(c.problem.split(" ")[0], c.strategy, c.constraints, c.solver,
-                      f(c.median_us, ".1f"), f(c.p99_us, ".1f"), f(c.build_median_us, ".1f"),
-                      f(c.solve_median_us, ".1f"), f(c.iterations, ".0f"),
-                      f(c.max_deviation, ".1e"), f"{100 * c.success_rate:.0f} %",
-                      f(c.ratio_to_floor, ".1f"), f(c.ratio_to_peer, ".2f"))
-    console.print(table)
+    for table in _render_tables(cells, console.width):
+        console.print(table)
     console.print(f"scalar-Python floor, ForceSpace one finger: {scalar:.2f} µs median",
                   highlight=False)
     console.print(_control_table(steps))
@@ -498,9 +483,51 @@ def bench(
         raise _fail(1, f"{len(failed)} cells did not run")
 
 
+def _render_tables(cells: list[Any], width: int) -> list[Table]:
+    """The Renderer.step results: one wide table on a wide terminal; below 140 columns one
+    compact table per problem (median, p99, success), the rest being in summary.md and
+    render.csv."""
+    from rich import box
+
+    def f(v: float | None, fmt: str) -> str:
+        return "—" if v is None else format(v, fmt)
+
+    if width >= 140:
+        table = Table(title="Renderer.step [µs] (median / p99), success = within 1e-6 of "
+                            "the exact reference", header_style="bold")
+        for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "build",
+                    "solve", "it", "max dev", "success", "÷ floor", "÷ peer"):
+            table.add_column(col, justify="right" if col not in (
+                "problem", "strategy", "solver", "constr.") else "left")
+        for c in cells:
+            table.add_row(c.problem.split(" ")[0], c.strategy, c.constraints, c.solver,
+                          f(c.median_us, ".1f"), f(c.p99_us, ".1f"),
+                          f(c.build_median_us, ".1f"), f(c.solve_median_us, ".1f"),
+                          f(c.iterations, ".0f"), f(c.max_deviation, ".1e"),
+                          f"{100 * c.success_rate:.0f} %", f(c.ratio_to_floor, ".1f"),
+                          f(c.ratio_to_peer, ".2f"))
+        return [table]
+    tables = []
+    for problem in dict.fromkeys(c.problem for c in cells):
+        table = Table(title=f"Renderer.step [µs], {problem}", box=box.SIMPLE_HEAD,
+                      pad_edge=False, header_style="bold",
+                      caption="ok: answers within 1e-6 of the exact reference; every column "
+                              "is in summary.md and render.csv")
+        for col in ("strategy", "constr.", "solver", "median", "p99", "ok"):
+            table.add_column(col, justify="left" if col in ("strategy", "constr.", "solver")
+                             else "right", no_wrap=True)
+        for c in (c for c in cells if c.problem == problem):
+            table.add_row(c.strategy, c.constraints, c.solver, f(c.median_us, ".1f"),
+                          f(c.p99_us, ".1f"), f"{100 * c.success_rate:.0f} %")
+        tables.append(table)
+    return tables
+
+
 def _control_table(rows: list[Any]) -> Table:
+    from rich import box
+
     table = Table(title="full controller step [µs] (read → render → filter; physics "
-                        "excluded)", header_style="bold")
+                        "excluded)", header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("setup", "solver", "median", "p99", "max", "≤ 1 ms", "≤ 0.2 ms",
                 "wall/step"):
         table.add_column(col, justify="left" if col in ("setup", "solver") else "right")
@@ -513,10 +540,12 @@ def _control_table(rows: list[Any]) -> Table:
 
 def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
     shown = "n/a (the empty loop missed none)" if ratio is None else f"{ratio:.2f}"
-    table = Table(title=f"real-time pacing at 1 kHz; misses ÷ empty loop's: {shown}",
-                  header_style="bold")
-    for col in ("loop", "s", "steps", "missed", "late median µs", "late p99 µs",
-                "late max µs", "compute p99 µs"):
+    from rich import box
+
+    table = Table(title=f"real-time pacing at 1 kHz [µs]; misses ÷ empty loop's: {shown}",
+                  header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("loop", "s", "steps", "missed", "late med", "late p99", "late max",
+                "step p99"):
         table.add_column(col, justify="left" if col == "loop" else "right")
     for r in rows:
         table.add_row(r.loop, f"{r.seconds:g}", str(r.steps), str(r.deadline_misses),
@@ -687,9 +716,11 @@ def study(
                       progress=lambda done, _n: progress.update(bar, completed=done))
         except RuntimeError as exc:
             raise _fail(2, str(exc)) from None
-    console.print((out / "summary.md").read_text(encoding="utf-8"), highlight=False,
-                  markup=False)
-    console.print(f"wrote {out}/: summary.md, metrics.csv, ttests.csv, figures", highlight=False)
+    console.print(_study_digest(out / "metrics.csv"))
+    lines = len((out / "summary.md").read_text(encoding="utf-8").splitlines())
+    console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
+                  "sweep), metrics.csv (one row per trial), ttests.csv, figures",
+                  highlight=False)
 
 
 @app.command()
@@ -706,6 +737,44 @@ def info() -> None:
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
     table.add_row("default run", str(default_config()))
     console.print(table)
+
+
+def _study_digest(metrics: Path) -> Table:
+    """The headline numbers of a study, per condition, in a table that fits 80 columns:
+    means over subjects (and trajectories) of the grasp's torque error and net energy and
+    the tracking's torque and pose errors."""
+    import csv as csv_module
+
+    columns = (("grasp", "torque_error", "grasp τ", 1.0),
+               ("grasp", "delivered_energy", "grasp mJ", 1e3),
+               ("tracking", "torque_error", "track τ", 1.0),
+               ("tracking", "pose_error", "track x", 1.0))
+    sums: dict[tuple[str, str, str], list[float]] = {}
+    order: list[str] = []
+    with metrics.open(encoding="utf-8", newline="") as f:
+        for row in csv_module.DictReader(f):
+            condition = row["condition"]
+            if condition not in order:
+                order.append(condition)
+            for experiment, metric, _, _ in columns:
+                value = row.get(metric, "")
+                if row["experiment"] == experiment and value not in ("", "nan"):
+                    sums.setdefault((condition, experiment, metric), []).append(float(value))
+    from rich import box
+
+    table = Table(title="study: means over subjects", box=box.SIMPLE_HEAD, pad_edge=False,
+                  caption="τ: RMS torque error / RMS desired; x: RMS pose error / RMS "
+                          "reference; mJ: net energy the actuators delivered in the grasp")
+    table.add_column("condition", no_wrap=True)
+    for _, _, label, _ in columns:
+        table.add_column(label, justify="right", no_wrap=True)
+    for condition in order:
+        cells = []
+        for experiment, metric, _, scale in columns:
+            values = sums.get((condition, experiment, metric))
+            cells.append("–" if not values else f"{scale * sum(values) / len(values):.3g}")
+        table.add_row(condition, *cells)
+    return table
 
 
 def shipped_configs() -> list[Path]:

@@ -532,3 +532,40 @@ def test_scenario_poses_outside_the_joint_range_are_refused(tmp_path: Path) -> N
     result = runner.invoke(app, ["validate", str(write(tmp_path, tracking))])
     text = " ".join(result.output.split())
     assert result.exit_code == 2 and "(center ± amplitude) on joint 0" in text, text
+
+
+def test_bench_and_study_tables_fit_80_columns(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from qprender.cli import _control_table, _pacing_table, _render_tables, _study_digest
+
+    cell = SimpleNamespace(problem="index-finger-surrogate (n=2, m=1)",
+                           strategy="operational_space", constraints="saturation",
+                           solver="qpsolvers:clarabel", median_us=875.0, p99_us=1348.3,
+                           build_median_us=1.0, solve_median_us=1.0, iterations=3.0,
+                           max_deviation=1e-9, success_rate=1.0, ratio_to_floor=3.0,
+                           ratio_to_peer=1.0)
+    step = SimpleNamespace(setup="five fingers, CAN (virtual)", solver="daqp", median_us=750,
+                           p99_us=1459, max_us=2118, within_1ms=0.853, within_200us=0.0,
+                           wall_per_step_us=1950)
+    pace = SimpleNamespace(loop="controller (one finger, simulator)", seconds=1, steps=1000,
+                           deadline_misses=109, lateness_median_us=1.7,
+                           lateness_p99_us=946.8, lateness_max_us=999, compute_p99_us=1773)
+    metrics = tmp_path / "metrics.csv"
+    metrics.write_text("experiment,condition,torque_error,delivered_energy,pose_error\n"
+                       "grasp,operational_space_rls_tank,1.0,0.016,\n"
+                       "grasp,operational_space_rls_tank,0.5,0.010,\n"
+                       "tracking,force_space,0.861,,0.213\n", encoding="utf-8")
+    console = Console(width=80, record=True)
+    for table in (*_render_tables([cell], 80), _control_table([step]),
+                  _pacing_table([pace], None), _study_digest(metrics)):
+        console.print(table)
+    text = console.export_text()
+    assert "…" not in text and max(len(line) for line in text.splitlines()) <= 80
+    assert "qpsolvers:clarabel" in text and "operational_space_rls_tank" in text
+    assert "0.75" in text and "13" in text  # the grasp means: torque error, energy in mJ
+    wide = Console(width=160, record=True)
+    wide.print(*_render_tables([cell], 160))
+    assert "÷ floor" in wide.export_text()  # a wide terminal gets every column
