@@ -67,7 +67,7 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
     protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
     # a real device must be calibrated for this very description; the emulator may be
     calibration = load_calibration(run.device, required=spec.emulator is None and
-                                   not skip_calibration)
+                                   not skip_calibration, path=run.calibration_file)
     if not spec.in_process:  # real hardware, or the emulator in a process of its own
         host_bus = open_bus(spec.interface, spec.channel, spec.bitrate, **spec.options)
         mode = _mode(run) if spec.emulator is None else (

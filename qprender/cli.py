@@ -22,7 +22,7 @@ from rich.table import Table
 
 from . import __version__
 from .assembly import build_controller, build_device, build_simulator
-from .can.calibration import CalibrationError, calibration_path, description_hash
+from .can.calibration import CalibrationError, description_hash
 from .can.calibration import calibrate as calibrate_device
 from .can.device import CanDevice, open_bus
 from .can.emulator import Emulator, serve
@@ -92,7 +92,7 @@ def provenance(cfg: Run, device: Any) -> dict[str, Any]:
     """What else decides a run besides its config: the device description and the
     calibration applied (their SHA-256 enter the log's config hash) and the version."""
     calibration = getattr(device, "calibration", None)
-    cal_file = calibration_path(cfg.device)
+    cal_file = cfg.calibration_file
     return {
         "device_description": str(cfg.device.path),
         "device_sha256": description_hash(cfg.device),
@@ -355,6 +355,9 @@ def calibrate(
     config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can)")],
     samples: Annotated[int, typer.Option(help="readings per phase")] = 200,
     yes: Annotated[bool, typer.Option("--yes", help="do not wait for the user")] = False,
+    out: Annotated[Path | None, typer.Option(
+        help="where to write it (default: the config's `device.calibration`, else beside "
+             "the device description)")] = None,
 ) -> None:
     """Tare the force sensor and the pads (finger relaxed, actuator disabled), zero the
     potentiometer at the reference pose, check the stroke range; write calibration.yaml
@@ -364,6 +367,13 @@ def calibrate(
         raise _fail(2, f"{cfg.path}: device: calibrate needs device.kind: can")
     if samples < 10:
         raise _fail(2, f"--samples: needs at least 10 (got {samples})")
+    target = out or cfg.calibration_file
+    shipped = devices_dir().resolve()
+    if out is None and target.resolve().is_relative_to(shipped):
+        raise _fail(2, f"{target} is inside qprender's shipped devices ({shipped}): a "
+                       "calibration there would change every run of the shipped configs. "
+                       "Write it elsewhere with --out PATH and set `device.calibration: PATH` "
+                       "in your config (`qprender configs --copy` gives you one to edit)")
 
     def hold(message: str) -> None:
         console.print(message, highlight=False)
@@ -382,11 +392,17 @@ def calibrate(
             raise _fail(1, str(exc)) from None
         except QPRenderError as exc:
             raise _fail(1, f"calibration failed: {exc}") from None
-    path = result.save(calibration_path(cfg.device))
+    try:
+        path = result.save(target)
+    except OSError as exc:
+        raise _fail(1, f"cannot write {target}: {exc.strerror}") from None
     console.print(f"force offset {result.force_offset.round(4).tolist()} N, potentiometer "
                   f"offset {np.degrees(result.passive_offset).round(3).tolist()} deg, pad "
                   f"offsets {result.pad_offset.round(4).tolist()} N", highlight=False)
     console.print(f"wrote {path}", highlight=False)
+    if path.resolve() != cfg.calibration_file.resolve():
+        console.print(f"to use it, set `device.calibration: {path}` in {cfg.path}",
+                      highlight=False)
 
 
 @app.command()

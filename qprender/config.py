@@ -19,6 +19,7 @@ from pydantic import Field, field_validator
 
 from . import constraints as cons
 from . import strategies as strat
+from .can.calibration import FILE_NAME as CALIBRATION_FILE_NAME
 from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
 from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
@@ -90,6 +91,8 @@ class CanDeviceConfig(StrictModel):
     options: dict[str, str | int | float | bool] = Field(default_factory=dict)
     timeout: Annotated[float, Field(gt=0, le=0.05)] = 0.005
     heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
+    #: the calibration file (relative to this config); default: beside the description
+    calibration: str | None = None
     emulator: EmulatorConfig | None = None
 
     @property
@@ -321,6 +324,15 @@ class Run:
     @property
     def steps(self) -> int:
         return round(self.duration / self.dt)
+
+    @property
+    def calibration_file(self) -> Path:
+        """Where this run's calibration is read (and ``qprender calibrate`` writes it):
+        ``device.calibration`` relative to the config, else beside the description."""
+        d = self.spec.device
+        if isinstance(d, CanDeviceConfig) and d.calibration:
+            return (self.path.parent / d.calibration).resolve()
+        return self.device.path.parent / CALIBRATION_FILE_NAME
 
 
 def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:

@@ -105,3 +105,46 @@ def test_a_real_device_without_calibration_is_refused(device_dir: Path) -> None:
     result = CliRunner().invoke(app, ["run", str(config), "--duration", "0.05", "--no-log"])
     assert result.exit_code == 2, result.output
     assert "calibration.yaml: missing" in result.output
+
+
+def test_calibrate_never_writes_into_the_shipped_devices(tmp_path: Path) -> None:
+    shipped = ROOT / "devices" / "index_finger"
+    before = (shipped / "calibration.yaml").exists()
+    config = shipped / "configs" / "grasp-force-space-can.yaml"
+    result = CliRunner().invoke(app, ["calibrate", str(config), "--yes"])
+    assert result.exit_code == 2 and "--out PATH" in result.output, result.output
+    assert (shipped / "calibration.yaml").exists() == before
+
+
+def test_calibrate_to_a_path_the_config_names_then_run(device_dir: Path) -> None:
+    runner = CliRunner()
+    config = can_config(device_dir, emulator=True, offsets=True)
+    config.write_text(config.read_text().replace(
+        "  interface: virtual", "  calibration: my-calibration.yaml\n  interface: virtual"))
+    result = runner.invoke(app, ["calibrate", str(config), "--yes", "--samples", "100"])
+    assert result.exit_code == 0, result.output
+    written = config.parent / "my-calibration.yaml"
+    assert written.is_file() and not (device_dir / "calibration.yaml").exists()
+    assert "to use it" not in result.output  # the config already names it
+    result = runner.invoke(app, ["run", str(config), "--duration", "0.1", "--no-log"])
+    assert result.exit_code == 0, result.output
+
+
+def test_a_finger_off_the_reference_pose_is_not_taken_for_a_mounting_offset(
+        device_dir: Path) -> None:
+    config = can_config(device_dir, emulator=True, offsets=True)
+    config.write_text(config.read_text().replace("initial_pose_deg: [0.0, 0.0]",
+                                                 "initial_pose_deg: [20.0, 30.0]")
+                      .replace("rest_deg: [0.0, 0.0]", "rest_deg: [20.0, 30.0]"))
+    result = CliRunner().invoke(app, ["calibrate", str(config), "--yes", "--out",
+                                      str(device_dir / "c.yaml")])
+    assert result.exit_code == 1 and "was the finger held" in result.output, result.output
+    assert not (device_dir / "c.yaml").exists()
+
+
+def test_both_phases_are_announced(device_dir: Path) -> None:
+    sim = Simulator(qr.load_device(device_dir / "device.yaml"), seed=0,
+                    x_init=np.zeros(2))
+    said: list[str] = []
+    calibrate(sim, sim.description, samples=20, hold=said.append)
+    assert len(said) == 2 and "tared" in said[0] and "reference pose" in said[1]

@@ -32,6 +32,9 @@ from ..errors import ConfigurationError, QPRenderError
 from ..state import FloatArray
 
 FILE_NAME = "calibration.yaml"
+#: The largest potentiometer offset taken for a mounting offset [rad]; more means the finger
+#: was not at the reference pose during calibration.
+MAX_PASSIVE_OFFSET = float(np.radians(3.0))
 
 
 class CalibrationError(QPRenderError):
@@ -73,14 +76,16 @@ def calibration_path(description: DeviceDescription) -> Path:
     return description.path.parent / FILE_NAME
 
 
-def load_calibration(description: DeviceDescription, required: bool) -> Calibration | None:
-    """The calibration beside the description; ``None`` when absent and not required.
+def load_calibration(description: DeviceDescription, required: bool,
+                     path: Path | None = None) -> Calibration | None:
+    """The calibration at ``path`` (default: beside the description); ``None`` when absent
+    and not required.
 
     Raises:
         CalibrationError: required and missing, or made for another version of the
             description.
     """
-    path = calibration_path(description)
+    path = calibration_path(description) if path is None else path
     if not path.is_file():
         if required:
             raise CalibrationError(f"{path}: missing; run `qprender calibrate` first")
@@ -117,6 +122,8 @@ def calibrate(device: Device, description: DeviceDescription, samples: int = 200
         a = np.array(rows)
         return a[:, :m], a[:, m:2 * m], a[:, 2 * m:-m], a[:, -m:]
 
+    hold("relax the finger and do not touch the device: the force sensor and the pads are "
+         "tared")
     tau, _, pads, _ = collect()
     x_ref = np.zeros(kin.n) if reference_pose is None else np.asarray(reference_pose, float)
     hold(f"hold the finger at the reference pose {np.degrees(x_ref).round(1).tolist()} deg")
@@ -128,8 +135,15 @@ def calibrate(device: Device, description: DeviceDescription, samples: int = 200
                                f"described range [{lo}, {hi}] m")
     if samples < 10:
         raise ConfigurationError("samples", "calibration needs at least 10 samples", samples)
+    passive_offset = q_p.mean(axis=0) - q_ref[m:]
+    if np.any(np.abs(passive_offset) > MAX_PASSIVE_OFFSET):
+        raise CalibrationError(
+            f"the passive joint reads {np.degrees(passive_offset).round(2).tolist()} deg "
+            "away from the reference pose, more than a mounting offset "
+            f"({np.degrees(MAX_PASSIVE_OFFSET):g} deg): was the finger held at "
+            f"{np.degrees(x_ref).round(1).tolist()} deg?")
     return Calibration(
-        force_offset=tau.mean(axis=0), passive_offset=q_p.mean(axis=0) - q_ref[m:],
+        force_offset=tau.mean(axis=0), passive_offset=passive_offset,
         pad_offset=pads.mean(axis=0), description_sha256=description_hash(description),
         created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     )
