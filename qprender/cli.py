@@ -252,17 +252,22 @@ def run(
     if controller.safety.mode is Mode.SAFE:
         last = controller.safety.events[-1]
         where = f" (log: {log_path})" if log_path else ""
-        advice = ""
-        if last.fault is Fault.DEADLINE_MISSES:
-            summary_ = stats.summary()
-            advice = (f". This machine missed {stats.deadline_misses} deadlines of "
-                      f"{1e6 * cfg.dt:.0f} µs (controller step p99 "
-                      f"{summary_['compute_p99_us']:.0f} µs, lateness p99 "
-                      f"{summary_['lateness_p99_us']:.0f} µs). Try a lower control.rate_hz, "
-                      "control.cpu and control.realtime_priority (docs/control-loop.md), "
-                      "fewer other processes, or the simulated clock (--no-realtime)")
         raise _fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
-                       f"{last.fault.value} ({last.action}){where}{advice}")
+                       f"{last.fault.value} ({last.action}){where}"
+                       f"{_advice(last.fault, stats, cfg.dt)}")
+
+
+def _advice(fault: Fault, stats: RunStats, dt: float) -> str:
+    """What to try after a safe state, when the cause says it (deadline misses: what was
+    measured against the period)."""
+    if fault is not Fault.DEADLINE_MISSES:
+        return ""
+    s = stats.summary()
+    return (f". This machine missed {stats.deadline_misses} deadlines of {1e6 * dt:.0f} µs "
+            f"(controller step p99 {s['compute_p99_us']:.0f} µs, lateness p99 "
+            f"{s['lateness_p99_us']:.0f} µs). Try a lower control.rate_hz, control.cpu and "
+            "control.realtime_priority (docs/control-loop.md), fewer other processes, or the "
+            "simulated clock (--no-realtime)")
 
 
 @app.command()

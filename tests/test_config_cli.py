@@ -511,14 +511,20 @@ def test_info_folds_long_paths_instead_of_cutting_them() -> None:
     assert result.exit_code == 0 and "…" not in result.output
 
 
-def test_a_rate_the_machine_cannot_hold_ends_with_advice(tmp_path: Path) -> None:
-    # 20 kHz: a 50 µs period, far below one controller step in Python
-    path = write(tmp_path, GOOD.replace("  rate_hz: 1000", "  rate_hz: 20000"))
-    result = runner.invoke(app, ["run", str(path), "--no-log", "--realtime",
-                                 "--duration", "0.2"])
-    assert result.exit_code == 1, result.output
-    text = " ".join(result.output.split())
-    assert "deadline_misses" in text and "Try a lower control.rate_hz" in text, text
+def test_a_safe_state_from_deadline_misses_comes_with_advice() -> None:
+    """What was measured against the period, and what to try (no timing in the test: the
+    statistics are given)."""
+    from qprender.cli import _advice
+    from qprender.control import Fault, RunStats
+
+    stats = RunStats(steps=100, deadline_misses=17)
+    for _ in range(100):
+        stats.compute.add(1.5e-3)
+        stats.lateness.add(4e-6)
+    text = _advice(Fault.DEADLINE_MISSES, stats, 1e-3)
+    assert "missed 17 deadlines of 1000 µs" in text and "Try a lower control.rate_hz" in text
+    assert "step p99 15" in text  # 1.5 ms, to within one bin
+    assert _advice(Fault.DEVICE_FAULT, stats, 1e-3) == ""
 
 
 def test_scenario_poses_outside_the_joint_range_are_refused(tmp_path: Path) -> None:
