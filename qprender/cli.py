@@ -15,6 +15,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
+from rich import box
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -433,15 +434,14 @@ def bench(
 
     if soak is not None and bench_soak is not None:
         raise _fail(2, "--soak and --bench-soak: choose one")
-    for option, seconds, module, run_soak in (
-            ("--soak", soak, "soak", "soak"), ("--bench-soak", bench_soak, "bench_soak",
-                                               "bench_soak")):
+    for option, seconds, module in (("--soak", soak, "soak"),
+                                    ("--bench-soak", bench_soak, "bench_soak")):
         if seconds is None:
             continue
         if not seconds > 0:
             raise _fail(2, f"{option}: must be > 0 s (got {seconds})")
         out.mkdir(parents=True, exist_ok=True)
-        runner = getattr(benchmark_module(module), run_soak)
+        runner = getattr(benchmark_module(module), module)  # soak.soak, bench_soak.bench_soak
         report = runner(seconds, workdir=out) if module == "bench_soak" else runner(seconds)
         table = Table(title=module.replace("_", " "), show_header=False)
         for key, value in report.rows().items():
@@ -508,8 +508,6 @@ def _render_tables(cells: list[Any], width: int) -> list[Table]:
     """The Renderer.step results: one wide table on a wide terminal; below 140 columns one
     compact table per problem (median, p99, success), the rest being in summary.md and
     render.csv."""
-    from rich import box
-
     def f(v: float | None, fmt: str) -> str:
         return "—" if v is None else format(v, fmt)
 
@@ -545,8 +543,6 @@ def _render_tables(cells: list[Any], width: int) -> list[Table]:
 
 
 def _control_table(rows: list[Any]) -> Table:
-    from rich import box
-
     table = Table(title="full controller step [µs] (read → render → filter; physics "
                         "excluded)", header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("setup", "solver", "median", "p99", "max", "≤ 1 ms", "≤ 0.2 ms",
@@ -561,8 +557,6 @@ def _control_table(rows: list[Any]) -> Table:
 
 def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
     shown = "n/a (the empty loop missed none)" if ratio is None else f"{ratio:.2f}"
-    from rich import box
-
     table = Table(title=f"real-time pacing at 1 kHz [µs]; misses ÷ empty loop's: {shown}",
                   header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("loop", "s", "steps", "missed", "late med", "late p99", "late max",
@@ -781,8 +775,6 @@ def _study_digest(metrics: Path) -> Table:
                 value = row.get(metric, "")
                 if row["experiment"] == experiment and value not in ("", "nan"):
                     sums.setdefault((condition, experiment, metric), []).append(float(value))
-    from rich import box
-
     table = Table(title="study: means over subjects", box=box.SIMPLE_HEAD, pad_edge=False,
                   caption="τ: RMS torque error / RMS desired; x: RMS pose error / RMS "
                           "reference; mJ: net energy the actuators delivered in the grasp")
