@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 import hashlib
+import math
 import re
 from contextlib import ExitStack
 from pathlib import Path
@@ -727,11 +728,11 @@ def study(
                   console=console, transient=True) as progress:
         bar = progress.add_task("trials", total=total)
         try:
-            run_study(spec, out, jobs, backend_name, scheduler,
-                      progress=lambda done, _n: progress.update(bar, completed=done))
+            result = run_study(spec, out, jobs, backend_name, scheduler,
+                               progress=lambda done, _n: progress.update(bar, completed=done))
         except RuntimeError as exc:
             raise _fail(2, str(exc)) from None
-    console.print(_study_digest(out / "metrics.csv"))
+    console.print(_study_digest(result["rows"]))
     lines = len((out / "summary.md").read_text(encoding="utf-8").splitlines())
     console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
                   "sweep), metrics.csv (one row per trial), ttests.csv, figures",
@@ -754,27 +755,24 @@ def info() -> None:
     console.print(table)
 
 
-def _study_digest(metrics: Path) -> Table:
+def _study_digest(rows: list[dict[str, Any]]) -> Table:
     """The headline numbers of a study, per condition, in a table that fits 80 columns:
     means over subjects (and trajectories) of the grasp's torque error and net energy and
-    the tracking's torque and pose errors."""
-    import csv as csv_module
+    the tracking's torque and pose errors. ``rows``: one per trial (metrics.csv)."""
+    from .study.report import by_condition
 
     columns = (("grasp", "torque_error", "grasp τ", 1.0),
                ("grasp", "delivered_energy", "grasp mJ", 1e3),
                ("tracking", "torque_error", "track τ", 1.0),
                ("tracking", "pose_error", "track x", 1.0))
-    sums: dict[tuple[str, str, str], list[float]] = {}
-    order: list[str] = []
-    with metrics.open(encoding="utf-8", newline="") as f:
-        for row in csv_module.DictReader(f):
-            condition = row["condition"]
-            if condition not in order:
-                order.append(condition)
-            for experiment, metric, _, _ in columns:
-                value = row.get(metric, "")
-                if row["experiment"] == experiment and value not in ("", "nan"):
-                    sums.setdefault((condition, experiment, metric), []).append(float(value))
+    order = list(dict.fromkeys(row["condition"] for row in rows))
+    means: dict[tuple[str, str, str], float] = {}
+    for experiment, metric, _, _ in columns:
+        chosen = [r for r in rows if r["experiment"] == experiment and metric in r]
+        for condition, values in by_condition(chosen, metric).items():
+            finite = [v for v in values if math.isfinite(v)]
+            if finite:
+                means[(condition, experiment, metric)] = sum(finite) / len(finite)
     table = Table(title="study: means over subjects", box=box.SIMPLE_HEAD, pad_edge=False,
                   caption="τ: RMS torque error / RMS desired; x: RMS pose error / RMS "
                           "reference; mJ: net energy the actuators delivered in the grasp")
@@ -782,10 +780,8 @@ def _study_digest(metrics: Path) -> Table:
     for _, _, label, _ in columns:
         table.add_column(label, justify="right", no_wrap=True)
     for condition in order:
-        cells = []
-        for experiment, metric, _, scale in columns:
-            values = sums.get((condition, experiment, metric))
-            cells.append("–" if not values else f"{scale * sum(values) / len(values):.3g}")
+        cells = [f"{scale * means[(condition, e, m)]:.3g}" if (condition, e, m) in means
+                 else "–" for e, m, _, scale in columns]
         table.add_row(condition, *cells)
     return table
 

@@ -19,7 +19,7 @@ from pydantic import Field, field_validator
 
 from . import constraints as cons
 from . import strategies as strat
-from .can.calibration import FILE_NAME as CALIBRATION_FILE_NAME
+from .can.calibration import calibration_path
 from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
 from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
@@ -332,7 +332,7 @@ class Run:
         d = self.spec.device
         if isinstance(d, CanDeviceConfig) and d.calibration:
             return (self.path.parent / d.calibration).resolve()
-        return self.device.path.parent / CALIBRATION_FILE_NAME
+        return calibration_path(self.device)
 
 
 def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:

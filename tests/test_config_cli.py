@@ -559,11 +559,13 @@ def test_bench_and_study_tables_fit_80_columns(tmp_path: Path) -> None:
     pace = SimpleNamespace(loop="controller (one finger, simulator)", seconds=1, steps=1000,
                            deadline_misses=109, lateness_median_us=1.7,
                            lateness_p99_us=946.8, lateness_max_us=999, compute_p99_us=1773)
-    metrics = tmp_path / "metrics.csv"
-    metrics.write_text("experiment,condition,torque_error,delivered_energy,pose_error\n"
-                       "grasp,operational_space_rls_tank,1.0,0.016,\n"
-                       "grasp,operational_space_rls_tank,0.5,0.010,\n"
-                       "tracking,force_space,0.861,,0.213\n", encoding="utf-8")
+    metrics = [  # one row per trial, as metrics.csv
+        {"experiment": "grasp", "condition": "operational_space_rls_tank", "subject": 0,
+         "torque_error": 1.0, "delivered_energy": 0.016},
+        {"experiment": "grasp", "condition": "operational_space_rls_tank", "subject": 1,
+         "torque_error": 0.5, "delivered_energy": 0.010},
+        {"experiment": "tracking", "condition": "force_space", "subject": 0,
+         "torque_error": 0.861, "pose_error": 0.213}]
     console = Console(width=80, record=True)
     for table in (*_render_tables([cell], 80), _control_table([step]),
                   _pacing_table([pace], None), _study_digest(metrics)):

@@ -149,8 +149,7 @@ def test_durations_ignore_nan_and_clamp_the_extremes() -> None:
         d.add(v)
     assert d.count == 3 and d.largest == 5e3
     assert d.quantile(0.0) == 0.0 and d.quantile(1.0) == 5e3  # never above the largest
-    assert d.fraction_within(1e-6) == 2 / 3
-    assert Durations().quantile(0.5) == 0.0 and Durations().fraction_within(1.0) == 0.0
+    assert Durations().quantile(0.5) == 0.0 and Durations().mean == 0.0
 
 
 def test_the_snippet_of_docs_control_loop_runs() -> None:

@@ -81,14 +81,3 @@ class Durations:
     def mean(self) -> float:
         """The exact mean [s] (0 when nothing was counted)."""
         return self.total / self.count if self.count else 0.0
-
-    def fraction_within(self, limit: float) -> float:
-        """The fraction of durations ≤ ``limit`` [s], to within one bin's count."""
-        if self.count == 0:
-            return 0.0
-        if limit <= LOW:
-            i = 0
-        else:
-            i = min(int((math.log10(limit) - _LOG_LOW) * BINS_PER_DECADE) + 1,
-                    self.counts.size - 1)
-        return float(self.counts[:i + 1].sum()) / self.count

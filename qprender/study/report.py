@@ -70,7 +70,8 @@ def _fmt(values: list[float], scale: float = 1.0, digits: int = 3) -> str:
 
 def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, Any]:
     """Write metrics.csv (+ .parquet when pyarrow is installed), ttests.csv, sweep.csv,
-    every figure and summary.md into ``out``. Returns what was computed."""
+    every figure and summary.md into ``out``. Returns what was computed (``rows``: one per
+    trial, as in metrics.csv)."""
     out.mkdir(parents=True, exist_ok=True)
     table = rows(results)
     _write_csv(out / "metrics.csv", table)
@@ -83,7 +84,7 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         pass
     spec = study.spec
     tests: list[PairedTest] = []
-    summary: dict[str, Any] = {"tests": {}}
+    summary: dict[str, Any] = {"tests": {}, "rows": table}
     md = [f"# Study: {study.path.name}", "",
           f"Device `{study.device.name}`, {spec.subjects} subjects (seed {spec.seed}), "
           f"k = {spec.stiffness} N·m/rad, saturation {spec.force_limit_N} N, solver "
