@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .linalg import lstsq
 from .problem import QP, ClosedForm, RenderProblem
 from .projection import reduce_to_actuators
 from .state import FloatArray, Residuals
@@ -60,33 +61,64 @@ def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
     return scale
 
 
-def _finite_magnitude(bound: FloatArray) -> FloatArray:
-    """|bound| with infinite bounds counted as 0 (they set no scale)."""
-    mag: FloatArray = np.abs(bound)
-    mag[np.isinf(mag)] = 0.0
-    return mag
+def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
+                      upper: FloatArray) -> float:
+    """max_i of the violation of lower_i ≤ c_i z ≤ upper_i over the row's tolerance
+    ``min(FEAS_ATOL + FEAS_RTOL · max(|bound_i|, ‖c_i‖₁ ‖z‖∞), FEAS_CAP)``, where |bound_i|
+    is the larger finite |lower_i|, |upper_i| (an infinite bound sets no scale).
+
+    Negative when every row holds with room to spare; −inf with no rows; NaN when z or a
+    product c_i z is not finite (a NaN never passes ``≤ 1``). An equality row a z = b is
+    the row with lower = upper = b.
+
+    Written on plain floats: these are a handful of rows, where a numpy expression costs
+    more in calls than in arithmetic. ``tests/test_guard.py`` keeps the numpy expression as
+    the oracle.
+    """
+    if C.shape[0] == 0:
+        return -math.inf
+    z_inf = 0.0
+    for v in z.tolist():
+        if not math.isfinite(v):
+            return math.nan
+        z_inf = max(z_inf, abs(v))
+    worst = -math.inf
+    rows = zip((C @ z).tolist(), np.abs(C).sum(axis=1).tolist(), lower.tolist(),
+               upper.tolist(), strict=True)
+    for cz, norm, lo, up in rows:
+        if not math.isfinite(cz):
+            return math.nan
+        bound = max(abs(up) if math.isfinite(up) else 0.0,
+                    abs(lo) if math.isfinite(lo) else 0.0)
+        tol = min(FEAS_ATOL + FEAS_RTOL * max(bound, norm * z_inf), FEAS_CAP)
+        worst = max(worst, (cz - up) / tol, (lo - cz) / tol)
+    return worst
+
+
+def _all_finite(v: FloatArray) -> bool:
+    """Every entry finite (a handful of entries: cheaper on floats than ``np.isfinite``)."""
+    return all(map(math.isfinite, v.tolist()))
+
+
+def within_limit(tau: FloatArray, limit: FloatArray) -> bool:
+    """|τ_j| ≤ limit_j + FEAS_ATOL + FEAS_RTOL · limit_j for every actuator (False for NaN)."""
+    return all(abs(t) <= lim + FEAS_ATOL + FEAS_RTOL * lim
+               for t, lim in zip(tau.tolist(), limit.tolist(), strict=True))
 
 
 def equality_violation(qp: QP, z: FloatArray) -> float:
     """max_i |A_i z − b_i| / (FEAS_ATOL + FEAS_RTOL·scale_i); ≤ 1 means every row holds."""
     if qp.A.shape[0] == 0:
         return 0.0
-    res = np.abs(qp.A @ z - qp.b)
-    tol = np.minimum(FEAS_ATOL + FEAS_RTOL * np.maximum(np.abs(qp.b), _row_scale(qp.A, z)),
-                     FEAS_CAP)
-    return float((res / tol).max())
+    return max_row_violation(qp.A, z, qp.b, qp.b)
 
 
 def inequality_violation(qp: QP, z: FloatArray) -> float:
     """Largest violation of lower ≤ G z ≤ upper over its tolerance; ≤ 1 means all hold."""
     if qp.G.shape[0] == 0:
         return 0.0
-    gz = qp.G @ z
-    # an infinite bound gives −inf here (never violated); bounds are never NaN (checked)
-    violation = np.maximum(gz - qp.upper, qp.lower - gz)
-    bound = np.maximum(_finite_magnitude(qp.upper), _finite_magnitude(qp.lower))
-    tol = np.minimum(FEAS_ATOL + FEAS_RTOL * np.maximum(bound, _row_scale(qp.G, z)), FEAS_CAP)
-    return max(float((violation / tol).max()), 0.0)
+    worst = max_row_violation(qp.G, z, qp.lower, qp.upper)
+    return worst if not worst < 0.0 else 0.0  # NaN stays NaN
 
 
 def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:
@@ -116,7 +148,7 @@ def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:
         rhs = np.concatenate((qp.b, np.where(side[idx] > 0, qp.upper[idx], qp.lower[idx])))
         k = C.shape[0]
         kkt = np.block([[qp.P, C.T], [C, np.zeros((k, k))]])
-        sol = np.linalg.lstsq(kkt, np.concatenate((-qp.q, rhs)), rcond=1e-13)[0]
+        sol = lstsq(kkt, np.concatenate((-qp.q, rhs)), 1e-13)[0]
         zr, nu = sol[:d], sol[d + p:]
         signed = nu * side[idx]  # ≥ 0 for a correctly active row
         scale = max(float(np.max(np.abs(sol[d:]), initial=0.0)), 1e-300)
@@ -200,10 +232,10 @@ def check(
     qp = problem.qp
     if not data_checked and not qp.is_finite():
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite problem data")
-    if z.shape != (qp.d,) or not np.isfinite(z).all():
+    if z.shape != (qp.d,) or not _all_finite(z):
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite or mis-shaped solution")
     tau = problem.actuator_map(z)
-    if not np.isfinite(tau).all():
+    if not _all_finite(tau):
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite actuator command")
     eq = equality_violation(qp, z)
     ineq = inequality_violation(qp, z)
@@ -221,10 +253,8 @@ def check(
         return Verdict(False, residuals, f"underactuation rows violated ({eq:.3g}× tolerance)")
     if not ineq <= 1.0:
         return Verdict(False, residuals, f"inequality rows violated ({ineq:.3g}× tolerance)")
-    if problem.actuator_limit is not None:
-        lim = problem.actuator_limit
-        if not np.all(np.abs(tau) <= lim + FEAS_ATOL + FEAS_RTOL * lim):
-            return Verdict(False, residuals, "actuator limit exceeded")
+    if problem.actuator_limit is not None and not within_limit(tau, problem.actuator_limit):
+        return Verdict(False, residuals, "actuator limit exceeded")
     cmd = command_error(problem, z, tau, closed_form or problem.closed_form) if optimal else 0.0
     if not cmd <= 1.0:
         return Verdict(False, residuals, f"command off the exact optimum's ({cmd:.3g}× "

@@ -42,8 +42,9 @@ def normalized_rows(eq: Equality) -> tuple[Equality, bool]:
     if eq.A.shape[0] == 0:
         return eq, False
     norms = np.sqrt(np.einsum("ij,ij->i", eq.A, eq.A))
-    scale = float(norms.max())
-    if float(norms.min()) > 1e-300 + 1e-14 * scale:  # the common case: no row vanished
+    values = norms.tolist()  # a handful of rows: their extremes on plain floats
+    scale = max(values)
+    if min(values) > 1e-300 + 1e-14 * scale:  # the common case: no row vanished
         return Equality(eq.A / norms[:, None], eq.b / norms), False
     zero = norms <= 1e-300 + 1e-14 * scale if scale > 0 else np.ones_like(norms, dtype=bool)
     safe = np.where(zero, 1.0, norms)
@@ -80,6 +81,8 @@ class InequalityRows(NamedTuple):
     def stack(rows: list[InequalityRows], d: int) -> InequalityRows:
         if not rows:
             return InequalityRows.empty(d)
+        if len(rows) == 1:
+            return rows[0]
         return InequalityRows(
             np.vstack([r.G for r in rows]),
             np.concatenate([r.lower for r in rows]),

@@ -23,6 +23,7 @@ from functools import cached_property
 import numpy as np
 from scipy.linalg import lapack
 
+from .linalg import lstsq
 from .problem import ClosedForm, RenderProblem
 from .state import FloatArray
 
@@ -78,10 +79,11 @@ class ActuatorReduction:
             return False
         if m == 1:
             return True
-        H = self.hessian
-        diag = np.diag(H)
-        scale = float(np.max(np.abs(diag))) or 1.0
-        if np.max(np.abs(H - np.diag(diag))) > SEPARABLE_RTOL * scale:
+        H = self.hessian.tolist()  # m×m with m a handful: plain floats
+        scale = max(abs(H[i][i]) for i in range(m)) or 1.0
+        cut = SEPARABLE_RTOL * scale
+        if any(abs(v) > cut or v != v for i, row in enumerate(H) for j, v in enumerate(row)
+               if i != j):
             return False
         return all(len(support) <= 1 for support in self.supports)
 
@@ -91,6 +93,10 @@ class ActuatorReduction:
         Returns lo, hi and whether the rows that touch no actuator hold. Rows touching
         several actuators are ignored here.
         """
+        lo, hi, consistent = self._interval_bounds()
+        return np.array(lo), np.array(hi), consistent
+
+    def _interval_bounds(self) -> tuple[list[float], list[float], bool]:
         m = self.tau0.shape[0]
         lo, hi = [-math.inf] * m, [math.inf] * m
         consistent = True
@@ -106,14 +112,22 @@ class ActuatorReduction:
                 a = row[j]
                 b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
                 lo[j], hi[j] = max(lo[j], b1), min(hi[j], b2)
-        return np.array(lo), np.array(hi), consistent
+        return lo, hi, consistent
 
     def clip(self) -> FloatArray | None:
-        """The exact solution of a separable problem, or ``None`` when infeasible."""
-        lo, hi, consistent = self.intervals()
-        if not consistent or np.any(lo > hi + INTERVAL_TOL * np.maximum(1.0, np.abs(hi))):
+        """The exact solution of a separable problem, or ``None`` when infeasible: τ₀
+        clipped into each actuator's interval (an interval empty by no more than
+        INTERVAL_TOL relative is read as the point lo)."""
+        lo, hi, consistent = self._interval_bounds()
+        if not consistent:
             return None
-        return np.minimum(np.maximum(self.tau0, lo), np.maximum(lo, hi))
+        tau = []
+        for t, a, b in zip(self.tau0.tolist(), lo, hi, strict=True):
+            if a > b + INTERVAL_TOL * max(1.0, abs(b)):
+                return None
+            b = max(a, b)
+            tau.append(min(max(t, a), b))  # τ₀ first: a NaN in it stays NaN
+        return np.array(tau)
 
     def project(self) -> FloatArray | None:
         """A feasible command near τ₀: exact Euclidean projection onto the per-actuator box
@@ -174,7 +188,7 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     rhs[d + p:, :] = np.eye(m)
     _, _, sol, info = lapack.dgesv(kkt, rhs)  # LAPACK directly: a few µs less than numpy's
     if info != 0:  # singular
-        sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+        sol = lstsq(kkt, rhs)[0]
     W = sol[:d, :]
     z0 = closed.z
     tau0 = M @ z0 + c

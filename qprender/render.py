@@ -103,6 +103,14 @@ class Renderer:
             return np.zeros(m)
         return self._tau_prev
 
+    def _actuator_limit(self, m: int) -> FloatArray | None:
+        """The tightest per-actuator |τ_a| bound of the constraints, or ``None``."""
+        limits = [lim for c in self.constraints if (lim := c.actuator_limit(m)) is not None]
+        if len(limits) <= 1:
+            return limits[0] if limits else None
+        tightest: FloatArray = np.min(limits, axis=0)
+        return tightest
+
     def build(self, state: RenderState, x_d: ArrayLike) -> RenderProblem:
         """Assemble this step's QP (pure: it does not advance any state).
 
@@ -115,14 +123,13 @@ class Renderer:
                          self._previous_command(state.m))
         d = terms.objective.q.shape[0]
         rows = InequalityRows.stack([c.rows(ctx) for c in self.constraints], d)
-        limits = [lim for c in self.constraints if (lim := c.actuator_limit(state.m)) is not None]
         equality, deficient = normalized_rows(terms.equality)
         qp = QP(terms.objective.P, terms.objective.q, equality.A, equality.b,
                 rows.G, rows.lower, rows.upper)
         return RenderProblem(
             qp=qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
             gamma_d=terms.gamma_d, closed_form=terms.closed_form,
-            actuator_limit=np.min(limits, axis=0) if limits else None,
+            actuator_limit=self._actuator_limit(state.m),
             rank_deficient=deficient,
         )
 
@@ -234,9 +241,8 @@ class Renderer:
             if bounded is not None and np.isfinite(bounded).all():
                 tau = bounded if not tau.any() else np.where(np.abs(bounded) > np.abs(tau),
                                                              bounded, tau)
-        limits = [lim for c in self.constraints if (lim := c.actuator_limit(m)) is not None]
-        if limits:  # the hard limit wins over the rate limit
-            lim = np.min(limits, axis=0)
+        lim = self._actuator_limit(m)
+        if lim is not None:  # the hard limit wins over the rate limit
             tau = np.clip(tau, -lim, lim)
         self._tau_prev = tau
         gamma_d = np.zeros(n)

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 from .errors import InvalidStateError
+from .linalg import lstsq
 
 FloatArray = NDArray[np.float64]
 
@@ -111,6 +112,44 @@ class RenderState:
         object.__setattr__(self, "qdot_a", qd)
         object.__setattr__(self, "dt", dt)
 
+    @classmethod
+    def from_jacobian(cls, x: FloatArray, J: FloatArray, m: int,
+                      qdot_a: FloatArray | None = None, dt: float | None = None) -> RenderState:
+        """The state from arrays a kinematics model produced: the control loop's constructor.
+
+        A model returns float64 arrays of shape (n,) and (n, n), actuated columns first:
+        when they are, the one check made is that the values are finite (a model can return
+        NaN, e.g. a closure that did not converge); anything else goes through the full
+        validation of the constructor. ``J`` is kept as given (not copied, not re-stacked):
+        do not modify it afterwards.
+
+        Raises:
+            InvalidStateError: x, J or qdot_a holds NaN/inf or has the wrong shape (naming
+                which).
+        """
+        if not (isinstance(x, np.ndarray) and isinstance(J, np.ndarray)
+                and x.dtype == np.float64 and J.dtype == np.float64 and x.ndim == 1
+                and J.shape == (x.shape[0], x.shape[0]) and 1 <= m <= x.shape[0]
+                and (qdot_a is None or (isinstance(qdot_a, np.ndarray)
+                                        and qdot_a.dtype == np.float64
+                                        and qdot_a.shape == (m,)))):
+            J = np.asarray(J)
+            return cls(x, J[:, :m], J[:, m:], qdot_a, dt)
+        if not (np.isfinite(x).all() and np.isfinite(J).all()):
+            as_vector(x, "x")  # raise, naming the entries
+            _as_matrix(J, "J", x.shape[0])
+        if qdot_a is not None and not np.isfinite(qdot_a).all():
+            as_vector(qdot_a, "qdot_a", m)
+        state = cls.__new__(cls)
+        set_ = object.__setattr__
+        set_(state, "x", x)
+        set_(state, "J_a", J[:, :m])
+        set_(state, "J_p", J[:, m:])
+        set_(state, "qdot_a", qdot_a)
+        set_(state, "dt", dt)
+        set_(state, "J", J)  # the cached full Jacobian: no hstack of the two views
+        return state
+
     @property
     def n(self) -> int:
         """Number of finger joints."""
@@ -160,10 +199,9 @@ class RenderState:
         rhs = np.zeros(self.n)
         rhs[: self.m] = tau_a
         if self.degenerate:
-            gamma: FloatArray = np.linalg.lstsq(self.J.T, rhs, rcond=None)[0]
-            return gamma
+            return lstsq(self.J.T, rhs)[0]
         lu, piv, _ = self._lu
-        gamma, _ = lapack.dgetrs(lu, piv, rhs, trans=1)
+        gamma: FloatArray = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
         return gamma
 
 

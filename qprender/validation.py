@@ -25,10 +25,11 @@ def positive_parameter(value: ArrayLike, field: str) -> FloatArray:
 
 
 def broadcast(param: FloatArray, size: int, field: str) -> FloatArray:
-    """Expand a 1-entry parameter to ``size`` entries; check a vector's length."""
+    """Expand a 1-entry parameter to ``size`` entries; check a vector's length. The result
+    is always a new array (never the parameter itself)."""
     if param.size == 1:
         return np.full(size, float(param[0]))
     if param.size != size:
         raise ConfigurationError(field, f"has {param.size} entries but the device needs {size}",
                                  param)
-    return param
+    return param.copy()

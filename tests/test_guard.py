@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import qprender as qr
 from qprender import guard
@@ -83,3 +85,68 @@ def test_only_the_row_check_catches_a_slightly_violated_rate_row() -> None:
     assert not verdict.ok and "inequality rows violated" in verdict.reason
     assert guard.command_error(problem, z, problem.actuator_map(z),
                                problem.closed_form) <= 1.0
+
+
+# --- the row check against its oracle: the clear numpy expression it replaced -------------
+
+def _oracle_equality(qp: QP, z: np.ndarray) -> float:
+    if qp.A.shape[0] == 0:
+        return 0.0
+    res = np.abs(qp.A @ z - qp.b)
+    scale = np.abs(qp.A).sum(axis=1) * float(np.abs(z).max(initial=0.0))
+    tol = np.minimum(guard.FEAS_ATOL + guard.FEAS_RTOL * np.maximum(np.abs(qp.b), scale),
+                     guard.FEAS_CAP)
+    return float((res / tol).max())
+
+
+def _oracle_inequality(qp: QP, z: np.ndarray) -> float:
+    if qp.G.shape[0] == 0:
+        return 0.0
+    gz = qp.G @ z
+    violation = np.maximum(gz - qp.upper, qp.lower - gz)
+    up, lo = np.abs(qp.upper), np.abs(qp.lower)
+    up[np.isinf(up)] = 0.0
+    lo[np.isinf(lo)] = 0.0
+    scale = np.abs(qp.G).sum(axis=1) * float(np.abs(z).max(initial=0.0))
+    tol = np.minimum(guard.FEAS_ATOL + guard.FEAS_RTOL * np.maximum(np.maximum(up, lo), scale),
+                     guard.FEAS_CAP)
+    return max(float((violation / tol).max()), 0.0)
+
+
+def _random_rows_qp(seed: int, d: int, p: int, r: int, near: bool) -> tuple[QP, np.ndarray]:
+    """Rows at random scales; ``near`` puts z within a few tolerances of the bounds so that
+    both passing and failing rows occur."""
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal(d) * 10.0 ** rng.uniform(-3, 3)
+    A = rng.standard_normal((p, d)) * 10.0 ** rng.uniform(-2, 2, (p, 1))
+    G = rng.standard_normal((r, d)) * 10.0 ** rng.uniform(-2, 2, (r, 1))
+    G[rng.random(r) < 0.2] = 0.0
+    jitter = 1e-8 if near else 1.0
+    b = A @ z + rng.standard_normal(p) * jitter
+    gz = G @ z
+    lower = gz - np.abs(rng.standard_normal(r)) * jitter * rng.choice([-1.0, 1.0], r)
+    upper = gz + np.abs(rng.standard_normal(r)) * jitter * rng.choice([-1.0, 1.0], r)
+    lower[rng.random(r) < 0.3] = -np.inf
+    upper[rng.random(r) < 0.3] = np.inf
+    return QP(np.eye(d), np.zeros(d), A, b, G, lower, upper), z
+
+
+@settings(max_examples=400, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), d=st.integers(1, 20), p=st.integers(0, 10),
+       r=st.integers(0, 12), near=st.booleans())
+def test_row_violations_equal_the_numpy_oracle(seed, d, p, r, near) -> None:
+    qp, z = _random_rows_qp(seed, d, p, r, near)
+    for fast, oracle in ((guard.equality_violation, _oracle_equality),
+                         (guard.inequality_violation, _oracle_inequality)):
+        got, want = fast(qp, z), oracle(qp, z)
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-300)
+        assert (got <= 1.0) == (want <= 1.0)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 1e308])
+def test_row_violations_of_a_non_finite_or_overflowing_z_never_pass(bad) -> None:
+    qp, z = _random_rows_qp(1, 3, 2, 3, near=False)
+    z[1] = bad
+    with np.errstate(over="ignore"):  # as inside Renderer.step
+        assert not guard.equality_violation(qp, z) <= 1.0
+        assert not guard.inequality_violation(qp, z) <= 1.0

@@ -85,3 +85,21 @@ def test_separable_and_intervals_match_the_row_by_row_oracle(r: ActuatorReductio
     np.testing.assert_allclose(lo, lo2, rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(hi, hi2, rtol=1e-12, atol=0.0)
     assert ok == ok2
+
+
+def clip_oracle(r: ActuatorReduction) -> np.ndarray | None:
+    lo, hi, consistent = intervals_oracle(r)
+    if not consistent or np.any(lo > hi + INTERVAL_TOL * np.maximum(1.0, np.abs(hi))):
+        return None
+    return np.minimum(np.maximum(r.tau0, lo), np.maximum(lo, hi))
+
+
+@settings(max_examples=300)
+@given(reductions(), st.sampled_from([None, np.nan, np.inf, -np.inf]))
+def test_clip_matches_the_numpy_oracle(r: ActuatorReduction, spoil: float | None) -> None:
+    if spoil is not None:  # a non-finite closed form must stay visible, never be clipped away
+        r.tau0[0] = spoil
+    got, want = r.clip(), clip_oracle(r)
+    assert (got is None) == (want is None)
+    if got is not None:
+        np.testing.assert_array_equal(got, want)

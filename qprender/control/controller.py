@@ -178,7 +178,7 @@ class Controller:
                 J = kin.jacobian(meas.q, x)
                 prev = self._previous
                 qdot_a = np.zeros(m) if prev is None else (meas.q_a - prev.q_a) / self.dt
-                state = RenderState(x, J[:, :m], J[:, m:], qdot_a=qdot_a, dt=self.dt)
+                state = RenderState.from_jacobian(x, J, m, qdot_a, self.dt)
                 stage = Fault.STEP_ERROR
                 x_d = np.asarray(self.scenario.target(meas.t, x), dtype=np.float64)
                 if self.estimator is not None:

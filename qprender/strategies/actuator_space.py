@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..linalg import lstsq
 from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
 from ..state import FloatArray, RenderState
 from ..validation import broadcast, positive_parameter
@@ -51,8 +52,8 @@ class ActuatorSpace(Strategy):
         M[:, :m] = np.diag(self.actuator_stiffness(state))
 
         def closed_form() -> ClosedForm:
-            dq, _, rank, _ = np.linalg.lstsq(J, error, rcond=LSTSQ_RCOND)
-            return ClosedForm(np.asarray(dq, dtype=np.float64), bool(rank < n))
+            dq, rank = lstsq(J, error, LSTSQ_RCOND)
+            return ClosedForm(dq, bool(rank < n))
 
         return StrategyTerms(
             objective=Objective(J.T @ J, -(J.T @ error)),

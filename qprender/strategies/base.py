@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError, NonFiniteInput
+from ..linalg import lstsq
 from ..problem import StrategyTerms
 from ..state import FloatArray, RenderState
 from ..validation import broadcast, positive_parameter
@@ -34,7 +35,7 @@ def target_vector(x_d: ArrayLike, n: int) -> FloatArray:
         raise NonFiniteInput(f"x_d is not a numeric vector: {x_d!r}") from None
     if arr.shape[0] != n:
         raise ConfigurationError("x_d", f"must have length n = {n}, got {arr.shape[0]}", x_d)
-    if not np.all(np.abs(arr) < MAX_TARGET):  # also False for NaN
+    if not all(abs(v) < MAX_TARGET for v in arr.tolist()):  # also False for NaN
         raise NonFiniteInput(f"x_d holds NaN, inf or |x_d| ≥ {MAX_TARGET:g} rad: {arr}")
     return arr
 
@@ -46,7 +47,7 @@ def project_out(B: FloatArray, v: FloatArray) -> tuple[FloatArray, bool]:
     """
     if B.shape[1] == 0:
         return v.copy(), False
-    coef, _, rank, _ = np.linalg.lstsq(B, v, rcond=LSTSQ_RCOND)
+    coef, rank = lstsq(B, v, LSTSQ_RCOND)
     return v - B @ coef, bool(rank < B.shape[1])
 
 

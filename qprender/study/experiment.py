@@ -225,7 +225,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         assert p is not None and r.measurement is not None
         meas = r.measurement
         J = kin.jacobian(meas.q, r.x)
-        state = RenderState(r.x, J[:, :kin.m], J[:, kin.m:])
+        state = RenderState.from_jacobian(r.x, J, kin.m)
         rows["t"].append(r.t)
         rows["x"].append(r.x)
         rows["x_d"].append(r.x_d)

@@ -1,0 +1,63 @@
+"""Least squares on the hot path: LAPACK's ``gelsd`` called directly.
+
+``numpy.linalg.lstsq`` calls the same routine (an SVD-based solve with a relative
+singular-value cut-off) but spends more time in its Python wrapper than LAPACK spends on
+these 2×1 to 20×20 systems. :func:`lstsq` keeps its meaning (same routine, same cut-off,
+same rank) and sizes the work arrays once per shape. ``tests/test_linalg.py`` checks it
+against ``numpy.linalg.lstsq``, rank-deficient and non-finite inputs included.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+FloatArray = NDArray[np.float64]
+
+
+@lru_cache(maxsize=64)
+def _workspace(rows: int, cols: int, nrhs: int) -> tuple[int, int]:
+    work, iwork, info = lapack.dgelsd_lwork(rows, cols, nrhs)
+    if info != 0:  # pragma: no cover - LAPACK refuses only impossible sizes
+        raise ValueError(f"dgelsd workspace query failed for a {rows}×{cols} system")
+    return max(int(work), 1), max(int(iwork), 1)
+
+
+def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[FloatArray, int]:
+    """The minimum-norm least-squares solution of ``a x ≈ b`` and the rank of ``a``.
+
+    Args:
+        a: shape (rows, cols).
+        b: shape (rows,) or (rows, k).
+        rcond: singular values below ``rcond`` × the largest count as zero; ``None`` uses
+            machine epsilon × max(rows, cols), as numpy does.
+
+    Returns:
+        ``x`` of shape (cols,) or (cols, k), and the effective rank. NaN in ``x`` (and rank
+        0) when LAPACK does not converge or the input is not finite, never an exception:
+        callers on the hot path turn NaN into a status.
+    """
+    rows, cols = a.shape
+    vector = b.ndim == 1
+    rhs = b.reshape(rows, 1) if vector else b
+    nrhs = rhs.shape[1]
+    if rcond is None:
+        rcond = float(np.finfo(np.float64).eps) * max(rows, cols)
+    if rows < cols:  # gelsd writes the solution into b: give it room for cols rows
+        rhs = np.vstack((rhs, np.zeros((cols - rows, nrhs))))
+    if rows == 0 or cols == 0:
+        x = np.zeros((cols, nrhs))
+        return (x[:, 0] if vector else x), 0
+    if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+        x = np.full((cols, nrhs), np.nan)
+        return (x[:, 0] if vector else x), 0
+    lwork, liwork = _workspace(rows, cols, nrhs)
+    sol, _, rank, info = lapack.dgelsd(a, rhs, lwork, liwork, cond=rcond)
+    if info != 0:
+        x = np.full((cols, nrhs), np.nan)
+        return (x[:, 0] if vector else x), 0
+    x = sol[:cols]
+    return (x[:, 0].copy() if vector else x.copy()), int(rank)

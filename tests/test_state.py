@@ -1,0 +1,69 @@
+"""RenderState: the validating constructor and the control loop's trusted one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender.errors import InvalidStateError
+
+
+def _arrays(n: int = 3, m: int = 1, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, n), rng.standard_normal((n, n)) + 3.0 * np.eye(n)
+
+
+@pytest.mark.parametrize(("n", "m"), [(2, 1), (3, 1), (10, 5), (4, 4)])
+def test_from_jacobian_is_the_constructors_state(n, m):
+    x, J = _arrays(n, m)
+    qdot = np.linspace(-0.1, 0.1, m)
+    fast = qr.RenderState.from_jacobian(x, J, m, qdot, 1e-3)
+    slow = qr.RenderState(x, J[:, :m], J[:, m:], qdot_a=qdot, dt=1e-3)
+    for name in ("x", "J_a", "J_p", "J", "qdot_a"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert (fast.n, fast.m, fast.dt) == (slow.n, slow.m, slow.dt)
+    assert fast.rcond == slow.rcond and fast.degenerate == slow.degenerate
+    tau = np.linspace(1.0, 2.0, m)
+    np.testing.assert_array_equal(fast.rendered_torque(tau), slow.rendered_torque(tau))
+    assert fast.J is J  # kept, not re-stacked
+
+
+@pytest.mark.parametrize("where", ["x", "J", "qdot_a"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_from_jacobian_still_refuses_non_finite_values(where, bad):
+    x, J = _arrays()
+    qdot = np.zeros(1)
+    {"x": x, "J": J, "qdot_a": qdot}[where].flat[-1] = bad
+    with pytest.raises(InvalidStateError, match=where):
+        qr.RenderState.from_jacobian(x, J, 1, qdot, 1e-3)
+
+
+def test_from_jacobian_accepts_huge_finite_values():
+    x, J = _arrays()
+    J[0, 0] = J[1, 1] = 1e308  # a sum would overflow; every entry is finite
+    state = qr.RenderState.from_jacobian(x, J, 1)
+    assert state.J is J
+
+
+@pytest.mark.parametrize("case", ["list", "int", "wrong_J", "wrong_qdot", "m_too_big"])
+def test_from_jacobian_validates_what_is_not_a_models_output(case):
+    x, J = _arrays()
+    qdot: object = np.zeros(1)
+    m = 1
+    if case == "list":
+        state = qr.RenderState.from_jacobian(x.tolist(), J.tolist(), 1)  # type: ignore[arg-type]
+        np.testing.assert_array_equal(state.J, J)
+        return
+    if case == "int":
+        state = qr.RenderState.from_jacobian(np.arange(3), np.eye(3, dtype=int), 1)
+        assert state.x.dtype == np.float64 and state.J.dtype == np.float64
+        return
+    if case == "wrong_J":
+        J = J[:, :2]
+    elif case == "wrong_qdot":
+        qdot = np.zeros(2)
+    else:
+        m = 4
+    with pytest.raises(InvalidStateError):
+        qr.RenderState.from_jacobian(x, J, m, qdot, 1e-3)  # type: ignore[arg-type]
