@@ -95,7 +95,7 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
     return worst
 
 
-def _all_finite(v: FloatArray) -> bool:
+def all_finite(v: FloatArray) -> bool:
     """Every entry finite (a handful of entries: cheaper on floats than ``np.isfinite``)."""
     return all(map(math.isfinite, v.tolist()))
 
@@ -232,10 +232,10 @@ def check(
     qp = problem.qp
     if not data_checked and not qp.is_finite():
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite problem data")
-    if z.shape != (qp.d,) or not _all_finite(z):
+    if z.shape != (qp.d,) or not all_finite(z):
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite or mis-shaped solution")
     tau = problem.actuator_map(z)
-    if not _all_finite(tau):
+    if not all_finite(tau):
         return Verdict(False, Residuals(np.inf, np.inf), "non-finite actuator command")
     eq = equality_violation(qp, z)
     ineq = inequality_violation(qp, z)

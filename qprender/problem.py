@@ -123,6 +123,11 @@ class QP:
             and np.isfinite(self.G).all()
         ):
             return False
+        # bounds may be infinite but never NaN: lower is −inf or finite and upper +inf or
+        # finite, so Σlower − Σupper is NaN only for a NaN (or an odd +inf lower bound,
+        # which the exact check then clears)
+        if not np.isnan(self.lower.sum() - self.upper.sum()):
+            return True
         return not (np.isnan(self.lower).any() or np.isnan(self.upper).any())
 
 

@@ -184,16 +184,18 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     kkt[d:d + p, :d] = qp.A
     kkt[d + p:, :d] = M
     kkt[:d, d:] = kkt[d:, :d].T
-    rhs = np.zeros((k, m))
-    rhs[d + p:, :] = np.eye(m)
+    rhs = np.zeros((k, m))  # [0; 0; I]
+    for j in range(m):
+        rhs[d + p + j, j] = 1.0
     _, _, sol, info = lapack.dgesv(kkt, rhs)  # LAPACK directly: a few µs less than numpy's
     if info != 0:  # singular
         sol = lstsq(kkt, rhs)[0]
     W = sol[:d, :]
     z0 = closed.z
     tau0 = M @ z0 + c
-    MW = M @ W
-    exact = bool(np.max(np.abs(MW - np.eye(m))) <= 1e-9)  # False for NaN too
+    # M W = I to 1e-9 (False for NaN too), on plain floats: an m×m block
+    exact = all(abs(v - (i == j)) <= 1e-9 for i, row in enumerate((M @ W).tolist())
+                for j, v in enumerate(row))
     R = qp.G @ W
     offset = qp.G @ (z0 - W @ tau0)
     return ActuatorReduction(

@@ -212,10 +212,11 @@ class Renderer:
         its own work)."""
         assert verdict.ok and verdict.tau_a is not None
         tau = verdict.tau_a
-        if problem.actuator_limit is not None:  # remove round-off beyond the limit
-            tau = np.clip(tau, -problem.actuator_limit, problem.actuator_limit)
+        lim = problem.actuator_limit
+        if lim is not None:  # remove round-off beyond the limit (NaN stays NaN)
+            tau = np.minimum(np.maximum(tau, -lim), lim)
         gamma = state.rendered_torque(tau)
-        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(gamma))):
+        if not (guard.all_finite(tau) and guard.all_finite(gamma)):
             return self._emit_zero(state, Status.ZERO_FORCE, message + "; non-finite command",
                                    t0, t1, problem, result)
         self._tau_prev = tau

@@ -32,4 +32,5 @@ def broadcast(param: FloatArray, size: int, field: str) -> FloatArray:
     if param.size != size:
         raise ConfigurationError(field, f"has {param.size} entries but the device needs {size}",
                                  param)
-    return param.copy()
+    out: FloatArray = param.copy()
+    return out

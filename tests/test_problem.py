@@ -1,0 +1,62 @@
+"""qprender.problem: the QP's finiteness check and the row normalisation, against their
+clear numpy forms (the oracles)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qprender.problem import QP, Equality, normalized_rows
+
+
+def _finite_oracle(qp: QP) -> bool:
+    data = (qp.P, qp.q, qp.A, qp.b, qp.G)
+    return all(np.isfinite(a).all() for a in data) and not (
+        np.isnan(qp.lower).any() or np.isnan(qp.upper).any())
+
+
+SPOILS = [np.nan, np.inf, -np.inf, 1e308]
+
+
+@settings(max_examples=400, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), d=st.integers(1, 6), p=st.integers(0, 3),
+       r=st.integers(0, 4), where=st.sampled_from(["none", "P", "q", "A", "b", "G", "lower",
+                                                      "upper"]),
+       spoil=st.sampled_from(SPOILS), count=st.integers(1, 3))
+def test_is_finite_equals_the_oracle(seed, d, p, r, where, spoil, count) -> None:
+    rng = np.random.default_rng(seed)
+    arrays = {"P": np.eye(d), "q": rng.normal(size=d), "A": rng.normal(size=(p, d)),
+              "b": rng.normal(size=p), "G": rng.normal(size=(r, d)),
+              "lower": rng.normal(size=r) - 1.0, "upper": rng.normal(size=r) + 1.0}
+    arrays["lower"][rng.random(r) < 0.3] = -np.inf
+    arrays["upper"][rng.random(r) < 0.3] = np.inf
+    if where != "none" and arrays[where].size:
+        flat = arrays[where].reshape(-1)
+        flat[rng.integers(0, flat.size, count)] = spoil
+    qp = QP(**arrays)
+    with np.errstate(all="ignore"):  # as inside Renderer.step
+        assert qp.is_finite() == _finite_oracle(qp)
+
+
+def test_an_infinite_lower_bound_of_the_wrong_sign_is_not_nan() -> None:
+    qp = QP(np.eye(1), np.zeros(1), np.zeros((0, 1)), np.zeros(0), np.ones((2, 1)),
+            np.array([np.inf, -np.inf]), np.array([np.inf, -np.inf]))
+    with np.errstate(all="ignore"):
+        assert qp.is_finite() and _finite_oracle(qp)
+
+
+@pytest.mark.parametrize("rows", [1, 3, 5])
+def test_normalized_rows_equal_the_oracle(rows: int) -> None:
+    rng = np.random.default_rng(rows)
+    A = rng.normal(size=(rows, 6)) * 10.0 ** rng.uniform(-3, 3, (rows, 1))
+    b = rng.normal(size=rows)
+    got, deficient = normalized_rows(Equality(A, b))
+    norms = np.linalg.norm(A, axis=1)
+    np.testing.assert_allclose(got.A, A / norms[:, None], rtol=1e-14)
+    np.testing.assert_allclose(got.b, b / norms, rtol=1e-14)
+    assert not deficient
+    A[0] = 0.0
+    got, deficient = normalized_rows(Equality(A, b))
+    assert deficient and not got.A[0].any() and got.b[0] == b[0]
