@@ -110,6 +110,65 @@ def test_forward_recovers_from_a_bad_warm_start() -> None:
     np.testing.assert_allclose(FINGER.forward(q, x + np.array([1.5, -2.0])), x, atol=1e-12)
 
 
+def _trajectory(q0: np.ndarray, steps: int = 2000) -> list[np.ndarray]:
+    """Input joints along a smooth 1 kHz-like motion: ±1 mm of stroke, ±1° of rocker."""
+    t = np.linspace(0.0, 6.0, steps)
+    return [q0 + np.array([1e-3 * np.sin(a), 0.017 * np.sin(2 * a)]) for a in t]
+
+
+def _evaluations(kin: SurrogateFinger) -> dict[str, int]:
+    calls = {"n": 0}
+    inner = kin._evaluate
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        return inner(*args, **kwargs)
+
+    kin._evaluate = counted  # type: ignore[method-assign]
+    return calls
+
+
+def test_the_predicted_warm_start_gives_the_cold_solution_in_fewer_evaluations() -> None:
+    """Along a trajectory, each forward solve starts from x + ∂x/∂q·Δq: the same pose as a
+    solve from a guess 2° away (to 1e-11 rad, the closure tolerance in angle), in about two
+    closure evaluations (a Newton step and its check) where a start from the last solution
+    takes three."""
+    kin, cold, plain = SurrogateFinger(), SurrogateFinger(), SurrogateFinger()
+    plain._predicted = lambda q_mm, start: start  # type: ignore[method-assign]
+    q0 = kin.inverse(np.radians([25.0, 35.0]))
+    path = _trajectory(q0)
+    x = x_plain = kin.forward(path[0])
+    plain.forward(path[0])
+    calls, plain_calls = _evaluations(kin), _evaluations(plain)
+    for q in path[1:]:
+        x = kin.forward(q, x)
+        x_plain = plain.forward(q, x_plain)
+        x_cold = cold.forward(q, x + np.radians([2.0, -2.0]))
+        np.testing.assert_allclose(x, x_cold, rtol=0.0, atol=1e-11)
+    solves = len(path) - 1
+    assert calls["n"] <= 2.05 * solves, calls["n"] / solves
+    assert calls["n"] <= 0.75 * plain_calls["n"], (calls["n"], plain_calls["n"])
+
+
+def test_the_jacobian_kept_by_forward_equals_the_one_computed_afresh() -> None:
+    kin = SurrogateFinger()
+    for q in SAMPLES[:50]:
+        x = kin.forward(q)
+        kept = kin.jacobian(q, x)
+        kin._cache.solved = None  # force the evaluation at (q, x)
+        np.testing.assert_array_equal(kept, kin.jacobian(q, x))
+
+
+def test_a_jump_in_the_input_still_converges_on_the_physical_branch() -> None:
+    """A prediction from far away (a reset, a dropped sample) falls back to the last
+    solution as the start, then to the closed form: the pose is the cold solve's."""
+    kin, cold = SurrogateFinger(), SurrogateFinger()
+    x = kin.forward(SAMPLES[0])
+    for q in SAMPLES[1:60]:  # independent samples: every step a jump
+        x = kin.forward(q, x)
+        np.testing.assert_allclose(x, cold.forward(q), rtol=0.0, atol=1e-10)
+
+
 def test_pad_forces_to_joint_torques() -> None:
     """γ2 = F2·c2, γ1 = F1·c1 + F2·(c2 + L1 cos q2), the transpose of Φ_x (virtual work)."""
     L1 = FINGER.geometry.L1 * 1e-3

@@ -77,10 +77,24 @@ class FingerGeometry:
             raise ValueError("x_upper_deg: must exceed x_lower_deg for every joint")
 
 
+def _slope(c1: float, c2: float, coupling: float, a: float, b: float, c: float,
+           d: float) -> tuple[float, float, float, float] | None:
+    """∂x/∂q row-major (per mm of l_x, per rad of q_B) from Φ_x J = −Φ_q, with Φ_x =
+    [[c1, 0], [coupling, c2]] lower triangular (forward substitution); ``None`` when a
+    slider is at 0 (the closure is singular)."""
+    if c1 == 0.0 or c2 == 0.0:
+        return None
+    j00, j01 = -a / c1, -b / c1
+    return j00, j01, (-c - coupling * j00) / c2, (-d - coupling * j01) / c2
+
+
 @dataclass
 class _Cache:
     x: FloatArray = field(default_factory=lambda: np.zeros(2))
     q_mm: FloatArray = field(default_factory=lambda: np.zeros(2))
+    #: The last forward solution as plain floats: its input (l_x [mm], q_B), its pose and
+    #: ∂x/∂q there (row-major, per mm and per rad), for the first-order warm start.
+    solved: tuple[float, ...] | None = None
 
 
 class SurrogateFinger(Kinematics):
@@ -136,21 +150,50 @@ class SurrogateFinger(Kinematics):
         """Newton on x from the warm start (``x_guess``, else the last solution); when it
         does not converge on the physical branch (both sliders c_i > 0, inside the
         workspace), the closed-form solution of the closure (each row is
-        a·sin + b·cos = h) is used instead."""
+        a·sin + b·cos = h) is used instead.
+
+        When the warm start is the last solution, Newton starts from its first-order
+        prediction x + ∂x/∂q·Δq instead (a step of a trajectory: one iteration fewer or
+        two), and from the last solution itself if that fails."""
         q_mm = self._to_mm(q)
-        start = self._cache.x if x_guess is None else np.asarray(x_guess, dtype=np.float64)
-        solved = self._newton_x(q_mm, start)
-        x = None
-        if solved is not None:
-            x, c1, c2 = solved
-            if not (c1 > 0 and c2 > 0 and self._inside(x)):
-                x = None
+        cache = self._cache
+        start = cache.x if x_guess is None else np.asarray(x_guess, dtype=np.float64)
+        x = self._physical_newton(q_mm, self._predicted(q_mm, start))
+        if x is None and cache.solved is not None:
+            x = self._physical_newton(q_mm, start)
         if x is None:
+            cache.solved = None
             x = self._closed_form_x(q_mm)
         if x is None:
             raise KinematicsError(f"forward kinematics has no solution at q={q!r}", q=q)
         self._check_workspace(x, q=q)
-        self._cache.x = x.copy()
+        cache.x = x.copy()
+        return x
+
+    def _predicted(self, q_mm: FloatArray, start: FloatArray) -> FloatArray:
+        """x + ∂x/∂q·(q − q_last) when ``start`` is the last solution (at q_last), else
+        ``start``."""
+        solved = self._cache.solved
+        if solved is None:
+            return start
+        l0, b0, x0, x1, j00, j01, j10, j11 = solved
+        if float(start[0]) != x0 or float(start[1]) != x1:
+            return start
+        dl, db = float(q_mm[0]) - l0, float(q_mm[1]) - b0
+        return np.array([x0 + j00 * dl + j01 * db, x1 + j10 * dl + j11 * db])
+
+    def _physical_newton(self, q_mm: FloatArray, start: FloatArray) -> FloatArray | None:
+        """Newton from ``start``; its solution when it is on the physical branch (both
+        sliders c_i > 0, inside the workspace), which is then kept for the next
+        prediction, else ``None``."""
+        solved = self._newton_x(q_mm, start)
+        if solved is None:
+            return None
+        x, c1, c2, slope = solved
+        if not (c1 > 0 and c2 > 0 and self._inside(x)):
+            return None
+        self._cache.solved = None if slope is None else (
+            float(q_mm[0]), float(q_mm[1]), float(x[0]), float(x[1]), *slope)
         return x
 
     def newton_iterations(self, q: ArrayLike, x_guess: ArrayLike) -> int:
@@ -169,19 +212,21 @@ class SurrogateFinger(Kinematics):
         d2 = (f2 - (c2 + self.geometry.L1 * math.cos(float(x[1]))) * d1) / c2
         return np.array([d1, d2])
 
-    def _newton_x(self, q_mm: FloatArray,
-                  x: FloatArray) -> tuple[FloatArray, float, float] | None:
-        """Newton on x; the solution and its slider travels (c1, c2) [mm], or ``None``."""
+    def _newton_x(self, q_mm: FloatArray, x: FloatArray
+                  ) -> tuple[FloatArray, float, float, tuple[float, ...] | None] | None:
+        """Newton on x; the solution, its slider travels (c1, c2) [mm] and ∂x/∂q there
+        (row-major, per mm of l_x and per rad of q_B), or ``None``."""
         L1 = self.geometry.L1
         x1, x2 = float(x[0]), float(x[1])
         for _ in range(self.max_iter):
-            f1, f2, c1, c2 = self._evaluate(q_mm, (x1, x2))
+            f1, f2, c1, c2, a, b, c, d = self._evaluate(q_mm, (x1, x2), derivatives=True)
+            coupling = c2 + L1 * math.cos(x2)
             if max(abs(f1), abs(f2)) <= self.tol:
-                return np.array([x1, x2]), c1, c2
+                return np.array([x1, x2]), c1, c2, _slope(c1, c2, coupling, a, b, c, d)
             if abs(c1) < 1e-9 or abs(c2) < 1e-9:
                 return None
             d1 = f1 / c1
-            d2 = (f2 - (c2 + L1 * math.cos(x2)) * d1) / c2
+            d2 = (f2 - coupling * d1) / c2
             x1, x2 = x1 - d1, x2 - d2
             if not (math.isfinite(x1) and math.isfinite(x2)):
                 return None
@@ -221,15 +266,18 @@ class SurrogateFinger(Kinematics):
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
         q_mm = self._to_mm(q)
         xv = self.forward(q) if x is None else np.asarray(x, dtype=np.float64)
-        # Φ_x J = −Φ_q with Φ_x lower triangular: forward substitution
-        _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, xv, derivatives=True)
-        if c1 == 0.0 or c2 == 0.0:
+        solved = self._cache.solved
+        if solved is not None and solved[:4] == (float(q_mm[0]), float(q_mm[1]),
+                                                 float(xv[0]), float(xv[1])):
+            slope: tuple[float, ...] | None = solved[4:]  # the forward solve's, at this point
+        else:
+            _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, xv, derivatives=True)
+            coupling = c2 + self.geometry.L1 * math.cos(float(xv[1]))
+            slope = _slope(c1, c2, coupling, a, b, c, d)
+        if slope is None:
             raise KinematicsError(f"the closure is singular at q={q!r} (a slider at 0)", q=q)
-        coupling = c2 + self.geometry.L1 * math.cos(float(xv[1]))
-        j00, j01 = -a / c1, -b / c1
-        J = np.array([[j00 / _MM, j01],
-                      [(-c - coupling * j00) / c2 / _MM, (-d - coupling * j01) / c2]])
-        return J
+        j00, j01, j10, j11 = slope
+        return np.array([[j00 / _MM, j01], [j10 / _MM, j11]])
 
     def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
         xv = np.asarray(x, dtype=np.float64).reshape(-1)
