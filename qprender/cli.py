@@ -40,9 +40,9 @@ from .control.runner import RunStats, run_realtime, run_simulated
 from .control.scheduling import SchedulingError, scheduled
 from .control.signals import StopSignals
 from .control.summary import RunSummary
-from .device import device_kinds
 from .errors import QPRenderError
 from .log import LogData, LogFormatError, RunLog, read_log
+from .registry import BUILT_IN, REGISTRIES
 from .resources import default_config, devices_dir
 from .solvers import available_solvers
 from .yamlio import ConfigFileError, is_study, read_yaml
@@ -747,7 +747,10 @@ def info() -> None:
     table.add_column(overflow="fold")  # paths are folded, never cut with "…"
     table.add_row("qprender", __version__)
     table.add_row("solvers", ", ".join(available_solvers()))
-    table.add_row("device backends", ", ".join(device_kinds()))
+    for label, registry in REGISTRIES.items():
+        names = [e.name if e.origin == BUILT_IN else f"{e.name} ({e.origin})"
+                 for e in registry.entries()]
+        table.add_row(label, ", ".join(names))
     folder = devices_dir()
     shipped = sorted(p.parent.name for p in folder.glob("*/device.yaml"))
     table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")

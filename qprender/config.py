@@ -12,16 +12,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, create_model, field_validator
 
 from . import constraints as cons
 from . import strategies as strat
 from .can.calibration import calibration_path
 from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
+from .registry import CONSTRAINTS, ESTIMATORS, SCENARIOS, STRATEGIES, PluginError, Registry
 from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
 from .solvers import available_solvers, loop_solvers
 from .solvers.registry import check_settings
@@ -104,6 +105,96 @@ class CanDeviceConfig(StrictModel):
 DeviceConfig = Annotated[SimDeviceConfig | CanDeviceConfig, Field(discriminator="kind")]
 
 
+# --- components: built by their schema, chosen by name from a registry -----------------
+@dataclass(frozen=True)
+class BuildContext:
+    """What a component schema's ``build`` may read.
+
+    Attributes:
+        path: the configuration file (relative paths are relative to it).
+        device: the loaded device description.
+        field: the dotted field of the component ("strategy", "constraints.0"), which
+            error messages name.
+    """
+
+    path: Path
+    device: DeviceDescription
+    field: str
+    #: K_i of the strategy being built, n×n [N·m/rad] (for an estimator's blend toward it)
+    rendering_stiffness: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Finger joints of the device."""
+        return self.device.kinematics.n
+
+    @property
+    def m(self) -> int:
+        """Actuators of the device."""
+        return self.device.kinematics.m
+
+    def at(self, field: str) -> BuildContext:
+        """The context of a sub-field (``ctx.at("user_stiffness")``)."""
+        return BuildContext(self.path, self.device, f"{self.field}.{field}",
+                            self.rendering_stiffness)
+
+    def radians(self, values: list[float], name: str) -> np.ndarray:
+        """A per-joint field in degrees as radians for the device's n joints: one value,
+        one per joint, or one finger's pattern repeated over a hand."""
+        return _per_joint(values, self.n, f"{self.field}.{name}")
+
+    def matrix(self, rows: list[list[float]], name: str) -> np.ndarray:
+        """An n×n matrix field."""
+        return _matrix(rows, self.n, f"{self.field}.{name}")
+
+
+class StrategySchema(StrictModel):
+    """Base of a strategy's schema: a ``name`` literal (its registry name) and ``build``."""
+
+    name: str
+
+    def build(self, ctx: BuildContext) -> strat.Strategy:
+        """The strategy this section describes."""
+        raise NotImplementedError(f"{type(self).__name__} does not define build()")
+
+
+class ConstraintSchema(StrictModel):
+    """Base of a constraint's schema."""
+
+    name: str
+    #: its rows couple several actuators (closed-form cannot solve them on a hand)
+    couples_actuators: ClassVar[bool] = False
+
+    def build(self, ctx: BuildContext) -> cons.Constraint:
+        """The constraint this entry describes."""
+        raise NotImplementedError(f"{type(self).__name__} does not define build()")
+
+
+class ScenarioSchema(StrictModel):
+    """Base of a scenario's schema."""
+
+    name: str
+
+    def build(self, ctx: BuildContext) -> Scenario:
+        """The scenario this section describes."""
+        raise NotImplementedError(f"{type(self).__name__} does not define build()")
+
+    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
+        """(field, pose in degrees) the finger must be able to take; each is checked
+        against the device's joint range before the run (default: none)."""
+        return []
+
+
+class EstimatorSchema(StrictModel):
+    """Base of a user-stiffness (K_st) estimator's schema, chosen by ``kind``."""
+
+    kind: str
+
+    def build(self, ctx: BuildContext) -> Any:
+        """The estimator (a fixed matrix or an object with ``current()``)."""
+        raise NotImplementedError(f"{type(self).__name__} does not define build()")
+
+
 # --- strategy ----------------------------------------------------------------------------
 class LimitsConfig(StrictModel):
     """Regularisation rows of an estimated K_st [N·m/rad]."""
@@ -114,86 +205,118 @@ class LimitsConfig(StrictModel):
     max_step: Positive | None = None
     blend: Annotated[float, Field(ge=0, lt=1)] = 0.0
 
+    def build(self, ctx: BuildContext) -> Regularizer:
+        """The regularizer; a ``blend`` pulls the estimate toward the strategy's K_i."""
+        target = ctx.rendering_stiffness if self.blend > 0 else None
+        return Regularizer(StiffnessLimits(self.margin, self.k_min, self.k_max, self.max_step,
+                                           self.blend, target))
 
-class FixedKst(StrictModel):
+
+class FixedKst(EstimatorSchema):
     kind: Literal["fixed"]
     matrix: list[list[float]]
 
+    def build(self, ctx: BuildContext) -> FixedStiffness:
+        return FixedStiffness(ctx.matrix(self.matrix, "matrix"))
 
-class DifferenceQuotientKst(StrictModel):
+
+class DifferenceQuotientKst(EstimatorSchema):
     kind: Literal["difference_quotient"]
     initial: list[list[float]]
     min_dx_deg: Positive = 1.0
     limits: LimitsConfig = LimitsConfig()
 
+    def build(self, ctx: BuildContext) -> DifferenceQuotient:
+        return DifferenceQuotient(ctx.matrix(self.initial, "initial"),
+                                  np.radians(self.min_dx_deg), self.limits.build(ctx))
 
-class RlsKst(StrictModel):
+
+class RlsKst(EstimatorSchema):
     kind: Literal["rls"]
     initial: list[list[float]]
     forgetting: Annotated[float, Field(gt=0, le=1)] = 0.999
     min_excitation_deg2: Positive = 1.0
     limits: LimitsConfig = LimitsConfig()
 
+    def build(self, ctx: BuildContext) -> RecursiveLeastSquares:
+        return RecursiveLeastSquares(ctx.matrix(self.initial, "initial"), self.forgetting,
+                                     np.radians(1.0) ** 2 * self.min_excitation_deg2,
+                                     regularizer=self.limits.build(ctx))
 
-UserStiffness = Annotated[FixedKst | DifferenceQuotientKst | RlsKst, Field(discriminator="kind")]
 
-
-class ForceSpaceConfig(StrictModel):
+class ForceSpaceConfig(StrategySchema):
     name: Literal["force_space"]
     stiffness: Positive | list[Positive]
 
+    def build(self, ctx: BuildContext) -> strat.ForceSpace:
+        return strat.ForceSpace(self.stiffness)
 
-class OperationalSpaceConfig(StrictModel):
+
+class OperationalSpaceConfig(StrategySchema):
     name: Literal["operational_space"]
     stiffness: Positive | list[Positive]
-    user_stiffness: UserStiffness
+    #: one of the estimators' schemas (the registry's union, see run_config_model)
+    user_stiffness: EstimatorSchema
+
+    def build(self, ctx: BuildContext) -> strat.OperationalSpace:
+        k_i = np.diag(np.resize(np.asarray(self.stiffness, dtype=np.float64), ctx.n))
+        sub = BuildContext(ctx.path, ctx.device, f"{ctx.field}.user_stiffness", k_i)
+        return strat.OperationalSpace(self.stiffness, self.user_stiffness.build(sub))
 
 
-class ActuatorSpaceConfig(StrictModel):
+class ActuatorSpaceConfig(StrategySchema):
     name: Literal["actuator_space"]
     stiffness: Positive | list[Positive]
     actuator_stiffness: Positive | list[Positive] | None = None
 
+    def build(self, ctx: BuildContext) -> strat.ActuatorSpace:
+        return strat.ActuatorSpace(self.stiffness, self.actuator_stiffness)
 
-class NaiveConfig(StrictModel):
+
+class NaiveConfig(StrategySchema):
     name: Literal["naive"]
     stiffness: Positive | list[Positive]
 
-
-StrategyConfig = Annotated[
-    ForceSpaceConfig | OperationalSpaceConfig | ActuatorSpaceConfig | NaiveConfig,
-    Field(discriminator="name"),
-]
+    def build(self, ctx: BuildContext) -> strat.Naive:
+        return strat.Naive(self.stiffness)
 
 
 # --- constraints -------------------------------------------------------------------------
-class SaturationConfig(StrictModel):
+class SaturationConfig(ConstraintSchema):
     name: Literal["actuator_saturation"]
     limit: Positive | list[Positive]
 
+    def build(self, ctx: BuildContext) -> cons.ActuatorSaturation:
+        return cons.ActuatorSaturation(self.limit)
 
-class RateLimitConfig(StrictModel):
+
+class RateLimitConfig(ConstraintSchema):
     name: Literal["actuator_rate_limit"]
     max_step: Positive | list[Positive]
 
+    def build(self, ctx: BuildContext) -> cons.ActuatorRateLimit:
+        return cons.ActuatorRateLimit(self.max_step)
 
-class JointLimitsConfig(StrictModel):
+
+class JointLimitsConfig(ConstraintSchema):
     name: Literal["proxy_joint_limits"]
     lower_deg: list[float]
     upper_deg: list[float]
+    couples_actuators: ClassVar[bool] = True
+
+    def build(self, ctx: BuildContext) -> cons.ProxyJointLimits:
+        return cons.ProxyJointLimits(np.radians(self.lower_deg), np.radians(self.upper_deg))
 
 
-class EnergyTankConfig(StrictModel):
+class EnergyTankConfig(ConstraintSchema):
     name: Literal["energy_tank"]
     capacity: Positive
     initial: NonNegative | None = None
     minimum: NonNegative = 0.0
+    couples_actuators: ClassVar[bool] = True
 
-
-ConstraintConfig = Annotated[
-    SaturationConfig | RateLimitConfig | JointLimitsConfig | EnergyTankConfig,
-    Field(discriminator="name"),
-]
+    def build(self, ctx: BuildContext) -> cons.EnergyTank:
+        return cons.EnergyTank(self.capacity, self.initial, self.minimum)
 
 
 # --- solver, scenario, control, safety ---------------------------------------------------
@@ -216,13 +339,18 @@ class SolverConfig(StrictModel):
         return name
 
 
-class FreeMotionConfig(StrictModel):
+class FreeMotionConfig(ScenarioSchema):
     name: Literal["free_motion"]
     center_deg: Pair = Field(default_factory=lambda: [20.0, 25.0])
     amplitude_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
     period: Positive = 2.0
     active_stiffness: Positive = 0.2
     duration: Positive = 4.0
+
+    def build(self, ctx: BuildContext) -> FreeMotion:
+        return FreeMotion(ctx.radians(self.center_deg, "center_deg"),
+                          ctx.radians(self.amplitude_deg, "amplitude_deg"), self.period,
+                          self.active_stiffness, self.duration)
 
 
 class GraspSettings(StrictModel):
@@ -237,11 +365,23 @@ class GraspSettings(StrictModel):
     duration: Positive = 3.0
 
 
-class VirtualGraspConfig(GraspSettings):
+class VirtualGraspConfig(GraspSettings, ScenarioSchema):
     name: Literal["virtual_grasp"]
 
+    def build(self, ctx: BuildContext) -> VirtualGrasp:
+        def deg(values: list[float], name: str) -> np.ndarray:
+            return np.asarray(np.degrees(ctx.radians(values, name)))
 
-class TrajectoryConfig(StrictModel):
+        return VirtualGrasp(deg(self.limits_deg, "limits_deg"), deg(self.start_deg, "start_deg"),
+                            deg(self.squeeze_deg, "squeeze_deg"), self.closing_time,
+                            self.active_stiffness, self.duration)
+
+    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
+        return [("limits_deg", np.resize(np.asarray(self.limits_deg, dtype=float), n)),
+                ("start_deg", np.resize(np.asarray(self.start_deg, dtype=float), n))]
+
+
+class TrajectoryConfig(ScenarioSchema):
     name: Literal["trajectory_tracking"]
     center_deg: Pair
     amplitude_deg: Pair
@@ -249,9 +389,18 @@ class TrajectoryConfig(StrictModel):
     cycles: Annotated[int, Field(ge=1)] = 3
     phase_deg: Pair | None = None
 
+    def build(self, ctx: BuildContext) -> TrajectoryTracking:
+        return TrajectoryTracking(ctx.radians(self.center_deg, "center_deg"),
+                                  ctx.radians(self.amplitude_deg, "amplitude_deg"),
+                                  self.period, self.cycles,
+                                  None if self.phase_deg is None else
+                                  ctx.radians(self.phase_deg, "phase_deg"))
 
-ScenarioConfig = Annotated[FreeMotionConfig | VirtualGraspConfig | TrajectoryConfig,
-                           Field(discriminator="name")]
+    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
+        """The extremes center ± amplitude."""
+        center = np.resize(np.asarray(self.center_deg, dtype=float), n)
+        amplitude = np.abs(np.resize(np.asarray(self.amplitude_deg, dtype=float), n))
+        return [("center_deg", center - amplitude), ("center_deg", center + amplitude)]
 
 
 class ForceLoopConfig(StrictModel):
@@ -289,15 +438,66 @@ class SafetyConfig(StrictModel):
 
 
 class RunConfig(StrictModel):
-    """The schema of a run configuration file."""
+    """The shape of a run configuration file. Validate with :func:`run_config_model`,
+    whose strategy, constraint, scenario and estimator sections are the unions of the
+    schemas registered now (:mod:`qprender.registry`, plugins included)."""
 
     device: DeviceConfig
-    strategy: StrategyConfig
-    constraints: list[ConstraintConfig] = Field(default_factory=list)
+    strategy: StrategySchema
+    constraints: list[ConstraintSchema] = Field(default_factory=list)
     solver: SolverConfig = SolverConfig()
-    scenario: ScenarioConfig
+    scenario: ScenarioSchema
     control: ControlConfig = ControlConfig()
     safety: SafetyConfig
+
+
+def _choice(registry: Registry, base: type[StrictModel], key: str,
+            replace: dict[str, Any] | None = None) -> Any:
+    """The discriminated union of a registry's schemas, each checked to be a ``base`` whose
+    ``key`` literal is its registry name (``replace``: schemas to use instead of some)."""
+    schemas = []
+    for name, loaded in registry.load_all().items():
+        schema = (replace or {}).get(name, loaded)
+        if not (isinstance(schema, type) and issubclass(schema, base)):
+            raise PluginError(registry.field, f"{registry.kind} {name!r} "
+                              f"({registry.entry(name).origin}) must be a subclass of "
+                              f"qprender.config.{base.__name__}, got {schema!r}", name)
+        field = schema.model_fields.get(key)
+        if field is None or get_args(field.annotation) != (name,):
+            raise PluginError(registry.field, f"{registry.kind} {name!r} "
+                              f"({registry.entry(name).origin}): {schema.__name__}.{key} "
+                              f"must be Literal[{name!r}]", name)
+        schemas.append(schema)
+    if len(schemas) == 1:
+        return schemas[0]
+    return Annotated[Union[tuple(schemas)], Field(discriminator=key)]  # noqa: UP007
+
+
+_MODELS: dict[tuple[tuple[str, ...], ...], type[RunConfig]] = {}
+
+
+def run_config_model() -> type[RunConfig]:
+    """:class:`RunConfig` with its sections' unions over the strategies, constraints,
+    scenarios and estimators registered now (built-ins and plugins): a subclass made once
+    per set of names.
+
+    Raises:
+        PluginError: a plugin's schema cannot be loaded or is not a proper schema.
+    """
+    key = tuple(tuple(r.names()) for r in (STRATEGIES, CONSTRAINTS, SCENARIOS, ESTIMATORS))
+    if key not in _MODELS:
+        estimator = _choice(ESTIMATORS, EstimatorSchema, "kind")
+        # the one schema with a nested registry: its estimator field becomes that union
+        operational = create_model("OperationalSpaceConfig", __base__=OperationalSpaceConfig,
+                                   __module__=__name__, user_stiffness=(estimator, ...))
+        strategy = _choice(STRATEGIES, StrategySchema, "name",
+                           {"operational_space": operational})
+        constraints: Any = list[_choice(CONSTRAINTS, ConstraintSchema, "name")]  # type: ignore[misc]
+        _MODELS[key] = create_model(
+            "RunConfig", __base__=RunConfig, __module__=__name__, strategy=(strategy, ...),
+            constraints=(constraints, Field(default_factory=list)),
+            scenario=(_choice(SCENARIOS, ScenarioSchema, "name"), ...))
+    return _MODELS[key]
 
 
 @dataclass
@@ -355,50 +555,17 @@ def _build(path: Path, spec: RunConfig) -> Run:
     dev_path = (path.parent / spec.device.description).resolve()
     device = load_device(dev_path)
     n = device.kinematics.n
-    s = spec.strategy
-    strategy: strat.Strategy
-    if isinstance(s, ForceSpaceConfig):
-        strategy = strat.ForceSpace(s.stiffness)
-    elif isinstance(s, ActuatorSpaceConfig):
-        strategy = strat.ActuatorSpace(s.stiffness, s.actuator_stiffness)
-    elif isinstance(s, NaiveConfig):
-        strategy = strat.Naive(s.stiffness)
-    else:
-        strategy = strat.OperationalSpace(s.stiffness, _estimator(s.user_stiffness, n))
+    ctx = BuildContext(path, device, "strategy")
+    strategy = spec.strategy.build(ctx)
     constraints: list[cons.Constraint] = []
     for i, c in enumerate(spec.constraints):
-        if isinstance(c, JointLimitsConfig) and not strategy.has_pose_variable:
+        constraint = c.build(BuildContext(path, device, f"constraints.{i}"))
+        if constraint.requires_pose_variable and not strategy.has_pose_variable:
             raise ConfigurationError(
-                f"constraints.{i}.name", "proxy_joint_limits bounds the proxy pose and needs "
-                f"strategy operational_space (got {s.name})", c.name)
-        if isinstance(c, SaturationConfig):
-            constraints.append(cons.ActuatorSaturation(c.limit))
-        elif isinstance(c, RateLimitConfig):
-            constraints.append(cons.ActuatorRateLimit(c.max_step))
-        elif isinstance(c, JointLimitsConfig):
-            constraints.append(cons.ProxyJointLimits(np.radians(c.lower_deg),
-                                                     np.radians(c.upper_deg)))
-        else:
-            constraints.append(cons.EnergyTank(c.capacity, c.initial, c.minimum))
-    sc = spec.scenario
-    scenario: Scenario
-    if isinstance(sc, FreeMotionConfig):
-        scenario = FreeMotion(_per_joint(sc.center_deg, n, "scenario.center_deg"),
-                              _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
-                              sc.period, sc.active_stiffness, sc.duration)
-    elif isinstance(sc, VirtualGraspConfig):
-        def deg(values: list[float], name: str) -> np.ndarray:
-            return np.asarray(np.degrees(_per_joint(values, n, f"scenario.{name}")))
-
-        scenario = VirtualGrasp(deg(sc.limits_deg, "limits_deg"), deg(sc.start_deg, "start_deg"),
-                                deg(sc.squeeze_deg, "squeeze_deg"), sc.closing_time,
-                                sc.active_stiffness, sc.duration)
-    else:
-        scenario = TrajectoryTracking(_per_joint(sc.center_deg, n, "scenario.center_deg"),
-                                      _per_joint(sc.amplitude_deg, n, "scenario.amplitude_deg"),
-                                      sc.period, sc.cycles,
-                                      None if sc.phase_deg is None else
-                                      _per_joint(sc.phase_deg, n, "scenario.phase_deg"))
+                f"constraints.{i}.name", f"{c.name} bounds the proxy pose and needs "
+                f"strategy operational_space (got {spec.strategy.name})", c.name)
+        constraints.append(constraint)
+    scenario = spec.scenario.build(BuildContext(path, device, "scenario"))
     _check_against_rating(spec, device)
     _check_against_workspace(spec, device, n)
     check_settings(spec.solver.name, dict(spec.solver.settings))
@@ -423,16 +590,7 @@ def _check_against_workspace(spec: RunConfig, device: DeviceDescription, n: int)
     validate and run as nonsense): the object and the start of a grasp, and the extremes
     center ± amplitude of a trajectory, lie within the device's joint range."""
     lo, hi = (np.degrees(v) for v in device.kinematics.x_range)
-    sc = spec.scenario
-    poses: list[tuple[str, np.ndarray]] = []
-    if isinstance(sc, VirtualGraspConfig):
-        poses = [("limits_deg", np.resize(np.asarray(sc.limits_deg, dtype=float), n)),
-                 ("start_deg", np.resize(np.asarray(sc.start_deg, dtype=float), n))]
-    else:
-        center = np.resize(np.asarray(sc.center_deg, dtype=float), n)
-        amplitude = np.abs(np.resize(np.asarray(sc.amplitude_deg, dtype=float), n))
-        poses = [("center_deg", center - amplitude), ("center_deg", center + amplitude)]
-    for name, pose in poses:
+    for name, pose in spec.scenario.poses_deg(n):
         bad = np.flatnonzero((pose < lo - 1e-9) | (pose > hi + 1e-9))
         if bad.size:
             j = int(bad[0])
@@ -468,8 +626,7 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
                                      "must be under half the firmware's heartbeat timeout "
                                      f"({d.emulator.heartbeat_timeout:g} s)",
                                      d.heartbeat_period)
-    coupling = [c.name for c in spec.constraints
-                if isinstance(c, EnergyTankConfig | JointLimitsConfig)]
+    coupling = [c.name for c in spec.constraints if c.couples_actuators]
     if spec.solver.name == "closed-form" and device.kinematics.m > 1 and coupling:
         raise ConfigurationError("solver.name", "closed-form cannot solve rows that couple "
                                  f"the {device.kinematics.m} actuators ({', '.join(coupling)}); "
@@ -479,18 +636,6 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
         raise ConfigurationError("safety.fault_window", f"must be larger than "
                                  "max_window_faults and max_window_misses (got "
                                  f"{s.fault_window})", s.fault_window)
-
-
-def _estimator(cfg: FixedKst | DifferenceQuotientKst | RlsKst, n: int) -> Any:
-    if isinstance(cfg, FixedKst):
-        return FixedStiffness(_matrix(cfg.matrix, n, "strategy.user_stiffness.matrix"))
-    limits = StiffnessLimits(cfg.limits.margin, cfg.limits.k_min, cfg.limits.k_max,
-                             cfg.limits.max_step)
-    initial = _matrix(cfg.initial, n, "strategy.user_stiffness.initial")
-    if isinstance(cfg, DifferenceQuotientKst):
-        return DifferenceQuotient(initial, np.radians(cfg.min_dx_deg), Regularizer(limits))
-    return RecursiveLeastSquares(initial, cfg.forgetting, np.radians(1.0) ** 2
-                                 * cfg.min_excitation_deg2, regularizer=Regularizer(limits))
 
 
 def load_config(path: str | Path) -> Run:
@@ -504,7 +649,7 @@ def load_config(path: str | Path) -> Run:
     if is_study(data):
         raise ConfigFileError(p, None, "", "this is a study configuration: run it with "
                               "`qprender study`")
-    spec = validate_file(RunConfig, p, data, marks)
+    spec = validate_file(run_config_model(), p, data, marks)
     try:
         return _build(p, spec)
     except ConfigFileError:

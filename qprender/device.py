@@ -9,7 +9,6 @@ driver never breaks ``import qprender``.
 from __future__ import annotations
 
 import enum
-import importlib
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -207,23 +206,20 @@ class Device(ABC):
         """Backend-specific shutdown (default: nothing)."""
 
 
-#: name → "module:Class", imported on first use
-_REGISTRY: dict[str, str] = {
-    "sim": "qprender.sim.simulator:Simulator",
-    "can": "qprender.can.device:CanDevice",
-}
-
-
 def register_device(kind: str, target: str) -> None:
-    """Register a backend as ``"package.module:ClassName"`` under ``kind``."""
-    if ":" not in target:
-        raise ConfigurationError("target", "must read 'package.module:ClassName'", target)
-    _REGISTRY[kind] = target
+    """Register a backend as ``"package.module:ClassName"`` under ``kind`` in this process
+    (an installed package declares it in the ``qprender.devices`` entry-point group
+    instead; see :mod:`qprender.registry`)."""
+    from .registry import DEVICES
+
+    DEVICES.register(kind, target)
 
 
 def device_kinds() -> list[str]:
-    """The registered backend names."""
-    return sorted(_REGISTRY)
+    """The registered backend names: built-ins, then plugins."""
+    from .registry import DEVICES
+
+    return DEVICES.names()
 
 
 def open_device(kind: str, **kwargs: Any) -> Device:
@@ -233,13 +229,11 @@ def open_device(kind: str, **kwargs: Any) -> Device:
         ConfigurationError: unknown name (the message lists the known ones).
         DeviceError: the backend's module cannot be imported.
     """
-    if kind not in _REGISTRY:
-        raise ConfigurationError("device.kind", f"unknown device {kind!r}; known: "
-                                 f"{', '.join(device_kinds())}", kind)
-    module, _, name = _REGISTRY[kind].partition(":")
+    from .registry import DEVICES, PluginError
+
     try:
-        cls = getattr(importlib.import_module(module), name)
-    except ImportError as exc:
-        raise DeviceError(f"device {kind!r} needs {exc.name!r}, which is not installed") from exc
+        cls = DEVICES.load(kind)
+    except PluginError as exc:
+        raise DeviceError(str(exc)) from exc
     device: Device = cls(**kwargs)
     return device

@@ -1,0 +1,214 @@
+"""Registries and plugins: the example plugin (examples/plugin) seen through entry points,
+usable by name from YAML, `qprender validate`, `run` and `info`; its strategy's closed form
+against every solver; and the registry's errors."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import qprender as qr
+from qprender.config import load_config, run_config_model
+from qprender.registry import (
+    CONSTRAINTS,
+    DEVICES,
+    ESTIMATORS,
+    SCENARIOS,
+    STRATEGIES,
+    PluginError,
+    Registry,
+)
+from qprender.solvers import available_solvers
+
+from .generators import make_case
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGIN = ROOT / "examples" / "plugin"
+CONFIG = PLUGIN / "hold-weighted.yaml"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The example plugin as an installed distribution on a path of its own: its package
+    and a dist-info whose entry_points.txt is written from the plugin's pyproject.toml (what
+    pip would install, without a build)."""
+    site = tmp_path_factory.mktemp("site")
+    shutil.copytree(PLUGIN / "src" / "qprender_plugin_example",
+                    site / "qprender_plugin_example")
+    project = tomllib.loads((PLUGIN / "pyproject.toml").read_text())["project"]
+    info = site / f"{project['name'].replace('-', '_')}-{project['version']}.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {project['name']}\n"
+                                   f"Version: {project['version']}\n")
+    lines = []
+    for group, entries in project["entry-points"].items():
+        lines.append(f"[{group}]")
+        lines += [f"{name} = {target}" for name, target in entries.items()]
+    (info / "entry_points.txt").write_text("\n".join(lines) + "\n")
+    return site
+
+
+@pytest.fixture
+def installed(site: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The plugin visible to this process (sys.path), the registries re-read."""
+    monkeypatch.syspath_prepend(str(site))
+    for registry in (STRATEGIES, SCENARIOS):
+        registry.refresh()
+    yield site
+    for registry in (STRATEGIES, SCENARIOS):
+        registry.refresh()
+    run_config_model()  # back to the built-ins for the other tests
+
+
+def _cli(site: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(site), *filter(None, [os.environ.get("PYTHONPATH")])]), "COLUMNS": "200"}
+    return subprocess.run([sys.executable, "-m", "qprender", *args], capture_output=True,
+                          text=True, env=env, cwd=ROOT, timeout=120)
+
+
+def test_info_lists_the_plugin_components_with_their_origin(site: Path) -> None:
+    out = _cli(site, "info")
+    assert out.returncode == 0, out.stderr
+    text = " ".join(out.stdout.split())
+    assert "weighted_force_space (qprender-plugin-example)" in text
+    assert "hold_pose (qprender-plugin-example)" in text
+
+
+def test_validate_and_run_a_config_that_names_both(site: Path, tmp_path: Path) -> None:
+    out = _cli(site, "validate", str(CONFIG))
+    assert out.returncode == 0, out.stderr
+    assert "weighted_force_space" in out.stdout and "hold_pose" in out.stdout
+    out = _cli(site, "run", str(CONFIG), "--log", str(tmp_path / "run.mcap"))
+    assert out.returncode == 0, out.stderr + out.stdout
+    from qprender.log import read_log
+
+    assert read_log(tmp_path / "run.mcap").steps == 1000  # 1 s at 1 kHz
+
+
+def test_without_the_plugin_the_config_is_refused_naming_the_known_strategies() -> None:
+    with pytest.raises(qr.ConfigFileError, match=r"strategy\.name: must be one of 'force_spa"):
+        load_config(CONFIG)
+
+
+def test_the_plugin_config_builds_its_objects(installed: Path) -> None:
+    run = load_config(CONFIG)
+    assert type(run.strategy).__name__ == "WeightedForceSpace"
+    assert type(run.scenario).__name__ == "HoldPose"
+    np.testing.assert_allclose(run.scenario.pose, np.radians([25.0, 30.0]))
+
+
+def test_a_plugin_scenario_pose_is_checked_against_the_joint_range(installed: Path,
+                                                                    tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = CONFIG.read_text().replace("pose_deg: [25.0, 30.0]", "pose_deg: [300.0, 30.0]")
+    bad.write_text(text.replace("../../devices", str(ROOT / "devices")))
+    with pytest.raises(qr.ConfigFileError, match=r"scenario.pose_deg: 300° on joint 0"):
+        load_config(bad)
+
+
+@pytest.mark.parametrize("solver", [s for s in available_solvers() if s != "closed-form"])
+def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
+                                                             solver: str) -> None:
+    """The plugin's weighted projection against each QP solver on random states (the rule
+    for every strategy, plugins included): commands within 1e-6 relative."""
+    from qprender_plugin_example import WeightedForceSpace
+
+    for seed in range(20):
+        case = make_case(seed, 3, 1)
+        strategy = WeightedForceSpace(case.k, [1.0, 4.0, 0.5])
+        exact = qr.render(case.state, case.x_d, strategy, solver="closed-form")
+        got = qr.render(case.state, case.x_d, strategy, solver=solver)
+        assert got.status is qr.Status.OK, got.message
+        scale = max(float(np.abs(exact.tau_a).max()), 1e-9)
+        np.testing.assert_allclose(got.tau_a, exact.tau_a, atol=1e-6 * scale, rtol=0)
+        problem = qr.Renderer(strategy).build(case.state, case.x_d)
+        assert np.abs(case.state.J_p.T @ exact.z).max() <= 1e-9 * max(
+            float(np.abs(exact.z).max()), 1.0)
+        assert problem.qp.d == case.n
+
+
+def test_register_adds_a_component_in_process_and_refuses_a_built_in() -> None:
+    registry = Registry("strategy", "qprender.test.none", {"force_space": "x:y"})
+    registry.register("mine", "qprender.config:NaiveConfig")
+    assert registry.names() == ["force_space", "mine"]
+    assert registry.entry("mine").origin == "register()"
+    with pytest.raises(qr.ConfigurationError, match="built-in"):
+        registry.register("force_space", "a.b:C")
+    with pytest.raises(qr.ConfigurationError, match=r"package\.module:Attribute"):
+        registry.register("other", "no_colon")
+    registry.unregister("mine")
+    assert registry.names() == ["force_space"]
+
+
+def test_unknown_names_and_broken_targets_are_clear_errors() -> None:
+    registry = Registry("scenario", "qprender.test.none",
+                        {"gone": "qprender.no_such_module:X", "typo": "qprender.config:Nope"},
+                        field="scenario.name")
+    with pytest.raises(qr.ConfigurationError, match="unknown scenario 'warp'; known: gone, typo"):
+        registry.load("warp")
+    with pytest.raises(PluginError, match="scenario 'gone' from qprender cannot be imported"):
+        registry.load("gone")
+    with pytest.raises(PluginError, match="has no 'Nope'"):
+        registry.load("typo")
+
+
+def test_a_schema_that_is_not_a_schema_or_misnames_itself_is_refused() -> None:
+    STRATEGIES.register("not_a_schema", "qprender.strategies:ForceSpace")
+    try:
+        with pytest.raises(PluginError,
+                           match=r"must be a subclass of qprender\.config\.StrategySchema"):
+            run_config_model()
+    finally:
+        STRATEGIES.unregister("not_a_schema")
+    STRATEGIES.register("misnamed", "qprender.config:NaiveConfig")
+    try:
+        with pytest.raises(PluginError, match=r"NaiveConfig.name must be Literal\['misnamed'\]"):
+            run_config_model()
+    finally:
+        STRATEGIES.unregister("misnamed")
+    run_config_model()
+
+
+def test_every_built_in_loads() -> None:
+    for registry in (STRATEGIES, CONSTRAINTS, SCENARIOS, ESTIMATORS, DEVICES):
+        assert registry.load_all()
+
+
+def test_open_device_names_a_plugin_that_cannot_be_imported() -> None:
+    from qprender.device import DeviceError, open_device, register_device
+
+    register_device("broken", "qprender_no_such_backend:Device")
+    try:
+        with pytest.raises(DeviceError, match="device 'broken' from register"):
+            open_device("broken")
+    finally:
+        DEVICES.unregister("broken")
+
+
+def test_an_estimator_blend_reaches_the_regularizer(tmp_path: Path) -> None:
+    """``limits.blend`` pulls the estimate toward the strategy's K_i (it used to be
+    accepted and dropped)."""
+    source = ROOT / "devices" / "index_finger" / "configs" / "grasp-operational-space.yaml"
+    text = source.read_text().replace("../device.yaml", str(ROOT / "devices" / "index_finger"
+                                                            / "device.yaml"))
+    text = text.replace("    kind: fixed\n    matrix: [[0.04, 0.0], [0.0, 0.04]]\n",
+                        "    kind: rls\n    initial: [[0.04, 0.0], [0.0, 0.04]]\n"
+                        "    limits: {blend: 0.25}\n")
+    path = tmp_path / "blend.yaml"
+    path.write_text(text)
+    run = load_config(path)
+    limits = run.strategy.estimator.regularizer.limits  # type: ignore[attr-defined]
+    assert limits.blend == 0.25
+    np.testing.assert_array_equal(limits.target, np.diag([0.5, 0.5]))
