@@ -10,8 +10,9 @@ answer. Quick start::
     proxy.tau_a, proxy.gamma, proxy.status
 """
 
+from typing import TYPE_CHECKING, Any
+
 from . import passivity
-from .config import load_config
 from .constraints import (
     ActuatorRateLimit,
     ActuatorSaturation,
@@ -19,7 +20,6 @@ from .constraints import (
     EnergyTank,
     ProxyJointLimits,
 )
-from .device_description import DeviceDescription, load_device
 from .errors import (
     ConfigurationError,
     InvalidStateError,
@@ -40,9 +40,37 @@ from .strategies import (
     StiffnessEstimator,
     Strategy,
 )
-from .yamlio import ConfigFileError
+
+if TYPE_CHECKING:
+    from .config import load_config
+    from .device_description import DeviceDescription, load_device
+    from .yamlio import ConfigFileError
 
 __version__ = "0.1.0"
+
+#: Names of the application layer (configuration files, device descriptions), imported on
+#: first use so that ``import qprender`` loads the rendering core only (no pydantic, no
+#: yaml): name → module.
+_LAZY = {
+    "load_config": "config",
+    "ConfigFileError": "yamlio",
+    "DeviceDescription": "device_description",
+    "load_device": "device_description",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'qprender' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
 __all__ = [
     "DEFAULT_SOLVER",

@@ -67,3 +67,20 @@ def test_from_jacobian_validates_what_is_not_a_models_output(case):
         m = 4
     with pytest.raises(InvalidStateError):
         qr.RenderState.from_jacobian(x, J, m, qdot, 1e-3)  # type: ignore[arg-type]
+
+
+def test_import_qprender_loads_the_core_only() -> None:
+    """The rendering core imports no pydantic and no yaml; the application names
+    (load_config, load_device, ...) are imported when first used."""
+    import subprocess
+    import sys
+
+    code = ("import sys, qprender as qr; "
+            "assert 'pydantic' not in sys.modules and 'yaml' not in sys.modules, 'eager'; "
+            "assert 'load_config' in dir(qr); "
+            "qr.load_device; assert 'pydantic' in sys.modules; "
+            "from qprender import load_config, ConfigFileError, DeviceDescription; "
+            "print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -17,7 +17,7 @@ import qprender as qr
 from qprender.cli import app
 from qprender.sim import FingerModel
 from qprender.study import load_study, paired_t, reachable_set, rms_ratio, run_tasks, tasks
-from qprender.study.metrics import all_pairs
+from qprender.study.metrics import adjust, all_pairs
 from qprender.study.runner import Task, run_task, trajectories
 from qprender.study.subjects import Population, sample_subject, sample_subjects
 
@@ -193,6 +193,12 @@ def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
         t_rows = list(csv.DictReader(fh))
     # grasp energy over 6 conditions, and 3 metrics × 2 trajectories over 6 conditions
     assert len(t_rows) == 15 + 2 * 3 * 15
+    for r in t_rows:  # 2 subjects: adjusted p-values, effect sizes, but no stars
+        assert r["significance"] == ""
+        if r["identical"] == "False":
+            assert float(r["p_adjusted"]) >= float(r["p"])
+            assert float(r["ci95_low"]) <= float(r["mean_difference"]) <= float(r["ci95_high"])
+    assert "Benjamini–Hochberg" in summary and "adjusted p" in summary
 
 
 def test_the_full_study_config_validates() -> None:
@@ -236,3 +242,54 @@ def test_the_dask_backend_without_dask_says_what_to_install(
     bad = runner.invoke(app, ["study", str(tiny_study(tmp_path)), "--backend", "ray"])
     # a choice: typer names the value and the choices
     assert bad.exit_code == 2 and all(w in bad.output for w in ("'ray'", "joblib", "dask"))
+
+
+def test_paired_t_reports_effect_size_and_confidence_interval() -> None:
+    a = np.array([0.82, 0.91, 0.77, 0.95, 0.88, 0.79, 0.86, 0.90])
+    b = np.array([0.80, 0.85, 0.75, 0.90, 0.86, 0.80, 0.81, 0.84])
+    test = paired_t(a, b)
+    d = a - b
+    sd, n = d.std(ddof=1), d.size
+    assert test.effect_size == pytest.approx(d.mean() / sd, rel=1e-12)
+    half = stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)  # the textbook interval
+    assert test.ci_low == pytest.approx(d.mean() - half, rel=1e-10)
+    assert test.ci_high == pytest.approx(d.mean() + half, rel=1e-10)
+    assert test.p_adjusted == test.p and not test.identical
+
+
+def test_numerically_identical_conditions_are_flagged_not_tested() -> None:
+    a = np.array([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
+    test = paired_t(a, a + 1e-15 * np.array([1, -1, 2, 0, 1, -3]))
+    assert test.identical and math.isnan(test.p) and test.stars == ""
+    assert adjust([test]) == [test]  # not part of any family
+    assert not paired_t(a, a * (1 + 1e-6)).identical
+
+
+def test_adjust_is_benjamini_hochberg_over_the_family() -> None:
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=8)
+    tests = [paired_t(base + shift + rng.normal(scale=0.1, size=8), base, metric=f"m{i}")
+             for i, shift in enumerate([0.0, 0.02, 0.05, 0.1, 0.3])]
+    tests.insert(2, paired_t(base, base.copy(), metric="same"))
+    out = adjust(tests)
+    family = [t for t in tests if not t.identical]
+    p = np.array([t.p for t in family])
+    order = np.argsort(p)  # BH by hand: p_(i)·m/i, made monotone from the top
+    ranked = p[order] * len(p) / np.arange(1, len(p) + 1)
+    expected = np.empty_like(p)
+    expected[order] = np.minimum(np.minimum.accumulate(ranked[::-1])[::-1], 1.0)
+    got = np.array([t.p_adjusted for t in out if not t.identical])
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert out[2].identical and math.isnan(out[2].p_adjusted)
+    assert all(t.p_adjusted >= t.p for t in out if not t.identical)
+
+
+def test_no_stars_below_the_minimum_number_of_subjects() -> None:
+    from qprender.study.metrics import MIN_SUBJECTS_FOR_STARS
+
+    few = MIN_SUBJECTS_FOR_STARS - 1
+    a = np.linspace(1.0, 2.0, few)
+    test = paired_t(a + 1.0 + 1e-3 * np.arange(few), a)
+    assert test.p < 1e-6 and test.stars == ""
+    enough = paired_t(np.r_[a, 2.5] + 1.0 + 1e-3 * np.arange(few + 1), np.r_[a, 2.5])
+    assert enough.stars == "**"

@@ -8,6 +8,7 @@ never inf.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 
@@ -42,9 +43,31 @@ def rms_ratio(error: ArrayLike, reference: ArrayLike) -> tuple[FloatArray, float
     return per_joint, overall
 
 
+#: Significance stars are drawn only from this many subjects up: with fewer, a p-value
+#: rests on too few differences to mark anything.
+MIN_SUBJECTS_FOR_STARS = 5
+#: Two conditions whose per-subject values agree to this (relative) render the same: they
+#: are flagged as identical and not tested (a t-test on differences of 1e-15 is noise).
+IDENTICAL_RTOL = 1e-9
+#: The level of the confidence interval of the mean difference.
+CONFIDENCE = 0.95
+#: How the p-values of a study are adjusted for multiple comparisons (see :func:`adjust`).
+CORRECTION = "Benjamini–Hochberg (false discovery rate)"
+
+
 @dataclass(frozen=True)
 class PairedTest:
-    """A paired t-test between two strategies over subjects."""
+    """A paired t-test between two conditions over subjects.
+
+    Attributes:
+        mean_difference: mean over subjects of a − b.
+        t, p: the statistic and its two-sided p-value (NaN when ``identical``).
+        effect_size: Cohen's d_z, mean(a − b) / sd(a − b) (NaN when identical).
+        ci_low, ci_high: the :data:`CONFIDENCE` interval of the mean difference.
+        p_adjusted: p adjusted over the test's family (:func:`adjust`); equal to p for a
+            test on its own.
+        identical: the two conditions' values agree to :data:`IDENTICAL_RTOL`: no test.
+    """
 
     a: str
     b: str
@@ -53,16 +76,27 @@ class PairedTest:
     t: float
     p: float
     subjects: int
+    effect_size: float = float("nan")
+    ci_low: float = float("nan")
+    ci_high: float = float("nan")
+    p_adjusted: float = float("nan")
+    identical: bool = False
 
     @property
     def stars(self) -> str:
-        """``**`` for p < 0.01, ``*`` for p < 0.05, else empty."""
-        return "**" if self.p < 0.01 else "*" if self.p < 0.05 else ""
+        """``**`` for an adjusted p < 0.01, ``*`` for < 0.05, else empty; always empty for
+        identical conditions and below :data:`MIN_SUBJECTS_FOR_STARS` subjects."""
+        if self.identical or self.subjects < MIN_SUBJECTS_FOR_STARS:
+            return ""
+        p = self.p_adjusted
+        return "**" if p < 0.01 else "*" if p < 0.05 else ""
 
 
 def paired_t(a: ArrayLike, b: ArrayLike, name_a: str = "a", name_b: str = "b",
              metric: str = "") -> PairedTest:
-    """``scipy.stats.ttest_rel`` on per-subject values of two strategies (same order).
+    """``scipy.stats.ttest_rel`` on per-subject values of two conditions (same order), with
+    the effect size d_z and the confidence interval of the mean difference; conditions
+    whose values agree to :data:`IDENTICAL_RTOL` are flagged instead of tested.
 
     Raises:
         ValueError: the two samples differ in length or have fewer than 2 subjects.
@@ -71,9 +105,32 @@ def paired_t(a: ArrayLike, b: ArrayLike, name_a: str = "a", name_b: str = "b",
     if x.shape != y.shape or x.ndim != 1 or x.size < 2:
         raise ValueError(f"paired t-test needs two equal-length samples of ≥ 2 subjects, got "
                          f"{x.shape} and {y.shape}")
+    d = x - y
+    mean = float(np.mean(d))
+    scale = max(float(np.max(np.abs(x))), float(np.max(np.abs(y))), 1e-300)
+    if float(np.max(np.abs(d))) <= IDENTICAL_RTOL * scale:
+        nan = float("nan")
+        return PairedTest(name_a, name_b, metric, mean, nan, nan, int(x.size), nan, mean, mean,
+                          nan, identical=True)
     res = stats.ttest_rel(x, y)
-    return PairedTest(name_a, name_b, metric, float(np.mean(x - y)), float(res.statistic),
-                      float(res.pvalue), int(x.size))
+    ci = res.confidence_interval(CONFIDENCE)
+    sd = float(np.std(d, ddof=1))
+    p = float(res.pvalue)
+    return PairedTest(name_a, name_b, metric, mean, float(res.statistic), p, int(x.size),
+                      mean / sd if sd > 0 else float("nan"), float(ci.low), float(ci.high), p)
+
+
+def adjust(tests: list[PairedTest]) -> list[PairedTest]:
+    """The tests with ``p_adjusted`` for multiple comparisons over the whole list, by
+    Benjamini–Hochberg (``scipy.stats.false_discovery_control``). Identical conditions and
+    NaN p-values are not part of the family."""
+    family = [i for i, t in enumerate(tests) if not t.identical and np.isfinite(t.p)]
+    out = list(tests)
+    if family:
+        adjusted = stats.false_discovery_control([tests[i].p for i in family], method="bh")
+        for i, p in zip(family, adjusted.tolist(), strict=True):
+            out[i] = dataclasses.replace(tests[i], p_adjusted=float(p))
+    return out
 
 
 def all_pairs(values: dict[str, ArrayLike], metric: str) -> list[PairedTest]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -11,7 +12,15 @@ import numpy as np
 
 from . import figures
 from .config import Study
-from .metrics import PairedTest, all_pairs
+from .metrics import (
+    CONFIDENCE,
+    CORRECTION,
+    IDENTICAL_RTOL,
+    MIN_SUBJECTS_FOR_STARS,
+    PairedTest,
+    adjust,
+    all_pairs,
+)
 from .runner import TaskResult, nominal_reachable, trajectories
 
 #: The tracking metrics compared with paired t-tests (Fig. 11, 12 and the same-pose error).
@@ -84,6 +93,7 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         pass
     spec = study.spec
     tests: list[PairedTest] = []
+    error_figures: list[tuple[str, dict[str, dict[str, list[float]]], str, Path]] = []
     summary: dict[str, Any] = {"tests": {}, "rows": table}
     md = [f"# Study: {study.path.name}", "",
           f"Device `{study.device.name}`, {spec.subjects} subjects (seed {spec.seed}), "
@@ -144,15 +154,16 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
                           f"{_fmt(joint['pose_error_j1'][c])} |")
             tt = tests_for(table, TRACKING_METRICS, experiment="tracking", trajectory=name)
             for group in tt.values():
-                tests += [PairedTest(t.a, t.b, f"{name}:{t.metric}", t.mean_difference, t.t,
-                                     t.p, t.subjects) for t in group]
-            figures.error_bars(values, tt, f"tracking '{name}' ({spec.subjects} subjects)",
-                               out / f"tracking_{name}_errors.png")
+                tests += [dataclasses.replace(t, metric=f"{name}:{t.metric}") for t in group]
+            # drawn once the tests are adjusted over the whole study (below)
+            error_figures.append((name, values, f"tracking '{name}' ({spec.subjects} subjects)",
+                                  out / f"tracking_{name}_errors.png"))
             figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
             summary[f"tracking_{name}"] = values
             md += ["", _best_lines(values), ""]
         md += ["Figures: `reachable.png`, `tracking_*_errors.png` (bars: mean ± std; brackets: "
-               "paired t-test, * p < 0.05, ** p < 0.01), `tracking_*_traces.png`.", ""]
+               "paired t-test, * adjusted p < 0.05, ** < 0.01, drawn from "
+               f"{MIN_SUBJECTS_FOR_STARS} subjects up), `tracking_*_traces.png`.", ""]
     if spec.sweep is not None:
         sweep_rows = [r for r in table if r["experiment"] == "sweep"]
         _write_csv(out / "sweep.csv", sweep_rows)
@@ -172,17 +183,35 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
             md.append(f"| {k:g} | {best('torque_error')} | {best('pose_error')} | "
                       f"{best('delivered_energy', highest=True)} |")
         md += ["", "Figure: `sweep.png`; every trial in `sweep.csv`.", ""]
+    tests = adjust(tests)
+    adjusted = {(t.metric, t.a, t.b): t for t in tests}
+    for name, values, title, path in error_figures:
+        tt = {m: [adjusted[(f"{name}:{m}", t.a, t.b)] for t in group]
+              for m, group in tests_for(table, TRACKING_METRICS, experiment="tracking",
+                                        trajectory=name).items()}
+        figures.error_bars(values, tt, title, path)
     test_rows = [{"metric": t.metric, "a": t.a, "b": t.b, "mean_difference": t.mean_difference,
-                  "t": t.t, "p": t.p, "subjects": t.subjects, "significance": t.stars}
-                 for t in tests]
+                  "ci95_low": t.ci_low, "ci95_high": t.ci_high, "effect_size_dz": t.effect_size,
+                  "t": t.t, "p": t.p, "p_adjusted": t.p_adjusted, "subjects": t.subjects,
+                  "identical": t.identical, "significance": t.stars} for t in tests]
     _write_csv(out / "ttests.csv", test_rows)
     summary["tests"] = test_rows
-    md += ["## Paired t-tests", "", "Every pair of conditions, per metric (`ttests.csv` holds "
-           "t, p and the mean difference a − b).", "",
-           "| metric | a | b | mean(a − b) | p |", "|---|---|---|---|---|"]
-    md += [f"| {t.metric} | {t.a} | {t.b} | {t.mean_difference:.3g} | "
-           + (f"{t.p:.3g}{t.stars} |" if np.isfinite(t.p) else "— (identical samples) |")
-           for t in tests]
+    tested = sum(not t.identical for t in tests)
+    md += ["## Paired t-tests", "",
+           f"Every pair of conditions, per metric: {tested} tests, their p-values adjusted "
+           f"for multiple comparisons with {CORRECTION} over all of them "
+           "(`scipy.stats.false_discovery_control`). d_z = mean(a − b) / sd(a − b) is the "
+           f"effect size, with the {CONFIDENCE:.0%} confidence interval of the mean "
+           f"difference. Stars (* adjusted p < 0.05, ** < 0.01) need at least "
+           f"{MIN_SUBJECTS_FOR_STARS} subjects ({spec.subjects} here). Conditions whose values "
+           f"agree to {IDENTICAL_RTOL:g} (relative) render the same and are listed as "
+           "identical, not tested. `ttests.csv` holds every number.", "",
+           "| metric | a | b | mean(a − b) [95 % CI] | d_z | p | adjusted p |",
+           "|---|---|---|---|---|---|---|"]
+    md += [f"| {t.metric} | {t.a} | {t.b} | " + (
+           "identical | — | — | — |" if t.identical else
+           f"{t.mean_difference:.3g} [{t.ci_low:.3g}, {t.ci_high:.3g}] | {t.effect_size:.2f} | "
+           f"{t.p:.3g} | {t.p_adjusted:.3g}{t.stars} |") for t in tests]
     (out / "summary.md").write_text("\n".join(md) + "\n", encoding="utf-8")
     return summary
 
