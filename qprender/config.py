@@ -2,14 +2,18 @@
 scenario, loop and safety limits to use.
 
 Validated with pydantic v2 (unknown keys are errors; strings never become numbers or
-booleans). ``device.kind``, ``strategy.name``, ``scenario.name`` and each constraint's
-``name`` select a variant. SI units; a field in another unit carries it in its name
-(``limits_deg``). Relative paths are relative to the config file. Errors read
-``file:line: dotted.field: what was expected (got value)``. See docs/configuration.md.
+booleans). ``device.kind``, ``strategy.name``, ``scenario.name``, each constraint's
+``name`` and ``user_stiffness.kind`` select a variant; the strategy, constraint, scenario
+and estimator variants are the schemas of :mod:`qprender.registry` (plugins included),
+each of which builds its object (``build(BuildContext)``). SI units; a field in another
+unit carries it in its name (``limits_deg``). Relative paths are relative to the config
+file. Errors read ``file:line: dotted.field: what was expected (got value)``. See
+docs/configuration.md and docs/plugins.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union, get_args
@@ -260,7 +264,7 @@ class OperationalSpaceConfig(StrategySchema):
 
     def build(self, ctx: BuildContext) -> strat.OperationalSpace:
         k_i = np.diag(np.resize(np.asarray(self.stiffness, dtype=np.float64), ctx.n))
-        sub = BuildContext(ctx.path, ctx.device, f"{ctx.field}.user_stiffness", k_i)
+        sub = dataclasses.replace(ctx.at("user_stiffness"), rendering_stiffness=k_i)
         return strat.OperationalSpace(self.stiffness, self.user_stiffness.build(sub))
 
 
