@@ -42,6 +42,7 @@ from .control.signals import StopSignals
 from .control.summary import RunSummary
 from .errors import QPRenderError
 from .log import LogData, LogFormatError, RunLog, read_log
+from .log import recover as recover_log
 from .registry import BUILT_IN, REGISTRIES
 from .resources import default_config, devices_dir
 from .solvers import available_solvers
@@ -186,7 +187,7 @@ def run(
     run_log = None if log_path is None else RunLog(log_path, {
         "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
         "duration": cfg.duration, "seed": None if sim is None else sim.seed,
-        **provenance(cfg, device)})
+        **provenance(cfg, device)}, device_description=cfg.device.path)
     if run_log is not None:
         controller.listeners.append(run_log.step)
     start = time.perf_counter()
@@ -640,6 +641,30 @@ def export(
             raise _fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
         pq.write_table(pa.table(dict(zip(header, table, strict=True))), _writable(parquet))
         console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
+
+
+@app.command()
+def recover(
+    log: Annotated[Path, typer.Argument(help="an MCAP log whose run was killed")],
+    out: Annotated[Path | None, typer.Option(help="the complete log to write (default: "
+                                                  "LOG with .recovered.mcap)")] = None,
+) -> None:
+    """Rewrite the readable part of a cut log as a complete MCAP file.
+
+    A run killed with SIGKILL (or a power cut) leaves a log without its summary and footer:
+    `qprender plot` and `export` read it, but standard MCAP tools (Foxglove, the `mcap`
+    CLI, the mcap Python reader) refuse it. The copy has every message up to the cut.
+    """
+    target = out or log.with_name(log.stem + ".recovered.mcap")
+    if target.resolve() == log.resolve():
+        raise _fail(2, "--out: choose a file other than the log itself")
+    try:
+        copied = recover_log(log, _writable(target))
+    except FileNotFoundError:
+        raise _fail(2, f"{log}: file not found") from None
+    except LogFormatError:
+        raise _fail(2, f"{log}: not an MCAP log") from None
+    console.print(f"wrote {target} ({copied} messages)", highlight=False)
 
 
 def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:

@@ -4,19 +4,31 @@ Channels: ``/control`` (one message per control step: t, x, x_d, x*, γ_d, γ*, 
 τ_a sensed, the command, status, mode, faults), ``/solver`` (solver, status, iterations,
 build and solve time), ``/safety`` (every safety event with its cause) and ``/device``
 (what the device did outside the steps: the handshake, the final disable frame). Every
-message carries the measurement's time ``t`` and the host's monotonic clock ``host_t``; the
-log time of a message is strictly increasing in the order the messages were written, so a
-log reads back in step order whatever the device's clock did. The resolved configuration,
-its SHA-256 and the qprender version are stored as metadata. The writer flushes (finishes the
-chunk and flushes the file) at least every ``flush_interval`` seconds of wall time, so a
-crash loses at most that much.
+message carries the measurement's time ``t`` and the host's monotonic clock ``host_t``.
+
+Times. A message's *log time* is the wall-clock time at which the log was opened plus the
+measurement's time since the first message (so a viewer such as Foxglove shows the run's
+real date and plays it back on the device's clock), made strictly increasing in write
+order: a log reads back in step order whatever the device's clock did. Its *publish time*
+is the measurement's own time ``t``.
+
+Metadata: ``config`` (the resolved configuration as JSON under ``resolved_json``, and its
+SHA-256), ``qprender`` (the version) and ``device`` (the description file's path, SHA-256
+and full text).
+
+The writer flushes (finishes the chunk and flushes the file) at least every
+``flush_interval`` seconds of wall time, so a crash loses at most that much. A log whose run
+was killed has no summary or footer: :func:`read_log` reads its flushed part, and
+:func:`recover` writes that part to a complete MCAP file that any MCAP tool reads.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,10 +117,12 @@ class RunLog:
         path: the .mcap file (its folder is created).
         config: the resolved configuration (stored as JSON metadata with its SHA-256).
         flush_interval: largest wall time between flushes [s].
+        device_description: the device description file, stored whole as metadata.
     """
 
     def __init__(self, path: str | Path, config: dict[str, Any],
-                 flush_interval: float = 0.25) -> None:
+                 flush_interval: float = 0.25,
+                 device_description: str | Path | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
@@ -121,19 +135,31 @@ class RunLog:
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
         text = json.dumps(config, sort_keys=True, default=str)
         self.config_hash = hashlib.sha256(text.encode()).hexdigest()
-        self._writer.add_metadata("config", {"yaml_resolved": text, "sha256": self.config_hash})
+        self._writer.add_metadata("config", {"resolved_json": text, "sha256": self.config_hash})
         self._writer.add_metadata("qprender", {"version": __version__})
+        if device_description is not None:
+            raw = Path(device_description).read_bytes()
+            self._writer.add_metadata("device", {
+                "path": str(device_description), "sha256": hashlib.sha256(raw).hexdigest(),
+                "description": raw.decode("utf-8", errors="replace")})
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self._seq = 0
+        self._origin = time.time_ns()  # the wall-clock date of the run's first message
+        self._t0: float | None = None  # the first message's measurement time
         self._stamp = 0
         self._closed = False
 
     def _add(self, topic: str, t: float, payload: dict[str, Any]) -> None:
-        # log time: strictly increasing in write order (a clock that jumps back, or a NaN
-        # time, cannot reorder the log); publish time: the measurement's own time
-        self._stamp += 1
-        published = max(round(t * 1e9), 0) if math.isfinite(t) else 0
+        # log time: the opening's wall clock + the device time since the first message,
+        # strictly increasing in write order (a clock that jumps back, or a NaN time, cannot
+        # reorder the log); publish time: the measurement's own time
+        finite = math.isfinite(t)
+        if self._t0 is None and finite:
+            self._t0 = t
+        offset = round((t - self._t0) * 1e9) if finite and self._t0 is not None else 0
+        self._stamp = max(self._stamp + 1, self._origin + offset)
+        published = max(round(t * 1e9), 0) if finite else 0
         self._writer.add_message(self._channels[topic], self._stamp,
                                  json.dumps(payload).encode(), published, self._seq)
         self._seq += 1
@@ -203,6 +229,8 @@ class LogData:
     version: str = ""
     #: the file ended before its footer (a run that was killed): what was flushed is here
     truncated: bool = False
+    #: the device description the run used: path, sha256 and its full text
+    description: dict[str, str] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -238,6 +266,8 @@ def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 #: The first bytes of every MCAP file.
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: What reading a file that was cut in the middle of a record raises.
+_CUT = (McapError, struct.error, EOFError)
 
 
 class LogFormatError(QPRenderError, ValueError):
@@ -254,6 +284,7 @@ def read_log(path: str | Path) -> LogData:
     """
     rows: dict[str, list[dict[str, Any]]] = {topic: [] for topic in SCHEMAS}
     config: dict[str, str] = {}
+    device: dict[str, str] = {}
     version = ""
     truncated = False
     with Path(path).open("rb") as f:
@@ -264,17 +295,70 @@ def read_log(path: str | Path) -> LogData:
             for record in NonSeekingReader(f).iter_metadata():
                 if record.name == "config":
                     config = dict(record.metadata)
+                    if "yaml_resolved" in config:  # logs written before 0.1.0's rename
+                        config.setdefault("resolved_json", config.pop("yaml_resolved"))
+                elif record.name == "device":
+                    device = dict(record.metadata)
                 elif record.name == "qprender":
                     version = record.metadata.get("version", "")
-        except McapError:
+        except _CUT:
             pass  # a truncated file: the metadata record comes after the messages
         f.seek(0)
         try:
             for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
                 if channel.topic in rows:
                     rows[channel.topic].append(json.loads(message.data))
-        except McapError:
+        except _CUT:
             truncated = True  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
     return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"],
-                   rows["/device"], version, truncated)
+                   rows["/device"], version, truncated, device)
+
+
+def recover(source: str | Path, target: str | Path) -> int:
+    """Write the readable part of a log (one whose run was killed: no summary, no footer)
+    to ``target`` as a complete MCAP file, with its schemas, channels, metadata and every
+    message up to where ``source`` ends. Returns the number of messages copied.
+
+    Raises:
+        FileNotFoundError: no such file.
+        LogFormatError: the file is not an MCAP log.
+    """
+    src = Path(source)
+    with src.open("rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise LogFormatError(f"{src}: not an MCAP log (no MCAP header)")
+        f.seek(0)
+        metadata: list[tuple[str, dict[str, str]]] = []
+        with contextlib.suppress(*_CUT):  # the cut: the records before it are kept
+            for record in NonSeekingReader(f).iter_metadata():
+                metadata.append((record.name, dict(record.metadata)))
+        f.seek(0)
+        dst = Path(target)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        copied = 0
+        with dst.open("wb") as out:
+            writer = Writer(out)
+            writer.start(profile="", library="qprender recover")
+            schemas: dict[int, int] = {}
+            channels: dict[int, int] = {}
+            try:
+                for schema, channel, message in NonSeekingReader(f).iter_messages(
+                        log_time_order=False):
+                    if schema is not None and schema.id not in schemas:
+                        schemas[schema.id] = writer.register_schema(schema.name,
+                                                                    schema.encoding,
+                                                                    schema.data)
+                    if channel.id not in channels:
+                        channels[channel.id] = writer.register_channel(
+                            channel.topic, channel.message_encoding,
+                            schemas.get(channel.schema_id, 0), dict(channel.metadata))
+                    writer.add_message(channels[channel.id], message.log_time, message.data,
+                                       message.publish_time, message.sequence)
+                    copied += 1
+            except _CUT:
+                pass  # the cut: everything before it is copied
+            for name, data in metadata:
+                writer.add_metadata(name, data)
+            writer.finish()
+    return copied

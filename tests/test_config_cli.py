@@ -53,7 +53,7 @@ def test_every_shipped_config_runs_and_logs_every_step(config: Path, tmp_path: P
     if "can" in config.stem:  # the handshake and the final frame are in the log
         what = [e["what"] for e in data.device]
         assert what[0].startswith("armed") and what[-1].startswith("final disable frame sent")
-    assert data.config["sha256"] and "strategy" in data.config["yaml_resolved"]
+    assert data.config["sha256"] and "strategy" in data.config["resolved_json"]
 
 
 def test_run_without_argument_runs_the_embedded_default(tmp_path: Path) -> None:

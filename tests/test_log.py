@@ -37,7 +37,7 @@ def test_log_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(data.control["command"], [r.command.value for r in ctrl.records])
     assert list(data.control["status"]) == ["ok"] * 400
     assert data.solver["solver"][0] == "daqp"
-    assert "note" in data.config["yaml_resolved"]
+    assert "note" in data.config["resolved_json"]
 
 
 def test_a_crash_loses_at_most_the_unflushed_tail(tmp_path: Path) -> None:
@@ -149,3 +149,92 @@ def test_plot_and_export_refuse_what_is_not_a_log_and_survive_truncation(
     result = runner.invoke(app, ["plot", str(log), "--out", "/proc/qprender-cannot"])
     assert result.exit_code == 1 and "cannot create" in result.output, result.output
     assert "Traceback" not in result.output
+
+
+def _grasp_log(path: Path, steps: int, **kwargs: object) -> Controller:
+    ctrl = Controller(Simulator(DEVICE, seed=3), qr.Renderer(qr.ForceSpace(0.5)),
+                      VirtualGrasp(), 1e-3)
+    ctrl.records = []
+    with RunLog(path, {"note": "times"}, flush_interval=0.0, **kwargs) as log:  # type: ignore[arg-type]
+        for _ in range(steps):
+            log.step(ctrl.step())
+    return ctrl
+
+
+def test_log_times_are_the_run_date_plus_the_device_clock(tmp_path: Path) -> None:
+    """Foxglove shows the log time: the wall-clock date of the run, advancing with the
+    device's clock (1 ms per step here however fast the simulation ran), strictly
+    increasing; the publish time is the measurement's own time."""
+    import time
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    before = time.time_ns()
+    ctrl = _grasp_log(path, 200)
+    after = time.time_ns()
+    with path.open("rb") as f:
+        control = [m for _, c, m in make_reader(f).iter_messages() if c.topic == "/control"]
+    log_times = np.array([m.log_time for m in control], dtype=np.int64)
+    assert before <= log_times[0] <= after
+    assert np.all(np.diff(log_times) > 0)
+    np.testing.assert_allclose(np.diff(log_times), 1e6, atol=2)  # the 1 ms period [ns]
+    t = np.array([r.t for r in ctrl.records])
+    np.testing.assert_array_equal([m.publish_time for m in control], np.round(t * 1e9))
+
+
+def test_the_device_description_is_stored_whole(tmp_path: Path) -> None:
+    import hashlib
+
+    path = tmp_path / "run.mcap"
+    _grasp_log(path, 5, device_description=DEVICE.path)
+    data = read_log(path)
+    raw = DEVICE.path.read_bytes()
+    assert data.description["sha256"] == hashlib.sha256(raw).hexdigest()
+    assert data.description["description"] == raw.decode()
+    assert data.description["path"] == str(DEVICE.path)
+    assert data.version == qr.__version__
+
+
+def test_a_cut_log_is_recovered_into_one_that_standard_readers_accept(tmp_path: Path) -> None:
+    """A run killed mid-way: qprender's reader reads the flushed part; the mcap library's
+    own reader refuses the file; `recover` writes a complete copy that it reads, with every
+    message before the cut and the metadata."""
+    import pytest
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+    from qprender.log import recover
+
+    whole = tmp_path / "whole.mcap"
+    _grasp_log(whole, 60, device_description=DEVICE.path)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: len(whole.read_bytes()) * 2 // 3])
+    partial = read_log(cut)
+    assert partial.truncated and 0 < partial.steps < 60
+    with cut.open("rb") as f, pytest.raises(McapError):
+        list(make_reader(f).iter_messages())
+    fixed = tmp_path / "fixed.mcap"
+    copied = recover(cut, fixed)
+    with fixed.open("rb") as f:
+        reader = make_reader(f)
+        messages = list(reader.iter_messages())
+        names = {m.name for m in reader.iter_metadata()}
+    assert copied == len(messages) >= 2 * partial.steps
+    assert {"config", "qprender", "device"} <= names
+    back = read_log(fixed)
+    assert not back.truncated and back.steps == partial.steps
+    np.testing.assert_array_equal(back.control["x"], partial.control["x"])
+    # the command: a default name beside the log, one line; a non-log refused with exit 2
+    runner = CliRunner()
+    result = runner.invoke(app, ["recover", str(cut)])
+    assert result.exit_code == 0 and "cut.recovered.mcap" in "".join(result.output.split())
+    assert (tmp_path / "cut.recovered.mcap").is_file()
+    text = tmp_path / "notes.txt"
+    text.write_text("not a log")
+    result = runner.invoke(app, ["recover", str(text)])
+    assert result.exit_code == 2 and "not an MCAP log" in result.output
+    result = runner.invoke(app, ["recover", str(cut), "--out", str(cut)])
+    assert result.exit_code == 2 and "other than the log" in result.output
