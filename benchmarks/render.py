@@ -324,33 +324,46 @@ def machine_facts() -> dict[str, Any]:
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
-def plot(cells: list[Cell], path: Path) -> None:
-    """Median and p99 time per step per solver (log scale), the 1 kHz budget drawn."""
+def plot(cells: list[Cell], path: Path, machine: dict[str, Any] | None = None,
+         quick: bool = False) -> None:
+    """Time per step per solver: the median as a point and a line up to the p99, one point
+    per strategy, on a log axis shared by every panel, with the 1 kHz budget drawn. Points,
+    not bars: a bar's length on a log axis depends on where the axis starts. The title
+    names the machine and says whether this was a quick run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     groups = sorted({(c.problem, c.constraints) for c in cells})
-    fig, axes = plt.subplots(len(groups), 1, figsize=(11, 3.2 * len(groups)), squeeze=False)
+    fig, axes = plt.subplots(len(groups), 1, figsize=(11, 3.2 * len(groups)), squeeze=False,
+                             sharey=True)
+    markers = {"force_space": "o", "operational_space": "s", "actuator_space": "^"}
     for ax, (problem, constraint) in zip(axes[:, 0], groups, strict=True):
         sel = [c for c in cells if c.problem == problem and c.constraints == constraint]
         labels = sorted({c.solver for c in sel}, key=lambda s: [c.solver for c in sel].index(s))
-        for k, strat in enumerate(("force_space", "operational_space", "actuator_space")):
-            med = [next((c.median_us for c in sel if c.solver == s and c.strategy == strat),
-                        np.nan) for s in labels]
-            p99 = [next((c.p99_us for c in sel if c.solver == s and c.strategy == strat),
-                        np.nan) for s in labels]
-            xs = np.arange(len(labels)) + 0.27 * (k - 1)
-            ax.bar(xs, med, width=0.25, label=f"{strat} median")
-            ax.scatter(xs, p99, marker="_", color="k", s=60, zorder=3)
+        for k, (strat, marker) in enumerate(markers.items()):
+            med = np.array([next((c.median_us for c in sel
+                                  if c.solver == s and c.strategy == strat), np.nan)
+                            for s in labels])
+            p99 = np.array([next((c.p99_us for c in sel if c.solver == s and c.strategy == strat),
+                                 np.nan) for s in labels])
+            xs = np.arange(len(labels)) + 0.22 * (k - 1)
+            line = ax.plot(xs, med, marker, ms=5, ls="none", label=f"{strat}: median")[0]
+            ax.vlines(xs, med, p99, color=line.get_color(), lw=1.2)
         ax.axhline(1000.0, color="r", ls="--", lw=1, label="1 kHz budget (1000 µs)")
         ax.set_yscale("log")
         ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel("Renderer.step [µs]")
-        ax.set_title(f"{problem}, {constraint} (bars: median, ticks: p99)", fontsize=9)
+        ax.set_title(f"{problem}, {constraint} (point: median; line: up to p99)", fontsize=9)
+        ax.grid(axis="y", which="both", alpha=0.3)
         ax.legend(fontsize=7, ncol=4)
-    fig.tight_layout()
+    if machine is not None:
+        fig.suptitle(f"{machine.get('cpu', '')}, {machine.get('cores', '?')} cores, Python "
+                     f"{machine.get('python', '')}, {machine.get('date', '')}"
+                     f"{' (quick run: few states per cell)' if quick else ''}", fontsize=9)
+    # leave the title its own 0.35 inch above the panels
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.35 / fig.get_figheight()))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 

@@ -496,7 +496,7 @@ def bench(
             writer = csv_module.DictWriter(fh, fieldnames=list(table_rows[0]))
             writer.writeheader()
             writer.writerows(table_rows)
-    bench_render.plot(cells, out / "render.png")
+    bench_render.plot(cells, out / "render.png", facts, quick)
     (out / "summary.md").write_text(bench_render.to_markdown(report, all_rows=True),
                                     encoding="utf-8")
     console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv, "

@@ -78,7 +78,7 @@ def plot_run(data: LogData, folder: str | Path) -> list[Path]:
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("energy [J]")
-    ax.set_title("energy balance (passivity: stays ≤ energy the user put in)")
+    ax.set_title("cumulative energy the actuators delivered (> 0: given to the finger)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     save(fig, "energy.png")

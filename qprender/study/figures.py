@@ -49,8 +49,11 @@ def grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
         for j, name in enumerate(JOINTS):
             ax = axes[1 + j, col]
             ax.plot(tr.t, tr.gamma_d[:, j], label="γ_d desired")
-            ax.plot(tr.t, tr.gamma_star[:, j], label="γ* proxy")
-            ax.plot(tr.t, tr.gamma_act[:, j], lw=0.8, label="γ rendered (sensed)")
+            # γ_r first and wide, γ* dashed on top: where they agree both stay visible
+            ax.plot(tr.t, tr.gamma_act[:, j], lw=2.2, alpha=0.5, color="C2",
+                    label="γ rendered (sensed)")
+            ax.plot(tr.t, tr.gamma_star[:, j], "--", lw=1.0, color="C1", zorder=3,
+                    label="γ* proxy")
             ax.set_ylabel(f"{name} torque [N·m]")
         axes[-1, col].set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=6)
@@ -77,7 +80,8 @@ def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
         axes[0].scatter(np.full(len(v), x), v, s=10, color="k", zorder=3)
     axes[0].axhline(0.0, color="k", lw=0.8)
     axes[0].set_xticks(xs, conditions, rotation=30, ha="right", fontsize=7)
-    axes[0].set_ylabel("net energy delivered to the finger [mJ]")
+    axes[0].set_ylabel("net energy [mJ]")
+    axes[0].set_title("energy the device delivered to the finger", fontsize=9)
     for r in results:
         if r.trace is None:
             continue
@@ -87,11 +91,13 @@ def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
         line = axes[2].plot(t, tr.eig_min, label=f"{r.task.condition} min")[0]
         axes[2].plot(t, tr.eig_max, ":", color=line.get_color())
     axes[1].set_xlabel("t [s]")
-    axes[1].set_ylabel("cumulative energy delivered [mJ]")
+    axes[1].set_ylabel("cumulative energy [mJ]")
+    axes[1].set_title("traced subject: energy delivered so far", fontsize=9)
     axes[1].legend(fontsize=6)
     axes[2].axhline(0.0, color="k", lw=0.8)
     axes[2].set_xlabel("t [s]")
-    axes[2].set_ylabel("eig of (R + Rᵀ)/2 [N·m/rad] (solid min, dotted max)")
+    axes[2].set_ylabel("eigenvalue [N·m/rad]")
+    axes[2].set_title("eigenvalues of (R + Rᵀ)/2: solid min, dotted max", fontsize=9)
     axes[2].legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -116,6 +122,8 @@ def fsr_check(results: Sequence[TaskResult], path: Path) -> None:
             ax.set_title(f"{r.task.condition}, {name}: RMS error {err:.1f} %", fontsize=9)
             ax.set_ylabel("torque [N·m]")
         axes[row, 0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -130,10 +138,11 @@ def reachable(curve: ReachableSet, trajectories: dict[str, tuple[np.ndarray, np.
     phase = np.linspace(0, 2 * np.pi, 200)
     for ax, (name, (center, amplitude)) in zip(axes[0], trajectories.items(), strict=True):
         ok = curve.within_limit
-        ax.plot(np.degrees(curve.x[ok, 0]), np.degrees(curve.x[ok, 1]), "k", lw=2.5,
+        ax.plot(np.degrees(curve.x[ok, 0]), np.degrees(curve.x[ok, 1]), color="0.6", lw=4,
                 label="holdable poses (relaxed, nominal subject)")
         des = center[:, None] + amplitude[:, None] * np.sin(phase)
-        ax.plot(np.degrees(des[0]), np.degrees(des[1]), "r--", label="desired x_d")
+        # black, not a colour of the cycle: no condition can share the target's colour
+        ax.plot(np.degrees(des[0]), np.degrees(des[1]), "k--", lw=1.5, label="desired x_d")
         for r in results:
             if r.trace is not None and r.task.trajectory == name:
                 ax.plot(np.degrees(r.trace.x_true[:, 0]), np.degrees(r.trace.x_true[:, 1]),
