@@ -1,0 +1,116 @@
+"""The figures a reviewer reads: each drawn figure is captured as it is saved and checked
+for what issue 13 found wrong (bars on a log axis, clipped labels, a missing time axis, a
+target sharing a condition's colour, a title claiming what is not drawn, γ* hidden)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.colors as mcolors
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from typer.testing import CliRunner
+
+from qprender.cli import app
+from qprender.resources import benchmark_module, devices_dir
+
+CONFIGS = devices_dir() / "index_finger" / "configs"
+
+
+@pytest.fixture
+def saved(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
+    """file name → the figure saved there (still written to disk)."""
+    figures: dict[str, Figure] = {}
+    original = Figure.savefig
+
+    def capture(self: Figure, fname: Any, *args: Any, **kwargs: Any) -> None:
+        figures[Path(str(fname)).name] = self
+        original(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", capture)
+    return figures
+
+
+def _inside(fig: Figure) -> None:
+    """Every axis label and title lies within the figure (none clipped)."""
+    canvas = FigureCanvasAgg(fig)  # the figure was closed: draw it on a canvas of its own
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    box = fig.bbox
+    for ax in fig.axes:
+        for text in (ax.yaxis.label, ax.xaxis.label, ax.title):
+            if not text.get_text():
+                continue
+            extent = text.get_window_extent(renderer)
+            assert extent.x0 >= box.x0 - 1 and extent.x1 <= box.x1 + 1, text.get_text()
+            assert extent.y0 >= box.y0 - 1 and extent.y1 <= box.y1 + 1, text.get_text()
+
+
+def test_bench_plot_draws_points_on_one_log_axis_and_names_the_machine(
+        saved: dict[str, Figure], tmp_path: Path) -> None:
+    render = benchmark_module("render")
+    names = {f.name for f in dataclasses.fields(render.Cell)}
+    cells = []
+    for problem in ("finger", "hand"):
+        for strategy in ("force_space", "operational_space", "actuator_space"):
+            for solver, median in (("closed-form", 20.0), ("daqp", 80.0)):
+                values: dict[str, Any] = {name: 0.0 for name in names}
+                values.update(problem=problem, strategy=strategy, constraints="equality",
+                              solver=solver, median_us=median, p99_us=3 * median)
+                cells.append(render.Cell(**values))
+    machine = {"cpu": "Test CPU", "cores": 2, "python": "3.x", "date": "today"}
+    render.plot(cells, tmp_path / "render.png", machine, quick=True)
+    fig = saved["render.png"]
+    assert "Test CPU" in fig._suptitle.get_text() and "quick" in fig._suptitle.get_text()
+    for ax in fig.axes:
+        assert ax.get_yscale() == "log"
+        assert not ax.patches, "bars on a log axis"
+    assert fig.axes[0].get_ylim() == fig.axes[1].get_ylim()  # one y-range
+    _inside(fig)
+
+
+def test_the_run_plots_say_what_they_draw(saved: dict[str, Figure], tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    runner = CliRunner()
+    assert runner.invoke(app, ["run", "--duration", "0.3", "--log", str(log)]).exit_code == 0
+    assert runner.invoke(app, ["plot", str(log), "--out", str(tmp_path)]).exit_code == 0
+    title = saved["energy.png"].axes[0].get_title()
+    assert "user put in" not in title and "delivered" in title
+    for fig in saved.values():
+        _inside(fig)
+
+
+@pytest.mark.slow
+def test_the_study_figures(saved: dict[str, Figure], tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["study", str(CONFIGS / "study-quick.yaml"), "--jobs",
+                                      "2", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    for name in ("grasp_passivity.png", "fsr_check.png", "reachable.png", "grasp_traces.png"):
+        _inside(saved[name])
+    for ax in saved["fsr_check.png"].axes[-2:]:  # the bottom row has its time axis
+        assert ax.get_xlabel() == "t [s]"
+    for ax in saved["reachable.png"].axes:  # the target grey or black, the conditions not
+        lines = {line.get_label(): line for line in ax.get_lines()}
+
+        def saturation(label: str, lines: dict[str, Any] = lines) -> float:
+            rgb = mcolors.to_rgb(lines[label].get_color())
+            return float(mcolors.rgb_to_hsv(rgb)[1])
+
+        assert saturation("desired x_d") < 0.05
+        for label in lines:
+            if label not in ("desired x_d", "holdable poses (relaxed, nominal subject)"):
+                assert saturation(label) > 0.3, label
+    traces = saved["grasp_traces.png"]
+    for ax in traces.axes[len(traces.axes) // 3:]:  # the torque rows
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        star, rendered = lines["γ* proxy"], lines["γ rendered (sensed)"]
+        assert star.get_zorder() > rendered.get_zorder()
+        assert star.get_linestyle() != "-" and rendered.get_linewidth() > star.get_linewidth()
+        assert np.isfinite(star.get_ydata()).any()
