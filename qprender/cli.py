@@ -664,6 +664,10 @@ def recover(
         raise _fail(2, f"{log}: file not found") from None
     except LogFormatError:
         raise _fail(2, f"{log}: not an MCAP log") from None
+    if copied == 0:
+        target.unlink(missing_ok=True)
+        raise _fail(1, f"{log}: no message before the cut (the run ended before the log's "
+                       "first flush); nothing written")
     console.print(f"wrote {target} ({copied} messages)", highlight=False)
 
 

@@ -238,3 +238,8 @@ def test_a_cut_log_is_recovered_into_one_that_standard_readers_accept(tmp_path: 
     assert result.exit_code == 2 and "not an MCAP log" in result.output
     result = runner.invoke(app, ["recover", str(cut), "--out", str(cut)])
     assert result.exit_code == 2 and "other than the log" in result.output
+    head = tmp_path / "head.mcap"  # cut before the first flushed message: nothing to copy
+    head.write_bytes(whole.read_bytes()[:100])
+    result = runner.invoke(app, ["recover", str(head), "--out", str(tmp_path / "h.mcap")])
+    assert result.exit_code == 1 and "no message before the cut" in result.output
+    assert not (tmp_path / "h.mcap").exists()
