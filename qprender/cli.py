@@ -666,8 +666,8 @@ def recover(
         raise _fail(2, f"{log}: not an MCAP log") from None
     if copied == 0:
         target.unlink(missing_ok=True)
-        raise _fail(1, f"{log}: no message before the cut (the run ended before the log's "
-                       "first flush); nothing written")
+        raise _fail(1, f"{log}: no message before the cut (the file ends before its first "
+                       "flushed chunk of messages); nothing written")
     console.print(f"wrote {target} ({copied} messages)", highlight=False)
 
 
