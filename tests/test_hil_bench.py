@@ -144,7 +144,13 @@ def test_a_stop_signal_ends_with_the_final_frame(bench: Bench, signals: list[str
         host.send_signal(getattr(signal, name))
     out, err = host.communicate(timeout=30)
     assert host.returncode == 1, out + err
-    assert f"interrupted by {signals[0]}: the device was sent zero force" in err
+    # the signal named is the one whose handler ran first: the first one sent, except when
+    # both were pending together (the main thread inside a C call for that millisecond),
+    # where CPython runs the handlers in signal-number order (SIGINT before SIGTERM)
+    named = [name for name in signals
+             if f"interrupted by {name}: the device was sent zero force" in err]
+    assert named == [signals[0]] or (len(signals) > 1 and named == [min(
+        signals, key=lambda name: int(getattr(signal, name)))]), err
     report = bench.stop()
     assert report["enabled"] > 0
     last = report["last_command"]
