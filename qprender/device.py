@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike
 
 from .errors import ConfigurationError, QPRenderError
 from .kinematics import Kinematics
+from .registry import DEVICES, PluginError
 from .state import FloatArray
 
 
@@ -210,15 +211,11 @@ def register_device(kind: str, target: str) -> None:
     """Register a backend as ``"package.module:ClassName"`` under ``kind`` in this process
     (an installed package declares it in the ``qprender.devices`` entry-point group
     instead; see :mod:`qprender.registry`)."""
-    from .registry import DEVICES
-
     DEVICES.register(kind, target)
 
 
 def device_kinds() -> list[str]:
     """The registered backend names: built-ins, then plugins."""
-    from .registry import DEVICES
-
     return DEVICES.names()
 
 
@@ -229,8 +226,6 @@ def open_device(kind: str, **kwargs: Any) -> Device:
         ConfigurationError: unknown name (the message lists the known ones).
         DeviceError: the backend's module cannot be imported.
     """
-    from .registry import DEVICES, PluginError
-
     try:
         cls = DEVICES.load(kind)
     except PluginError as exc:

@@ -48,16 +48,16 @@ def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[Flo
         rcond = float(np.finfo(np.float64).eps) * max(rows, cols)
     if rows < cols:  # gelsd writes the solution into b: give it room for cols rows
         rhs = np.vstack((rhs, np.zeros((cols - rows, nrhs))))
+
+    def shaped(x: FloatArray, rank: int) -> tuple[FloatArray, int]:
+        return (x[:, 0].copy() if vector else x.copy()), rank
+
     if rows == 0 or cols == 0:
-        x = np.zeros((cols, nrhs))
-        return (x[:, 0] if vector else x), 0
+        return shaped(np.zeros((cols, nrhs)), 0)
     if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
-        x = np.full((cols, nrhs), np.nan)
-        return (x[:, 0] if vector else x), 0
+        return shaped(np.full((cols, nrhs), np.nan), 0)
     lwork, liwork = _workspace(rows, cols, nrhs)
     sol, _, rank, info = lapack.dgelsd(a, rhs, lwork, liwork, cond=rcond)
     if info != 0:
-        x = np.full((cols, nrhs), np.nan)
-        return (x[:, 0] if vector else x), 0
-    x = sol[:cols]
-    return (x[:, 0].copy() if vector else x.copy()), int(rank)
+        return shaped(np.full((cols, nrhs), np.nan), 0)
+    return shaped(sol[:cols], int(rank))
