@@ -15,7 +15,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .kinematics import FingerGeometry, Hand, Kinematics, SurrogateFinger
-from .yamlio import validate_file
+from .resources import devices_dir
+from .yamlio import ConfigFileError, validate_file
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
@@ -161,11 +162,17 @@ class DeviceDescription:
 def load_device(path: str | Path) -> DeviceDescription:
     """Read and validate a device description (``devices/<device>/device.yaml``).
 
+    Args:
+        path: the description file, or the name of a shipped device (``"index_finger"``,
+            ``"hand"``: the folders that ``qprender info`` lists), which works from any
+            folder once qprender is installed.
+
     Raises:
         ConfigFileError: the file is missing, not YAML, or a field is wrong; the message
-            names the file, the line and the dotted field.
+            names the file, the line and the dotted field. A name that is neither a file
+            nor a shipped device lists the shipped devices.
     """
-    p = Path(path)
+    p = _shipped_device(path) or Path(path)
     spec = validate_file(DeviceFile, p)
     folder = p.parent
     files = {str(f.relative_to(folder)): f for f in sorted(folder.rglob("*"))
@@ -175,3 +182,22 @@ def load_device(path: str | Path) -> DeviceDescription:
         kinematics=spec.kinematics.build(), actuator=spec.actuator, sensors=spec.sensors,
         files=files,
     )
+
+
+def shipped_devices() -> list[str]:
+    """The names of the device descriptions shipped with qprender."""
+    return sorted(d.name for d in devices_dir().iterdir() if (d / "device.yaml").is_file())
+
+
+def _shipped_device(name: str | Path) -> Path | None:
+    """The shipped description a bare name (no folder, no suffix, not a file here) means."""
+    if isinstance(name, Path):
+        return None
+    bare = Path(name)
+    if bare.name != name or bare.suffix or bare.exists():
+        return None
+    candidate = devices_dir() / name / "device.yaml"
+    if candidate.is_file():
+        return candidate
+    raise ConfigFileError(name, None, "", "neither a file nor a shipped device (shipped: "
+                          + ", ".join(shipped_devices()) + ")")

@@ -25,6 +25,22 @@ def test_shipped_descriptions_load() -> None:
     assert (hand.kinematics.n, hand.kinematics.m) == (10, 5)
 
 
+def test_a_shipped_device_loads_by_name_from_any_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert qr.load_device("index_finger").path == FINGER_FILE
+    assert qr.load_device("hand").kinematics.n == 10
+    with pytest.raises(qr.ConfigFileError, match=r"pinky: neither a file nor a shipped device"
+                       r" \(shipped: hand, index_finger\)"):
+        qr.load_device("pinky")
+    (tmp_path / "hand").mkdir()  # a folder of that name here is not a description file
+    with pytest.raises(qr.ConfigFileError, match="hand: "):
+        qr.load_device("hand")
+    with pytest.raises(qr.ConfigFileError, match="file not found"):
+        qr.load_device("pinky.yaml")  # a file name is never taken for a device name
+
+
 def test_the_finger_jacobian_changes_across_the_workspace() -> None:
     kin = qr.load_device(FINGER_FILE).kinematics
     q = kin.workspace_samples(2, seed=5)
