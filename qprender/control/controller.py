@@ -31,13 +31,18 @@ class StepRecord:
     """What one control step saw and did.
 
     Attributes:
-        t: the measurement's timestamp [s]. x: reconstructed pose [rad] (NaN when
-        unavailable). x_d: target pose [rad]. proxy: the renderer's result (``None`` when
-        the step did not render). force: the filtered force set-point [N]. command: what
-        was sent. faults: faults seen this step. mode: the safety filter's mode.
-        tau_sensed: actuator force sensors [N]. q_a: sensed actuator stroke [m].
+        t: the measurement's timestamp [s].
+        x: reconstructed pose [rad] (NaN when unavailable).
+        x_d: target pose [rad].
+        proxy: the renderer's result (``None`` when the step did not render).
+        force: the filtered force set-point [N].
+        command: what was sent.
+        faults: faults seen this step.
+        mode: the safety filter's mode.
+        tau_sensed: actuator force sensors [N].
+        q_a: sensed actuator stroke [m].
         compute_time: read → render → filter, up to the write [s] (a simulated device's
-        physics runs inside ``write`` and is not counted).
+            physics runs inside ``write`` and is not counted).
         measurement: the measurement the step read (input joints, pad forces).
         host_t: the host's monotonic clock at the read [s].
         detail: what went wrong, when an error inside the step became a fault.

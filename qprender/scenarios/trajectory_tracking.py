@@ -16,9 +16,11 @@ class TrajectoryTracking(Scenario):
     target with that in mind (see docs/simulator.md).
 
     Args:
-        center, amplitude: per joint [rad].
-        period: [s]. cycles: number of periods (default 3, as in the paper).
-        phase: per joint [rad].
+        center: per joint [rad].
+        amplitude: per joint [rad].
+        period: [s].
+        cycles: number of periods (default 3, as in the paper).
+        phase: per joint [rad] (default 0).
     """
 
     name = "trajectory_tracking"

@@ -1,0 +1,63 @@
+# The documentation site: `mkdocs build --strict` (CI builds it; a broken link or API
+# reference fails the build). `mkdocs serve` to read it while writing.
+site_name: qprender
+site_description: Force and pose rendering on underactuated hand exoskeletons
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
+  - admonition
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: false
+            members_order: source
+            merge_init_into_class: true
+            show_signature_annotations: true
+            separate_signature: true
+            filters: ["!^_"]
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+nav:
+  - Home: index.md
+  - Theory: theory.md
+  - Guide:
+      - Run configuration: configuration.md
+      - The qprender command: cli.md
+      - Solvers and the guard: solvers.md
+      - The simulator: simulator.md
+      - The control loop: control-loop.md
+      - Safety: safety.md
+      - CAN protocol and device: can-protocol.md
+      - Plugins: plugins.md
+  - Results:
+      - Benchmarks: benchmarks.md
+      - The study: study.md
+  - API reference:
+      - Rendering core: api/core.md
+      - Strategies and constraints: api/strategies.md
+      - Solvers: api/solvers.md
+      - Devices and kinematics: api/devices.md
+      - The control loop: api/control.md
+      - Configuration, registries, logs: api/application.md

@@ -1,0 +1,145 @@
+"""Every code block of README.md and docs/ that is meant to run, run as a user would.
+
+Sybil finds the fenced blocks. Each runs in a folder of its own (not the repository), in a
+fresh interpreter or shell that imports the *installed* qprender (``python -I``: the
+current folder is not on the path):
+
+- ``python``: run; it fails on an exception. Each block stands alone (its own imports).
+- ``sh``: run by bash with ``-euo pipefail``; every command must exit 0.
+- ``yaml``: read by qprender's strict reader (YAML 1.2, no duplicate keys); a complete run
+  configuration is also validated by ``qprender validate``, placed where the shipped
+  configurations are (its relative paths resolve as theirs do).
+- ``toml``: parsed.
+- ``text``: shown, never run (synopses, program output).
+
+A block that is meant to run but cannot here (it creates a virtual environment, installs a
+package) is preceded by ``<!-- skip: next "why" -->``; the reason is checked to be there.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import unittest
+from pathlib import Path
+
+import pytest
+from sybil import Example, Sybil
+from sybil.parsers.markdown import CodeBlockParser, SkipParser
+
+from qprender.resources import devices_dir
+from qprender.yamlio import read_yaml
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCUMENTS = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md"),
+                    *(ROOT / "devices").glob("*/README.md")])
+LANGUAGES = {"python", "sh", "yaml", "toml", "text"}
+FENCE = re.compile(r"^ *```(.*)$", re.M)
+SKIP = re.compile(r"<!-- skip: (\w+)(.*?)-->")
+TIMEOUT_S = 600
+
+
+def _environment() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
+    env.update(COLUMNS="80", MPLBACKEND="Agg")
+    return env
+
+
+def _run(example: Example, argv: list[str]) -> str | None:
+    folder: Path = example.namespace["folder"]
+    done = subprocess.run(argv, cwd=folder, env=_environment(), capture_output=True,
+                          text=True, timeout=TIMEOUT_S, check=False)
+    if done.returncode != 0:
+        return (f"exit {done.returncode}\n--- stdout\n{done.stdout[-3000:]}"
+                f"\n--- stderr\n{done.stderr[-3000:]}")
+    return None
+
+
+def run_python(example: Example) -> str | None:
+    return _run(example, [sys.executable, "-I", "-c", str(example.parsed)])
+
+
+def run_shell(example: Example) -> str | None:
+    return _run(example, ["bash", "-euo", "pipefail", "-c", str(example.parsed)])
+
+
+def check_yaml(example: Example) -> str | None:
+    folder: Path = example.namespace["folder"]
+    configs = folder / "devices" / "index_finger" / "configs"
+    if not configs.is_dir():
+        shutil.copytree(devices_dir(), folder / "devices",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    path = configs / f"snippet-{example.line}.yaml"
+    path.write_text(str(example.parsed), encoding="utf-8")
+    data, _ = read_yaml(path)  # raises ConfigFileError: a duplicate key, a syntax error
+    if isinstance(data, dict) and {"device", "strategy"} <= data.keys():
+        return _run(example, [sys.executable, "-I", "-m", "qprender", "validate", str(path)])
+    return None
+
+
+def check_toml(example: Example) -> None:
+    tomllib.loads(str(example.parsed))
+
+
+SYBIL = Sybil(parsers=[
+    CodeBlockParser("python", run_python),
+    CodeBlockParser("sh", run_shell),
+    CodeBlockParser("yaml", check_yaml),
+    CodeBlockParser("toml", check_toml),
+    SkipParser(),
+])
+
+
+@pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_runnable_block_runs(path: Path, tmp_path: Path) -> None:
+    document = SYBIL.parse(path)
+    document.namespace["folder"] = tmp_path
+    skipped = []
+    for example in document:
+        try:
+            example.evaluate()
+        except unittest.SkipTest as reason:  # a documented skip, not a skipped test
+            skipped.append((example.line, str(reason)))
+    assert all(reason.strip() for _, reason in skipped), skipped
+
+
+@pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_block_says_its_language(path: Path) -> None:
+    """An untagged or unknown fence would be neither run nor shown as what it is."""
+    text = path.read_text(encoding="utf-8")
+    opening = FENCE.findall(text)[::2]  # fences alternate: opening, closing
+    assert all(not f.strip() for f in FENCE.findall(text)[1::2]), "a closing fence has a tag"
+    unknown = [lang for lang in opening if lang.strip() not in LANGUAGES]
+    assert not unknown, f"{path.name}: fences tagged {unknown}; use one of {sorted(LANGUAGES)}"
+    silent = [action for action, reason in SKIP.findall(text)
+              if action != "end" and not reason.strip()]
+    assert not silent, f"{path.name}: a skip without its reason"
+
+
+def test_a_failing_block_fails_the_test(tmp_path: Path) -> None:
+    """The evaluators report a failing command, a failing snippet and a bad YAML key."""
+    page = tmp_path / "page.md"
+    page.write_text("```python\nraise SystemExit('boom')\n```\n\n```sh\nfalse\n```\n\n"
+                    "```yaml\na: 1\na: 2\n```\n\n"
+                    "```yaml\ndevice: {kind: sim, description: ../device.yaml}\n"
+                    "strategy: {name: warp}\n```\n", encoding="utf-8")
+    document = SYBIL.parse(page)
+    document.namespace["folder"] = tmp_path
+    failures = []
+    for example in document:
+        try:
+            example.evaluate()
+        except Exception as error:  # each failure is what is checked
+            failures.append(str(error))
+    assert len(failures) == 4, failures
+    assert "boom" in failures[0] and "exit 1" in failures[1] and "given twice" in failures[2]
+    assert "exit 2" in failures[3] and "strategy.name" in failures[3]
