@@ -1,6 +1,6 @@
 """Rendered-stiffness numbers for docs/theory.md: how passive is each strategy?
 
-Jacobians span the ranges of the default device (DESIGN §8): J_a (MCP 50–89, PIP −75–34
+Jacobians span the ranges of the default device (docs/simulator.md): J_a (MCP 50–89, PIP −75–34
 rad/m), J_p (MCP 1.41–2.14, PIP −15.7 to −4.7). User stiffness: isotropic, diagonal with
 MCP/PIP ratio 0.5–2 (healthy 0.03–0.05 N·m/rad), and with a 30 % off-diagonal coupling.
 Run:  python examples/passivity_table.py

@@ -1,7 +1,7 @@
 """Render one step of every strategy on a one-finger state, with every solver available.
 
 The state is representative of the default device (a surrogate of the paper's index-finger
-module, DESIGN §8): J_a in rad/m for the linear actuator stroke, J_p in rad/rad for the
+module, docs/simulator.md): J_a in rad/m for the linear actuator stroke, J_p in rad/rad for the
 passive rocker joint q_B. Run:  python examples/render_finger.py
 """
 
@@ -14,7 +14,7 @@ from qprender.passivity import passivity
 
 
 def main() -> None:
-    # MCP, PIP joint angles [rad] and a Jacobian inside the ranges of DESIGN §8
+    # MCP, PIP joint angles [rad] and a Jacobian inside the ranges of docs/simulator.md
     x = np.radians([20.0, 30.0])
     J_a = np.array([[70.0], [-20.0]])  # rad/m: ∂x/∂l_x
     J_p = np.array([[1.8], [-10.0]])  # rad/rad: ∂x/∂q_B

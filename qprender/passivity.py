@@ -7,7 +7,7 @@ energy) exactly when R is symmetric positive semidefinite. A skew part (R − R�
 circulatory field: it does net work around closed paths even when the symmetric part is
 PSD; an indefinite symmetric part injects energy along some directions outright.
 
-Analytically (DESIGN §2): ForceSpace R = P_J K_i (symmetric PSD for K_i = k·I),
+Analytically (docs/theory.md): ForceSpace R = P_J K_i (symmetric PSD for K_i = k·I),
 ActuatorSpace R = J⁻ᵀSᵀK_qSJ⁻¹ (symmetric PSD), OperationalSpace R = J⁻ᵀSᵀJ_aᵀK_iP_K, in
 general not symmetric. Here R is computed from the strategy's own closed form, column by
 column, so it describes exactly what the implementation renders.

@@ -92,7 +92,7 @@ def test_rolling_counter_detects_gaps_and_repeats() -> None:
 
 
 def test_bus_load_arithmetic() -> None:
-    assert frame_bits(8) == 135  # DESIGN §8's worst case for 8 data bytes
+    assert frame_bits(8) == 135  # docs/can-protocol.md's worst case for 8 data bytes
     assert frame_bits(0) == 55
     one = load(traffic(PROTO, 1))
     five = load(traffic(PROTO, 5))

@@ -1,4 +1,4 @@
-"""The two-process hardware-in-the-loop bench (DESIGN §7): the emulator in its own process
+"""The two-process hardware-in-the-loop bench (docs/safety.md): the emulator in its own process
 and on its own clock, `qprender run` in another, linked by SLCAN over a pseudo-terminal (no
 network). The host runs exactly its real-hardware path: paced on time.monotonic(), the
 arming handshake, the watchdogs, the signals. Each test reads what the firmware saw from

@@ -1,5 +1,5 @@
 """The surrogate finger, the hand and the constant model: Jacobians against central finite
-differences, round trips, the reference pose and the ranges of DESIGN §8."""
+differences, round trips, the reference pose and the ranges of docs/simulator.md."""
 
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ def grid() -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def test_listed_ranges_are_reproduced() -> None:
-    """DESIGN §8 over q1 ∈ [0, 45°], q2 ∈ [0, 60°], to the last digit listed."""
+    """docs/simulator.md over q1 ∈ [0, 45°], q2 ∈ [0, 60°], to the last digit listed."""
     rows = []
     for x, q in grid():
         J = FINGER.jacobian(q, x)

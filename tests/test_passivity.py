@@ -1,4 +1,4 @@
-"""Rendered stiffness: analytic formulas of DESIGN §2, symmetry, and the verdicts."""
+"""Rendered stiffness: analytic formulas of docs/theory.md, symmetry, and the verdicts."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Push, don't pull (DESIGN §5): a controller hands each step record to its listeners and
+"""Push, don't pull (docs/control-loop.md): a controller hands each step record to its listeners and
 keeps at most a bounded ring of them; the run summary and the runner's statistics are
 accumulated in fixed memory and agree with the list-based computations they replace (kept
 here as the oracle)."""

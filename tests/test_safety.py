@@ -1,4 +1,4 @@
-"""The safety filter and the loop runners (DESIGN §7): every command that reaches the device
+"""The safety filter and the loop runners (docs/safety.md): every command that reaches the device
 is finite and within limits; every fault has a defined, logged reaction."""
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ def test_force_source_settles_to_the_set_point() -> None:
 
 
 def test_geared_actuator_follows_a_force_set_point_with_the_pi_loop() -> None:
-    """K_P = 0.006 m/s per N, K_I = 10 m/s² per N (DESIGN §8): a 2 N step settles with a
+    """K_P = 0.006 m/s per N, K_I = 10 m/s² per N (docs/simulator.md): a 2 N step settles with a
     steady-state error below 0.05 N (mean over the last 0.5 s of 3 s) and an overshoot
     below 30 %."""
     sim = Simulator(FINGER, actuator="geared", seed=3)
@@ -117,7 +117,7 @@ def test_sensors_quantise_and_flag_saturation() -> None:
 
 def test_pad_readings_give_back_the_device_torque() -> None:
     """The FSR model: pad forces F = Φ_x⁻ᵀ γ_dev; converting them back with the full
-    formula of DESIGN §8 recovers γ_dev (to the sensor noise)."""
+    formula of docs/simulator.md recovers γ_dev (to the sensor noise)."""
     sim = Simulator(FINGER, seed=4)
     for _ in range(100):
         sim.write(Command.of("force", [3.0]))

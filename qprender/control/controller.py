@@ -1,4 +1,4 @@
-"""One control step (DESIGN §5): measurement → kinematics → scenario target → stiffness
+"""One control step (docs/control-loop.md): measurement → kinematics → scenario target → stiffness
 estimate → Renderer.step → safety filter → force loop (PWM devices) → command.
 
 Faults found on the way (NaN or stale measurements, a failed closure solve, a renderer

@@ -4,7 +4,7 @@ take a PWM duty (a geared, non-backdrivable actuator whose stroke speed follows 
     v = K_P e + K_I ∫e dt,   e = τ_d − τ_sensed,   duty = clip(v / v_max, −1, 1)
 
 The output is a stroke-speed command v [m/s] (so K_P is in m/s per N and K_I in m/s² per N,
-as in DESIGN §8), turned into a duty by the actuator's top speed. Anti-windup by
+as in docs/simulator.md), turned into a duty by the actuator's top speed. Anti-windup by
 conditional integration: the integral stops growing while the output is saturated in the
 direction of the error.
 """

@@ -1,4 +1,4 @@
-"""The safety filter: the last gate before a command reaches the device (DESIGN §7).
+"""The safety filter: the last gate before a command reaches the device (docs/safety.md).
 
 Always: the force set-point is finite, within ±max_force, moves at most max_slew·dt per
 step, and rises over ``engage_time`` after arming or re-arming (a CHAI3D-style ramp). The

@@ -51,7 +51,7 @@ def _e(a: float) -> FloatArray:
 
 @dataclass(frozen=True)
 class FingerGeometry:
-    """Parameters of the surrogate finger module [mm, degrees]; defaults are DESIGN §8."""
+    """Parameters of the surrogate finger module [mm, degrees]; defaults: docs/simulator.md."""
 
     L1: float = 45.0
     L2: float = 25.0
@@ -102,7 +102,7 @@ class SurrogateFinger(Kinematics):
     rocker joint q_B [rad]. See the module docstring for the model.
 
     Args:
-        geometry: the linkage parameters (default: DESIGN §8).
+        geometry: the linkage parameters (default: docs/simulator.md).
         tol: closure residual at which Newton stops [mm].
         max_iter: Newton iterations before a solve fails.
     """

@@ -31,7 +31,7 @@ def relaxed(t: float, x: FloatArray) -> FloatArray:
 class FingerModel:
     """Passive properties of one or more fingers (per joint, SI).
 
-    Defaults are the healthy index finger of DESIGN §8: passive stiffness 0.04 N·m/rad
+    Defaults are the healthy index finger of docs/simulator.md: passive stiffness 0.04 N·m/rad
     (0.03–0.05 measured at the MCP, the PIP of the same order), damping 0.005 N·m·s/rad
     (0.002–0.01 measured).
 

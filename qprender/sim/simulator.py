@@ -65,7 +65,7 @@ class Simulator(Device):
         device: a device description, or the path of its ``device.yaml``.
         actuator: ``"force_source"`` (takes force set-points) or ``"geared"`` (takes PWM
             duty; the host runs the force loop). Default: ``force_source``.
-        finger: the finger's passive model (default: DESIGN §8 values, rest pose at 30 % of
+        finger: the finger's passive model (default: docs/simulator.md values, rest pose at 30 % of
             the workspace).
         user: γ_u(t, x), the user's own torque (default: relaxed, 0).
         dt: control period [s].

@@ -30,7 +30,7 @@ def _ordered(value: list[float]) -> list[float]:
 
 
 class PopulationConfig(StrictModel):
-    """Uniform ranges subjects are drawn from (DESIGN §8)."""
+    """Uniform ranges subjects are drawn from (docs/simulator.md)."""
 
     stiffness: Range = Field(default_factory=lambda: [0.03, 0.05])
     damping: Range = Field(default_factory=lambda: [0.002, 0.01])

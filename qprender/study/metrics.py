@@ -2,7 +2,7 @@
 
 Errors are normalised as RMS(e)/RMS(reference) — per joint over time, and overall over
 joints and time — instead of the paper's pointwise (τ − τ_d)/τ_d, which divides by zero
-whenever the reference crosses 0 (DESIGN §8). A reference that is identically 0 gives NaN,
+whenever the reference crosses 0 (docs/study.md). A reference that is identically 0 gives NaN,
 never inf.
 """
 

@@ -1,5 +1,5 @@
 """Simulated subjects: finger stiffness, damping and segment lengths sampled from the ranges
-of DESIGN §8, one seeded generator per subject (so a subject does not depend on how many
+of docs/simulator.md, one seeded generator per subject (so a subject does not depend on how many
 others are drawn, or on how the study is spread over processes)."""
 
 from __future__ import annotations
