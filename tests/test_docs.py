@@ -99,17 +99,27 @@ SYBIL = Sybil(parsers=[
 ])
 
 
-@pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
-def test_every_runnable_block_runs(path: Path, tmp_path: Path) -> None:
+def evaluate(path: Path, folder: Path) -> tuple[list[str], list[str]]:
+    """Run every block of a page in ``folder``: the reasons of its documented skips, and
+    its failures (one message each)."""
     document = SYBIL.parse(path)
-    document.namespace["folder"] = tmp_path
-    skipped = []
+    document.namespace["folder"] = folder
+    skipped, failures = [], []
     for example in document:
         try:
             example.evaluate()
         except unittest.SkipTest as reason:  # a documented skip, not a skipped test
-            skipped.append((example.line, str(reason)))
-    assert all(reason.strip() for _, reason in skipped), skipped
+            skipped.append(str(reason))
+        except Exception as error:  # each failure is reported, the page goes on
+            failures.append(str(error))
+    return skipped, failures
+
+
+@pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_runnable_block_runs(path: Path, tmp_path: Path) -> None:
+    skipped, failures = evaluate(path, tmp_path)
+    assert not failures, "\n\n".join(failures)
+    assert all(reason.strip() for reason in skipped), skipped
 
 
 @pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
@@ -132,14 +142,7 @@ def test_a_failing_block_fails_the_test(tmp_path: Path) -> None:
                     "```yaml\na: 1\na: 2\n```\n\n"
                     "```yaml\ndevice: {kind: sim, description: ../device.yaml}\n"
                     "strategy: {name: warp}\n```\n", encoding="utf-8")
-    document = SYBIL.parse(page)
-    document.namespace["folder"] = tmp_path
-    failures = []
-    for example in document:
-        try:
-            example.evaluate()
-        except Exception as error:  # each failure is what is checked
-            failures.append(str(error))
+    _, failures = evaluate(page, tmp_path)
     assert len(failures) == 4, failures
     assert "boom" in failures[0] and "exit 1" in failures[1] and "given twice" in failures[2]
     assert "exit 2" in failures[3] and "strategy.name" in failures[3]
