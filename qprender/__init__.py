@@ -18,6 +18,7 @@ from .constraints import (
     ActuatorSaturation,
     Constraint,
     EnergyTank,
+    PassivityController,
     ProxyJointLimits,
 )
 from .errors import (
@@ -88,6 +89,7 @@ __all__ = [
     "KinematicsError",
     "Naive",
     "OperationalSpace",
+    "PassivityController",
     "Proxy",
     "ProxyJointLimits",
     "QPRenderError",

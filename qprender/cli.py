@@ -789,12 +789,14 @@ def info() -> None:
 
 def _study_digest(rows: list[dict[str, Any]]) -> Table:
     """The headline numbers of a study, per condition, in a table that fits 80 columns:
-    means over subjects (and trajectories) of the grasp's torque error and net energy and
-    the tracking's torque and pose errors. ``rows``: one per trial (metrics.csv)."""
+    means over subjects (and trajectories) of the grasp's torque error and net energy, the
+    closed cycle's true net energy and the tracking's torque and pose errors. ``rows``: one
+    per trial (metrics.csv)."""
     from .study.report import by_condition
 
     columns = (("grasp", "torque_error", "grasp τ", 1.0),
                ("grasp", "delivered_energy", "grasp mJ", 1e3),
+               ("cycle", "true_energy", "cycle mJ", 1e3),
                ("tracking", "torque_error", "track τ", 1.0),
                ("tracking", "pose_error", "track x", 1.0))
     order = list(dict.fromkeys(row["condition"] for row in rows))
@@ -807,7 +809,8 @@ def _study_digest(rows: list[dict[str, Any]]) -> Table:
                 means[(condition, experiment, metric)] = sum(finite) / len(finite)
     table = Table(title="study: means over subjects", box=box.SIMPLE_HEAD, pad_edge=False,
                   caption="τ: RMS torque error / RMS desired; x: RMS pose error / RMS "
-                          "reference; mJ: net energy the actuators delivered in the grasp")
+                          "reference; mJ: net energy the actuators delivered in the grasp, "
+                          "and over the closed cycle (true; > 0: active)")
     table.add_column("condition", no_wrap=True)
     for _, _, label, _ in columns:
         table.add_column(label, justify="right", no_wrap=True)

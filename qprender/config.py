@@ -24,10 +24,11 @@ from pydantic import Field, create_model, field_validator
 from . import constraints as cons
 from . import strategies as strat
 from .can.calibration import calibration_path
+from .constraints.observer import rated_margin, sensor_margin
 from .device_description import DeviceDescription, StrictModel, load_device
 from .errors import ConfigurationError, QPRenderError
 from .registry import CONSTRAINTS, ESTIMATORS, SCENARIOS, STRATEGIES, PluginError, Registry
-from .scenarios import FreeMotion, Scenario, TrajectoryTracking, VirtualGrasp
+from .scenarios import FreeMotion, GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
 from .solvers import available_solvers, loop_solvers
 from .solvers.registry import check_settings
 from .stiffness import (
@@ -126,6 +127,8 @@ class BuildContext:
     field: str
     #: K_i of the strategy being built, n×n [N·m/rad] (for an estimator's blend toward it)
     rendering_stiffness: np.ndarray | None = None
+    #: the control period [s]
+    dt: float = 1e-3
 
     @property
     def n(self) -> int:
@@ -140,7 +143,7 @@ class BuildContext:
     def at(self, field: str) -> BuildContext:
         """The context of a sub-field (``ctx.at("user_stiffness")``)."""
         return BuildContext(self.path, self.device, f"{self.field}.{field}",
-                            self.rendering_stiffness)
+                            self.rendering_stiffness, self.dt)
 
     def radians(self, values: list[float], name: str) -> np.ndarray:
         """A per-joint field in degrees as radians for the device's n joints: one value,
@@ -312,15 +315,54 @@ class JointLimitsConfig(ConstraintSchema):
         return cons.ProxyJointLimits(np.radians(self.lower_deg), np.radians(self.upper_deg))
 
 
+def _energy_margin(ctx: BuildContext, window: int) -> float:
+    """The default δ of the energy rows: without a trend, the rated stroke per period;
+    with one, the stroke sensor's part (3σ of the trend's noise)."""
+    if window == 0:
+        return rated_margin(ctx.device.actuator.max_speed_m_s, ctx.dt)
+    stroke = ctx.device.sensors.stroke_m
+    return sensor_margin(stroke.resolution, stroke.noise_std, window)
+
+
 class EnergyTankConfig(ConstraintSchema):
     name: Literal["energy_tank"]
     capacity: Positive
     initial: NonNegative | None = None
     minimum: NonNegative = 0.0
-    couples_actuators: ClassVar[bool] = True
+    #: δ [m per period]; default: the rated stroke per period (window 0), else the sensor's
+    margin: Positive | None = None
+    window: Annotated[int, Field(ge=0, le=10_000)] = 0
 
     def build(self, ctx: BuildContext) -> cons.EnergyTank:
-        return cons.EnergyTank(self.capacity, self.initial, self.minimum)
+        margin = self.margin if self.margin is not None else _energy_margin(ctx, self.window)
+        return cons.EnergyTank(self.capacity, self.initial, self.minimum, margin=margin,
+                               window=self.window)
+
+
+class PassivityControllerConfig(ConstraintSchema):
+    name: Literal["passivity_controller"]
+    #: the largest dissipating force [N]; default: the actuator's force_limit_N
+    limit: Positive | None = None
+    #: the largest damping [N·s/m]; default: the limit reached at 2 % of the rated speed
+    damping: Positive | None = None
+    initial: NonNegative = 0.0
+    #: δ, the largest stroke per period [m]; default: the rated stroke per period
+    margin: Positive | None = None
+    #: δ_t [m per period]; default: 3σ of the trend's sensor noise plus the rated stroke
+    #: per period over the window's lag (N/2 periods at 1 % of the rated speed)
+    trend_margin: Positive | None = None
+    window: Annotated[int, Field(ge=1, le=10_000)] = 20
+
+    def build(self, ctx: BuildContext) -> cons.PassivityController:
+        act = ctx.device.actuator
+        margin = self.margin if self.margin is not None else _energy_margin(ctx, 0)
+        trend = self.trend_margin if self.trend_margin is not None else (
+            _energy_margin(ctx, self.window) + 0.01 * margin * self.window / 2)
+        limit = self.limit if self.limit is not None else act.force_limit_N
+        damping = self.damping if self.damping is not None else (
+            limit / (50.0 * act.max_speed_m_s))
+        return cons.PassivityController(margin, limit, damping, trend_margin=trend,
+                                        initial=self.initial, window=self.window)
 
 
 # --- solver, scenario, control, safety ---------------------------------------------------
@@ -357,15 +399,28 @@ class FreeMotionConfig(ScenarioSchema):
                           self.active_stiffness, self.duration)
 
 
-class GraspSettings(StrictModel):
-    """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
-    (shared by run and study configurations)."""
+class GraspObject(StrictModel):
+    """The virtual object and the closing user of the grasp scenarios."""
 
     limits_deg: Pair = Field(default_factory=lambda: [30.0, 30.0])
     start_deg: Pair = Field(default_factory=lambda: [10.0, 10.0])
     squeeze_deg: Pair = Field(default_factory=lambda: [42.0, 50.0])
     closing_time: Positive = 2.0
     active_stiffness: Positive = 0.2
+
+    def degrees(self, ctx: BuildContext, name: str) -> np.ndarray:
+        """A per-joint pose field for the device's joints [degrees]."""
+        return np.asarray(np.degrees(ctx.radians(getattr(self, name), name)))
+
+    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
+        return [("limits_deg", np.resize(np.asarray(self.limits_deg, dtype=float), n)),
+                ("start_deg", np.resize(np.asarray(self.start_deg, dtype=float), n))]
+
+
+class GraspSettings(GraspObject):
+    """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
+    (shared by run and study configurations)."""
+
     duration: Positive = 3.0
 
 
@@ -373,16 +428,22 @@ class VirtualGraspConfig(GraspSettings, ScenarioSchema):
     name: Literal["virtual_grasp"]
 
     def build(self, ctx: BuildContext) -> VirtualGrasp:
-        def deg(values: list[float], name: str) -> np.ndarray:
-            return np.asarray(np.degrees(ctx.radians(values, name)))
-
-        return VirtualGrasp(deg(self.limits_deg, "limits_deg"), deg(self.start_deg, "start_deg"),
-                            deg(self.squeeze_deg, "squeeze_deg"), self.closing_time,
+        return VirtualGrasp(self.degrees(ctx, "limits_deg"), self.degrees(ctx, "start_deg"),
+                            self.degrees(ctx, "squeeze_deg"), self.closing_time,
                             self.active_stiffness, self.duration)
 
-    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
-        return [("limits_deg", np.resize(np.asarray(self.limits_deg, dtype=float), n)),
-                ("start_deg", np.resize(np.asarray(self.start_deg, dtype=float), n))]
+
+class GraspAndReleaseConfig(GraspObject, ScenarioSchema):
+    name: Literal["grasp_and_release"]
+    hold_time: NonNegative = 1.0
+    opening_time: Positive = 2.0
+    rest_time: NonNegative = 0.5
+
+    def build(self, ctx: BuildContext) -> GraspAndRelease:
+        return GraspAndRelease(self.degrees(ctx, "limits_deg"), self.degrees(ctx, "start_deg"),
+                               self.degrees(ctx, "squeeze_deg"), self.closing_time,
+                               self.hold_time, self.opening_time, self.rest_time,
+                               self.active_stiffness)
 
 
 class TrajectoryConfig(ScenarioSchema):
@@ -559,21 +620,21 @@ def _build(path: Path, spec: RunConfig) -> Run:
     dev_path = (path.parent / spec.device.description).resolve()
     device = load_device(dev_path)
     n = device.kinematics.n
-    ctx = BuildContext(path, device, "strategy")
+    dt = 1.0 / spec.control.rate_hz
+    ctx = BuildContext(path, device, "strategy", dt=dt)
     strategy = spec.strategy.build(ctx)
     constraints: list[cons.Constraint] = []
     for i, c in enumerate(spec.constraints):
-        constraint = c.build(BuildContext(path, device, f"constraints.{i}"))
+        constraint = c.build(BuildContext(path, device, f"constraints.{i}", dt=dt))
         if constraint.requires_pose_variable and not strategy.has_pose_variable:
             raise ConfigurationError(
                 f"constraints.{i}.name", f"{c.name} bounds the proxy pose and needs "
                 f"strategy operational_space (got {spec.strategy.name})", c.name)
         constraints.append(constraint)
-    scenario = spec.scenario.build(BuildContext(path, device, "scenario"))
+    scenario = spec.scenario.build(BuildContext(path, device, "scenario", dt=dt))
     _check_against_rating(spec, device)
     _check_against_workspace(spec, device, n)
     check_settings(spec.solver.name, dict(spec.solver.settings))
-    dt = 1.0 / spec.control.rate_hz
     duration = spec.control.duration or scenario.duration
     dbc = None
     if isinstance(spec.device, CanDeviceConfig):

@@ -188,11 +188,13 @@ CONSTRAINTS = Registry("constraint", "qprender.constraints", {
     "actuator_rate_limit": "qprender.config:RateLimitConfig",
     "proxy_joint_limits": "qprender.config:JointLimitsConfig",
     "energy_tank": "qprender.config:EnergyTankConfig",
+    "passivity_controller": "qprender.config:PassivityControllerConfig",
 }, field="constraints.name")
 
 SCENARIOS = Registry("scenario", "qprender.scenarios", {
     "free_motion": "qprender.config:FreeMotionConfig",
     "virtual_grasp": "qprender.config:VirtualGraspConfig",
+    "grasp_and_release": "qprender.config:GraspAndReleaseConfig",
     "trajectory_tracking": "qprender.config:TrajectoryConfig",
 }, field="scenario.name")
 

@@ -80,6 +80,7 @@ class Renderer:
         self._backend = make_backend(solver, **solver_settings)
         self._exact_backend = solver == CLOSED_FORM
         self._tau_prev: FloatArray | None = None
+        self._tau_applied: FloatArray | None = None
 
     @property
     def tau_prev(self) -> FloatArray | None:
@@ -91,9 +92,20 @@ class Renderer:
         """The energy tank among the constraints, if any (its level is ``tank.energy``)."""
         return next((c for c in self.constraints if isinstance(c, EnergyTank)), None)
 
+    def applied(self, tau_a: FloatArray) -> None:
+        """Say which command actually acted over the period after the last step (the safety
+        filter's output: ramped, slew-limited, clipped, or zero). The next step's energy
+        bookkeeping (the tank, the passivity controller) books it instead of the renderer's
+        own answer; a non-finite or mis-shaped value is ignored."""
+        tau = np.asarray(tau_a, dtype=np.float64)
+        if self._tau_prev is not None and tau.shape == self._tau_prev.shape \
+                and guard.all_finite(tau):
+            self._tau_applied = tau.copy()
+
     def reset(self) -> None:
         """Forget the previous command, refill tanks and drop the solver's workspace."""
         self._tau_prev = None
+        self._tau_applied = None
         for c in self.constraints:
             c.reset()
         self._backend.reset()
@@ -145,8 +157,11 @@ class Renderer:
     def _step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
         t0 = time.perf_counter()
         m = state.m
+        acted = self._tau_applied if self._tau_applied is not None \
+            and self._tau_applied.shape == (m,) else self._previous_command(m)
+        self._tau_applied = None
         for c in self.constraints:
-            c.observe(state, self._previous_command(m))
+            c.observe(state, acted)
         try:
             problem = self.build(state, x_d)
         except NonFiniteInput as exc:

@@ -357,19 +357,36 @@ def test_an_unbounded_solver_is_refused_for_the_loop(tmp_path: Path) -> None:
     assert "quadprog has no iteration or time limit" in result.output
 
 
-def test_closed_form_on_coupled_rows_of_a_hand_is_refused_at_load(tmp_path: Path) -> None:
-    hand = (ROOT / "devices" / "hand" / "configs" / "grasp-force-space.yaml").read_text()
+def _hand_config(tmp_path: Path, name: str, constraint: str) -> Path:
+    """A shipped hand config on closed-form, with one more constraint, beside a copy of the
+    hand's description."""
+    hand = (ROOT / "devices" / "hand" / "configs" / name).read_text()
     text = hand.replace("name: daqp", "name: closed-form").replace(
-        "constraints:\n", "constraints:\n  - name: energy_tank\n    capacity: 1.0\n", 1)
-    assert "closed-form" in text and "energy_tank" in text
+        "constraints:\n", f"constraints:\n{constraint}", 1)
+    assert "closed-form" in text and constraint in text
     path = tmp_path / "configs" / "run.yaml"
     path.parent.mkdir()
     path.write_text(text)
     (tmp_path / "device.yaml").write_text((ROOT / "devices" / "hand" / "device.yaml")
                                           .read_text())
+    return path
+
+
+def test_closed_form_on_coupled_rows_of_a_hand_is_refused_at_load(tmp_path: Path) -> None:
+    limits = ("  - name: proxy_joint_limits\n    lower_deg: [0.0, 0.0]\n"
+              "    upper_deg: [45.0, 60.0]\n")
+    path = _hand_config(tmp_path, "grasp-operational-space.yaml", limits)
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 2 and "solver.name" in result.output, result.output
     assert "closed-form cannot solve rows that couple" in result.output
+
+
+def test_closed_form_takes_the_energy_rows_of_a_hand(tmp_path: Path) -> None:
+    """The tank's rows are a box on each finger's actuator: the exact clip solves them."""
+    path = _hand_config(tmp_path, "grasp-force-space.yaml",
+                        "  - name: energy_tank\n    capacity: 1.0\n")
+    result = runner.invoke(app, ["run", str(path), "--no-log", "--duration", "0.3"])
+    assert result.exit_code == 0, result.output
 
 
 @pytest.mark.parametrize("line,field", [

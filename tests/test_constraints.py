@@ -166,11 +166,30 @@ def test_interior_point_rejections_are_rare(solver: str) -> None:
 
 
 def test_closed_form_refuses_coupled_rows_and_names_solvers() -> None:
-    case = hand_case(1, fingers=3)
-    renderer = qr.Renderer(qr.ForceSpace(case.k), [qr.EnergyTank(capacity=1e-6)],
+    case = make_case(1, 4, 2)  # a generic device: its actuators share joints
+    renderer = qr.Renderer(qr.ForceSpace(case.k), [qr.ActuatorSaturation(1e-6)],
                            solver="closed-form")
     with pytest.raises(qr.UnsupportedProblem, match="daqp"):
         renderer.step(case.state, case.x_d)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_the_energy_rows_are_a_box_that_the_closed_form_clips(solver: str) -> None:
+    """The tank's rows bound each τ_i alone: on a five-finger hand every solver, the
+    closed form's exact clip included, gives the same command, within the rows."""
+    case = hand_case(3, fingers=5)
+    m = case.state.m
+    state = qr.RenderState(case.state.x, case.state.J_a, case.state.J_p,
+                           qdot_a=np.zeros(m), dt=1e-3)
+    tank = qr.EnergyTank(capacity=1e-4, margin=2e-5)
+    proxy = qr.render(state, case.x_d, qr.ForceSpace(case.k), [tank], solver=solver,
+                      verify=True)
+    assert proxy.status is qr.Status.OK, proxy.message
+    limit = tank.budget / m / 2e-5
+    assert np.all(np.abs(proxy.tau_a) <= limit * (1 + 1e-6))
+    reference = qr.render(state, case.x_d, qr.ForceSpace(case.k),
+                          [qr.EnergyTank(capacity=1e-4, margin=2e-5)], solver="closed-form")
+    np.testing.assert_allclose(proxy.tau_a, reference.tau_a, rtol=1e-6, atol=1e-9 * limit)
 
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp", "clarabel", "qpsolvers:daqp"])
@@ -241,9 +260,17 @@ def test_proxy_joint_limits_need_a_pose_variable(strategy: qr.Strategy) -> None:
         (lambda: qr.ActuatorRateLimit(0.0), "max_step"),
         (lambda: qr.ProxyJointLimits([0.0, 1.0], [0.5, 0.5]), "upper"),
         (lambda: qr.ProxyJointLimits([0.0], [0.5, 0.5]), "lower"),
-        (lambda: qr.EnergyTank(capacity=0.0), "capacity"),
-        (lambda: qr.EnergyTank(capacity=1.0, initial=2.0), "initial"),
-        (lambda: qr.EnergyTank(capacity=1.0, minimum=1.0), "minimum"),
+        (lambda: qr.EnergyTank(capacity=0.0, margin=1e-5), "capacity"),
+        (lambda: qr.EnergyTank(capacity=1.0, initial=2.0, margin=1e-5), "initial"),
+        (lambda: qr.EnergyTank(capacity=1.0, minimum=1.0, margin=1e-5), "minimum"),
+        (lambda: qr.EnergyTank(capacity=1.0, margin=0.0), "margin"),
+        (lambda: qr.EnergyTank(capacity=1.0, margin=1e-5, window=-1), "window"),
+        (lambda: qr.PassivityController(0.0, 25.0, 10.0, trend_margin=1e-6), "margin"),
+        (lambda: qr.PassivityController(2e-5, 25.0, 10.0, trend_margin=-1.0),
+         "trend_margin"),
+        (lambda: qr.PassivityController(2e-5, 25.0, 0.0, trend_margin=1e-6), "damping"),
+        (lambda: qr.PassivityController(2e-5, 25.0, 1.0, trend_margin=1e-6, window=0),
+         "window"),
         (lambda: qr.ForceSpace(stiffness=-1.0), "stiffness"),
         (lambda: qr.ForceSpace(stiffness="soft"), "stiffness"),
         (lambda: qr.ActuatorSpace(1.0, actuator_stiffness=0.0), "actuator_stiffness"),
@@ -263,8 +290,8 @@ class TestEnergyTank:
                               qdot_a=[qdot], dt=dt)
 
     def test_bookkeeping_drain_refill_cap(self) -> None:
-        tank = qr.EnergyTank(capacity=1.0, initial=0.5)
-        tank.observe(self.state(0.1), np.array([2.0]))  # delivers 2 N · 0.1 m/s · 1 ms
+        tank = qr.EnergyTank(capacity=1.0, initial=0.5, margin=2e-5)
+        tank.observe(self.state(0.1), np.array([2.0]))  # 2 N over a 0.1 mm increment
         assert tank.energy == pytest.approx(0.5 - 2e-4)
         assert tank.delivered == pytest.approx(2e-4)
         tank.observe(self.state(-0.1), np.array([2.0]))  # the user pushes back: refill
@@ -275,26 +302,62 @@ class TestEnergyTank:
 
     @pytest.mark.parametrize("solver", ["closed-form", "daqp", "osqp", "clarabel"])
     def test_device_never_delivers_more_than_stored(self, solver: str) -> None:
-        """A finger moving with the device's push: the tank runs dry and the command that
-        delivers energy goes to zero; total delivered ≤ initial + absorbed."""
-        initial = 2e-3
-        renderer = qr.Renderer(qr.ForceSpace(2.0), [qr.EnergyTank(capacity=0.01, initial=initial)],
+        """A finger moving with the device's push at the largest stroke per period: the
+        tank runs dry, the command goes to zero; delivered ≤ initial + absorbed."""
+        initial, margin = 2e-3, 2e-5
+        renderer = qr.Renderer(qr.ForceSpace(2.0),
+                               [qr.EnergyTank(capacity=0.01, initial=initial, margin=margin)],
                                solver=solver, verify=True)
         tank = renderer.tank
         assert tank is not None
         x_d = [0.6, 0.5]
         for _ in range(400):
-            proxy = renderer.step(self.state(0.02), x_d)
+            proxy = renderer.step(self.state(margin / 1e-3), x_d)
             assert proxy.status is qr.Status.OK, proxy.message
             budget = tank.budget
-            assert float(proxy.tau_a @ [0.02]) * 1e-3 <= budget + row_tol(budget)
+            assert float(proxy.tau_a @ [margin]) <= budget + row_tol(budget)
             assert proxy.energy == tank.energy
         assert tank.delivered <= initial + tank.absorbed + 1e-12
         assert tank.budget == pytest.approx(0.0, abs=1e-9)
         assert abs(proxy.tau_a[0]) < 1e-6  # dry: no more pushing along the motion
 
+    @settings(max_examples=60, deadline=None)
+    @given(seed=st.integers(0, 2**32 - 1))
+    def test_passive_for_any_motion_within_the_margin(self, seed: int) -> None:
+        """Random targets and random increments within δ: the net work of the commands
+        never exceeds the initial level (the tank's promise), whatever the motion."""
+        rng = np.random.default_rng(seed)
+        initial, margin = 1e-3, 2e-5
+        renderer = qr.Renderer(qr.Naive(3.0), [qr.EnergyTank(0.01, initial, margin=margin)],
+                               solver="closed-form")
+        tank = renderer.tank
+        assert tank is not None
+        work = 0.0
+        tau = np.zeros(1)
+        for _ in range(300):
+            dq = rng.uniform(-margin, margin)
+            work += float(tau[0] * dq)  # what the last command did over this period
+            proxy = renderer.step(self.state(dq / 1e-3), rng.uniform(-1.0, 1.0, 2))
+            tau = proxy.tau_a
+            assert work <= initial + 1e-12  # net work never above what was stored
+            assert tank.energy >= -1e-12
+
+    def test_the_applied_command_is_what_gets_booked(self) -> None:
+        """The safety filter may send less than the renderer asked: the tank books what
+        was sent (Renderer.applied), not the renderer's own answer."""
+        renderer = qr.Renderer(qr.ForceSpace(2.0), [qr.EnergyTank(1.0, margin=2e-5)])
+        tank = renderer.tank
+        assert tank is not None
+        proxy = renderer.step(self.state(0.0), [0.6, 0.5])
+        assert abs(proxy.tau_a[0]) > 0.1
+        renderer.applied(np.zeros(1))  # e.g. the engage ramp sent nothing
+        renderer.step(self.state(0.01), [0.6, 0.5])
+        assert tank.delivered == 0.0 and tank.absorbed == 0.0
+        renderer.step(self.state(0.01), [0.6, 0.5])  # no applied(): its own answer
+        assert tank.delivered + tank.absorbed > 0.0
+
     def test_tank_needs_velocity_and_period(self) -> None:
-        renderer = qr.Renderer(qr.ForceSpace(1.0), [qr.EnergyTank(capacity=1.0)])
+        renderer = qr.Renderer(qr.ForceSpace(1.0), [qr.EnergyTank(capacity=1.0, margin=1e-5)])
         state = qr.RenderState([0.1, 0.2], [[60.0], [-10.0]], [[1.8], [-10.0]])
         with pytest.raises(qr.ConfigurationError, match="qdot_a"):
             renderer.step(state, [0.3, 0.3])

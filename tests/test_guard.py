@@ -46,8 +46,8 @@ def test_a_feasible_answer_of_the_wrong_sign_is_rejected_on_the_hot_path(
         solver: str, problem: str) -> None:
     case = make_case(3, 2, 1) if problem != "hand" else hand_case(3, 5)
     constraints: list[qr.Constraint] = [qr.ActuatorSaturation(1e3)]
-    if problem == "finger+tank":  # a row that couples: the refined active-set check
-        constraints.append(qr.EnergyTank(capacity=10.0))
+    if problem == "finger+tank":  # a second box on the one actuator
+        constraints.append(qr.EnergyTank(capacity=10.0, margin=2e-5))
     renderer = qr.Renderer(qr.ForceSpace(case.k), constraints, solver=solver)
     honest = qr.render(case.state, case.x_d, qr.ForceSpace(case.k), constraints,
                        solver="closed-form")

@@ -33,6 +33,7 @@ def tiny_study(tmp_path: Path, extra: str = "") -> Path:
     path.write_text(f"""device: {DEVICE}
 subjects: 2
 grasp: null
+cycle: null
 sweep: null
 tracking:
   conditions: [force_space, operational_space_rls]
@@ -180,19 +181,20 @@ def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
     with (out / "metrics.csv").open() as fh:
         table = list(csv.DictReader(fh))
     study = load_study(CONFIGS / "study-quick.yaml")
-    assert len(table) == len(tasks(study)) == 6 * 2 + 6 * 2 * 2 + 2 * 4 * 2
-    assert {r["experiment"] for r in table} == {"grasp", "tracking", "sweep"}
+    assert len(table) == len(tasks(study)) == 6 * 2 + 6 * 2 + 6 * 2 * 2 + 2 * 4 * 2
+    assert {r["experiment"] for r in table} == {"grasp", "cycle", "tracking", "sweep"}
     for r in table:  # every trial ran its controller on solver answers only
         assert float(r["fallbacks"]) == 0.0
         assert math.isfinite(float(r["delivered_energy"]))
+        assert math.isfinite(float(r["true_energy"]))
     summary = (out / "summary.md").read_text()
-    for heading in ("## Virtual grasping", "## Trajectory tracking", "## Stiffness sweep",
-                    "## Paired t-tests"):
+    for heading in ("## Virtual grasping", "## Closed grasp cycle", "## Trajectory tracking",
+                    "## Stiffness sweep", "## Paired t-tests"):
         assert heading in summary
     with (out / "ttests.csv").open() as fh:
         t_rows = list(csv.DictReader(fh))
-    # grasp energy over 6 conditions, and 3 metrics × 2 trajectories over 6 conditions
-    assert len(t_rows) == 15 + 2 * 3 * 15
+    # grasp and cycle energy over 6 conditions, 3 metrics × 2 trajectories over 6 conditions
+    assert len(t_rows) == 15 + 15 + 2 * 3 * 15
     for r in t_rows:  # 2 subjects: adjusted p-values, effect sizes, but no stars
         assert r["significance"] == ""
         if r["identical"] == "False":
@@ -204,7 +206,7 @@ def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
 def test_the_full_study_config_validates() -> None:
     result = runner.invoke(app, ["validate", str(CONFIGS / "study.yaml")])
     assert result.exit_code == 0, result.output
-    assert "8 subjects, 304 trials" in result.output.replace("\n", " ")
+    assert "8 subjects, 352 trials" in result.output.replace("\n", " ")
 
 
 @pytest.mark.parametrize(("extra", "field"), [

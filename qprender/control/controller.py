@@ -205,6 +205,7 @@ class Controller:
                                 f"({1e3 * late:.1f} ms after the tick)")
         out = self.safety.filter(meas.t, desired, frozenset(faults), deadline_misses, host_t,
                                  detail)
+        self.renderer.applied(out.force if out.enable else np.zeros(m))
         command = self._command(out.force, out.enable, out.mode, meas)
         compute = time.perf_counter() - start  # the controller's own work, before the write
         try:

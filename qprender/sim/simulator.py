@@ -141,6 +141,9 @@ class Simulator(Device):
         self._ldot: FloatArray = np.zeros(m)
         self._J = kin.jacobian(self._q, self._x)
         self.kinematic_faults = 0
+        #: the work the actuators did on the finger so far, force × stroke increment of
+        #: every substep [J]: the ground truth that energy measured from sensors estimates
+        self.actuator_work = 0.0
 
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
@@ -239,6 +242,7 @@ class Simulator(Device):
             rhs = np.zeros(kin.n)
             rhs[:m] = tau
             gamma_dev = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
+        self.actuator_work += float(self._tau @ qdot[:m]) * h
         q_new = self._q + h * qdot
         try:
             x_new = kin.forward(q_new, self._x)

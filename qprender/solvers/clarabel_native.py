@@ -13,6 +13,7 @@ reports ``Solved`` with z ≈ 3e19 on NaN/inf data: the output guard rejects suc
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import clarabel
@@ -54,6 +55,12 @@ class ClarabelBackend(Backend):
         self._key: tuple[object, ...] | None = None
 
     def solve_qp(self, qp: QP) -> SolverResult:
+        fixed = np.isfinite(qp.lower) & (qp.lower == qp.upper)
+        if fixed.any():  # a zero-width box has no interior: an equality (the zero cone)
+            free = ~fixed
+            qp = replace(qp, A=np.vstack((qp.A, qp.G[fixed])),
+                         b=np.concatenate((qp.b, qp.lower[fixed])), G=qp.G[free],
+                         lower=qp.lower[free], upper=qp.upper[free])
         G, h, pattern = one_sided(qp)
         p = qp.A.shape[0]
         C = np.vstack((qp.A, G))

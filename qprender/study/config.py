@@ -9,7 +9,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from ..config import GraspSettings
+from ..config import GraspObject, GraspSettings
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import QPRenderError
 from ..kinematics import SurrogateFinger
@@ -50,6 +50,23 @@ class GraspConfig(GraspSettings):
     conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
         default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
                                  "operational_space_rls_tank", "actuator_space", "naive"])
+
+
+class CycleConfig(GraspObject):
+    """A closed grasp cycle (:class:`~qprender.scenarios.GraspAndRelease`): close onto a
+    per-joint wall, hold, open back to the start, rest. Its net energy is the passivity
+    measure: a passive rendering returns at most what it received."""
+
+    conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
+        default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
+                                 "operational_space_rls_tank", "actuator_space", "naive"])
+    hold_time: Annotated[float, Field(ge=0)] = 1.0
+    opening_time: Positive = 2.0
+    rest_time: Annotated[float, Field(ge=0)] = 0.5
+
+    @property
+    def duration(self) -> float:
+        return 2 * self.rest_time + self.closing_time + self.hold_time + self.opening_time
 
 
 class InsideTrajectory(StrictModel):
@@ -102,17 +119,19 @@ class StudyConfig(StrictModel):
     stiffness: Positive = 0.5
     force_limit_N: Positive = 25.0
     tank_capacity_J: Positive = 0.01
-    tank_initial_J: Annotated[float, Field(ge=0)] = 0.0
+    tank_initial_J: Annotated[float, Field(ge=0)] = 1e-4
     solver: str = "daqp"
     population: PopulationConfig = PopulationConfig()
     grasp: GraspConfig | None = GraspConfig()
+    cycle: CycleConfig | None = CycleConfig()
     tracking: TrackingConfig | None = TrackingConfig()
     sweep: SweepConfig | None = SweepConfig()
 
     @model_validator(mode="after")
     def _something_to_do(self) -> StudyConfig:
-        if self.grasp is None and self.tracking is None and self.sweep is None:
-            raise ValueError("grasp, tracking and sweep are all off: nothing to run")
+        if (self.grasp is None and self.cycle is None and self.tracking is None
+                and self.sweep is None):
+            raise ValueError("grasp, cycle, tracking and sweep are all off: nothing to run")
         return self
 
 

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from ..constraints import ActuatorSaturation, EnergyTank
 from ..constraints.base import Constraint
+from ..constraints.observer import rated_margin
 from ..control import Controller, SafetyFilter, SafetyLimits, StepRecord
 from ..control.controller import delivered_energy
 from ..device_description import DeviceDescription
@@ -59,8 +60,8 @@ class Settings:
         force_limit: actuator saturation [N] (also the safety filter's limit).
         dt: control period [s].
         tank_capacity: the energy tank's capacity [J] (conditions ``*_tank``).
-        tank_initial: its level at start [J]; 0 (empty) means the device may only give
-            back energy it has first absorbed from the finger.
+        tank_initial: its level at start [J]: the tank's force limit is the level over the
+            largest stroke per period, so an empty tank gives no force and never absorbs.
         passivity_every: analyse the rendered stiffness every this many steps.
         solver: the QP solver.
     """
@@ -69,7 +70,7 @@ class Settings:
     force_limit: float = 25.0
     dt: float = 1e-3
     tank_capacity: float = 0.01
-    tank_initial: float = 0.0
+    tank_initial: float = 1e-4
     passivity_every: int = 10
     solver: str = "daqp"
 
@@ -114,7 +115,9 @@ def make_condition(name: str, device: DeviceDescription, settings: Settings,
                                           regularizer=Regularizer(StiffnessLimits()))
         strategy = OperationalSpace(k, estimator)
         if name.endswith("_tank"):
-            constraints.append(EnergyTank(settings.tank_capacity, settings.tank_initial))
+            margin = rated_margin(device.actuator.max_speed_m_s, settings.dt)
+            constraints.append(EnergyTank(settings.tank_capacity, settings.tank_initial,
+                                          margin=margin))
     elif name == "actuator_space":
         strategy = ActuatorSpace(k)
     elif name == "actuator_space_avg":
@@ -179,6 +182,8 @@ class Trace:
     skew: FloatArray
     active: FloatArray
     delivered_energy: float
+    #: the work the actuators did on the simulated finger (ground truth, every substep) [J]
+    true_energy: float
     statuses: dict[str, int] = field(default_factory=dict)
 
 
@@ -207,11 +212,11 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
         for _ in range(steps):
             truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    return _trace(trial, renderer, kin, truth)
+    return _trace(trial, renderer, kin, truth, sim.actuator_work)
 
 
 def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
-           truth: list[FloatArray]) -> Trace:
+           truth: list[FloatArray], true_energy: float) -> Trace:
     rendered = [i for i, r in enumerate(trial) if r.proxy is not None]
     records = [trial[i] for i in rendered]
     n = kin.n
@@ -248,7 +253,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
         skew=np.array([e[2] for e in eig]),
         active=np.array([float(e[3]) for e in eig]), delivered_energy=delivered_energy(
-            trial), statuses=statuses)
+            trial), statuses=statuses, true_energy=true_energy)
 
 
 def energy_curve(trace: Trace) -> FloatArray:
@@ -274,6 +279,7 @@ def trace_metrics(trace: Trace) -> dict[str, float]:
     put("same_pose_error", trace.gamma_cmd - trace.gamma_best, trace.gamma_best)
     put("fsr_error", trace.gamma_pads - trace.gamma_star, trace.gamma_star)
     out["delivered_energy"] = trace.delivered_energy
+    out["true_energy"] = trace.true_energy
     out["eig_min"] = float(np.min(trace.eig_min)) if trace.eig_min.size else float("nan")
     out["active_fraction"] = float(np.mean(trace.active)) if trace.active.size else float(
         "nan")

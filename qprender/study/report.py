@@ -26,8 +26,11 @@ from .runner import TaskResult, nominal_reachable, trajectories
 #: The tracking metrics compared with paired t-tests (Fig. 11, 12 and the same-pose error).
 TRACKING_METRICS = ("torque_error", "pose_error", "same_pose_error")
 #: The grasp metrics reported per condition.
-GRASP_METRICS = ("delivered_energy", "active_fraction", "eig_min", "skew_max", "torque_error",
-                 "fsr_error_j0", "fsr_error_j1")
+GRASP_METRICS = ("delivered_energy", "true_energy", "active_fraction", "eig_min", "skew_max",
+                 "torque_error", "fsr_error_j0", "fsr_error_j1")
+#: The closed-cycle metrics reported per condition.
+CYCLE_METRICS = ("true_energy", "delivered_energy", "torque_error", "fsr_error_j0",
+                 "fsr_error_j1")
 
 
 def rows(results: Sequence[TaskResult]) -> list[dict[str, Any]]:
@@ -71,6 +74,13 @@ def _write_csv(path: Path, table: list[dict[str, Any]]) -> None:
         writer.writerows(table)
 
 
+def _per_condition(table: list[dict[str, Any]], experiment: str, conditions: Sequence[str],
+                   metrics: Sequence[str]) -> dict[str, dict[str, list[float]]]:
+    """condition → metric → values per subject, for one experiment."""
+    per_metric = {m: by_condition(table, m, experiment=experiment) for m in metrics}
+    return {c: {m: per_metric[m].get(c, []) for m in metrics} for c in conditions}
+
+
 def _fmt(values: list[float], scale: float = 1.0, digits: int = 3) -> str:
     v = np.asarray(values) * scale
     return f"{np.mean(v):.{digits}g} ± {np.std(v, ddof=1):.{digits}g}" if v.size > 1 else (
@@ -109,15 +119,13 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         figures.grasp_passivity(grasp, conds, out / "grasp_passivity.png")
         figures.fsr_check(grasp, out / "fsr_check.png")
         md += ["## Virtual grasping", "",
-               "| condition | net energy delivered [mJ] | samples with an active R | "
-               "min eig (R+Rᵀ)/2 | max ‖(R−Rᵀ)/2‖ | torque error | FSR error MCP [%] | "
-               "FSR error PIP [%] |", "|---|---|---|---|---|---|---|---|"]
-        grasp_stats: dict[str, dict[str, list[float]]] = {}
-        for c in conds:
-            vals = {m: by_condition(table, m, experiment="grasp").get(c, [])
-                    for m in GRASP_METRICS}
-            grasp_stats[c] = vals
+               "| condition | net energy delivered [mJ] | true [mJ] | samples with an "
+               "active R | min eig (R+Rᵀ)/2 | max ‖(R−Rᵀ)/2‖ | torque error | FSR error MCP "
+               "[%] | FSR error PIP [%] |", "|---|---|---|---|---|---|---|---|---|"]
+        grasp_stats = _per_condition(table, "grasp", conds, GRASP_METRICS)
+        for c, vals in grasp_stats.items():
             md.append(f"| {c} | {_fmt(vals['delivered_energy'], 1e3)} | "
+                      f"{_fmt(vals['true_energy'], 1e3)} | "
                       f"{_fmt(vals['active_fraction'], 100)} % | {_fmt(vals['eig_min'])} | "
                       f"{_fmt(vals['skew_max'])} | {_fmt(vals['torque_error'])} | "
                       f"{_fmt(vals['fsr_error_j0'], 100)} | {_fmt(vals['fsr_error_j1'], 100)} |")
@@ -125,6 +133,25 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         energy_tests = tests_for(table, ["delivered_energy"], experiment="grasp")
         tests += energy_tests["delivered_energy"]
         md += ["", "Figures: `grasp_traces.png`, `grasp_passivity.png`, `fsr_check.png`.", ""]
+    if spec.cycle is not None:
+        md += ["## Closed grasp cycle", "",
+               "Close onto a wall at each joint's limit, hold, open back to the start: a "
+               "passive rendering returns at most what it received, so the true net energy "
+               "(the simulator's actuator work) is ≤ 0 up to the sensors' error. 'observed' is "
+               "the same sum from the stroke sensor and the set-point (what a passivity "
+               "observer on the device sees).", "",
+               "| condition | true net energy [mJ] | largest over subjects [mJ] | "
+               "observed [mJ] | torque error | FSR error MCP [%] | FSR error PIP [%] |",
+               "|---|---|---|---|---|---|---|"]
+        cycle_stats = _per_condition(table, "cycle", spec.cycle.conditions, CYCLE_METRICS)
+        for c, vals in cycle_stats.items():
+            md.append(f"| {c} | {_fmt(vals['true_energy'], 1e3)} | "
+                      f"{1e3 * max(vals['true_energy'], default=float('nan')):.3g} | "
+                      f"{_fmt(vals['delivered_energy'], 1e3)} | {_fmt(vals['torque_error'])} | "
+                      f"{_fmt(vals['fsr_error_j0'], 100)} | {_fmt(vals['fsr_error_j1'], 100)} |")
+        summary["cycle"] = cycle_stats
+        tests += tests_for(table, ["true_energy"], experiment="cycle")["true_energy"]
+        md += [""]
     if spec.tracking is not None:
         curve = nominal_reachable(study)
         paths = trajectories(study, curve)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..scenarios import Scenario, TrajectoryTracking, VirtualGrasp
+from ..scenarios import GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
 from ..sim import FingerModel
 from ..state import FloatArray
 from .config import Study
@@ -28,8 +28,9 @@ TRACED_SUBJECT = 0
 
 @dataclass(frozen=True)
 class Task:
-    """One trial: experiment (``grasp``, ``tracking``, ``sweep``), trajectory (tracking and
-    sweep: ``inside`` or ``beyond``), condition, subject index, rendering stiffness."""
+    """One trial: experiment (``grasp``, ``cycle``, ``tracking``, ``sweep``), trajectory
+    (tracking and sweep: ``inside`` or ``beyond``), condition, subject index, rendering
+    stiffness."""
 
     experiment: str
     trajectory: str
@@ -57,6 +58,9 @@ def tasks(study: Study) -> list[Task]:
     subjects = range(s.subjects)
     if s.grasp is not None:
         out += [Task("grasp", "", c, i, s.stiffness) for c in s.grasp.conditions
+                for i in subjects]
+    if s.cycle is not None:
+        out += [Task("cycle", "", c, i, s.stiffness) for c in s.cycle.conditions
                 for i in subjects]
     if s.tracking is not None:
         out += [Task("tracking", traj, c, i, s.stiffness) for traj in ("inside", "beyond")
@@ -115,6 +119,16 @@ def _scenario(study: Study, task: Task,
                                 g.active_stiffness, g.duration)
 
         return grasp, g.duration, g.active_stiffness
+    if task.experiment == "cycle":
+        cy = s.cycle
+        assert cy is not None
+
+        def cycle() -> Scenario:
+            return GraspAndRelease(cy.limits_deg, cy.start_deg, cy.squeeze_deg,
+                                   cy.closing_time, cy.hold_time, cy.opening_time,
+                                   cy.rest_time, cy.active_stiffness)
+
+        return cycle, cy.duration, cy.active_stiffness
     assert s.tracking is not None
     cycles = s.tracking.cycles if task.experiment == "tracking" else (
         s.sweep.cycles if s.sweep is not None else 1)

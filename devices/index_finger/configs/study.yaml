@@ -8,10 +8,10 @@ rate_hz: 1000.0
 stiffness: 0.5            # rendering stiffness k [N·m/rad]
 force_limit_N: 25.0       # actuator saturation (every condition)
 tank_capacity_J: 0.01     # EnergyTank of operational_space_rls_tank
-tank_initial_J: 0.0       # starts empty: the device may only give back what it absorbed
+tank_initial_J: 0.0001    # 0.1 mJ to start: an empty tank gives no force, so never absorbs
 solver: daqp
 
-population:               # subjects are drawn uniformly from these (DESIGN §8)
+population:               # subjects are drawn uniformly from these (docs/simulator.md)
   stiffness: [0.03, 0.05] # passive joint stiffness [N·m/rad], per joint
   damping: [0.002, 0.01]  # [N·m·s/rad], per joint
   L1_mm: [42.0, 48.0]     # proximal phalanx
@@ -26,6 +26,18 @@ grasp:                    # §IV-B: close the finger on a virtual object, squeez
   closing_time: 2.0
   active_stiffness: 0.2   # the user's active stiffness toward their referent [N·m/rad]
   duration: 3.0
+
+cycle:                    # closed grasp cycle: close onto a wall, hold, open, rest
+  conditions: [force_space, operational_space, operational_space_rls,
+               operational_space_rls_tank, actuator_space, naive]
+  limits_deg: [30.0, 30.0]
+  start_deg: [10.0, 10.0]
+  squeeze_deg: [42.0, 50.0]
+  closing_time: 2.0
+  hold_time: 1.0
+  opening_time: 2.0
+  rest_time: 0.5
+  active_stiffness: 0.2
 
 tracking:                 # §IV-C: sinusoidal x_d, relaxed user
   conditions: [force_space, operational_space, operational_space_rls, actuator_space,
