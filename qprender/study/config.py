@@ -17,6 +17,9 @@ from ..yamlio import ConfigFileError, is_study, read_yaml, validate_file
 from .experiment import CONDITIONS, Settings
 from .subjects import Population
 
+#: the defaults of the settings every trial shares
+_SETTINGS = Settings()
+
 Positive = Annotated[float, Field(gt=0)]
 Range = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 Pair = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -115,12 +118,13 @@ class StudyConfig(StrictModel):
     device: str
     seed: Annotated[int, Field(ge=0)] = 0
     subjects: Annotated[int, Field(ge=2)] = 8
-    rate_hz: Positive = 1000.0
-    stiffness: Positive = 0.5
-    force_limit_N: Positive = 25.0
-    tank_capacity_J: Positive = 0.01
-    tank_initial_J: Annotated[float, Field(ge=0)] = 1e-4
-    solver: str = "daqp"
+    # the shared settings' defaults are written once, in experiment.Settings
+    rate_hz: Positive = 1.0 / _SETTINGS.dt
+    stiffness: Positive = _SETTINGS.stiffness
+    force_limit_N: Positive = _SETTINGS.force_limit
+    tank_capacity_J: Positive = _SETTINGS.tank_capacity
+    tank_initial_J: Annotated[float, Field(ge=0)] = _SETTINGS.tank_initial
+    solver: str = _SETTINGS.solver
     population: PopulationConfig = PopulationConfig()
     grasp: GraspConfig | None = GraspConfig()
     cycle: CycleConfig | None = CycleConfig()
