@@ -133,7 +133,26 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
     table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
     table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
+    ident = identification(controller)
+    if ident is not None:
+        table.add_row("K_st estimate", describe_identification(ident))
     return table
+
+
+def identification(controller: Controller) -> dict[str, float] | None:
+    """The K_st estimator's report (``identification()``), when the run has one."""
+    report = getattr(controller.estimator, "identification", None)
+    return report() if callable(report) else None
+
+
+def describe_identification(ident: dict[str, float]) -> str:
+    """One line on how the K_st estimate fared: updates, excitation, and whether the
+    rendering used the prior all along."""
+    excitation = ident["excitation"]
+    peak = "" if math.isnan(excitation) else f", excitation {excitation:.2g}×"
+    if ident["identified"]:
+        return f"identified: {ident['accepted']:.0f}/{ident['samples']:.0f} updates{peak}"
+    return f"NOT identified, prior used{peak}"
 
 
 @app.command()
@@ -248,6 +267,13 @@ def run(
             run_log.close()
     wall = time.perf_counter() - start
     console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
+    ident = identification(controller)
+    if ident is not None and not ident["identified"]:
+        console.print("[yellow]warning:[/] the K_st estimate never left its initial value: "
+                      "OperationalSpace rendered with the prior all run. The motion spanned "
+                      "too few directions: its largest excitation was "
+                      f"{ident['excitation']:.2g}× the estimator's threshold "
+                      "(user_stiffness.min_excitation_deg2).", highlight=False)
     if log_path is not None:
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)

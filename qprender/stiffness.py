@@ -180,11 +180,27 @@ class _Estimator:
             raise ConfigurationError("initial", "the initial estimate cannot be regularised")
         self._K = K0
         self.held = 0  #: updates that held the last estimate
+        self.samples = 0  #: updates with finite data
+        self.accepted = 0  #: updates that changed the estimate
 
     def current(self) -> FloatArray:
         """The regularised estimate [N·m/rad] (symmetric, eigenvalues ≥ margin)."""
         K: FloatArray = self._K.copy()
         return K
+
+    @property
+    def identified(self) -> bool:
+        """Whether any sample has moved the estimate off its initial value (if not, the
+        rendering has used the prior all along)."""
+        return self.accepted > 0
+
+    def identification(self) -> dict[str, float]:
+        """How the estimate fared: ``samples``, ``accepted`` and ``held`` updates,
+        ``identified`` (1 or 0) and, where the estimator measures it, ``excitation``:
+        the largest excitation seen over its threshold (below 1: never identifiable)."""
+        return {"samples": float(self.samples), "accepted": float(self.accepted),
+                "held": float(self.held), "identified": float(self.identified),
+                "excitation": float("nan")}
 
     def _accept(self, K_raw: FloatArray | None) -> None:
         K = None if K_raw is None else self.regularizer.regularize(K_raw, self._K)
@@ -192,6 +208,7 @@ class _Estimator:
             self.held += 1
         else:
             self._K = K
+            self.accepted += 1
 
 
 class DifferenceQuotient(_Estimator):
@@ -218,6 +235,7 @@ class DifferenceQuotient(_Estimator):
         if not (np.isfinite(xv).all() and np.isfinite(gv).all()):
             self.held += 1
             return
+        self.samples += 1
         if self._last is None:
             self._last = (xv, gv)
             return
@@ -267,6 +285,13 @@ class RecursiveLeastSquares(_Estimator):
         self._mean: FloatArray | None = None
         self._cov = np.zeros((n, n))
         self._last_x: FloatArray | None = None
+        self.peak_excitation = 0.0  #: the largest excitation seen so far [rad²]
+
+    def identification(self) -> dict[str, float]:
+        out = super().identification()
+        out["excitation"] = (self.peak_excitation / self.min_excitation
+                             if self.min_excitation > 0 else float("inf"))
+        return out
 
     @property
     def raw(self) -> FloatArray:
@@ -285,6 +310,7 @@ class RecursiveLeastSquares(_Estimator):
         if not (np.isfinite(xv).all() and np.isfinite(gv).all()):
             self.held += 1
             return
+        self.samples += 1
         if self._last_x is not None and np.max(np.abs(xv - self._last_x)) < self.min_dx:
             return
         self._last_x = xv
@@ -300,7 +326,9 @@ class RecursiveLeastSquares(_Estimator):
         self._theta += np.outer(gain, gv - phi @ self._theta)
         self._P = (self._P - np.outer(gain, Pphi)) / lam
         self._P = 0.5 * (self._P + self._P.T)
-        if self.excitation < self.min_excitation:
+        excitation = self.excitation
+        self.peak_excitation = max(self.peak_excitation, excitation)
+        if excitation < self.min_excitation:
             self.held += 1
             return
         self._accept(self.raw)

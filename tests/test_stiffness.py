@@ -70,6 +70,62 @@ def test_rls_holds_when_the_motion_is_one_dimensional() -> None:
         est.update(x, K_TRUE @ x)
     np.testing.assert_array_equal(est.current(), start)
     assert est.held > 0 and est.excitation < est.min_excitation
+    report = est.identification()  # and it says so
+    assert report["identified"] == 0.0 and report["accepted"] == 0.0 and not est.identified
+    assert report["samples"] == 5000 and 0.0 <= report["excitation"] < 1.0
+
+
+def test_the_identification_report_counts_updates_and_excitation() -> None:
+    est = RecursiveLeastSquares(np.eye(2) * 0.04, regularizer=Regularizer(LIMITS))
+    for i in range(3000):
+        x = exciting(i * 1e-3)
+        est.update(x, K_TRUE @ x)
+    est.update([np.nan, 0.0], [0.0, 0.0])  # held, not a sample
+    report = est.identification()
+    assert est.identified and report["identified"] == 1.0
+    assert report["samples"] == 3000 and 0 < report["accepted"] <= 3000
+    assert report["accepted"] + report["held"] <= report["samples"] + 1
+    assert report["excitation"] == pytest.approx(est.peak_excitation / est.min_excitation)
+    assert report["excitation"] >= 1.0
+    dq = DifferenceQuotient(np.eye(2) * 0.04, regularizer=Regularizer(LIMITS))
+    for i in range(200):
+        x = exciting(i * 0.05)
+        dq.update(x, K_TRUE @ x)
+    dq_report = dq.identification()
+    assert dq_report["identified"] == 1.0 and np.isnan(dq_report["excitation"])
+
+
+def test_a_run_that_never_identifies_its_estimate_says_so(tmp_path: Path) -> None:
+    """Tracking with RLS: the relaxed finger moves along one direction, so the estimate
+    never leaves its prior; the run summary and a warning say so."""
+    from typer.testing import CliRunner
+
+    from qprender.cli import app
+
+    configs = Path(__file__).resolve().parents[1] / "devices" / "index_finger" / "configs"
+    text = (configs / "tracking-operational-space.yaml").read_text().replace(
+        "    kind: fixed\n    matrix: [[0.04, 0.0], [0.0, 0.04]]",
+        "    kind: rls\n    initial: [[0.04, 0.0], [0.0, 0.04]]").replace(
+        "description: ../device.yaml", f"description: {configs.parent / 'device.yaml'}")
+    assert "kind: rls" in text
+    path = tmp_path / "rls.yaml"
+    path.write_text(text)
+    result = CliRunner().invoke(app, ["run", str(path), "--no-log", "--duration", "1"])
+    assert result.exit_code == 0, result.output
+    flat = " ".join(result.output.replace("│", " ").split())
+    assert "K_st estimate NOT identified, prior used, excitation" in flat, flat
+    assert "never left its initial value" in flat and "min_excitation_deg2" in flat
+
+
+def test_the_identification_line() -> None:
+    from qprender.cli import describe_identification
+
+    assert describe_identification({"identified": 1.0, "accepted": 804.0, "samples": 3000.0,
+                                    "held": 2.0, "excitation": 6.04}) == (
+        "identified: 804/3000 updates, excitation 6×")
+    assert describe_identification({"identified": 0.0, "accepted": 0.0, "samples": 9.0,
+                                    "held": 9.0, "excitation": float("nan")}) == (
+        "NOT identified, prior used")
 
 
 @settings(max_examples=300)

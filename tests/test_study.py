@@ -201,6 +201,12 @@ def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
             assert float(r["p_adjusted"]) >= float(r["p"])
             assert float(r["ci95_low"]) <= float(r["mean_difference"]) <= float(r["ci95_high"])
     assert "Benjamini–Hochberg" in summary and "adjusted p" in summary
+    # the estimator's identification, per condition with one, in each experiment
+    assert "`operational_space_rls`: the K_st estimate left its prior in" in summary
+    rls = [r for r in table if r["condition"].startswith("operational_space_rls")]
+    assert rls and all(r["estimate_identified"] in ("0.0", "1.0") for r in rls)
+    assert all(r["estimate_identified"] == "nan" for r in table
+               if r["condition"] == "force_space")
 
 
 def test_the_full_study_config_validates() -> None:

@@ -185,6 +185,8 @@ class Trace:
     #: the work the actuators did on the simulated finger (ground truth, every substep) [J]
     true_energy: float
     statuses: dict[str, int] = field(default_factory=dict)
+    #: the K_st estimator's report (``identification()``), for conditions with one
+    estimator: dict[str, float] = field(default_factory=dict)
 
 
 def simulate(base: DeviceDescription, subject: Subject, condition: str,
@@ -212,11 +214,14 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
         for _ in range(steps):
             truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    return _trace(trial, renderer, kin, truth, sim.actuator_work)
+    report = getattr(controller.estimator, "identification", None)
+    return _trace(trial, renderer, kin, truth, sim.actuator_work,
+                  report() if callable(report) else {})
 
 
 def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
-           truth: list[FloatArray], true_energy: float) -> Trace:
+           truth: list[FloatArray], true_energy: float,
+           estimator: dict[str, float]) -> Trace:
     rendered = [i for i, r in enumerate(trial) if r.proxy is not None]
     records = [trial[i] for i in rendered]
     n = kin.n
@@ -253,7 +258,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
         skew=np.array([e[2] for e in eig]),
         active=np.array([float(e[3]) for e in eig]), delivered_energy=delivered_energy(
-            trial), statuses=statuses, true_energy=true_energy)
+            trial), statuses=statuses, true_energy=true_energy, estimator=estimator)
 
 
 def energy_curve(trace: Trace) -> FloatArray:
@@ -286,4 +291,9 @@ def trace_metrics(trace: Trace) -> dict[str, float]:
     out["skew_max"] = float(np.max(trace.skew)) if trace.skew.size else float("nan")
     out["fallbacks"] = float(sum(v for k, v in trace.statuses.items()
                                  if k not in ("ok", "degenerate")))
+    ident = trace.estimator  # NaN for conditions without an estimator
+    nan = float("nan")
+    out["estimate_identified"] = ident["identified"] if ident else nan
+    out["estimate_updates"] = ident["accepted"] / max(ident["samples"], 1.0) if ident else nan
+    out["estimate_excitation"] = ident["excitation"] if ident else nan
     return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,33 @@ def _write_csv(path: Path, table: list[dict[str, Any]]) -> None:
         writer.writerows(table)
 
 
+def _identification_lines(table: list[dict[str, Any]], experiment: str,
+                          conditions: Sequence[str], **where: Any) -> list[str]:
+    """One line per condition with a K_st estimator: in how many trials the estimate left
+    its prior, how often it updated, and its largest excitation over the threshold."""
+    lines = []
+    for c in conditions:
+        sel = [r for r in table if r["experiment"] == experiment and r["condition"] == c
+               and all(r[k] == v for k, v in where.items())
+               and not math.isnan(float(r["estimate_identified"]))]
+        if not sel:
+            continue
+        identified = sum(float(r["estimate_identified"]) > 0 for r in sel)
+        updates = np.mean([float(r["estimate_updates"]) for r in sel])
+        excitation = [float(r["estimate_excitation"]) for r in sel]
+        unidentified = len(sel) - identified
+        verdict = ("" if not unidentified else
+                   " In all of them the rendering used the prior K_st: **not identified**."
+                   if not identified else
+                   f" In the other {unidentified} the rendering used the prior K_st all "
+                   "along: **not identified**.")
+        lines.append(f"- `{c}`: the K_st estimate left its prior in {identified} of "
+                     f"{len(sel)} trials, updating in {100 * updates:.1f} % of its samples; "
+                     f"largest excitation {min(excitation):.2g}–{max(excitation):.2g}× the "
+                     f"threshold.{verdict}")
+    return [*lines, ""] if lines else []
+
+
 def _per_condition(table: list[dict[str, Any]], experiment: str, conditions: Sequence[str],
                    metrics: Sequence[str]) -> dict[str, dict[str, list[float]]]:
     """condition → metric → values per subject, for one experiment."""
@@ -132,7 +160,8 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
         summary["grasp"] = grasp_stats
         energy_tests = tests_for(table, ["delivered_energy"], experiment="grasp")
         tests += energy_tests["delivered_energy"]
-        md += ["", "Figures: `grasp_traces.png`, `grasp_passivity.png`, `fsr_check.png`.", ""]
+        md += ["", *_identification_lines(table, "grasp", conds),
+               "Figures: `grasp_traces.png`, `grasp_passivity.png`, `fsr_check.png`.", ""]
     if spec.cycle is not None:
         md += ["## Closed grasp cycle", "",
                "Close onto a wall at each joint's limit, hold, open back to the start: a "
@@ -151,7 +180,7 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
                       f"{_fmt(vals['fsr_error_j0'], 100)} | {_fmt(vals['fsr_error_j1'], 100)} |")
         summary["cycle"] = cycle_stats
         tests += tests_for(table, ["true_energy"], experiment="cycle")["true_energy"]
-        md += [""]
+        md += ["", *_identification_lines(table, "cycle", spec.cycle.conditions)]
     if spec.tracking is not None:
         curve = nominal_reachable(study)
         paths = trajectories(study, curve)
@@ -187,7 +216,9 @@ def write(study: Study, results: Sequence[TaskResult], out: Path) -> dict[str, A
                                   out / f"tracking_{name}_errors.png"))
             figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
             summary[f"tracking_{name}"] = values
-            md += ["", _best_lines(values), ""]
+            md += ["", _best_lines(values), "",
+                   *_identification_lines(table, "tracking", spec.tracking.conditions,
+                                          trajectory=name)]
         md += ["Figures: `reachable.png`, `tracking_*_errors.png` (bars: mean ± std; brackets: "
                "paired t-test, * adjusted p < 0.05, ** < 0.01, drawn from "
                f"{MIN_SUBJECTS_FOR_STARS} subjects up), `tracking_*_traces.png`.", ""]
