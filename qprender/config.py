@@ -129,6 +129,8 @@ class BuildContext:
     rendering_stiffness: np.ndarray | None = None
     #: the control period [s]
     dt: float = 1e-3
+    #: the smallest actuator_saturation limit of the configuration [N], if it has one
+    actuator_limit: float | None = None
 
     @property
     def n(self) -> int:
@@ -143,7 +145,7 @@ class BuildContext:
     def at(self, field: str) -> BuildContext:
         """The context of a sub-field (``ctx.at("user_stiffness")``)."""
         return BuildContext(self.path, self.device, f"{self.field}.{field}",
-                            self.rendering_stiffness, self.dt)
+                            self.rendering_stiffness, self.dt, self.actuator_limit)
 
     def radians(self, values: list[float], name: str) -> np.ndarray:
         """A per-joint field in degrees as radians for the device's n joints: one value,
@@ -341,7 +343,8 @@ class EnergyTankConfig(ConstraintSchema):
 
 class PassivityControllerConfig(ConstraintSchema):
     name: Literal["passivity_controller"]
-    #: the largest dissipating force [N]; default: the actuator's force_limit_N
+    #: the largest dissipating force [N]; default: the configuration's actuator_saturation
+    #: limit, else the actuator's force_limit_N (never above it)
     limit: Positive | None = None
     #: the largest damping [N·s/m]; default: the limit reached at 2 % of the rated speed
     damping: Positive | None = None
@@ -358,7 +361,12 @@ class PassivityControllerConfig(ConstraintSchema):
         margin = self.margin if self.margin is not None else _energy_margin(ctx, 0)
         trend = self.trend_margin if self.trend_margin is not None else (
             _energy_margin(ctx, self.window) + 0.01 * margin * self.window / 2)
-        limit = self.limit if self.limit is not None else act.force_limit_N
+        saturation = ctx.actuator_limit if ctx.actuator_limit is not None else act.force_limit_N
+        if self.limit is not None and self.limit > saturation:
+            raise ConfigurationError(f"{ctx.field}.limit", f"{self.limit:g} N is above the "
+                                     f"actuator's limit ({saturation:g} N): the dissipating "
+                                     "force would be infeasible", self.limit)
+        limit = self.limit if self.limit is not None else saturation
         damping = self.damping if self.damping is not None else (
             limit / (50.0 * act.max_speed_m_s))
         return cons.PassivityController(margin, limit, damping, trend_margin=trend,
@@ -624,8 +632,11 @@ def _build(path: Path, spec: RunConfig) -> Run:
     ctx = BuildContext(path, device, "strategy", dt=dt)
     strategy = spec.strategy.build(ctx)
     constraints: list[cons.Constraint] = []
+    limits = [float(np.min(c.limit)) for c in spec.constraints
+              if isinstance(c, SaturationConfig)]
     for i, c in enumerate(spec.constraints):
-        constraint = c.build(BuildContext(path, device, f"constraints.{i}", dt=dt))
+        constraint = c.build(BuildContext(path, device, f"constraints.{i}", dt=dt,
+                                          actuator_limit=min(limits, default=None)))
         if constraint.requires_pose_variable and not strategy.has_pose_variable:
             raise ConfigurationError(
                 f"constraints.{i}.name", f"{c.name} bounds the proxy pose and needs "

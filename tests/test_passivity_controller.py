@@ -141,7 +141,8 @@ def test_the_energy_rows_hold_active_renderers_to_their_initial_energy(
 def test_the_config_derives_the_margins_from_the_device(tmp_path: Path) -> None:
     """Without ``margin``: the rated stroke per period (0.02 m/s × 1 ms); the controller's
     trend margin adds the sensor's 3σ over the window to 1 % of that over N/2 periods, and
-    its damping reaches the actuator's rated force at 2 % of its rated speed."""
+    its limit is the saturation's and its damping reaches it at 2 % of the rated speed;
+    a limit above the saturation is refused."""
     path = tmp_path / "c.yaml"
     path.write_text(CYCLE.format(
         device=devices_dir() / "index_finger" / "device.yaml",
@@ -152,7 +153,14 @@ def test_the_config_derives_the_margins_from_the_device(tmp_path: Path) -> None:
     tank, pc = run.constraints[1], run.constraints[2]
     assert isinstance(tank, qr.EnergyTank) and isinstance(pc, qr.PassivityController)
     assert tank.margin[0] == pytest.approx(2e-5) and tank.observer.window == 0
-    assert pc.margin[0] == pytest.approx(2e-5) and pc.limit[0] == 30.0  # the rating
-    assert pc.damping == pytest.approx(30.0 / (50 * 0.02))
+    assert pc.margin[0] == pytest.approx(2e-5) and pc.limit[0] == 25.0  # the saturation
+    assert pc.damping == pytest.approx(25.0 / (50 * 0.02))
     sensor = 3 * np.sqrt(2 * (5e-6 ** 2 + 1e-5 ** 2 / 12)) / 10
     assert pc.trend_margin[0] == pytest.approx(sensor + 0.01 * 2e-5 * 5)
+
+    path.write_text(CYCLE.format(
+        device=devices_dir() / "index_finger" / "device.yaml",
+        strategy="{name: naive, stiffness: 0.5}",
+        extra="  - {name: passivity_controller, limit: 26.0}"), encoding="utf-8")
+    with pytest.raises(qr.ConfigFileError, match=r"constraints.1.limit: 26 N is above"):
+        load_config(path)
