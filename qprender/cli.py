@@ -40,12 +40,14 @@ from .control.runner import RunStats, run_realtime, run_simulated
 from .control.scheduling import SchedulingError, scheduled
 from .control.signals import StopSignals
 from .control.summary import RunSummary
+from .device_description import shipped_devices
 from .errors import QPRenderError
 from .log import LogData, LogFormatError, RunLog, read_log
 from .log import recover as recover_log
 from .registry import BUILT_IN, REGISTRIES
 from .resources import default_config, devices_dir
 from .solvers import available_solvers
+from .stiffness import identification
 from .yamlio import ConfigFileError, is_study, read_yaml
 
 # Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
@@ -133,16 +135,10 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
     table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
     table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
-    ident = identification(controller)
+    ident = identification(controller.estimator)
     if ident is not None:
         table.add_row("K_st estimate", describe_identification(ident))
     return table
-
-
-def identification(controller: Controller) -> dict[str, float] | None:
-    """The K_st estimator's report (``identification()``), when the run has one."""
-    report = getattr(controller.estimator, "identification", None)
-    return report() if callable(report) else None
 
 
 def describe_identification(ident: dict[str, float]) -> str:
@@ -267,7 +263,7 @@ def run(
             run_log.close()
     wall = time.perf_counter() - start
     console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
-    ident = identification(controller)
+    ident = identification(controller.estimator)
     if ident is not None and not ident["identified"]:
         console.print("[yellow]warning:[/] the K_st estimate never left its initial value: "
                       "OperationalSpace rendered with the prior all run. The motion spanned "
@@ -806,9 +802,7 @@ def info() -> None:
         names = [e.name if e.origin == BUILT_IN else f"{e.name} ({e.origin})"
                  for e in registry.entries()]
         table.add_row(label, ", ".join(names))
-    folder = devices_dir()
-    shipped = sorted(p.parent.name for p in folder.glob("*/device.yaml"))
-    table.add_row("device descriptions", f"{', '.join(shipped)} (in {folder})")
+    table.add_row("device descriptions", f"{', '.join(shipped_devices())} (in {devices_dir()})")
     table.add_row("default run", str(default_config()))
     console.print(table)
 

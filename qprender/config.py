@@ -317,13 +317,21 @@ class JointLimitsConfig(ConstraintSchema):
         return cons.ProxyJointLimits(np.radians(self.lower_deg), np.radians(self.upper_deg))
 
 
-def _energy_margin(ctx: BuildContext, window: int) -> float:
-    """The default δ of the energy rows: without a trend, the rated stroke per period;
-    with one, the stroke sensor's part (3σ of the trend's noise)."""
-    if window == 0:
-        return rated_margin(ctx.device.actuator.max_speed_m_s, ctx.dt)
+def _rated_stroke(ctx: BuildContext) -> float:
+    """The largest stroke per period at the actuator's rated speed [m]."""
+    return rated_margin(ctx.device.actuator.max_speed_m_s, ctx.dt)
+
+
+def _trend_noise(ctx: BuildContext, window: int) -> float:
+    """3σ of a ``window``-period trend of the device's stroke sensor [m per period]."""
     stroke = ctx.device.sensors.stroke_m
     return sensor_margin(stroke.resolution, stroke.noise_std, window)
+
+
+def _energy_margin(ctx: BuildContext, window: int) -> float:
+    """The default δ of the tank's rows: without a trend, the rated stroke per period;
+    with one, the stroke sensor's part (3σ of the trend's noise)."""
+    return _rated_stroke(ctx) if window == 0 else _trend_noise(ctx, window)
 
 
 class EnergyTankConfig(ConstraintSchema):
@@ -358,9 +366,9 @@ class PassivityControllerConfig(ConstraintSchema):
 
     def build(self, ctx: BuildContext) -> cons.PassivityController:
         act = ctx.device.actuator
-        margin = self.margin if self.margin is not None else _energy_margin(ctx, 0)
+        margin = self.margin if self.margin is not None else _rated_stroke(ctx)
         trend = self.trend_margin if self.trend_margin is not None else (
-            _energy_margin(ctx, self.window) + 0.01 * margin * self.window / 2)
+            _trend_noise(ctx, self.window) + 0.01 * margin * self.window / 2)
         saturation = ctx.actuator_limit if ctx.actuator_limit is not None else act.force_limit_N
         if self.limit is not None and self.limit > saturation:
             raise ConfigurationError(f"{ctx.field}.limit", f"{self.limit:g} N is above the "

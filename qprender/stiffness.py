@@ -332,3 +332,10 @@ class RecursiveLeastSquares(_Estimator):
             self.held += 1
             return
         self._accept(self.raw)
+
+
+def identification(estimator: object) -> dict[str, float] | None:
+    """An estimator's ``identification()`` report, or ``None`` for anything that has none
+    (no estimator, a fixed K_st, a user's estimator without the method)."""
+    report = getattr(estimator, "identification", None)
+    return report() if callable(report) else None

@@ -34,7 +34,7 @@ from ..render import Renderer
 from ..scenarios import Scenario
 from ..sim import FingerModel, Simulator
 from ..state import FloatArray, Proxy, RenderState
-from ..stiffness import RecursiveLeastSquares, Regularizer, StiffnessLimits
+from ..stiffness import RecursiveLeastSquares, Regularizer, StiffnessLimits, identification
 from ..strategies import ActuatorSpace, ForceSpace, Naive, OperationalSpace, Strategy
 from .metrics import rms_ratio
 from .subjects import Subject
@@ -214,9 +214,8 @@ def simulate(base: DeviceDescription, subject: Subject, condition: str,
         for _ in range(steps):
             truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    report = getattr(controller.estimator, "identification", None)
     return _trace(trial, renderer, kin, truth, sim.actuator_work,
-                  report() if callable(report) else {})
+                  identification(controller.estimator) or {})
 
 
 def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,

@@ -79,24 +79,24 @@ def _identification_lines(table: list[dict[str, Any]], experiment: str,
                           conditions: Sequence[str], **where: Any) -> list[str]:
     """One line per condition with a K_st estimator: in how many trials the estimate left
     its prior, how often it updated, and its largest excitation over the threshold."""
+    stats = {m: by_condition(table, m, experiment=experiment, **where)
+             for m in ("estimate_identified", "estimate_updates", "estimate_excitation")}
     lines = []
     for c in conditions:
-        sel = [r for r in table if r["experiment"] == experiment and r["condition"] == c
-               and all(r[k] == v for k, v in where.items())
-               and not math.isnan(float(r["estimate_identified"]))]
-        if not sel:
+        flags = stats["estimate_identified"].get(c, [])
+        if not flags or math.isnan(flags[0]):  # no estimator in this condition
             continue
-        identified = sum(float(r["estimate_identified"]) > 0 for r in sel)
-        updates = np.mean([float(r["estimate_updates"]) for r in sel])
-        excitation = [float(r["estimate_excitation"]) for r in sel]
-        unidentified = len(sel) - identified
+        identified = sum(f > 0 for f in flags)
+        updates = np.mean(stats["estimate_updates"][c])
+        excitation = stats["estimate_excitation"][c]
+        unidentified = len(flags) - identified
         verdict = ("" if not unidentified else
                    " In all of them the rendering used the prior K_st: **not identified**."
                    if not identified else
                    f" In the other {unidentified} the rendering used the prior K_st all "
                    "along: **not identified**.")
         lines.append(f"- `{c}`: the K_st estimate left its prior in {identified} of "
-                     f"{len(sel)} trials, updating in {100 * updates:.1f} % of its samples; "
+                     f"{len(flags)} trials, updating in {100 * updates:.1f} % of its samples; "
                      f"largest excitation {min(excitation):.2g}–{max(excitation):.2g}× the "
                      f"threshold.{verdict}")
     return [*lines, ""] if lines else []
