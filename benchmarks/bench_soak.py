@@ -56,20 +56,19 @@ from typing import Any
 import can
 import numpy as np
 
-from qprender.assembly import build_controller, build_device, build_simulator
+from qprender.app.assembly import build_controller, build_device, build_simulator
+from qprender.app.config import CanDeviceConfig, Run, load_config
 from qprender.can.emulator import Emulator, serve
 from qprender.can.protocol import FaultCode, Protocol
 from qprender.can.slcan_peer import PseudoTerminal, SlcanPeer
-from qprender.config import CanDeviceConfig, Run, load_config
 from qprender.control import Controller, MonotonicClock, SafetyMode
 from qprender.control.controller import DISABLED_GRACE, StepRecord
 from qprender.control.runner import run_realtime
 from qprender.control.signals import StopSignals
 from qprender.device import DeviceError, DeviceStatus
-from qprender.resources import benchmark_module, devices_dir
+from qprender.resources import devices_dir
 
-_soak: Any = benchmark_module("soak")  # a sibling, in a checkout and in a wheel
-RandomTargets, _rss_mb = _soak.RandomTargets, _soak._rss_mb
+from .soak import RandomTargets, _rss_mb
 
 #: What the wire can do wrong, in the order of the module docstring.
 KINDS = ("silence", "garbage", "stale_bit", "disabled", "device_fault")

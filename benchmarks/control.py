@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from qprender.assembly import build_controller, build_device
-from qprender.config import load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import load_config
 from qprender.control import MonotonicClock
 from qprender.control.runner import RunStats, run_realtime, run_simulated
 from qprender.control.summary import ComputeTimes

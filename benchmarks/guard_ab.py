@@ -18,8 +18,8 @@ import numpy as np
 
 import qprender as qr
 from qprender import guard
-from qprender.assembly import build_controller, build_device
-from qprender.config import load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import load_config
 from qprender.control.runner import run_simulated
 from qprender.control.summary import ComputeTimes
 from qprender.resources import devices_dir

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from qprender.assembly import build_controller, build_device
-from qprender.config import load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import load_config
 from qprender.control import SafetyMode
 from qprender.device import DeviceStatus, Measurement
 from qprender.resources import default_config

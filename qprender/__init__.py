@@ -43,7 +43,7 @@ from .strategies import (
 )
 
 if TYPE_CHECKING:
-    from .config import load_config
+    from .app.config import load_config
     from .device_description import DeviceDescription, load_device
     from .yamlio import ConfigFileError
 
@@ -53,7 +53,7 @@ __version__ = "0.1.0"
 #: first use so that ``import qprender`` loads the rendering core only (no pydantic, no
 #: yaml): name → module.
 _LAZY = {
-    "load_config": "config",
+    "load_config": "app.config",
     "ConfigFileError": "yamlio",
     "DeviceDescription": "device_description",
     "load_device": "device_description",

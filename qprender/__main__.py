@@ -1,5 +1,5 @@
 """``python -m qprender``: the same as the ``qprender`` command."""
 
-from .cli import main
+from .app.cli import main
 
 main()

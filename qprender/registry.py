@@ -23,7 +23,7 @@ registry                      entry-point group          an entry is
 
 A schema is a pydantic model with a ``name`` (or, for estimators and devices, ``kind``)
 literal equal to its registry name and a ``build(context)`` method returning the runtime
-object (see :mod:`qprender.config` and ``docs/plugins.md``). The solvers have their own
+object (see :mod:`qprender.app.config` and ``docs/plugins.md``). The solvers have their own
 registry, :mod:`qprender.solvers.registry`, because their names also depend on what is
 installed.
 """
@@ -175,32 +175,32 @@ def load_target(target: str, what: str, field: str = "name") -> Any:
 
 
 STRATEGIES = Registry("strategy", "qprender.strategies", {
-    "force_space": "qprender.config:ForceSpaceConfig",
-    "operational_space": "qprender.config:OperationalSpaceConfig",
-    "actuator_space": "qprender.config:ActuatorSpaceConfig",
-    "naive": "qprender.config:NaiveConfig",
+    "force_space": "qprender.app.config:ForceSpaceConfig",
+    "operational_space": "qprender.app.config:OperationalSpaceConfig",
+    "actuator_space": "qprender.app.config:ActuatorSpaceConfig",
+    "naive": "qprender.app.config:NaiveConfig",
 }, field="strategy.name")
 
 CONSTRAINTS = Registry("constraint", "qprender.constraints", {
-    "actuator_saturation": "qprender.config:SaturationConfig",
-    "actuator_rate_limit": "qprender.config:RateLimitConfig",
-    "proxy_joint_limits": "qprender.config:JointLimitsConfig",
-    "energy_tank": "qprender.config:EnergyTankConfig",
-    "passivity_controller": "qprender.config:PassivityControllerConfig",
+    "actuator_saturation": "qprender.app.config:SaturationConfig",
+    "actuator_rate_limit": "qprender.app.config:RateLimitConfig",
+    "proxy_joint_limits": "qprender.app.config:JointLimitsConfig",
+    "energy_tank": "qprender.app.config:EnergyTankConfig",
+    "passivity_controller": "qprender.app.config:PassivityControllerConfig",
 }, field="constraints.name")
 
 SCENARIOS = Registry("scenario", "qprender.scenarios", {
-    "free_motion": "qprender.config:FreeMotionConfig",
-    "virtual_grasp": "qprender.config:VirtualGraspConfig",
-    "grasp_and_release": "qprender.config:GraspAndReleaseConfig",
-    "trajectory_tracking": "qprender.config:TrajectoryConfig",
+    "free_motion": "qprender.app.config:FreeMotionConfig",
+    "virtual_grasp": "qprender.app.config:VirtualGraspConfig",
+    "grasp_and_release": "qprender.app.config:GraspAndReleaseConfig",
+    "trajectory_tracking": "qprender.app.config:TrajectoryConfig",
 }, field="scenario.name")
 
 ESTIMATORS = Registry("stiffness estimator", "qprender.estimators", {
-    "fixed": "qprender.config:FixedKst",
-    "difference_quotient": "qprender.config:DifferenceQuotientKst",
-    "rls": "qprender.config:RlsKst",
-    "subject": "qprender.config:SubjectKst",
+    "fixed": "qprender.app.config:FixedKst",
+    "difference_quotient": "qprender.app.config:DifferenceQuotientKst",
+    "rls": "qprender.app.config:RlsKst",
+    "subject": "qprender.app.config:SubjectKst",
 }, field="strategy.user_stiffness.kind")
 
 DEVICES = Registry("device", "qprender.devices", {

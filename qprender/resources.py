@@ -27,17 +27,20 @@ def devices_dir() -> Path:
 
 
 def benchmark_module(name: str = "render") -> ModuleType:
-    """A module of ``benchmarks/`` (in a checkout, beside the package; in a wheel, the
-    package ``qprender.benchmarks``)."""
-    checkout = Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py"
-    if checkout.is_file():
-        spec = importlib.util.spec_from_file_location(f"qprender_benchmarks_{name}", checkout)
+    """A module of the benchmarks, always as the package ``qprender.benchmarks``: the wheel
+    installs ``benchmarks/`` under that name; in a checkout, where the ``qprender/`` folder
+    shadows the installed package, the ``benchmarks/`` folder beside it is registered as
+    that package first. Either way the modules import their siblings relatively."""
+    package = f"{__package__}.benchmarks"
+    checkout = Path(__file__).resolve().parent.parent / "benchmarks"
+    if package not in sys.modules and (checkout / "__init__.py").is_file():
+        spec = importlib.util.spec_from_file_location(
+            package, checkout / "__init__.py", submodule_search_locations=[str(checkout)])
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses need the module registered
+        sys.modules[package] = module
         spec.loader.exec_module(module)
-        return module
-    return importlib.import_module(f"qprender.benchmarks.{name}")
+    return importlib.import_module(f"{package}.{name}")
 
 
 def default_config() -> Path:

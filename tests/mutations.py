@@ -120,7 +120,7 @@ MUTATIONS = (
              '    if not ineq <= 1.0:\n', '    if False:\n', ("tests/test_guard.py",)),
     Mutation("guard-command", "qprender/guard.py",
              "    if not cmd <= 1.0:\n", "    if False:\n", ("tests/test_guard.py",)),
-    Mutation("rating", "qprender/config.py",
+    Mutation("rating", "qprender/app/config.py",
              "    if spec.safety.max_force_N > rating:", "    if False:",
              ("tests/test_config_cli.py::test_limits_are_checked_against_the_device_and_"
               "bounded",)),

@@ -9,7 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 import qprender as qr
-from qprender.cli import app
+from qprender.app.cli import app
 
 #: Solvers that are exact by construction: every answer must agree.
 EXACT = {"closed-form", "daqp", "qpsolvers:daqp", "quadprog"}

@@ -151,7 +151,7 @@ def test_the_bench_soak_sees_a_host_that_ignores_the_stale_bit(
 def test_the_cli_takes_one_soak_and_a_positive_length(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from qprender.cli import app
+    from qprender.app.cli import app
 
     runner = CliRunner()
     both = runner.invoke(app, ["bench", "--soak", "1", "--bench-soak", "1", "--out",

@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 import qprender as qr
+from qprender.app.cli import app
 from qprender.can import Protocol
 from qprender.can.calibration import (
     CalibrationError,
@@ -20,7 +21,6 @@ from qprender.can.calibration import (
 )
 from qprender.can.device import CanDevice, open_bus
 from qprender.can.emulator import Emulator
-from qprender.cli import app
 from qprender.device import CommandMode
 from qprender.sim import Simulator
 

@@ -10,9 +10,9 @@ import tomllib
 from typer.testing import CliRunner
 
 import qprender as qr
-from qprender.cli import app
-from qprender.config import load_config
-from qprender.log import read_log
+from qprender.app.cli import app
+from qprender.app.config import load_config
+from qprender.app.log import read_log
 from qprender.resources import default_config
 from qprender.yamlio import ConfigFileError
 
@@ -181,7 +181,7 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
     hold_periods, latches the safe state, and the run exits 1 naming the fault."""
     import numpy as np
 
-    from qprender import assembly
+    from qprender.app import assembly
     from qprender.device import Measurement
 
     build = assembly.build_simulator
@@ -228,7 +228,7 @@ def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.Monk
 
     import can
 
-    from qprender import cli
+    from qprender.app.cli import run as cli
     from qprender.can import Protocol
     from qprender.can.device import open_bus
 
@@ -532,7 +532,7 @@ def test_info_folds_long_paths_instead_of_cutting_them() -> None:
 def test_a_safe_state_from_deadline_misses_comes_with_advice() -> None:
     """What was measured against the period, and what to try (no timing in the test: the
     statistics are given)."""
-    from qprender.cli import _advice
+    from qprender.app.cli.run import _advice
     from qprender.control import Fault, RunStats
 
     stats = RunStats(steps=100, deadline_misses=17)
@@ -563,7 +563,8 @@ def test_bench_and_study_tables_fit_80_columns(tmp_path: Path) -> None:
 
     from rich.console import Console
 
-    from qprender.cli import _control_table, _pacing_table, _render_tables, _study_digest
+    from qprender.app.cli.bench import _control_table, _pacing_table, _render_tables
+    from qprender.app.cli.study import _study_digest
 
     cell = SimpleNamespace(problem="index-finger-surrogate (n=2, m=1)",
                            strategy="operational_space", constraints="saturation",

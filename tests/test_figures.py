@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from typer.testing import CliRunner
 
-from qprender.cli import app
+from qprender.app.cli import app
 from qprender.resources import benchmark_module, devices_dir
 
 CONFIGS = devices_dir() / "index_finger" / "configs"

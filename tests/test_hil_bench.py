@@ -80,7 +80,7 @@ def wait_armed(bench: Bench, host: subprocess.Popen[str], timeout: float = 20.0)
     False when the host tripped its own deadline watchdog first: this VM stalls 14–90 ms
     now and then, and a stall in the first second of a run is a correct trip, not what the
     test is about."""
-    from qprender.log import read_log
+    from qprender.app.log import read_log
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

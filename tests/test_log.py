@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 import qprender as qr
+from qprender.app.log import RunLog, read_log
 from qprender.control import Controller, SafetyFilter, SafetyLimits
-from qprender.log import RunLog, read_log
 from qprender.scenarios import VirtualGrasp
 from qprender.sim import Simulator
 
@@ -91,8 +91,8 @@ def test_the_config_hash_covers_the_device_description(tmp_path: Path) -> None:
     """A 30 N and a 300 N device with the same run config log different hashes."""
     from typer.testing import CliRunner
 
-    from qprender.cli import app
-    from qprender.log import read_log as read
+    from qprender.app.cli import app
+    from qprender.app.log import read_log as read
 
     root = FINGER_DIR
     config = (root / "configs" / "grasp-force-space.yaml").read_text()
@@ -115,7 +115,7 @@ def test_plot_and_export_refuse_what_is_not_a_log_and_survive_truncation(
         tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from qprender.cli import app
+    from qprender.app.cli import app
 
     runner = CliRunner()
     log = tmp_path / "run.mcap"
@@ -206,8 +206,8 @@ def test_a_cut_log_is_recovered_into_one_that_standard_readers_accept(tmp_path: 
     from mcap.reader import make_reader
     from typer.testing import CliRunner
 
-    from qprender.cli import app
-    from qprender.log import recover
+    from qprender.app.cli import app
+    from qprender.app.log import recover
 
     whole = tmp_path / "whole.mcap"
     _grasp_log(whole, 60, device_description=DEVICE.path)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import qprender as qr
-from qprender.assembly import build_controller, build_device
-from qprender.config import load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import load_config
 from qprender.control import run_simulated
 from qprender.resources import devices_dir
 from qprender.scenarios import GraspAndRelease

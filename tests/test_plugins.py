@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import qprender as qr
-from qprender.config import load_config, run_config_model
+from qprender.app.config import load_config, run_config_model
 from qprender.registry import (
     CONSTRAINTS,
     DEVICES,
@@ -92,7 +92,7 @@ def test_validate_and_run_a_config_that_names_both(site: Path, tmp_path: Path) -
     assert "weighted_force_space" in out.stdout and "hold_pose" in out.stdout
     out = _cli(site, "run", str(CONFIG), "--log", str(tmp_path / "run.mcap"))
     assert out.returncode == 0, out.stderr + out.stdout
-    from qprender.log import read_log
+    from qprender.app.log import read_log
 
     assert read_log(tmp_path / "run.mcap").steps == 1000  # 1 s at 1 kHz
 
@@ -141,7 +141,7 @@ def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
 
 def test_register_adds_a_component_in_process_and_refuses_a_built_in() -> None:
     registry = Registry("strategy", "qprender.test.none", {"force_space": "x:y"})
-    registry.register("mine", "qprender.config:NaiveConfig")
+    registry.register("mine", "qprender.app.config:NaiveConfig")
     assert registry.names() == ["force_space", "mine"]
     assert registry.entry("mine").origin == "register()"
     with pytest.raises(qr.ConfigurationError, match="built-in"):
@@ -154,7 +154,7 @@ def test_register_adds_a_component_in_process_and_refuses_a_built_in() -> None:
 
 def test_unknown_names_and_broken_targets_are_clear_errors() -> None:
     registry = Registry("scenario", "qprender.test.none",
-                        {"gone": "qprender.no_such_module:X", "typo": "qprender.config:Nope"},
+                        {"gone": "qprender.no_such_module:X", "typo": "qprender.app.config:Nope"},
                         field="scenario.name")
     with pytest.raises(qr.ConfigurationError, match="unknown scenario 'warp'; known: gone, typo"):
         registry.load("warp")
@@ -168,11 +168,11 @@ def test_a_schema_that_is_not_a_schema_or_misnames_itself_is_refused() -> None:
     STRATEGIES.register("not_a_schema", "qprender.strategies:ForceSpace")
     try:
         with pytest.raises(PluginError,
-                           match=r"must be a subclass of qprender\.config\.StrategySchema"):
+                           match=r"must be a subclass of qprender\.app\.config\.StrategySchema"):
             run_config_model()
     finally:
         STRATEGIES.unregister("not_a_schema")
-    STRATEGIES.register("misnamed", "qprender.config:NaiveConfig")
+    STRATEGIES.register("misnamed", "qprender.app.config:NaiveConfig")
     try:
         with pytest.raises(PluginError, match=r"NaiveConfig.name must be Literal\['misnamed'\]"):
             run_config_model()

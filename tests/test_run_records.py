@@ -15,8 +15,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qprender.assembly import build_controller, build_device
-from qprender.config import load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import load_config
 from qprender.control import Controller, StepRecord
 from qprender.control.controller import RECENT_RECORDS, delivered_energy
 from qprender.control.durations import BINS_PER_DECADE, LOW, Durations
@@ -166,7 +166,7 @@ def test_the_snippet_of_docs_control_loop_runs() -> None:
 def test_the_run_summary_gives_the_overall_torque_error_first() -> None:
     from typer.testing import CliRunner
 
-    from qprender.cli import app
+    from qprender.app.cli import app
 
     result = CliRunner().invoke(app, ["run", "--no-log", "--duration", "0.2"])
     assert result.exit_code == 0, result.output

@@ -101,7 +101,7 @@ def test_a_run_that_never_identifies_its_estimate_says_so(tmp_path: Path) -> Non
     never leaves its prior; the run summary and a warning say so."""
     from typer.testing import CliRunner
 
-    from qprender.cli import app
+    from qprender.app.cli import app
 
     configs = FINGER_CONFIGS
     text = (configs / "tracking-operational-space.yaml").read_text().replace(
@@ -119,7 +119,7 @@ def test_a_run_that_never_identifies_its_estimate_says_so(tmp_path: Path) -> Non
 
 
 def test_the_identification_line() -> None:
-    from qprender.cli import describe_identification
+    from qprender.app.cli.run import describe_identification
 
     assert describe_identification({"identified": 1.0, "accepted": 804.0, "samples": 3000.0,
                                     "held": 2.0, "excitation": 6.04}) == (

@@ -14,13 +14,13 @@ from scipy import stats
 from typer.testing import CliRunner
 
 import qprender as qr
-from qprender.cli import app
+from qprender.app.cli import app
+from qprender.app.study import load_study, paired_t, reachable_set, rms_ratio, run_tasks, tasks
+from qprender.app.study.experiment import finger_modules
+from qprender.app.study.metrics import adjust, all_pairs
+from qprender.app.study.runner import Task, run_task, trajectories
+from qprender.app.study.subjects import Population, sample_hand, sample_subject, sample_subjects
 from qprender.sim import FingerModel
-from qprender.study import load_study, paired_t, reachable_set, rms_ratio, run_tasks, tasks
-from qprender.study.experiment import finger_modules
-from qprender.study.metrics import adjust, all_pairs
-from qprender.study.runner import Task, run_task, trajectories
-from qprender.study.subjects import Population, sample_hand, sample_subject, sample_subjects
 
 from .helpers import ROOT
 
@@ -132,7 +132,7 @@ def test_force_space_same_pose_error_is_zero_by_construction(tmp_path: Path) -> 
 
 
 def test_the_inside_trajectory_stays_on_the_holdable_curve(tmp_path: Path) -> None:
-    from qprender.study.runner import nominal_reachable
+    from qprender.app.study.runner import nominal_reachable
 
     study = load_study(tiny_study(tmp_path))
     curve = nominal_reachable(study)
@@ -398,7 +398,7 @@ def test_adjust_is_benjamini_hochberg_over_the_family() -> None:
 
 
 def test_no_stars_below_the_minimum_number_of_subjects() -> None:
-    from qprender.study.metrics import MIN_SUBJECTS_FOR_STARS
+    from qprender.app.study.metrics import MIN_SUBJECTS_FOR_STARS
 
     few = MIN_SUBJECTS_FOR_STARS - 1
     a = np.linspace(1.0, 2.0, few)
@@ -469,7 +469,7 @@ def test_the_subjects_true_stiffness_is_refused_in_a_run_configuration(
 def test_a_workspace_average_actuator_stiffness_in_a_run_configuration() -> None:
     """``actuator_stiffness: workspace_average`` builds ActuatorSpace with the constant K_q
     averaged over the device's workspace (the study's actuator_space_avg)."""
-    from qprender.config import ActuatorSpaceConfig, BuildContext
+    from qprender.app.config import ActuatorSpaceConfig, BuildContext
     from qprender.strategies.actuator_space import workspace_average
 
     device = qr.load_device(DEVICE)

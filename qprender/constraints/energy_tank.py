@@ -43,7 +43,7 @@ class EnergyTank(Constraint):
         minimum: the level below which no energy is delivered [J], in [0, capacity).
         margin: δ per actuator [m or rad per period], > 0: the bound on the next
             increment's distance from the prediction; without a prediction, the rated
-            stroke speed times the period (``qprender.config`` uses the device's).
+            stroke speed times the period (``qprender.app.config`` uses the device's).
         window: N, the periods of the motion trend; 0 (default) for no prediction.
     """
 

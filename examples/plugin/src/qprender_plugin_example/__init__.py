@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 from pydantic import Field
 
 from qprender import RenderState, Strategy
-from qprender.config import BuildContext, PerJoint, Positive, ScenarioSchema, StrategySchema
+from qprender.app.config import BuildContext, PerJoint, Positive, ScenarioSchema, StrategySchema
 from qprender.problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
 from qprender.scenarios import Scenario
 

@@ -10,12 +10,12 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, create_model, field_validator, model_validator
 
+from ...device_description import DeviceDescription, StrictModel, load_device, shipped_devices
+from ...errors import ConfigurationError, QPRenderError
+from ...resources import devices_dir
+from ...scenarios import TrajectoryTracking
+from ...yamlio import ConfigFileError, is_study, read_yaml, validate_file
 from ..config import GraspCycle, GraspSettings, condition_model, default_of
-from ..device_description import DeviceDescription, StrictModel, load_device, shipped_devices
-from ..errors import ConfigurationError, QPRenderError
-from ..resources import devices_dir
-from ..scenarios import TrajectoryTracking
-from ..yamlio import ConfigFileError, is_study, read_yaml, validate_file
 from .conditions import builtin_conditions, with_stiffness
 from .experiment import finger_modules
 from .settings import Settings
@@ -29,7 +29,7 @@ Positive = Annotated[float, Field(gt=0)]
 #: [low, high] of positive values (a population range)
 Interval = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 Pair = Annotated[list[float], Field(min_length=2, max_length=2)]
-#: a condition's name: built-in (:data:`~qprender.study.conditions.CONDITIONS`) or one the
+#: a condition's name: built-in (:data:`~qprender.app.study.conditions.CONDITIONS`) or one the
 #: study's ``conditions:`` adds (checked in :func:`load_study`)
 Condition = Annotated[str, Field(min_length=1)]
 
@@ -253,7 +253,7 @@ def load_study(path: str | Path) -> Study:
         finger_modules(device.kinematics)
     except ConfigurationError as exc:
         raise ConfigFileError(p, marks.get(("device",)), "device", exc.message) from None
-    from ..solvers import available_solvers
+    from ...solvers import available_solvers
 
     if spec.solver not in available_solvers():
         raise ConfigFileError(p, marks.get(("solver",)), "solver",

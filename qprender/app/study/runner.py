@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from ...scenarios import Scenario, TrajectoryTracking
+from ...sim import FingerModel
+from ...state import FloatArray
 from ..config import BuildContext
-from ..scenarios import Scenario, TrajectoryTracking
-from ..sim import FingerModel
-from ..state import FloatArray
 from .config import Study
 from .experiment import Trace, finger_modules, simulate, trace_metrics
 from .reachable import ReachableSet, reachable_set

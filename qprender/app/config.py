@@ -24,28 +24,28 @@ import numpy as np
 import scipy.linalg
 from pydantic import Field, create_model, field_validator
 
-from . import constraints as cons
-from . import strategies as strat
-from .can.calibration import calibration_path
-from .constraints.observer import rated_margin, sensor_margin
-from .control.safety import SafetyLimits
-from .device_description import DeviceDescription, StrictModel, load_device
-from .errors import ConfigurationError, QPRenderError
-from .registry import CONSTRAINTS, ESTIMATORS, SCENARIOS, STRATEGIES, PluginError, Registry
-from .scenarios import FreeMotion, GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
-from .sim.finger import FingerModel
-from .sim.simulator import Simulator
-from .solvers import available_solvers, loop_solvers
-from .solvers.registry import check_settings
-from .stiffness import (
+from .. import constraints as cons
+from .. import strategies as strat
+from ..can.calibration import calibration_path
+from ..constraints.observer import rated_margin, sensor_margin
+from ..control.safety import SafetyLimits
+from ..device_description import DeviceDescription, StrictModel, load_device
+from ..errors import ConfigurationError, QPRenderError
+from ..registry import CONSTRAINTS, ESTIMATORS, SCENARIOS, STRATEGIES, PluginError, Registry
+from ..scenarios import FreeMotion, GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
+from ..sim.finger import FingerModel
+from ..sim.simulator import Simulator
+from ..solvers import available_solvers, loop_solvers
+from ..solvers.registry import check_settings
+from ..stiffness import (
     DifferenceQuotient,
     FixedStiffness,
     RecursiveLeastSquares,
     Regularizer,
     StiffnessLimits,
 )
-from .strategies.actuator_space import workspace_average
-from .yamlio import ConfigFileError, is_study, read_yaml, validate_file
+from ..strategies.actuator_space import workspace_average
+from ..yamlio import ConfigFileError, is_study, read_yaml, validate_file
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -607,7 +607,7 @@ def _choice(registry: Registry, base: type[StrictModel], key: str,
         if not (isinstance(schema, type) and issubclass(schema, base)):
             raise PluginError(registry.field, f"{registry.kind} {name!r} "
                               f"({registry.entry(name).origin}) must be a subclass of "
-                              f"qprender.config.{base.__name__}, got {schema!r}", name)
+                              f"qprender.app.config.{base.__name__}, got {schema!r}", name)
         field = schema.model_fields.get(key)
         if field is None or get_args(field.annotation) != (name,):
             raise PluginError(registry.field, f"{registry.kind} {name!r} "

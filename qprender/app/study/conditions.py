@@ -14,13 +14,13 @@ import copy
 from pathlib import Path
 from typing import Any
 
+from ...constraints import ActuatorSaturation
+from ...constraints.base import Constraint
+from ...device_description import DeviceDescription
+from ...errors import ConfigurationError
+from ...state import FloatArray
+from ...strategies import Strategy
 from ..config import BuildContext, ConditionConfig, condition_model
-from ..constraints import ActuatorSaturation
-from ..constraints.base import Constraint
-from ..device_description import DeviceDescription
-from ..errors import ConfigurationError
-from ..state import FloatArray
-from ..strategies import Strategy
 from .settings import Settings
 
 #: K_st of the population's nominal finger, where an estimate starts (one finger's block,

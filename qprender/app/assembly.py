@@ -9,15 +9,15 @@ from typing import Any
 
 import numpy as np
 
-from .can.calibration import load_calibration
-from .can.device import CanDevice, open_bus
-from .can.emulator import Emulator
-from .can.protocol import Protocol
+from ..can.calibration import load_calibration
+from ..can.device import CanDevice, open_bus
+from ..can.emulator import Emulator
+from ..can.protocol import Protocol
+from ..control import Controller, ForceLoop, SafetyFilter, SafetyLimits
+from ..device import CommandMode, Device
+from ..render import Renderer
+from ..sim import FingerModel, Simulator, relaxed
 from .config import CanDeviceConfig, EmulatorConfig, Run, SimDeviceConfig, SimulationConfig
-from .control import Controller, ForceLoop, SafetyFilter, SafetyLimits
-from .device import CommandMode, Device
-from .render import Renderer
-from .sim import FingerModel, Simulator, relaxed
 
 
 def build_simulator(run: Run, seed: int | None = None,

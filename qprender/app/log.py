@@ -40,11 +40,11 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
-from . import __version__
-from .control.controller import StepRecord
-from .control.safety import SafetyEvent
-from .device import DeviceEvent
-from .errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
+from .. import __version__
+from ..control.controller import StepRecord
+from ..control.safety import SafetyEvent
+from ..device import DeviceEvent
+from ..errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
 
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
 

@@ -22,20 +22,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import block_diag
 
-from ..constraints import ActuatorSaturation
-from ..constraints.base import Constraint
-from ..control import Controller, SafetyFilter, SafetyLimits, StepRecord
-from ..control.controller import delivered_works
-from ..device_description import DeviceDescription
-from ..errors import ConfigurationError
-from ..kinematics import Hand, Kinematics, SurrogateFinger
-from ..passivity import PassivityVerdict, analyse, rendered_stiffness
-from ..render import Renderer
-from ..scenarios import Scenario
-from ..sim import FingerModel, Simulator
-from ..state import FloatArray, Proxy, RenderState
-from ..stiffness import identification
-from ..strategies import ForceSpace, Strategy
+from ...constraints import ActuatorSaturation
+from ...constraints.base import Constraint
+from ...control import Controller, SafetyFilter, SafetyLimits, StepRecord
+from ...control.controller import delivered_works
+from ...device_description import DeviceDescription
+from ...errors import ConfigurationError
+from ...kinematics import Hand, Kinematics, SurrogateFinger
+from ...passivity import PassivityVerdict, analyse, rendered_stiffness
+from ...render import Renderer
+from ...scenarios import Scenario
+from ...sim import FingerModel, Simulator
+from ...state import FloatArray, Proxy, RenderState
+from ...stiffness import identification
+from ...strategies import ForceSpace, Strategy
 from .conditions import builtin_conditions, make_condition
 from .metrics import rms_ratio
 from .settings import Settings
@@ -144,7 +144,7 @@ def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: st
              active_stiffness: float = 0.0, section: dict[str, Any] | None = None) -> Trace:
     """Run one trial in closed loop on the simulated device, worn by ``subjects`` (one per
     finger module; the simulator's noise is seeded by the first). ``condition`` names a
-    built-in condition, or ``section`` gives it (:mod:`~qprender.study.conditions`).
+    built-in condition, or ``section`` gives it (:mod:`~qprender.app.study.conditions`).
     ``active_stiffness`` is the user's own stiffness in this scenario [N·m/rad]: the true
     K_st is the passive K_f plus it on every joint."""
     device = subject_device(base, subjects)

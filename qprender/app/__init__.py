@@ -1,0 +1,8 @@
+"""The application around the rendering core: run configurations and their schemas
+(:mod:`.config`), what a configuration assembles (:mod:`.assembly`), the ``qprender``
+command (:mod:`.cli`, one module per command group), the MCAP log (:mod:`.log`), its
+figures (:mod:`.plots`) and the simulated study (:mod:`.study`).
+
+Importing :mod:`qprender` does not import this package (it needs pydantic, yaml, typer,
+rich and mcap); ``qprender.load_config`` imports it on first use.
+"""

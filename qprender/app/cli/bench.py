@@ -1,0 +1,172 @@
+"""``qprender bench``: the solver-timing benchmarks, the soak and the bench soak."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich import box
+from rich.progress import BarColumn, Progress, TextColumn
+from rich.table import Table
+
+from .common import app, console, fail
+
+
+@app.command()
+def bench(
+    quick: Annotated[bool, typer.Option("--quick", help="150 states per cell (under a "
+                                                        "minute)")] = False,
+    out: Annotated[Path, typer.Option(help="folder for JSON, CSV and PNG")] = Path(
+        "qprender-bench"),
+    soak: Annotated[float | None, typer.Option(
+        help="instead: the soak, this many simulated seconds (3600: an hour) of random "
+             "targets, stiffness and faults; every command and reaction checked")] = None,
+    bench_soak: Annotated[float | None, typer.Option(
+        help="instead: the bench soak, this many real seconds (600: ten minutes) on the "
+             "two-process SLCAN bench, with faults injected on the wire")] = None,
+) -> None:
+    """Time Renderer.step for every strategy × solver × problem × constraints, check every
+    answer against the exact reference, and compare with the numpy floor and qpsolvers."""
+    import csv as csv_module
+    import json
+    import warnings
+
+    from ...resources import benchmark_module
+
+    if soak is not None and bench_soak is not None:
+        raise fail(2, "--soak and --bench-soak: choose one")
+    for option, seconds, module in (("--soak", soak, "soak"),
+                                    ("--bench-soak", bench_soak, "bench_soak")):
+        if seconds is None:
+            continue
+        if not seconds > 0:
+            raise fail(2, f"{option}: must be > 0 s (got {seconds})")
+        out.mkdir(parents=True, exist_ok=True)
+        runner = getattr(benchmark_module(module), module)  # soak.soak, bench_soak.bench_soak
+        report = runner(seconds, workdir=out) if module == "bench_soak" else runner(seconds)
+        table = Table(title=module.replace("_", " "), show_header=False)
+        for key, value in report.rows().items():
+            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        console.print(table)
+        (out / f"{module}.json").write_text(json.dumps(report.rows(), indent=1),
+                                            encoding="utf-8")
+        console.print(f"wrote {out / f'{module}.json'}", highlight=False)
+        if not report.ok():
+            raise fail(1, f"the {module.replace('_', ' ')} found commands outside the "
+                           "limits or faults without a reaction")
+        return
+
+    bench_render: Any = benchmark_module("render")
+    bench_control: Any = benchmark_module("control")
+
+    facts = bench_render.machine_facts()
+    console.print(f"{facts['cpu']}, {facts['cores']} cores, numpy BLAS: "
+                  f"{', '.join(facts['blas'])}", highlight=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with Progress(TextColumn("{task.description}"), BarColumn(), console=console,
+                      transient=True) as progress:
+            task = progress.add_task("benchmarking", total=None)
+            cells = bench_render.run_matrix(
+                quick, progress=lambda c: progress.update(
+                    task, description=f"{c.problem[:14]} {c.strategy} {c.constraints} "
+                                      f"{c.solver}"))
+            scalar = bench_render.scalar_floor(quick)
+            progress.update(task, description="full control steps")
+            steps = bench_control.control_steps(quick)
+            progress.update(task, description="real-time pacing against an empty loop")
+            pacing = bench_control.pacing(quick)
+    for table in _render_tables(cells, console.width):
+        console.print(table)
+    console.print(f"scalar-Python floor, ForceSpace one finger: {scalar:.2f} µs median",
+                  highlight=False)
+    console.print(_control_table(steps))
+    console.print(_pacing_table(pacing, bench_control.miss_ratio(pacing)))
+    out.mkdir(parents=True, exist_ok=True)
+    rows = bench_render.to_rows(cells)
+    control = {"steps": bench_control.to_rows(steps), "pacing": bench_control.to_rows(pacing),
+               "miss_ratio": bench_control.miss_ratio(pacing)}
+    report = {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows,
+              "control": control}
+    (out / "render.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    for name, table_rows in (("render", rows), ("control", control["steps"]),
+                             ("pacing", control["pacing"])):
+        with (out / f"{name}.csv").open("w", newline="", encoding="utf-8") as fh:
+            writer = csv_module.DictWriter(fh, fieldnames=list(table_rows[0]))
+            writer.writeheader()
+            writer.writerows(table_rows)
+    bench_render.plot(cells, out / "render.png", facts, quick)
+    (out / "summary.md").write_text(bench_render.to_markdown(report, all_rows=True),
+                                    encoding="utf-8")
+    console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv, "
+                  f"{out / 'render.png'} and {out / 'summary.md'}", highlight=False)
+    failed = [c for c in cells if c.states == 0]
+    if failed:
+        raise fail(1, f"{len(failed)} cells did not run")
+
+
+def _render_tables(cells: list[Any], width: int) -> list[Table]:
+    """The Renderer.step results: one wide table on a wide terminal; below 140 columns one
+    compact table per problem (median, p99, success), the rest being in summary.md and
+    render.csv."""
+    def f(v: float | None, fmt: str) -> str:
+        return "—" if v is None else format(v, fmt)
+
+    if width >= 140:
+        table = Table(title="Renderer.step [µs] (median / p99), success = within 1e-6 of "
+                            "the exact reference", header_style="bold")
+        for col in ("problem", "strategy", "constr.", "solver", "median", "p99", "build",
+                    "solve", "it", "max dev", "success", "÷ floor", "÷ peer"):
+            table.add_column(col, justify="right" if col not in (
+                "problem", "strategy", "solver", "constr.") else "left")
+        for c in cells:
+            table.add_row(c.problem.split(" ")[0], c.strategy, c.constraints, c.solver,
+                          f(c.median_us, ".1f"), f(c.p99_us, ".1f"),
+                          f(c.build_median_us, ".1f"), f(c.solve_median_us, ".1f"),
+                          f(c.iterations, ".0f"), f(c.max_deviation, ".1e"),
+                          f"{100 * c.success_rate:.0f} %", f(c.ratio_to_floor, ".1f"),
+                          f(c.ratio_to_peer, ".2f"))
+        return [table]
+    tables = []
+    for problem in dict.fromkeys(c.problem for c in cells):
+        table = Table(title=f"Renderer.step [µs], {problem}", box=box.SIMPLE_HEAD,
+                      pad_edge=False, header_style="bold",
+                      caption="ok: answers within 1e-6 of the exact reference; every column "
+                              "is in summary.md and render.csv")
+        for col in ("strategy", "constr.", "solver", "median", "p99", "ok"):
+            table.add_column(col, justify="left" if col in ("strategy", "constr.", "solver")
+                             else "right", no_wrap=True)
+        for c in (c for c in cells if c.problem == problem):
+            table.add_row(c.strategy, c.constraints, c.solver, f(c.median_us, ".1f"),
+                          f(c.p99_us, ".1f"), f"{100 * c.success_rate:.0f} %")
+        tables.append(table)
+    return tables
+
+
+def _control_table(rows: list[Any]) -> Table:
+    table = Table(title="full controller step [µs] (read → render → filter; physics "
+                        "excluded)", header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("setup", "solver", "median", "p99", "max", "≤ 1 ms", "≤ 0.2 ms",
+                "wall/step"):
+        table.add_column(col, justify="left" if col in ("setup", "solver") else "right")
+    for r in rows:
+        table.add_row(r.setup, r.solver, f"{r.median_us:.0f}", f"{r.p99_us:.0f}",
+                      f"{r.max_us:.0f}", f"{100 * r.within_1ms:.1f} %",
+                      f"{100 * r.within_200us:.1f} %", f"{r.wall_per_step_us:.0f}")
+    return table
+
+
+def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
+    shown = "n/a (the empty loop missed none)" if ratio is None else f"{ratio:.2f}"
+    table = Table(title=f"real-time pacing at 1 kHz [µs]; misses ÷ empty loop's: {shown}",
+                  header_style="bold", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("loop", "s", "steps", "missed", "late med", "late p99", "late max",
+                "step p99"):
+        table.add_column(col, justify="left" if col == "loop" else "right")
+    for r in rows:
+        table.add_row(r.loop, f"{r.seconds:g}", str(r.steps), str(r.deadline_misses),
+                      f"{r.lateness_median_us:.1f}", f"{r.lateness_p99_us:.1f}",
+                      f"{r.lateness_max_us:.0f}", f"{r.compute_p99_us:.0f}")
+    return table
+

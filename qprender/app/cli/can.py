@@ -1,0 +1,166 @@
+"""``qprender emulate`` and ``calibrate``: the device side of a two-process CAN bench, and
+the calibration of a CAN device."""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from ...can.calibration import CalibrationError
+from ...can.calibration import calibrate as calibrate_device
+from ...can.device import CanDevice, open_bus
+from ...can.emulator import Emulator, serve
+from ...can.protocol import Protocol
+from ...can.slcan_peer import PseudoTerminal, SlcanPeer
+from ...control import MonotonicClock
+from ...control.signals import StopSignals
+from ...errors import QPRenderError
+from ...resources import devices_dir
+from ..assembly import build_device, build_simulator
+from ..config import CanDeviceConfig
+from .common import app, console, fail, load_run
+
+
+@app.command()
+def emulate(
+    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can) "
+                                               "with an emulator section")],
+    duration: Annotated[float | None, typer.Option(help="stop after this long [s] "
+                                                         "(default: until Ctrl-C)")] = None,
+    report: Annotated[Path | None, typer.Option(help="write what the firmware saw as JSON "
+                                                     "when it stops")] = None,
+) -> None:
+    """Run the device emulator (the simulated finger behind the CAN protocol) in this
+    process, on its own clock, paced at the control rate: the device side of a
+    two-process bench. With interface slcan it serves a pseudo-terminal at the config's
+    channel, as a USB-CAN adapter would; `qprender run` on the same config is the host."""
+    import json
+    import time
+
+    cfg = load_run(config)
+    spec = cfg.spec.device
+    if not isinstance(spec, CanDeviceConfig) or spec.emulator is None or cfg.dbc is None:
+        raise fail(2, f"{cfg.path}: device: emulate needs device.kind: can with an "
+                       "emulator section")
+    if spec.interface == "virtual" and duration is None:
+        raise fail(2, f"{cfg.path}: device.interface: virtual is in-process only; a bench "
+                       "needs slcan (a pseudo-terminal) or a real adapter")
+    sim = build_simulator(cfg, None, spec.emulator)
+    stack = ExitStack()
+    try:
+        if spec.interface == "slcan":
+            pty = stack.enter_context(PseudoTerminal(spec.channel))
+            bus: Any = SlcanPeer(pty.master)
+            where = f"slcan on {spec.channel} -> {pty.path}"
+        else:
+            bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+            where = f"{spec.interface}:{spec.channel}"
+    except (QPRenderError, OSError) as exc:
+        stack.close()
+        raise fail(1, f"cannot open the bus: {exc}") from None
+    stack.callback(bus.shutdown)
+    clock = MonotonicClock()
+    emulator = Emulator(bus, Protocol(cfg.dbc, nodes=cfg.device.kinematics.m), sim,
+                        spec.emulator.heartbeat_timeout, spec.heartbeat_period,
+                        clock=clock.now)
+    console.print(f"emulating {cfg.device.name} on {where} at {spec.bitrate} bit/s, "
+                  f"{1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
+    start = emulator.started
+    try:
+        with stack, StopSignals():
+            serve(emulator, cfg.dt, clock, duration)
+    except KeyboardInterrupt:
+        pass
+    trace, k = emulator.trace, emulator.periods
+    if report is not None:
+        def rel(t: float | None) -> float | None:
+            return None if t is None else t - start
+
+        final = trace.last
+        report.write_text(json.dumps({
+            "periods": k, "frames_rejected": emulator.frames_rejected,
+            "dropped": int(getattr(bus, "dropped", 0)),
+            "commands": trace.commands, "enabled": trace.enabled,
+            "first_enabled_at": rel(trace.first_enabled_at), "max_abs_command": trace.max_abs,
+            "last_command": None if final is None else {
+                "t": rel(final[0]), "node": final[1], "enable": final[2], "value": final[3]},
+            "last_heartbeat": rel(emulator.last_heartbeat),
+            "faults": [{"t": rel(t), "node": n, "code": c} for t, n, c in trace.fault_times],
+            "early": trace.early, "wall": time.monotonic() - start,
+        }), encoding="utf-8")
+    last = trace.last
+    after_final = last is not None and not last[2]  # the host's last command disabled it
+
+    def describe(t: float, node: int, code: str) -> str:
+        when = f"{t - start:.3f} s"
+        if code == "never_armed":
+            return f"node {node}: never_armed at {when} (no host yet)"
+        if code == "host_heartbeat_timeout" and after_final and last is not None \
+                and t >= last[0]:
+            return f"node {node}: host_heartbeat_timeout at {when} (after the host's final " \
+                   "disable frame)"
+        return f"node {node}: {code} at {when}"
+
+    faults = ", ".join(describe(t, n, c) for t, n, c in trace.fault_times)
+    console.print(f"{k} periods, {emulator.frames_rejected} frames rejected, faults: "
+                  f"{faults or 'none'}", highlight=False)
+
+
+@app.command()
+def calibrate(
+    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can)")],
+    samples: Annotated[int, typer.Option(help="readings per phase")] = 200,
+    yes: Annotated[bool, typer.Option("--yes", help="do not wait for the user")] = False,
+    out: Annotated[Path | None, typer.Option(
+        help="where to write it (default: the config's `device.calibration`, else beside "
+             "the device description)")] = None,
+) -> None:
+    """Tare the force sensor and the pads (finger relaxed, actuator disabled), zero the
+    potentiometer at the reference pose, check the stroke range; write calibration.yaml
+    next to the device description."""
+    cfg = load_run(config)
+    if not isinstance(cfg.spec.device, CanDeviceConfig):
+        raise fail(2, f"{cfg.path}: device: calibrate needs device.kind: can")
+    if samples < 10:
+        raise fail(2, f"--samples: needs at least 10 (got {samples})")
+    target = out or cfg.calibration_file
+    shipped = devices_dir().resolve()
+    if out is None and target.resolve().is_relative_to(shipped):
+        raise fail(2, f"{target} is inside qprender's shipped devices ({shipped}): a "
+                       "calibration there would change every run of the shipped configs. "
+                       "Write it elsewhere with --out PATH and set `device.calibration: PATH` "
+                       "in your config (`qprender configs --copy` gives you one to edit)")
+
+    def hold(message: str) -> None:
+        console.print(message, highlight=False)
+        if not yes:
+            typer.confirm("ready", default=True, abort=True)
+
+    with ExitStack() as stack:
+        try:
+            device, _ = build_device(cfg, None, stack, skip_calibration=True,
+                                     relaxed_user=True)
+            if isinstance(device, CanDevice):
+                device.calibration = None  # measure raw readings
+            device.arm()  # the handshake: a firmware latch from before is cleared
+            result = calibrate_device(device, cfg.device, samples, hold=hold)
+        except CalibrationError as exc:
+            raise fail(1, str(exc)) from None
+        except QPRenderError as exc:
+            raise fail(1, f"calibration failed: {exc}") from None
+    try:
+        path = result.save(target)
+    except OSError as exc:
+        raise fail(1, f"cannot write {target}: {exc.strerror}") from None
+    console.print(f"force offset {result.force_offset.round(4).tolist()} N, potentiometer "
+                  f"offset {np.degrees(result.passive_offset).round(3).tolist()} deg, pad "
+                  f"offsets {result.pad_offset.round(4).tolist()} N", highlight=False)
+    console.print(f"wrote {path}", highlight=False)
+    if path.resolve() != cfg.calibration_file.resolve():
+        console.print(f"to use it, set `device.calibration: {path}` in {cfg.path}",
+                      highlight=False)
+

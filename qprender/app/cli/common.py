@@ -1,0 +1,67 @@
+"""What every command shares: the Typer application, the consoles, one-line errors and
+loading a run configuration."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+
+from ... import __version__
+from ...resources import default_config
+from ...yamlio import ConfigFileError
+from ..config import Run, load_config
+
+# Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
+# arguments prints the help instead of "Missing command."
+app = typer.Typer(add_completion=False,
+                  help="The qprender command line: run a configuration, validate one, show "
+                       "what is installed.",
+                  pretty_exceptions_enable=False, rich_markup_mode="markdown",
+                  no_args_is_help=True)
+console = Console()
+errors = Console(stderr=True, soft_wrap=True)
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"qprender {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool | None, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="print the version and exit")] = None,
+) -> None:
+    """qprender: rendering strategies for underactuated hand exoskeletons."""
+
+
+
+def fail(code: int, message: str) -> typer.Exit:
+    """Print ``error: message`` on stderr and return the exit to raise (code 2: bad usage or
+    configuration; 1: a runtime fault)."""
+    errors.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+    return typer.Exit(code)
+
+
+def load_run(path: Path | None) -> Run:
+    """The run configuration at ``path`` (default: the shipped default run), or a one-line
+    error (exit 2)."""
+    try:
+        return load_config(path or default_config())
+    except ConfigFileError as exc:
+        raise fail(2, str(exc)) from None
+
+
+def writable(path: Path) -> Path:
+    """``path`` with its folder created, or a one-line error (exit 1)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise fail(1, f"cannot create {path.parent}: {exc.strerror}") from None
+    return path

@@ -1,0 +1,127 @@
+"""``qprender plot``, ``export`` and ``recover``: what to do with the MCAP log of a run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.markup import escape
+
+from ..log import LogData, LogFormatError, read_log
+from ..log import recover as recover_log
+from .common import app, console, errors, fail, writable
+
+
+@app.command()
+def plot(
+    log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
+    out: Annotated[Path | None, typer.Option(help="folder for the PNGs (default: next to the "
+                                                  "log)")] = None,
+) -> None:
+    """Figures of a run: angles, torques, actuator force, energy, step times (PNG)."""
+    from ..plots import plot_run
+
+    data = _read(log)
+    folder = out or log.with_suffix("")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise fail(1, f"--out: cannot create {folder}: {exc.strerror}") from None
+    for path in plot_run(data, folder):
+        console.print(f"wrote {path}", highlight=False)
+
+
+@app.command()
+def export(
+    log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
+    csv: Annotated[Path | None, typer.Option(help="write the control steps as CSV")] = None,
+    parquet: Annotated[Path | None, typer.Option(help="write them as Parquet (needs "
+                                                      "pyarrow)")] = None,
+) -> None:
+    """Export the control steps of a log as CSV or Parquet (one column per entry)."""
+    if csv is None and parquet is None:
+        raise fail(2, "say where: --csv PATH or --parquet PATH")
+    data = _read(log)
+    header, table = _columns(data)
+    if csv is not None:
+        import csv as csv_module
+
+        with writable(csv).open("w", newline="", encoding="utf-8") as f:
+            writer = csv_module.writer(f)
+            writer.writerow(header)
+            writer.writerows(zip(*table, strict=True))
+        console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
+    if parquet is not None:
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
+        pq.write_table(pa.table(dict(zip(header, table, strict=True))), writable(parquet))
+        console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
+
+
+@app.command()
+def recover(
+    log: Annotated[Path, typer.Argument(help="an MCAP log whose run was killed")],
+    out: Annotated[Path | None, typer.Option(help="the complete log to write (default: "
+                                                  "LOG with .recovered.mcap)")] = None,
+) -> None:
+    """Rewrite the readable part of a cut log as a complete MCAP file.
+
+    A run killed with SIGKILL (or a power cut) leaves a log without its summary and footer:
+    `qprender plot` and `export` read it, but standard MCAP tools (Foxglove, the `mcap`
+    CLI, the mcap Python reader) refuse it. The copy has every message up to the cut.
+    """
+    target = out or log.with_name(log.stem + ".recovered.mcap")
+    if target.resolve() == log.resolve():
+        raise fail(2, "--out: choose a file other than the log itself")
+    try:
+        copied = recover_log(log, writable(target))
+    except FileNotFoundError:
+        raise fail(2, f"{log}: file not found") from None
+    except LogFormatError:
+        raise fail(2, f"{log}: not an MCAP log") from None
+    if copied == 0:
+        target.unlink(missing_ok=True)
+        raise fail(1, f"{log}: no message before the cut (the file ends before its first "
+                       "flushed chunk of messages); nothing written")
+    console.print(f"wrote {target} ({copied} messages)", highlight=False)
+
+
+def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:
+    """Flat columns of the control channel: vectors become name[i]."""
+    header: list[str] = []
+    table: list[list[Any]] = []
+    for key, values in data.control.items():
+        if values.ndim == 2:
+            for i in range(values.shape[1]):
+                header.append(f"{key}[{i}]")
+                table.append(values[:, i].tolist())
+        else:
+            header.append(key)
+            table.append(values.tolist())
+    return header, table
+
+
+def _read(log: Path) -> LogData:
+    """A log with at least one control step, or a one-line error (exit 2: not a log; exit
+    1: a log without steps). A truncated log is read up to where it ends, with a warning."""
+    try:
+        data = read_log(log)
+    except FileNotFoundError:
+        raise fail(2, f"{log}: file not found") from None
+    except LogFormatError:
+        raise fail(2, f"{log}: not an MCAP log of qprender run (plot and export read the "
+                       ".mcap a run writes)") from None
+    except Exception as exc:  # a corrupt or foreign file
+        raise fail(2, f"{log}: not a readable qprender log ({exc})") from None
+    if data.steps == 0:
+        cut = " (it ends before the first one: truncated)" if data.truncated else ""
+        raise fail(1, f"{log}: the log holds no control steps{cut}")
+    if data.truncated:
+        errors.print(f"[yellow]warning:[/] {escape(str(log))} ends early (a run that was "
+                     f"killed): {data.steps} steps read", highlight=False)
+    return data
+

@@ -1,0 +1,336 @@
+"""``qprender run``, ``validate``, ``info`` and ``configs``: run a configuration, check one,
+show what is installed, start from a shipped one."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.markup import escape
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from ... import __version__
+from ...can.calibration import CalibrationError, description_hash
+from ...can.device import CanDevice
+from ...control import Controller, Fault, MonotonicClock, SafetyMode
+from ...control.runner import RunStats, run_realtime, run_simulated
+from ...control.scheduling import SchedulingError, scheduled
+from ...control.signals import StopSignals
+from ...control.summary import RunSummary
+from ...device_description import shipped_devices
+from ...errors import QPRenderError
+from ...registry import BUILT_IN, REGISTRIES
+from ...resources import default_config, devices_dir
+from ...solvers import available_solvers
+from ...stiffness import identification
+from ...yamlio import ConfigFileError, is_study, read_yaml
+from ..assembly import build_controller, build_device
+from ..config import Run
+from ..log import RunLog
+from .common import app, console, fail, load_run
+
+
+def provenance(cfg: Run, device: Any) -> dict[str, Any]:
+    """What else decides a run besides its config: the device description and the
+    calibration applied (their SHA-256 enter the log's config hash) and the version."""
+    calibration = getattr(device, "calibration", None)
+    cal_file = cfg.calibration_file
+    return {
+        "device_description": str(cfg.device.path),
+        "device_sha256": description_hash(cfg.device),
+        "calibration_sha256": (hashlib.sha256(cal_file.read_bytes()).hexdigest()
+                               if calibration is not None and cal_file.is_file() else None),
+        "qprender": __version__,
+    }
+
+
+def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall: float,
+             sim_time: float) -> Table:
+    table = Table(title="run summary", show_header=True, header_style="bold")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    t_err, p_err = summary.torque_error_ratio(), summary.pose_error_deg()
+    overall = summary.torque_error_overall()
+    if t_err is not None and p_err is not None and overall is not None:
+        table.add_row(escape("RMS torque error / RMS desired (lower is better)"),
+                      f"{overall:.3f}")
+        table.add_row(escape("  per joint (large where little is asked)"),
+                      ", ".join(f"{v:.3f}" for v in t_err))
+        table.add_row(escape("RMS pose error per joint [deg]"),
+                      ", ".join(f"{v:.2f}" for v in p_err))
+    table.add_row(escape("energy delivered by the actuators [J]"), f"{summary.energy:.4g}")
+    s = stats.summary()
+    table.add_row(escape("controller step median / p99 / max [µs]"),
+                  f"{s['compute_median_us']:.0f} / {s['compute_p99_us']:.0f} / "
+                  f"{s['compute_max_us']:.0f}")
+    table.add_row(escape("lateness median / p99 [µs]"),
+                  f"{s['lateness_median_us']:.0f} / {s['lateness_p99_us']:.0f}")
+    table.add_row("deadline misses", f"{stats.deadline_misses}")
+    assert controller.safety is not None
+    faults: dict[str, int] = {}
+    for event in controller.safety.events:
+        faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
+    table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
+    table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
+    ident = identification(controller.estimator)
+    if ident is not None:
+        table.add_row("K_st estimate", describe_identification(ident))
+    return table
+
+
+def describe_identification(ident: dict[str, float]) -> str:
+    """One line on how the K_st estimate fared: updates, excitation, and whether the
+    rendering used the prior all along."""
+    excitation = ident["excitation"]
+    peak = "" if math.isnan(excitation) else f", excitation {excitation:.2g}×"
+    if ident["identified"]:
+        return f"identified: {ident['accepted']:.0f}/{ident['samples']:.0f} updates{peak}"
+    return f"NOT identified, prior used{peak}"
+
+
+@app.command()
+def run(
+    config: Annotated[Path | None, typer.Argument(help="run configuration (YAML); default: "
+                                                      "the simulated finger, virtual grasp, "
+                                                      "ForceSpace")] = None,
+    duration: Annotated[float | None, typer.Option(help="run length [s]")] = None,
+    realtime: Annotated[bool | None, typer.Option("--realtime/--no-realtime",
+                                                  help="pace at the control rate")] = None,
+    seed: Annotated[int | None, typer.Option(help="seed of the simulated sensor noise")] = None,
+    log: Annotated[Path | None, typer.Option(help="MCAP log file (default: "
+                                                  "`qprender-logs/<config>-<time>.mcap`)")] = None,
+    no_log: Annotated[bool, typer.Option("--no-log", help="write no log")] = False,
+) -> None:
+    """Run the control loop of a configuration, log it, and print a summary."""
+    import time
+
+    cfg = load_run(config)
+    if duration is not None:
+        if not duration > 0:
+            raise fail(2, f"--duration: must be > 0 s (got {duration})")
+        cfg.duration = duration
+    stack = ExitStack()
+    try:
+        device, sim = build_device(cfg, seed, stack)
+    except CalibrationError as exc:
+        stack.close()
+        raise fail(2, str(exc)) from None
+    except QPRenderError as exc:
+        stack.close()
+        raise fail(1, f"cannot open the device: {exc}") from None
+    controller = build_controller(cfg, device, sim)
+    controller.records = None  # pushed to the listeners, never kept: memory stays flat
+    summary = RunSummary()
+    controller.listeners.append(summary)
+    pace = cfg.spec.control.realtime if realtime is None else realtime
+    if sim is None:
+        pace = True  # real hardware (or an emulator of its own) is always paced
+    elif isinstance(device, CanDevice) and pace:
+        stack.close()
+        raise fail(2, "--realtime: the in-process emulator runs in lockstep on the "
+                       "simulated clock")
+    console.print(f"[bold]qprender {__version__}[/] {cfg.path}: {cfg.spec.strategy.name} on "
+                  f"{cfg.device.name}, {cfg.spec.scenario.name}, solver {cfg.solver}, "
+                  f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
+                  f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
+    steps = cfg.steps
+    log_path = None if no_log else (log or Path("qprender-logs") / (
+        f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
+    run_log = None if log_path is None else RunLog(log_path, {
+        "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
+        "duration": cfg.duration, "seed": None if sim is None else sim.seed,
+        **provenance(cfg, device)}, device_description=cfg.device.path)
+    if run_log is not None:
+        controller.listeners.append(run_log.step)
+    start = time.perf_counter()
+    logged_events = 0
+    signals = StopSignals()
+    try:
+        with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
+                                      BarColumn(),
+                                      TextColumn("{task.completed}/{task.total} steps"),
+                                      TimeRemainingColumn(), console=console,
+                                      transient=True) as progress:
+            # closing runs in reverse: the shield goes up before any device is closed
+            stack.callback(signals.shield)
+            task = progress.add_task("running", total=steps)
+
+            def tick(i: int) -> None:
+                nonlocal logged_events
+                if run_log is not None:
+                    assert controller.safety is not None
+                    for event in controller.safety.events[logged_events:]:
+                        run_log.event(event)
+                    logged_events = len(controller.safety.events)
+                if i % 50 == 49 or i == steps - 1:
+                    progress.update(task, completed=i + 1)
+
+            def latched() -> bool:  # the safe state is latched: end the run, close
+                assert controller.safety is not None
+                return controller.safety.mode is SafetyMode.SAFE
+
+            control = cfg.spec.control
+            try:
+                with scheduled(control.cpu, control.realtime_priority, pace) as placed:
+                    if placed:
+                        progress.console.print(", ".join(placed), highlight=False)
+                    if pace:
+                        stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(),
+                                             tick, latched)
+                    else:
+                        stats = run_simulated(controller, steps, tick, latched)
+            finally:
+                signals.shield()
+    except SchedulingError as exc:  # before the first period: nothing was commanded
+        raise fail(2, f"{cfg.path}: {exc}") from None
+    except QPRenderError as exc:
+        where = f" (log: {log_path})" if log_path else ""
+        raise fail(1, f"runtime fault: {exc}{where}") from None
+    except KeyboardInterrupt:
+        where = f" (log: {log_path})" if log_path else ""
+        name = signals.received.name if signals.received is not None else "SIGINT"
+        closing = ("the device was sent zero force and closed" if device.final_frame_sent
+                   else "the final zero-force frame could not be sent: the device's "
+                   "watchdog must stop it")
+        raise fail(1, f"interrupted by {name}: {closing}{where}") from None
+    finally:
+        if run_log is not None:
+            for event in device.events:
+                run_log.device_event(event)
+            run_log.close()
+    wall = time.perf_counter() - start
+    console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
+    ident = identification(controller.estimator)
+    if ident is not None and not ident["identified"]:
+        console.print("[yellow]warning:[/] the K_st estimate never left its initial value: "
+                      "OperationalSpace rendered with the prior all run. The motion spanned "
+                      "too few directions: its largest excitation was "
+                      f"{ident['excitation']:.2g}× the estimator's threshold "
+                      "(user_stiffness.min_excitation_deg2).", highlight=False)
+    if log_path is not None:
+        console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
+                      highlight=False)
+    assert controller.safety is not None
+    if controller.safety.mode is SafetyMode.SAFE:
+        last = controller.safety.events[-1]
+        where = f" (log: {log_path})" if log_path else ""
+        raise fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
+                       f"{last.fault.value} ({last.action}){where}"
+                       f"{_advice(last.fault, stats, cfg.dt)}")
+
+
+def _advice(fault: Fault, stats: RunStats, dt: float) -> str:
+    """What to try after a safe state, when the cause says it (deadline misses: what was
+    measured against the period)."""
+    if fault is not Fault.DEADLINE_MISSES:
+        return ""
+    s = stats.summary()
+    return (f". This machine missed {stats.deadline_misses} deadlines of {1e6 * dt:.0f} µs "
+            f"(controller step p99 {s['compute_p99_us']:.0f} µs, lateness p99 "
+            f"{s['lateness_p99_us']:.0f} µs). Try a lower control.rate_hz, control.cpu and "
+            "control.realtime_priority (docs/control-loop.md), fewer other processes, or the "
+            "simulated clock (--no-realtime)")
+
+
+@app.command()
+def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
+    """Check a run or study configuration: every field, the device file, the solver."""
+    try:
+        data, _ = read_yaml(config)
+    except ConfigFileError as exc:
+        raise fail(2, str(exc)) from None
+    if is_study(data):
+        from ..study import load_study, tasks
+
+        try:
+            st = load_study(config)
+        except ConfigFileError as exc:
+            raise fail(2, str(exc)) from None
+        console.print(f"[green]ok[/] {st.path}: study on {st.device.name}, "
+                      f"{st.spec.subjects} subjects, {len(tasks(st))} trials", highlight=False)
+        return
+    cfg = load_run(config)
+    console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
+                  f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
+                  f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
+
+
+@app.command()
+def info() -> None:
+    """Version, solvers available here, devices known."""
+    table = Table(show_header=False)
+    table.add_column(no_wrap=True)
+    table.add_column(overflow="fold")  # paths are folded, never cut with "…"
+    table.add_row("qprender", __version__)
+    table.add_row("solvers", ", ".join(available_solvers()))
+    for label, registry in REGISTRIES.items():
+        names = [e.name if e.origin == BUILT_IN else f"{e.name} ({e.origin})"
+                 for e in registry.entries()]
+        table.add_row(label, ", ".join(names))
+    table.add_row("device descriptions", f"{', '.join(shipped_devices())} (in {devices_dir()})")
+    table.add_row("default run", str(default_config()))
+    console.print(table)
+
+
+def shipped_configs() -> list[Path]:
+    """The run and study configurations shipped with qprender (``<device>/configs/*.yaml``)."""
+    return sorted(devices_dir().glob("*/configs/*.yaml"))
+
+
+def copy_config(source: Path, folder: Path) -> Path:
+    """Copy a configuration into ``folder``, its relative paths (the device description,
+    the message database) made absolute so that the copy works where it lands."""
+    text = source.read_text(encoding="utf-8")
+    data, _ = read_yaml(source)
+    device = data.get("device")
+    relative = [device] if isinstance(device, str) else [
+        device.get(key) for key in ("description", "dbc") if isinstance(device, dict)]
+    for value in relative:
+        if isinstance(value, str) and not Path(value).is_absolute():
+            absolute = str((source.parent / value).resolve()).replace("\\", "\\\\")
+            text = re.sub(rf"(:\s*){re.escape(value)}(\s|$)", rf"\g<1>{absolute}\g<2>", text,
+                          count=1)
+    target = folder / source.name
+    target.write_text(text, encoding="utf-8")
+    return target
+
+
+@app.command()
+def configs(
+    copy: Annotated[str | None, typer.Option(
+        help="copy this one (e.g. `index_finger/grasp-force-space.yaml`) into `--to`, as a "
+             "starting point")] = None,
+    to: Annotated[Path, typer.Option(help="folder to copy into")] = Path("."),
+    force: Annotated[bool, typer.Option("--force", help="overwrite a file of the same "
+                                                        "name")] = False,
+) -> None:
+    """List the shipped configurations, or copy one into a folder of yours."""
+    folder = devices_dir()
+    names = {f"{p.parent.parent.name}/{p.name}": p for p in shipped_configs()}
+    if copy is None:
+        console.print(f"shipped configurations (in {folder}):", highlight=False, soft_wrap=True)
+        for name in names:
+            console.print(f"  {name}", highlight=False)
+        console.print("copy one to start from: qprender configs --copy NAME", highlight=False)
+        return
+    source = names.get(copy) or names.get(copy.removesuffix(".yaml") + ".yaml")
+    if source is None:
+        raise fail(2, f"--copy: no shipped configuration {copy!r}; `qprender configs` "
+                       "lists them")
+    target = to / source.name
+    if target.exists() and not force:
+        raise fail(2, f"{target} exists (--force to overwrite)")
+    try:
+        to.mkdir(parents=True, exist_ok=True)
+        written = copy_config(source, to)
+    except OSError as exc:
+        raise fail(1, f"cannot write {target}: {exc.strerror}") from None
+    command = "study" if is_study(read_yaml(written)[0]) else "run"
+    console.print(f"wrote {written} (try it: qprender {command} {written})", highlight=False)
+

@@ -1,0 +1,110 @@
+"""``qprender study``: the paper's experiments in simulation."""
+
+from __future__ import annotations
+
+import enum
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich import box
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from ...yamlio import ConfigFileError
+from .common import app, console, fail
+
+
+class StudyBackend(str, enum.Enum):
+    """Where the trials of `qprender study` run."""
+
+    JOBLIB = "joblib"
+    DASK = "dask"
+
+
+@app.command()
+def study(
+    config: Annotated[Path, typer.Argument(help="study configuration (YAML), e.g. "
+                                                "devices/index_finger/configs/study.yaml")],
+    subjects: Annotated[int | None, typer.Option(min=2, help="simulated subjects "
+                                                 "(default: the config's)")] = None,
+    cycles: Annotated[int | None, typer.Option(min=1, help="tracking cycles (default: "
+                                               "the config's)")] = None,
+    jobs: Annotated[int, typer.Option(min=1, help="parallel processes (workers with "
+                                      "--backend dask)")] = 1,
+    backend: Annotated[StudyBackend, typer.Option(
+        help="joblib (local processes) or dask")] = StudyBackend.JOBLIB,
+    scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
+                                                  "a local cluster)")] = None,
+    out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
+        "qprender-study"),
+) -> None:
+    """Reproduce the paper's experiments in simulation: virtual grasping and trajectory
+    tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
+    from ..study import load_study, run_study, tasks
+
+    if scheduler is not None and backend is not StudyBackend.DASK:
+        raise fail(2, "--scheduler: a Dask scheduler needs --backend dask")
+    backend_name = backend.value
+    try:
+        spec = load_study(config)
+    except ConfigFileError as exc:
+        raise fail(2, str(exc)) from None
+    if subjects is not None:
+        spec = spec.with_subjects(subjects)
+    if cycles is not None:
+        spec = spec.with_cycles(cycles)
+    total = len(tasks(spec))
+    dask = backend is StudyBackend.DASK
+    unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
+    console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
+                  f"{jobs} {unit} ({backend_name})", highlight=False)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
+                  console=console, transient=True) as progress:
+        bar = progress.add_task("trials", total=total)
+        try:
+            result = run_study(spec, out, jobs, backend_name, scheduler,
+                               progress=lambda done, _n: progress.update(bar, completed=done))
+        except RuntimeError as exc:
+            raise fail(2, str(exc)) from None
+    console.print(_study_digest(result["rows"]))
+    lines = len((out / "summary.md").read_text(encoding="utf-8").splitlines())
+    console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
+                  "sweep), metrics.csv (one row per trial), ttests.csv, figures",
+                  highlight=False)
+
+
+def _study_digest(rows: list[dict[str, Any]]) -> Table:
+    """The headline numbers of a study, per condition, in a table that fits 80 columns:
+    means over subjects (and trajectories) of the grasp's torque error and net energy, the
+    closed cycle's true net energy and the tracking's torque and pose errors. ``rows``: one
+    per trial (metrics.csv)."""
+    from ..study.report import by_condition
+
+    columns = (("grasp", "torque_error", "grasp τ", 1.0),
+               ("grasp", "delivered_energy", "grasp mJ", 1e3),
+               ("cycle", "true_energy", "cycle mJ", 1e3),
+               ("tracking", "torque_error", "track τ", 1.0),
+               ("tracking", "pose_error", "track x", 1.0))
+    order = list(dict.fromkeys(row["condition"] for row in rows))
+    means: dict[tuple[str, str, str], float] = {}
+    for experiment, metric, _, _ in columns:
+        chosen = [r for r in rows if r["experiment"] == experiment and metric in r]
+        for condition, values in by_condition(chosen, metric).items():
+            finite = [v for v in values if math.isfinite(v)]
+            if finite:
+                means[(condition, experiment, metric)] = sum(finite) / len(finite)
+    table = Table(title="study: means over subjects", box=box.SIMPLE_HEAD, pad_edge=False,
+                  caption="τ: RMS torque error / RMS desired; x: RMS pose error / RMS "
+                          "reference; mJ: net energy the actuators delivered in the grasp, "
+                          "and over the closed cycle (true; > 0: active)")
+    table.add_column("condition", no_wrap=True)
+    for _, _, label, _ in columns:
+        table.add_column(label, justify="right", no_wrap=True)
+    for condition in order:
+        cells = [f"{scale * means[(condition, e, m)]:.3g}" if (condition, e, m) in means
+                 else "–" for e, m, _, scale in columns]
+        table.add_row(condition, *cells)
+    return table
+
