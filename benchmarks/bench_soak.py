@@ -56,8 +56,9 @@ from typing import Any
 import can
 import numpy as np
 
-from qprender.app.assembly import build_controller, build_device, build_simulator
-from qprender.app.config import CanDeviceConfig, Run, load_config
+from qprender.app.assembly import build_controller, build_device
+from qprender.app.config import Run, load_config
+from qprender.app.devices import CanDeviceConfig
 from qprender.can.emulator import Emulator, serve
 from qprender.can.protocol import FaultCode, Protocol
 from qprender.can.slcan_peer import PseudoTerminal, SlcanPeer
@@ -181,7 +182,7 @@ def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segme
     spec = run.spec.device
     assert isinstance(spec, CanDeviceConfig) and spec.emulator is not None
     assert spec.interface == "slcan" and run.dbc is not None
-    sim = build_simulator(run, seed, spec.emulator)
+    sim = spec.emulator.simulator(run, seed)
     protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
     clock = MonotonicClock()
     with PseudoTerminal(spec.channel) as pty:

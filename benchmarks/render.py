@@ -21,6 +21,7 @@ import numpy as np
 import qpsolvers
 
 import qprender as qr
+from qprender.app.config import build_strategy
 from qprender.control import Controller, SafetyFilter, SafetyLimits
 from qprender.resources import devices_dir
 from qprender.scenarios import TrajectoryTracking
@@ -99,12 +100,10 @@ def with_distal_joints(problem: Problem) -> Problem:
 
 
 def strategy(name: str, problem: Problem) -> qr.Strategy:
-    k = 0.5
-    if name == "force_space":
-        return qr.ForceSpace(k)
-    if name == "operational_space":
-        return qr.OperationalSpace(k, problem.K_st)
-    return qr.ActuatorSpace(k)
+    """The registered strategy ``name`` at k = 0.5 (with the problem's K_st as a fixed matrix
+    where it takes one), built by its schema as a configuration would."""
+    return build_strategy({"name": name, "stiffness": 0.5}, problem.n, problem.m,
+                          user_stiffness=problem.K_st)
 
 
 def saturation_limit(strat: qr.Strategy, problem: Problem) -> np.ndarray:

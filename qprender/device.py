@@ -1,9 +1,9 @@
 """The device interface every backend implements (simulator, CAN exoskeleton, ...).
 
 Shaped like python-can's ``BusABC``: ``read()`` returns what the sensors give, ``write()``
-sends one command, ``close()`` is idempotent, and a device is a context manager. Backends
-are found by name in a registry that imports a backend only when it is opened, so a missing
-driver never breaks ``import qprender``.
+sends one command, ``close()`` is idempotent, and a device is a context manager. A run
+configuration names its device by kind (``device.kind``): the kind's schema, from
+:data:`qprender.registry.DEVICES`, opens the backend (:mod:`qprender.app.devices`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,7 +20,6 @@ from numpy.typing import ArrayLike
 from .errors import ConfigurationError
 from .errors import DeviceError as DeviceError  # defined in the one hierarchy, used here
 from .kinematics import Kinematics
-from .registry import DEVICES, PluginError
 from .state import FloatArray
 
 
@@ -202,30 +200,3 @@ class Device(ABC):
 
     def _close(self) -> None:  # noqa: B027
         """Backend-specific shutdown (default: nothing)."""
-
-
-def register_device(kind: str, target: str) -> None:
-    """Register a backend as ``"package.module:ClassName"`` under ``kind`` in this process
-    (an installed package declares it in the ``qprender.devices`` entry-point group
-    instead; see :mod:`qprender.registry`)."""
-    DEVICES.register(kind, target)
-
-
-def device_kinds() -> list[str]:
-    """The registered backend names: built-ins, then plugins."""
-    return DEVICES.names()
-
-
-def open_device(kind: str, **kwargs: Any) -> Device:
-    """Open a device backend by name (imports it now).
-
-    Raises:
-        ConfigurationError: unknown name (the message lists the known ones).
-        DeviceError: the backend's module cannot be imported.
-    """
-    try:
-        cls = DEVICES.load(kind)
-    except PluginError as exc:
-        raise DeviceError(str(exc)) from exc
-    device: Device = cls(**kwargs)
-    return device

@@ -18,14 +18,14 @@ registry                      entry-point group          an entry is
 ``CONSTRAINTS``               ``qprender.constraints``   the constraint's configuration schema
 ``SCENARIOS``                 ``qprender.scenarios``     the scenario's configuration schema
 ``ESTIMATORS``                ``qprender.estimators``    a K_st estimator's schema
-``DEVICES``                   ``qprender.devices``       a :class:`~qprender.Device` class
+``DEVICES``                   ``qprender.devices``       a device kind's schema
 ============================  =========================  =====================================
 
 A schema is a pydantic model with a ``name`` (or, for estimators and devices, ``kind``)
 literal equal to its registry name and a ``build(context)`` method returning the runtime
-object (see :mod:`qprender.app.config` and ``docs/plugins.md``). The solvers have their own
-registry, :mod:`qprender.solvers.registry`, because their names also depend on what is
-installed.
+object (a device's schema has ``open`` instead, :mod:`qprender.app.devices`); see
+:mod:`qprender.app.config` and ``docs/plugins.md``. The solvers have their own registry,
+:mod:`qprender.solvers.registry`, because their names also depend on what is installed.
 """
 
 from __future__ import annotations
@@ -204,8 +204,8 @@ ESTIMATORS = Registry("stiffness estimator", "qprender.estimators", {
 }, field="strategy.user_stiffness.kind")
 
 DEVICES = Registry("device", "qprender.devices", {
-    "sim": "qprender.sim.simulator:Simulator",
-    "can": "qprender.can.device:CanDevice",
+    "sim": "qprender.app.devices:SimDeviceConfig",
+    "can": "qprender.app.devices:CanDeviceConfig",
 }, field="device.kind")
 
 #: Every registry by the plural a user reads in ``qprender info``.

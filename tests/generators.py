@@ -9,6 +9,8 @@ import scipy.linalg as sla
 from hypothesis import strategies as st
 
 import qprender as qr
+from qprender import registry
+from qprender.app.config import build_strategy
 
 FloatArray = np.ndarray
 
@@ -88,18 +90,14 @@ def hand_case(seed: int, fingers: int, joints_per_finger: int = 2) -> Case:
 
 
 def strategy_for(name: str, case: Case) -> qr.Strategy:
-    if name == "force_space":
-        return qr.ForceSpace(case.k)
-    if name == "operational_space":
-        return qr.OperationalSpace(case.k, case.K_st)
-    if name == "actuator_space":
-        return qr.ActuatorSpace(case.k)
-    if name == "naive":
-        return qr.Naive(case.k)
-    raise ValueError(name)
+    """The registered strategy ``name`` with the case's k (and its K_st as a fixed matrix,
+    for a strategy that takes one), built by its schema as a configuration would."""
+    return build_strategy({"name": name, "stiffness": case.k}, case.n, case.m,
+                          user_stiffness=case.K_st)
 
 
-STRATEGIES = ("force_space", "operational_space", "actuator_space", "naive")
+#: every built-in strategy (a new one is in every test that takes this list)
+STRATEGIES = tuple(registry.STRATEGIES.names())
 
 
 def closed_form_torque(strategy: qr.Strategy, case: Case) -> tuple[FloatArray, FloatArray]:

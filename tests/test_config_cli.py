@@ -181,13 +181,14 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
     hold_periods, latches the safe state, and the run exits 1 naming the fault."""
     import numpy as np
 
-    from qprender.app import assembly
+    from qprender.app.devices import SimulationConfig
     from qprender.device import Measurement
 
-    build = assembly.build_simulator
+    build = SimulationConfig.simulator
 
-    def broken(run: object, seed: int | None = None) -> object:
-        sim = build(run, seed)  # type: ignore[arg-type]
+    def broken(self: SimulationConfig, run: object, seed: int | None = None,
+               relaxed_user: bool = False) -> object:
+        sim = build(self, run, seed, relaxed_user)  # type: ignore[arg-type]
         read = sim._read
 
         def bad_read() -> Measurement:
@@ -199,7 +200,7 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
         sim._read = bad_read  # type: ignore[method-assign]
         return sim
 
-    monkeypatch.setattr(assembly, "build_simulator", broken)
+    monkeypatch.setattr(SimulationConfig, "simulator", broken)
     result = runner.invoke(app, ["run", "--duration", "0.1"])
     assert result.exit_code == 1, result.output
     assert "safe state" in result.output and "non_finite_measurement" in result.output
@@ -605,7 +606,7 @@ def test_a_matrix_field_takes_one_fingers_block_on_a_hand(tmp_path: Path) -> Non
 
     source = ROOT / "devices" / "hand" / "configs" / "grasp-operational-space.yaml"
     run = load_config(source)
-    K = run.strategy.estimator.current()  # type: ignore[attr-defined]
+    K = run.strategy.user_stiffness(10)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(K, np.eye(10) * 0.04)
     bad = tmp_path / "bad.yaml"
     bad.write_text(source.read_text().replace(

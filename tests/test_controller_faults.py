@@ -88,7 +88,7 @@ class Wrapped(Device):
 def grasp(n: int) -> VirtualGrasp:
     """A quick grasp for one finger or a hand (one finger's angles repeated)."""
     def per_joint(deg: list[float]) -> np.ndarray:
-        return np.resize(np.asarray(deg), n)
+        return np.radians(np.resize(np.asarray(deg), n))
 
     return VirtualGrasp(per_joint([30.0, 30.0]), per_joint([10.0, 10.0]),
                         per_joint([42.0, 50.0]), closing_time=0.05)

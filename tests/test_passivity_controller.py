@@ -73,7 +73,8 @@ def test_the_rows_hold_on_every_solver(solver: str) -> None:
 
 
 def test_the_grasp_cycle_closes_and_walls_each_joint() -> None:
-    scenario = GraspAndRelease((30.0, 30.0), (10.0, 10.0), (42.0, 50.0), 2.0, 1.0, 2.0, 0.5)
+    scenario = GraspAndRelease(np.radians([30.0, 30.0]), np.radians([10.0, 10.0]),
+                               np.radians([42.0, 50.0]), 2.0, 1.0, 2.0, 0.5)
     assert scenario.duration == pytest.approx(6.0)
     start, squeeze = np.radians([10.0, 10.0]), np.radians([42.0, 50.0])
     for t, expected in ((0.0, start), (0.5, start), (2.5, squeeze), (3.0, squeeze),

@@ -8,13 +8,16 @@ import os
 import shutil
 import subprocess
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import qprender as qr
+from qprender.app.assembly import build_device
 from qprender.app.config import load_config, run_config_model
+from qprender.device import Command
 from qprender.registry import (
     CONSTRAINTS,
     DEVICES,
@@ -63,10 +66,10 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def installed(site: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """The plugin visible to this process (sys.path), the registries re-read."""
     monkeypatch.syspath_prepend(str(site))
-    for registry in (STRATEGIES, SCENARIOS):
+    for registry in (STRATEGIES, SCENARIOS, DEVICES):
         registry.refresh()
     yield site
-    for registry in (STRATEGIES, SCENARIOS):
+    for registry in (STRATEGIES, SCENARIOS, DEVICES):
         registry.refresh()
     run_config_model()  # back to the built-ins for the other tests
 
@@ -84,9 +87,10 @@ def test_info_lists_the_plugin_components_with_their_origin(site: Path) -> None:
     text = " ".join(out.stdout.split())
     assert "weighted_force_space (qprender-plugin-example)" in text
     assert "hold_pose (qprender-plugin-example)" in text
+    assert "delayed_sim (qprender-plugin-example)" in text
 
 
-def test_validate_and_run_a_config_that_names_both(site: Path, tmp_path: Path) -> None:
+def test_validate_and_run_a_config_that_names_all_three(site: Path, tmp_path: Path) -> None:
     out = _cli(site, "validate", str(CONFIG))
     assert out.returncode == 0, out.stderr
     assert "weighted_force_space" in out.stdout and "hold_pose" in out.stdout
@@ -97,9 +101,13 @@ def test_validate_and_run_a_config_that_names_both(site: Path, tmp_path: Path) -
     assert read_log(tmp_path / "run.mcap").steps == 1000  # 1 s at 1 kHz
 
 
-def test_without_the_plugin_the_config_is_refused_naming_the_known_strategies() -> None:
-    with pytest.raises(qr.ConfigFileError, match=r"strategy\.name: must be one of 'force_spa"):
+def test_without_the_plugin_the_config_is_refused_naming_the_known_components() -> None:
+    with pytest.raises(qr.ConfigFileError) as error:
         load_config(CONFIG)
+    message = str(error.value)
+    assert "device.kind: must be one of 'sim', 'can' (got 'delayed_sim')" in message
+    assert "strategy.name: must be one of 'force_space'" in message
+    assert "scenario.name: must be one of 'free_motion'" in message
 
 
 def test_the_plugin_config_builds_its_objects(installed: Path) -> None:
@@ -107,6 +115,22 @@ def test_the_plugin_config_builds_its_objects(installed: Path) -> None:
     assert type(run.strategy).__name__ == "WeightedForceSpace"
     assert type(run.scenario).__name__ == "HoldPose"
     np.testing.assert_allclose(run.scenario.pose, np.radians([25.0, 30.0]))
+
+
+def test_the_plugin_device_opens_from_yaml_and_delays_its_measurements(
+        installed: Path) -> None:
+    """``device.kind: delayed_sim`` opens the plugin's simulator through its schema: a
+    measurement reaches the controller two periods after the sensors took it."""
+    run = load_config(CONFIG)
+    with ExitStack() as stack:
+        device, sim = build_device(run, 0, stack)
+        assert type(device).__name__ == "DelayedSimulator" and sim is device
+        times = []
+        for _ in range(5):
+            times.append(device.read().t)
+            device.write(Command.of("force", [0.0]))
+    np.testing.assert_allclose(times, [0.0, 0.0, 0.0, run.dt, 2 * run.dt], atol=1e-12)
+    assert device.closed  # the stack closed it
 
 
 def test_a_plugin_scenario_pose_is_checked_against_the_joint_range(installed: Path,
@@ -186,15 +210,32 @@ def test_every_built_in_loads() -> None:
         assert registry.load_all()
 
 
-def test_open_device_names_a_plugin_that_cannot_be_imported() -> None:
-    from qprender.device import DeviceError, open_device, register_device
-
-    register_device("broken", "qprender_no_such_backend:Device")
+def test_a_device_kind_that_cannot_be_imported_is_named(tmp_path: Path) -> None:
+    DEVICES.register("broken", "qprender_no_such_backend:DeviceConfig")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml")
+                   .read_text().replace("kind: sim", "kind: broken")
+                   .replace("../device.yaml", str(ROOT / "devices" / "index_finger" /
+                                                  "device.yaml")))
     try:
-        with pytest.raises(DeviceError, match="device 'broken' from register"):
-            open_device("broken")
+        with pytest.raises(qr.ConfigFileError, match=r"bad\.yaml: device\.kind: device "
+                                                     r"'broken' from register\(\) cannot be "
+                                                     r"imported"):
+            load_config(bad)
     finally:
         DEVICES.unregister("broken")
+        run_config_model()
+
+
+def test_a_device_kind_is_a_device_schema() -> None:
+    DEVICES.register("a_class", "qprender.sim:Simulator")
+    try:
+        with pytest.raises(PluginError, match=r"subclass of qprender\.app\.config\."
+                                              r"DeviceSchema"):
+            run_config_model()
+    finally:
+        DEVICES.unregister("a_class")
+        run_config_model()
 
 
 def test_an_estimator_blend_reaches_the_regularizer(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 import qprender as qr
 from qprender.control import ForceLoop
-from qprender.device import Command, CommandMode, DeviceError, DeviceStatus, open_device
+from qprender.device import Command, CommandMode, DeviceError, DeviceStatus
 from qprender.device_description import LinearSensorFile, Range
 from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
 from qprender.sim import FingerModel, Simulator
@@ -128,7 +128,7 @@ def test_pad_readings_give_back_the_device_torque() -> None:
 
 
 def test_device_interface_contract() -> None:
-    sim = open_device("sim", device=FINGER)
+    sim = Simulator(FINGER)
     with sim:
         assert isinstance(sim.read().t, float)
         with pytest.raises(qr.ConfigurationError, match="force commands"):
@@ -139,8 +139,6 @@ def test_device_interface_contract() -> None:
     sim.close()  # idempotent
     with pytest.raises(DeviceError, match="closed"):
         sim.read()
-    with pytest.raises(qr.ConfigurationError, match="unknown device 'warp'"):
-        open_device("warp")
 
 
 def test_non_finite_commands_never_move_the_actuator() -> None:

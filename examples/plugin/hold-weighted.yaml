@@ -1,10 +1,12 @@
-# The plugin's strategy and scenario on the shipped simulated finger.
+# The plugin's strategy, scenario and device kind: the shipped finger, simulated with its
+# measurements two control periods late.
 # From the repository root, after `pip install ./examples/plugin`:
 #   qprender validate examples/plugin/hold-weighted.yaml
 #   qprender run examples/plugin/hold-weighted.yaml --no-log
 device:
-  kind: sim
+  kind: delayed_sim
   description: ../../devices/index_finger/device.yaml
+  delay_periods: 2
 
 strategy:
   name: weighted_force_space

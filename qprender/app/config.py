@@ -15,31 +15,40 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 import numpy as np
 import scipy.linalg
-from pydantic import Field, create_model, field_validator
+from pydantic import Field, ValidationError, create_model, field_validator
 
 from .. import constraints as cons
 from .. import strategies as strat
 from ..can.calibration import calibration_path
 from ..constraints.observer import rated_margin, sensor_margin
 from ..control.safety import SafetyLimits
+from ..device import Device
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import ConfigurationError, QPRenderError
-from ..registry import CONSTRAINTS, ESTIMATORS, SCENARIOS, STRATEGIES, PluginError, Registry
+from ..registry import (
+    CONSTRAINTS,
+    DEVICES,
+    ESTIMATORS,
+    SCENARIOS,
+    STRATEGIES,
+    PluginError,
+    Registry,
+)
 from ..scenarios import FreeMotion, GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
-from ..sim.finger import FingerModel
+from ..scenarios.virtual_grasp import LIMITS_DEG, SQUEEZE_DEG, START_DEG
 from ..sim.simulator import Simulator
 from ..solvers import available_solvers, loop_solvers
 from ..solvers.registry import check_settings
 from ..stiffness import (
     DifferenceQuotient,
-    FixedStiffness,
     RecursiveLeastSquares,
     Regularizer,
     StiffnessLimits,
@@ -66,71 +75,6 @@ _LIMITS = StiffnessLimits()
 _SAFETY_DEFAULTS = SafetyLimits(max_force=1.0)  # every default but the force, which is required
 
 
-# --- device ----------------------------------------------------------------------------
-class FingerConfig(StrictModel):
-    """The simulated finger (per joint; a single value applies to every joint)."""
-
-    stiffness: Positive | list[Positive] = default_of(FingerModel.default, "stiffness")
-    damping: Positive | list[Positive] = default_of(FingerModel.default, "damping")
-    rest_deg: list[float] | None = None
-
-
-class SimulationConfig(StrictModel):
-    """The simulated device and finger (used by ``kind: sim`` and by the emulator)."""
-
-    actuator: Literal["force_source", "geared"] = "force_source"
-    substeps: Annotated[int, Field(ge=1, le=100)] = default_of(Simulator, "substeps")
-    seed: int = 0
-    finger: FingerConfig = FingerConfig()
-    initial_pose_deg: list[float] | None = None
-
-
-class SimDeviceConfig(SimulationConfig):
-    kind: Literal["sim"]
-    description: str
-
-
-class EmulatorConfig(SimulationConfig):
-    """The device emulator: in-process on ``interface: virtual`` (tests and demos), or the
-    device side of a two-process bench (``qprender emulate``)."""
-
-    heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = 0.05
-    sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
-        default_factory=dict)
-
-
-class CanDeviceConfig(StrictModel):
-    """The exoskeleton on a CAN bus. ``interface``, ``channel`` and ``bitrate`` have no
-    defaults and are never taken from the environment or ~/.canrc; ``options`` go to the
-    python-can interface as they are (e.g. ``sleep_after_open: 0`` for ``slcan``).
-
-    With an ``emulator`` section on ``interface: virtual``, ``qprender run`` steps the
-    emulator in-process, in lockstep. On any other interface the emulator runs in a process
-    of its own (``qprender emulate``) and ``run`` is the host alone, as with real hardware.
-    """
-
-    kind: Literal["can"]
-    description: str
-    dbc: str | None = None
-    interface: str
-    channel: str
-    bitrate: Annotated[int, Field(gt=0)]
-    options: dict[str, str | int | float | bool] = Field(default_factory=dict)
-    timeout: Annotated[float, Field(gt=0, le=0.05)] = 0.005
-    heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
-    #: the calibration file (relative to this config); default: beside the description
-    calibration: str | None = None
-    emulator: EmulatorConfig | None = None
-
-    @property
-    def in_process(self) -> bool:
-        """The emulator runs in this process, in lockstep (``interface: virtual``)."""
-        return self.emulator is not None and self.interface == "virtual"
-
-
-DeviceConfig = Annotated[SimDeviceConfig | CanDeviceConfig, Field(discriminator="kind")]
-
-
 # --- components: built by their schema, chosen by name from a registry -----------------
 @dataclass(frozen=True)
 class BuildContext:
@@ -138,13 +82,14 @@ class BuildContext:
 
     Attributes:
         path: the configuration file (relative paths are relative to it).
-        device: the loaded device description.
+        device: the loaded device description; ``None`` for a component built for bare
+            joint and actuator counts (:func:`build_strategy`), which then reads ``joints``.
         field: the dotted field of the component ("strategy", "constraints.0"), which
             error messages name.
     """
 
     path: Path
-    device: DeviceDescription
+    device: DeviceDescription | None
     field: str
     #: K_i of the strategy being built, n×n [N·m/rad] (for an estimator's blend toward it)
     rendering_stiffness: np.ndarray | None = None
@@ -154,16 +99,34 @@ class BuildContext:
     actuator_limit: float | None = None
     #: the simulated subject's true K_st, n×n [N·m/rad] (a study's trial has one)
     true_stiffness: np.ndarray | None = None
+    #: (n, m) when there is no device description
+    joints: tuple[int, int] | None = None
+
+    @property
+    def description(self) -> DeviceDescription:
+        """The device description, for a component that needs more than n and m.
+
+        Raises:
+            ConfigurationError: there is none (a component built for bare counts).
+        """
+        if self.device is None:
+            raise ConfigurationError(self.field, "needs a device description (its actuator, "
+                                     "sensors or kinematics), and none was given")
+        return self.device
 
     @property
     def n(self) -> int:
         """Finger joints of the device."""
-        return self.device.kinematics.n
+        if self.device is None and self.joints is not None:
+            return self.joints[0]
+        return self.description.kinematics.n
 
     @property
     def m(self) -> int:
         """Actuators of the device."""
-        return self.device.kinematics.m
+        if self.device is None and self.joints is not None:
+            return self.joints[1]
+        return self.description.kinematics.m
 
     def at(self, field: str) -> BuildContext:
         """The context of a sub-field (``ctx.at("user_stiffness")``)."""
@@ -226,6 +189,37 @@ class EstimatorSchema(StrictModel):
         raise NotImplementedError(f"{type(self).__name__} does not define build()")
 
 
+class DeviceSchema(StrictModel):
+    """Base of a device kind's schema (:mod:`qprender.app.devices`): a ``kind`` literal (its
+    registry name), the device description, and ``open``."""
+
+    kind: str
+    #: the device description (``device.yaml``), relative to the config file
+    description: str
+
+    def check(self, spec: RunConfig, device: DeviceDescription, config: Path) -> None:
+        """Checks of this section against the rest of the run, before anything is opened
+        (raise :class:`~qprender.ConfigurationError` naming the field; default: none)."""
+
+    def message_database(self, config: Path, device: DeviceDescription) -> Path | None:
+        """The CAN message database this device speaks, if any (default: none)."""
+        return None
+
+    def calibration_file(self, config: Path) -> Path | None:
+        """The calibration file this section names, if any (default: none, and the
+        calibration is looked for beside the device description)."""
+        return None
+
+    def open(self, run: Run, seed: int | None, stack: ExitStack, *,
+             skip_calibration: bool = False,
+             relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
+        """Open the device; ``stack`` closes it. Returns the device and the simulator
+        behind it (the device itself, an in-process emulator's, or ``None`` for real
+        hardware). ``seed`` replaces a simulator's; ``skip_calibration`` opens a device
+        that has none yet; ``relaxed_user`` makes a simulated user do nothing."""
+        raise NotImplementedError(f"{type(self).__name__} does not define open()")
+
+
 # --- strategy ----------------------------------------------------------------------------
 class LimitsConfig(StrictModel):
     """Regularisation rows of an estimated K_st [N·m/rad]."""
@@ -248,8 +242,10 @@ class FixedKst(EstimatorSchema):
     kind: Literal["fixed"]
     matrix: list[list[float]]
 
-    def build(self, ctx: BuildContext) -> FixedStiffness:
-        return FixedStiffness(ctx.matrix(self.matrix, "matrix"))
+    def build(self, ctx: BuildContext) -> np.ndarray:
+        """The matrix itself: OperationalSpace renders with a fixed K_st as given (no
+        estimator to update each step)."""
+        return ctx.matrix(self.matrix, "matrix")
 
 
 class SubjectKst(EstimatorSchema):
@@ -324,7 +320,7 @@ class ActuatorSpaceConfig(StrategySchema):
                 raise ConfigurationError(f"{ctx.field}.actuator_stiffness", "a workspace "
                                          "average needs one scalar stiffness k",
                                          self.stiffness)
-            k_q = workspace_average(ctx.device.kinematics, float(self.stiffness))
+            k_q = workspace_average(ctx.description.kinematics, float(self.stiffness))
         return strat.ActuatorSpace(self.stiffness, k_q)
 
 
@@ -365,12 +361,12 @@ class JointLimitsConfig(ConstraintSchema):
 
 def _rated_stroke(ctx: BuildContext) -> float:
     """The largest stroke per period at the actuator's rated speed [m]."""
-    return rated_margin(ctx.device.actuator.max_speed_m_s, ctx.dt)
+    return rated_margin(ctx.description.actuator.max_speed_m_s, ctx.dt)
 
 
 def _trend_noise(ctx: BuildContext, window: int) -> float:
     """3σ of a ``window``-period trend of the device's stroke sensor [m per period]."""
-    stroke = ctx.device.sensors.stroke_m
+    stroke = ctx.description.sensors.stroke_m
     return sensor_margin(stroke.resolution, stroke.noise_std, window)
 
 
@@ -411,7 +407,7 @@ class PassivityControllerConfig(ConstraintSchema):
     window: Annotated[int, Field(ge=1, le=10_000)] = 20
 
     def build(self, ctx: BuildContext) -> cons.PassivityController:
-        act = ctx.device.actuator
+        act = ctx.description.actuator
         margin = self.margin if self.margin is not None else _rated_stroke(ctx)
         trend = self.trend_margin if self.trend_margin is not None else (
             _trend_noise(ctx, self.window) + 0.01 * margin * self.window / 2)
@@ -464,18 +460,18 @@ class FreeMotionConfig(ScenarioSchema):
 class GraspObject(StrictModel):
     """The virtual object and the closing user of the grasp scenarios."""
 
-    limits_deg: PerJoint = Field(default_factory=lambda: default_of(VirtualGrasp, "limits_deg"))
-    start_deg: PerJoint = Field(default_factory=lambda: default_of(VirtualGrasp, "start_deg"))
-    squeeze_deg: PerJoint = Field(default_factory=lambda: default_of(VirtualGrasp, "squeeze_deg"))
+    limits_deg: PerJoint = Field(default_factory=lambda: list(LIMITS_DEG))
+    start_deg: PerJoint = Field(default_factory=lambda: list(START_DEG))
+    squeeze_deg: PerJoint = Field(default_factory=lambda: list(SQUEEZE_DEG))
     closing_time: Positive = default_of(VirtualGrasp, "closing_time")
     active_stiffness: Positive = default_of(VirtualGrasp, "active_stiffness")
 
-    def degrees(self, ctx: BuildContext, name: str) -> np.ndarray:
-        """A per-joint pose field for the device's joints [degrees], checked as
-        :meth:`BuildContext.radians` checks it but not converted (the scenario converts)."""
-        values = getattr(self, name)
-        ctx.radians(values, name)  # one value, one per joint, or one finger's pattern
-        return np.resize(np.asarray(values, dtype=np.float64), ctx.n)
+    def poses(self, ctx: BuildContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(limits, start, squeeze) for the device's joints [rad]: each field one value, one
+        per joint, or one finger's pattern."""
+        return (ctx.radians(self.limits_deg, "limits_deg"),
+                ctx.radians(self.start_deg, "start_deg"),
+                ctx.radians(self.squeeze_deg, "squeeze_deg"))
 
     def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
         return [("limits_deg", np.resize(np.asarray(self.limits_deg, dtype=float), n)),
@@ -491,9 +487,8 @@ class GraspSettings(GraspObject):
 
     def virtual_grasp(self, ctx: BuildContext) -> VirtualGrasp:
         """The scenario these settings describe, on the device of ``ctx``."""
-        return VirtualGrasp(self.degrees(ctx, "limits_deg"), self.degrees(ctx, "start_deg"),
-                            self.degrees(ctx, "squeeze_deg"), self.closing_time,
-                            self.active_stiffness, self.duration)
+        return VirtualGrasp(*self.poses(ctx), self.closing_time, self.active_stiffness,
+                            self.duration)
 
 
 class VirtualGraspConfig(GraspSettings, ScenarioSchema):
@@ -513,10 +508,8 @@ class GraspCycle(GraspObject):
 
     def grasp_and_release(self, ctx: BuildContext) -> GraspAndRelease:
         """The scenario these settings describe, on the device of ``ctx``."""
-        return GraspAndRelease(self.degrees(ctx, "limits_deg"), self.degrees(ctx, "start_deg"),
-                               self.degrees(ctx, "squeeze_deg"), self.closing_time,
-                               self.hold_time, self.opening_time, self.rest_time,
-                               self.active_stiffness)
+        return GraspAndRelease(*self.poses(ctx), self.closing_time, self.hold_time,
+                               self.opening_time, self.rest_time, self.active_stiffness)
 
 
 class GraspAndReleaseConfig(GraspCycle, ScenarioSchema):
@@ -588,7 +581,8 @@ class RunConfig(StrictModel):
     whose strategy, constraint, scenario and estimator sections are the unions of the
     schemas registered now (:mod:`qprender.registry`, plugins included)."""
 
-    device: DeviceConfig
+    #: one of the device kinds' schemas (the registry's union, see run_config_model)
+    device: DeviceSchema
     strategy: StrategySchema
     constraints: list[ConstraintSchema] = Field(default_factory=list)
     solver: SolverConfig = SolverConfig()
@@ -627,47 +621,96 @@ class ConditionConfig(StrictModel):
     constraints: list[ConstraintSchema] = Field(default_factory=list)
 
 
-_MODELS: dict[tuple[tuple[str, ...], ...], tuple[type[RunConfig], type[ConditionConfig]]] = {}
+_MODELS: dict[tuple[Any, ...], Any] = {}
 
 
-def _models() -> tuple[type[RunConfig], type[ConditionConfig]]:
-    """:class:`RunConfig` and :class:`ConditionConfig` with their sections' unions over the
-    components registered now, made once per set of names."""
-    key = tuple(tuple(r.names()) for r in (STRATEGIES, CONSTRAINTS, SCENARIOS, ESTIMATORS))
+def _made_once(kind: str, registries: tuple[Registry, ...], make: Callable[[], Any]) -> Any:
+    """``make()``, once per set of names registered in ``registries`` (plugins included)."""
+    key = (kind, *(tuple(r.names()) for r in registries))
     if key not in _MODELS:
-        estimator = _choice(ESTIMATORS, EstimatorSchema, "kind")
-        # the one schema with a nested registry: its estimator field becomes that union
-        operational = create_model("OperationalSpaceConfig", __base__=OperationalSpaceConfig,
-                                   __module__=__name__, user_stiffness=(estimator, ...))
-        strategy = _choice(STRATEGIES, StrategySchema, "name",
-                           {"operational_space": operational})
-        constraints: Any = list[_choice(CONSTRAINTS, ConstraintSchema, "name")]  # type: ignore[misc]
-        run = create_model(
-            "RunConfig", __base__=RunConfig, __module__=__name__, strategy=(strategy, ...),
-            constraints=(constraints, Field(default_factory=list)),
-            scenario=(_choice(SCENARIOS, ScenarioSchema, "name"), ...))
-        condition = create_model(
-            "ConditionConfig", __base__=ConditionConfig, __module__=__name__,
-            strategy=(strategy, ...), constraints=(constraints, Field(default_factory=list)))
-        _MODELS[key] = (run, condition)
+        _MODELS[key] = make()
     return _MODELS[key]
 
 
+def _rendering_sections() -> tuple[Any, Any]:
+    """The strategy section's union and the constraints list's item union."""
+    estimator = _choice(ESTIMATORS, EstimatorSchema, "kind")
+    # the one schema with a nested registry: its estimator field becomes that union
+    operational = create_model("OperationalSpaceConfig", __base__=OperationalSpaceConfig,
+                               __module__=__name__, user_stiffness=(estimator, ...))
+    strategy = _choice(STRATEGIES, StrategySchema, "name", {"operational_space": operational})
+    constraints: Any = list[_choice(CONSTRAINTS, ConstraintSchema, "name")]  # type: ignore[misc]
+    return strategy, constraints
+
+
 def run_config_model() -> type[RunConfig]:
-    """:class:`RunConfig` with its sections' unions over the strategies, constraints,
-    scenarios and estimators registered now (built-ins and plugins): a subclass made once
-    per set of names.
+    """:class:`RunConfig` with its sections' unions over the device kinds, strategies,
+    constraints, scenarios and estimators registered now (built-ins and plugins): a
+    subclass made once per set of names.
 
     Raises:
         PluginError: a plugin's schema cannot be loaded or is not a proper schema.
     """
-    return _models()[0]
+    def make() -> type[RunConfig]:
+        strategy, constraints = _rendering_sections()
+        return create_model(
+            "RunConfig", __base__=RunConfig, __module__=__name__,
+            device=(_choice(DEVICES, DeviceSchema, "kind"), ...), strategy=(strategy, ...),
+            constraints=(constraints, Field(default_factory=list)),
+            scenario=(_choice(SCENARIOS, ScenarioSchema, "name"), ...))
+
+    model: type[RunConfig] = _made_once(
+        "run", (STRATEGIES, CONSTRAINTS, SCENARIOS, ESTIMATORS, DEVICES), make)
+    return model
 
 
 def condition_model() -> type[ConditionConfig]:
-    """:class:`ConditionConfig` over the components registered now (as
-    :func:`run_config_model`)."""
-    return _models()[1]
+    """:class:`ConditionConfig` over the strategies, constraints and estimators registered
+    now (as :func:`run_config_model`; a study's condition names no device or scenario).
+
+    Raises:
+        PluginError: as :func:`run_config_model`.
+    """
+    def make() -> type[ConditionConfig]:
+        strategy, constraints = _rendering_sections()
+        return create_model(
+            "ConditionConfig", __base__=ConditionConfig, __module__=__name__,
+            strategy=(strategy, ...), constraints=(constraints, Field(default_factory=list)))
+
+    model: type[ConditionConfig] = _made_once(
+        "condition", (STRATEGIES, CONSTRAINTS, ESTIMATORS), make)
+    return model
+
+
+def build_strategy(section: Mapping[str, Any], n: int, m: int,
+                   user_stiffness: np.ndarray | None = None) -> strat.Strategy:
+    """The strategy a configuration's ``strategy`` section describes, for a device of ``n``
+    joints and ``m`` actuators given by their counts alone (random states, a notebook):
+    the section is validated by its registered schema and built as a run would build it.
+
+    Args:
+        section: the ``strategy`` mapping, as in YAML (``{"name": "force_space",
+            "stiffness": 0.5}``).
+        user_stiffness: K_st, n×n [N·m/rad], as a fixed matrix for a strategy whose schema
+            has a ``user_stiffness`` field the section does not give.
+
+    Raises:
+        ConfigurationError: an unknown name or a bad field (the message names it), or a
+            schema that needs a device description.
+    """
+    section = dict(section)
+    schema = STRATEGIES.load(str(section.get("name")))
+    if user_stiffness is not None and "user_stiffness" in getattr(schema, "model_fields", {}) \
+            and "user_stiffness" not in section:
+        section["user_stiffness"] = {"kind": "fixed",
+                                     "matrix": np.asarray(user_stiffness).tolist()}
+    try:
+        spec = condition_model().model_validate({"strategy": section})
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        field = ".".join(str(part) for part in first["loc"])
+        raise ConfigurationError(field, first["msg"], first.get("input")) from None
+    return spec.strategy.build(BuildContext(Path.cwd(), None, "strategy", joints=(n, m)))
 
 
 @dataclass
@@ -699,10 +742,7 @@ class Run:
     def calibration_file(self) -> Path:
         """Where this run's calibration is read (and ``qprender calibrate`` writes it):
         ``device.calibration`` relative to the config, else beside the description."""
-        d = self.spec.device
-        if isinstance(d, CanDeviceConfig) and d.calibration:
-            return (self.path.parent / d.calibration).resolve()
-        return calibration_path(self.device)
+        return self.spec.device.calibration_file(self.path) or calibration_path(self.device)
 
 
 def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:
@@ -747,16 +787,8 @@ def _build(path: Path, spec: RunConfig) -> Run:
     _check_against_workspace(spec, device, n)
     check_settings(spec.solver.name, dict(spec.solver.settings))
     duration = spec.control.duration or scenario.duration
-    dbc = None
-    if isinstance(spec.device, CanDeviceConfig):
-        dbc = (path.parent / spec.device.dbc).resolve() if spec.device.dbc else \
-            dev_path.parent / "can.dbc"
-        if not dbc.is_file():
-            raise ConfigurationError("device.dbc", f"message database not found: {dbc}")
-        if spec.device.interface == "virtual" and spec.device.emulator is None:
-            raise ConfigurationError("device.emulator", "interface: virtual is in-process "
-                                     "only: it needs an emulator section (nothing else can "
-                                     "answer on it)")
+    spec.device.check(spec, device, path)
+    dbc = spec.device.message_database(path, device)
     return Run(path, spec, device, dbc, strategy, constraints, scenario, spec.solver.name,
                dt, duration)
 
@@ -791,17 +823,6 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
             raise ConfigurationError(f"constraints.{i}.limit", f"{limit:g} N is above the "
                                      f"actuator's rating of {rating:g} N ({device.name})",
                                      c.limit)
-    d = spec.device
-    if isinstance(d, CanDeviceConfig):
-        if d.emulator is None and not saturation:
-            raise ConfigurationError("constraints", "a real device needs an "
-                                     "actuator_saturation constraint (the renderer's own "
-                                     "limit, checked on every answer)")
-        if d.emulator is not None and d.heartbeat_period >= d.emulator.heartbeat_timeout / 2:
-            raise ConfigurationError("device.heartbeat_period", f"{d.heartbeat_period:g} s "
-                                     "must be under half the firmware's heartbeat timeout "
-                                     f"({d.emulator.heartbeat_timeout:g} s)",
-                                     d.heartbeat_period)
     coupling = [c.name for c in spec.constraints if c.couples_actuators]
     if spec.solver.name == "closed-form" and device.kinematics.m > 1 and coupling:
         raise ConfigurationError("solver.name", "closed-form cannot solve rows that couple "
@@ -825,7 +846,11 @@ def load_config(path: str | Path) -> Run:
     if is_study(data):
         raise ConfigFileError(p, None, "", "this is a study configuration: run it with "
                               "`qprender study`")
-    spec = validate_file(run_config_model(), p, data, marks)
+    try:
+        model = run_config_model()
+    except PluginError as exc:  # an installed plugin is broken: say which, at no line
+        raise ConfigFileError(p, None, "", str(exc)) from None
+    spec = validate_file(model, p, data, marks)
     try:
         return _build(p, spec)
     except ConfigFileError:

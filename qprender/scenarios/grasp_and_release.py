@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..state import FloatArray
-from .virtual_grasp import VirtualGrasp
+from .virtual_grasp import LIMITS, SQUEEZE, START, VirtualGrasp
 
 
 class GraspAndRelease(VirtualGrasp):
@@ -21,22 +21,22 @@ class GraspAndRelease(VirtualGrasp):
     is short of its limit at contact, and would make every rendering look active.
 
     Args:
-        limits_deg: the object's joint limits [degrees].
-        start_deg: the user's referent pose at the start and the end [degrees].
-        squeeze_deg: the referent at the end of the closing ramp [degrees].
+        limits: the object's joint limits [rad].
+        start: the user's referent pose at the start and the end [rad].
+        squeeze: the referent at the end of the closing ramp [rad].
         closing_time: the closing ramp [s]. hold_time: the squeeze held [s].
-        opening_time: the opening ramp back to ``start_deg`` [s].
+        opening_time: the opening ramp back to ``start`` [s].
         rest_time: at the start pose, before and after the cycle [s].
         active_stiffness: the user's active stiffness [N·m/rad].
     """
 
     name = "grasp_and_release"
 
-    def __init__(self, limits_deg: ArrayLike = (30.0, 30.0),
-                 start_deg: ArrayLike = (10.0, 10.0), squeeze_deg: ArrayLike = (42.0, 50.0),
-                 closing_time: float = 2.0, hold_time: float = 1.0, opening_time: float = 2.0,
+    def __init__(self, limits: ArrayLike = LIMITS, start: ArrayLike = START,
+                 squeeze: ArrayLike = SQUEEZE, closing_time: float = 2.0,
+                 hold_time: float = 1.0, opening_time: float = 2.0,
                  rest_time: float = 0.5, active_stiffness: float = 0.2) -> None:
-        super().__init__(limits_deg, start_deg, squeeze_deg, closing_time, active_stiffness,
+        super().__init__(limits, start, squeeze, closing_time, active_stiffness,
                          rest_time + closing_time + hold_time + opening_time + rest_time)
         self.hold_time, self.opening_time, self.rest_time = hold_time, opening_time, rest_time
 

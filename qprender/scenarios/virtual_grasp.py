@@ -2,23 +2,37 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..state import FloatArray
 from .base import Scenario
 
+#: The paper's object and closing user, per joint (MCP, PIP) [degrees]: written once here;
+#: the runtime classes take their radians, the configuration schemas these values.
+LIMITS_DEG = (30.0, 30.0)
+START_DEG = (10.0, 10.0)
+SQUEEZE_DEG = (42.0, 50.0)
+
+
+#: the same [rad], the defaults of the runtime classes
+LIMITS = tuple(math.radians(v) for v in LIMITS_DEG)
+START = tuple(math.radians(v) for v in START_DEG)
+SQUEEZE = tuple(math.radians(v) for v in SQUEEZE_DEG)
+
 
 class VirtualGrasp(Scenario):
-    """The object is defined by joint limits x_lim (default 30°, 30°). x_d = x until any
+    """The object is defined by joint limits x_lim (default 30°, 30°, in radians). x_d = x until any
     joint first reaches its limit, then x_d = x_lim (the contact latches). The simulated user
     closes the finger: its referent pose ramps from ``start`` to ``squeeze`` (beyond the
     limits) over ``closing_time``, with an active stiffness.
 
     Args:
-        limits_deg: the object's joint limits [degrees].
-        start_deg: referent pose at t = 0 [degrees].
-        squeeze_deg: referent pose at the end of the closing ramp [degrees].
+        limits: the object's joint limits [rad].
+        start: referent pose at t = 0 [rad].
+        squeeze: referent pose at the end of the closing ramp [rad].
         closing_time: ramp duration [s].
         active_stiffness: the user's active stiffness [N·m/rad].
         duration: length of the run [s].
@@ -26,13 +40,12 @@ class VirtualGrasp(Scenario):
 
     name = "virtual_grasp"
 
-    def __init__(self, limits_deg: ArrayLike = (30.0, 30.0),
-                 start_deg: ArrayLike = (10.0, 10.0), squeeze_deg: ArrayLike = (42.0, 50.0),
-                 closing_time: float = 2.0, active_stiffness: float = 0.2,
-                 duration: float = 3.0) -> None:
-        self.limits = np.radians(np.asarray(limits_deg, dtype=np.float64))
-        self.start = np.radians(np.asarray(start_deg, dtype=np.float64))
-        self.squeeze = np.radians(np.asarray(squeeze_deg, dtype=np.float64))
+    def __init__(self, limits: ArrayLike = LIMITS, start: ArrayLike = START,
+                 squeeze: ArrayLike = SQUEEZE, closing_time: float = 2.0,
+                 active_stiffness: float = 0.2, duration: float = 3.0) -> None:
+        self.limits = np.array(limits, dtype=np.float64)
+        self.start = np.array(start, dtype=np.float64)
+        self.squeeze = np.array(squeeze, dtype=np.float64)
         self.closing_time, self.active_stiffness = closing_time, active_stiffness
         self.duration = duration
         self.contact_time: float | None = None

@@ -20,8 +20,8 @@ from ...control import MonotonicClock
 from ...control.signals import StopSignals
 from ...errors import QPRenderError
 from ...resources import devices_dir
-from ..assembly import build_device, build_simulator
-from ..config import CanDeviceConfig
+from ..assembly import build_device
+from ..devices import CanDeviceConfig
 from .common import app, console, fail, load_run
 
 
@@ -49,7 +49,7 @@ def emulate(
     if spec.interface == "virtual" and duration is None:
         raise fail(2, f"{cfg.path}: device.interface: virtual is in-process only; a bench "
                        "needs slcan (a pseudo-terminal) or a real adapter")
-    sim = build_simulator(cfg, None, spec.emulator)
+    sim = spec.emulator.simulator(cfg)
     stack = ExitStack()
     try:
         if spec.interface == "slcan":

@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, create_model, field_validator, model_validator
 
 from ...device_description import DeviceDescription, StrictModel, load_device, shipped_devices
-from ...errors import ConfigurationError, QPRenderError
+from ...errors import ConfigurationError, PluginError, QPRenderError
 from ...resources import devices_dir
 from ...scenarios import TrajectoryTracking
 from ...yamlio import ConfigFileError, is_study, read_yaml, validate_file
@@ -211,7 +211,11 @@ def _check_conditions(path: Path, spec: StudyConfig, marks: dict[tuple[Any, ...]
                                                    "stiffness")), exc.field,
                                   exc.message) from None
     if staged:
-        sections: Any = dict[str, condition_model()]  # type: ignore[misc]
+        try:
+            model_of_one = condition_model()
+        except PluginError as exc:  # an installed plugin is broken: say which
+            raise ConfigFileError(path, None, "", str(exc)) from None
+        sections: Any = dict[str, model_of_one]  # type: ignore[valid-type]
         model = create_model("StudyConditions", __base__=StrictModel,
                              conditions=(sections, ...))
         validate_file(model, path, {"conditions": staged}, marks)

@@ -1,0 +1,207 @@
+"""The device section of a run configuration: one schema per device kind, each opening
+its device.
+
+``device.kind`` names an entry of :data:`qprender.registry.DEVICES`: ``sim`` (the
+simulated finger or hand) and ``can`` (the exoskeleton on a CAN bus, with or without the
+emulator), plus any plugin's. A device schema subclasses
+:class:`~qprender.app.config.DeviceSchema`, declares ``kind: Literal["its_kind"]`` and the
+fields its section may hold, and implements ``open``; it may add configuration-time checks
+in ``check`` (see docs/plugins.md).
+"""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from ..can.calibration import load_calibration
+from ..can.device import CanDevice, open_bus
+from ..can.emulator import Emulator
+from ..can.protocol import Protocol
+from ..device import CommandMode, Device
+from ..device_description import DeviceDescription, StrictModel
+from ..errors import ConfigurationError
+from ..sim import FingerModel, Simulator, relaxed
+from .config import DeviceSchema, Positive, default_of
+
+if TYPE_CHECKING:
+    from .config import Run, RunConfig
+
+
+class FingerConfig(StrictModel):
+    """The simulated finger (per joint; a single value applies to every joint)."""
+
+    stiffness: Positive | list[Positive] = default_of(FingerModel.default, "stiffness")
+    damping: Positive | list[Positive] = default_of(FingerModel.default, "damping")
+    rest_deg: list[float] | None = None
+
+
+class SimulationConfig(StrictModel):
+    """The simulated device and finger (used by ``kind: sim`` and by the emulator)."""
+
+    actuator: Literal["force_source", "geared"] = "force_source"
+    substeps: Annotated[int, Field(ge=1, le=100)] = default_of(Simulator, "substeps")
+    seed: int = 0
+    finger: FingerConfig = FingerConfig()
+    initial_pose_deg: list[float] | None = None
+    #: what :meth:`simulator` builds (a device plugin may give a subclass)
+    simulator_class: ClassVar[type[Simulator]] = Simulator
+
+    def simulator(self, run: Run, seed: int | None = None,
+                  relaxed_user: bool = False) -> Simulator:
+        """The simulated device of ``run`` (the device itself, or the emulator's). With
+        ``relaxed_user`` the simulated user does nothing (calibration asks them to relax);
+        ``seed`` replaces this section's."""
+        kin = run.device.kinematics
+        lo, hi = kin.x_range
+        n = kin.n
+        rest = None if self.finger.rest_deg is None else np.radians(
+            np.resize(self.finger.rest_deg, n))
+        finger = FingerModel.default(n, lo, hi, rest)
+        finger = FingerModel(np.resize(np.asarray(self.finger.stiffness, dtype=float), n),
+                             np.resize(np.asarray(self.finger.damping, dtype=float), n),
+                             finger.rest, lo, hi)
+        x_init = None if self.initial_pose_deg is None else np.radians(
+            np.resize(self.initial_pose_deg, n))
+        return self.simulator_class(
+            run.device, actuator=self.actuator, finger=finger,
+            user=relaxed if relaxed_user else run.scenario.user_torque, dt=run.dt,
+            substeps=self.substeps, seed=self.seed if seed is None else seed, x_init=x_init,
+            sensor_offsets=self.offsets())
+
+    def offsets(self) -> dict[str, Any] | None:
+        """Sensor offsets the simulator adds (only the emulator has them)."""
+        return None
+
+
+class SimDeviceConfig(SimulationConfig, DeviceSchema):
+    """The simulated device (the default: runs anywhere, in lockstep or paced)."""
+
+    kind: Literal["sim"]
+
+    def open(self, run: Run, seed: int | None, stack: ExitStack, *,
+             skip_calibration: bool = False,
+             relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
+        sim = self.simulator(run, seed)
+        stack.enter_context(sim)
+        return sim, sim
+
+
+class EmulatorConfig(SimulationConfig):
+    """The device emulator: in-process on ``interface: virtual`` (tests and demos), or the
+    device side of a two-process bench (``qprender emulate``)."""
+
+    heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = 0.05
+    sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
+        default_factory=dict)
+
+    def offsets(self) -> dict[str, Any] | None:
+        return {str(name): values for name, values in self.sensor_offsets.items()}
+
+
+def command_mode(actuator: str) -> CommandMode:
+    """How an actuator is commanded: a force source takes force, a geared motor PWM."""
+    return CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
+
+
+class CanDeviceConfig(DeviceSchema):
+    """The exoskeleton on a CAN bus. ``interface``, ``channel`` and ``bitrate`` have no
+    defaults and are never taken from the environment or ~/.canrc; ``options`` go to the
+    python-can interface as they are (e.g. ``sleep_after_open: 0`` for ``slcan``).
+
+    With an ``emulator`` section on ``interface: virtual``, ``qprender run`` steps the
+    emulator in-process, in lockstep. On any other interface the emulator runs in a process
+    of its own (``qprender emulate``) and ``run`` is the host alone, as with real hardware.
+    """
+
+    kind: Literal["can"]
+    dbc: str | None = None
+    interface: str
+    channel: str
+    bitrate: Annotated[int, Field(gt=0)]
+    options: dict[str, str | int | float | bool] = Field(default_factory=dict)
+    timeout: Annotated[float, Field(gt=0, le=0.05)] = 0.005
+    heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
+    #: the calibration file (relative to this config); default: beside the description
+    calibration: str | None = None
+    emulator: EmulatorConfig | None = None
+
+    @property
+    def in_process(self) -> bool:
+        """The emulator runs in this process, in lockstep (``interface: virtual``)."""
+        return self.emulator is not None and self.interface == "virtual"
+
+    def message_database(self, config: Path, device: DeviceDescription) -> Path:
+        """``dbc`` relative to the config, else the ``can.dbc`` beside the description.
+
+        Raises:
+            ConfigurationError: the file is not there.
+        """
+        dbc = (config.parent / self.dbc).resolve() if self.dbc else \
+            device.path.parent / "can.dbc"
+        if not dbc.is_file():
+            raise ConfigurationError("device.dbc", f"message database not found: {dbc}")
+        return dbc
+
+    def calibration_file(self, config: Path) -> Path | None:
+        return (config.parent / self.calibration).resolve() if self.calibration else None
+
+    def check(self, spec: RunConfig, device: DeviceDescription, config: Path) -> None:
+        """A real device needs the renderer's own actuator limit; the host's heartbeat
+        must come well within the firmware's timeout; a virtual bus needs the emulator
+        (nothing else can answer on it)."""
+        saturation = [c for c in spec.constraints if c.name == "actuator_saturation"]
+        if self.emulator is None and not saturation:
+            raise ConfigurationError("constraints", "a real device needs an "
+                                     "actuator_saturation constraint (the renderer's own "
+                                     "limit, checked on every answer)")
+        if self.emulator is not None and \
+                self.heartbeat_period >= self.emulator.heartbeat_timeout / 2:
+            raise ConfigurationError("device.heartbeat_period", f"{self.heartbeat_period:g} "
+                                     "s must be under half the firmware's heartbeat timeout "
+                                     f"({self.emulator.heartbeat_timeout:g} s)",
+                                     self.heartbeat_period)
+        self.message_database(config, device)
+        if self.interface == "virtual" and self.emulator is None:
+            raise ConfigurationError("device.emulator", "interface: virtual is in-process "
+                                     "only: it needs an emulator section (nothing else can "
+                                     "answer on it)")
+
+    def open(self, run: Run, seed: int | None, stack: ExitStack, *,
+             skip_calibration: bool = False,
+             relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
+        """The CAN device (armed by the controller right before the loop: the handshake);
+        ``stack`` closes it, sending its final disable frame before its bus, and the
+        emulator's, are shut down. The simulator is the in-process emulator's, or ``None``
+        for real hardware and for an emulator in a process of its own."""
+        assert run.dbc is not None
+        protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
+        # a real device must be calibrated for this very description; the emulator may be
+        calibration = load_calibration(run.device, required=self.emulator is None and
+                                       not skip_calibration, path=run.calibration_file)
+        if not self.in_process:  # real hardware, or the emulator in a process of its own
+            host_bus = open_bus(self.interface, self.channel, self.bitrate, **self.options)
+            actuator = run.device.actuator.kind if self.emulator is None else \
+                self.emulator.actuator
+            device = CanDevice(run.device.kinematics, protocol, host_bus,
+                               command_mode(actuator), run.device.actuator.force_limit_N,
+                               self.timeout, self.heartbeat_period, calibration=calibration)
+            stack.enter_context(device)
+            return device, None
+        assert self.emulator is not None
+        sim = self.emulator.simulator(run, seed, relaxed_user)
+        device_bus = open_bus(self.interface, self.channel, self.bitrate)
+        stack.callback(device_bus.shutdown)
+        emulator = Emulator(device_bus, protocol, sim, self.emulator.heartbeat_timeout,
+                            self.heartbeat_period)
+        host_bus = open_bus(self.interface, self.channel, self.bitrate)
+        device = CanDevice(run.device.kinematics, protocol, host_bus,
+                           command_mode(sim.actuator), sim.force_limit, self.timeout,
+                           self.heartbeat_period, clock=lambda: sim.t,
+                           after_write=emulator.step, calibration=calibration)
+        stack.enter_context(device)
+        return device, sim
