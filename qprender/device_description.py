@@ -97,7 +97,7 @@ KinematicsFile = Annotated[SurrogateFingerFile | HandFile, Field(discriminator="
 class ActuatorFile(StrictModel):
     """Limits of each actuator (all fingers alike)."""
 
-    kind: Literal["geared_linear", "force_source"]
+    kind: Literal["geared", "force_source"]
     force_limit_N: PositiveFloat
     max_speed_m_s: PositiveFloat
     stroke_m: Range

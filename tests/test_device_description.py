@@ -80,6 +80,9 @@ def line_of(text: str, needle: str) -> int:
          "colour", "unknown field"),
         (("  model: surrogate_finger", "  model: tendon_glove"), "kinematics.model", "model:",
          "tendon_glove"),
+        # one actuator vocabulary, the run configuration's: geared or force_source
+        (("  kind: geared ", "  kind: geared_linear "), "actuator.kind", "kind: geared_linear",
+         "input should be 'geared' or 'force_source' (got 'geared_linear')"),
         (("    crank: 70.0", "    crank: 0.0"), "kinematics.geometry.crank", "crank:",
          "must be > 0"),
         (("    rho: [42.77, 22.59]", "    rho: [42.77]"), "kinematics.geometry.rho", "rho:",

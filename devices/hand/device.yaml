@@ -11,7 +11,7 @@ kinematics:
     model: surrogate_finger     # default geometry of devices/index_finger
 
 actuator:
-  kind: geared_linear
+  kind: geared
   force_limit_N: 30.0
   max_speed_m_s: 0.02
   stroke_m: {min: 0.0, max: 0.02}

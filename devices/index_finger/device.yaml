@@ -27,7 +27,7 @@ kinematics:
     margin_deg: 5.0
 
 actuator:
-  kind: geared_linear     # non-backdrivable; the stroke speed follows the PWM duty
+  kind: geared            # non-backdrivable; the stroke speed follows the PWM duty
   force_limit_N: 30.0
   max_speed_m_s: 0.02
   stroke_m: {min: 0.0, max: 0.02}
