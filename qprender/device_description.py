@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .kinematics import FingerGeometry, Hand, Kinematics, SurrogateFinger
+from .kinematics.surrogate_finger import DRAWING
 from .resources import devices_dir
 from .yamlio import ConfigFileError, validate_file
 
@@ -42,36 +43,40 @@ class Range(StrictModel):
         return self
 
 
-_GEOMETRY = FingerGeometry()
+_Two = Annotated[list[float], Field(min_length=2, max_length=2)]
+_PositiveTwo = Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)]
+
+
+def _drawn(name: str) -> Any:
+    value = DRAWING[name]
+    return list(value) if isinstance(value, tuple) else value
 
 
 class GeometryFile(StrictModel):
-    """:class:`~qprender.kinematics.FingerGeometry` as written in the file [mm, degrees]."""
+    """:class:`~qprender.kinematics.FingerGeometry` as drawn, in the file [mm, degrees];
+    built into SI (:meth:`FingerGeometry.from_drawing`)."""
 
-    # the defaults are written once, in kinematics.FingerGeometry
-    L1: PositiveFloat = _GEOMETRY.L1
-    L2: PositiveFloat = _GEOMETRY.L2
-    A: Annotated[list[float], Field(min_length=2, max_length=2)] = list(_GEOMETRY.A)
-    crank: PositiveFloat = _GEOMETRY.crank
-    rho: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = list(_GEOMETRY.rho)
-    beta_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = list(
-        _GEOMETRY.beta_deg)
-    h: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = list(_GEOMETRY.h)
-    G: Annotated[list[float], Field(min_length=2, max_length=2)] = list(_GEOMETRY.G)
-    lever: PositiveFloat = _GEOMETRY.lever
-    lever_angle_deg: float = _GEOMETRY.lever_angle_deg
-    stroke_offset: PositiveFloat = _GEOMETRY.stroke_offset
-    theta_ref_deg: float = _GEOMETRY.theta_ref_deg
-    x_lower_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = list(
-        _GEOMETRY.x_lower_deg)
-    x_upper_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = list(
-        _GEOMETRY.x_upper_deg)
-    margin_deg: NonNegativeFloat = _GEOMETRY.margin_deg
+    # the defaults are written once, in kinematics.surrogate_finger.DRAWING
+    L1: PositiveFloat = _drawn("L1")
+    L2: PositiveFloat = _drawn("L2")
+    A: _Two = _drawn("A")
+    crank: PositiveFloat = _drawn("crank")
+    rho: _PositiveTwo = _drawn("rho")
+    beta_deg: _Two = _drawn("beta_deg")
+    h: _PositiveTwo = _drawn("h")
+    G: _Two = _drawn("G")
+    lever: PositiveFloat = _drawn("lever")
+    lever_angle_deg: float = _drawn("lever_angle_deg")
+    stroke_offset: PositiveFloat = _drawn("stroke_offset")
+    theta_ref_deg: float = _drawn("theta_ref_deg")
+    x_lower_deg: _Two = _drawn("x_lower_deg")
+    x_upper_deg: _Two = _drawn("x_upper_deg")
+    margin_deg: NonNegativeFloat = _drawn("margin_deg")
 
     def build(self) -> FingerGeometry:
         d: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
                              for k, v in self.model_dump().items()}
-        return FingerGeometry(**d)
+        return FingerGeometry.from_drawing(d)
 
 
 class SurrogateFingerFile(StrictModel):

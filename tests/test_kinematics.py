@@ -184,7 +184,7 @@ def test_a_jump_in_the_input_still_converges_on_the_physical_branch() -> None:
 
 def test_pad_forces_to_joint_torques() -> None:
     """γ2 = F2·c2, γ1 = F1·c1 + F2·(c2 + L1 cos q2), the transpose of Φ_x (virtual work)."""
-    L1 = FINGER.geometry.L1 * 1e-3
+    L1 = FINGER.geometry.L1
     for x, q in grid()[::7]:
         F = np.array([1.3, -0.7])
         c1, c2 = FINGER.slider_travel(q, x)

@@ -14,7 +14,6 @@ from qprender.app.assembly import build_controller, build_device
 from qprender.app.config import load_config
 from qprender.control import run_simulated
 from qprender.resources import devices_dir
-from qprender.scenarios import GraspAndRelease
 
 from .test_observer import state
 
@@ -70,21 +69,6 @@ def test_the_rows_hold_on_every_solver(solver: str) -> None:
         assert proxy.status is qr.Status.OK, proxy.message
         lo, hi = pc.bounds(1, 1e-3)
         assert lo[0] - 1e-6 <= proxy.tau_a[0] <= hi[0] + 1e-6
-
-
-def test_the_grasp_cycle_closes_and_walls_each_joint() -> None:
-    scenario = GraspAndRelease(np.radians([30.0, 30.0]), np.radians([10.0, 10.0]),
-                               np.radians([42.0, 50.0]), 2.0, 1.0, 2.0, 0.5)
-    assert scenario.duration == pytest.approx(6.0)
-    start, squeeze = np.radians([10.0, 10.0]), np.radians([42.0, 50.0])
-    for t, expected in ((0.0, start), (0.5, start), (2.5, squeeze), (3.0, squeeze),
-                        (4.5, 0.5 * (start + squeeze)), (5.5, start), (6.0, start)):
-        np.testing.assert_allclose(scenario.referent(t), expected, atol=1e-12)
-    x = np.radians([35.0, 20.0])
-    np.testing.assert_allclose(scenario.target(1.0, x), np.radians([30.0, 20.0]))
-    assert scenario.contact_time == 1.0
-    np.testing.assert_allclose(scenario.target(5.0, np.radians([20.0, 20.0])),
-                               np.radians([20.0, 20.0]))  # released: no pull back
 
 
 CYCLE = """

@@ -21,7 +21,8 @@ DEVICE = HERE.parents[1] / "devices" / "index_finger" / "device.yaml"
 
 def main() -> None:
     kin = qr.load_device(DEVICE).kinematics
-    g = kin.geometry  # type: ignore[attr-defined]
+    g = kin.geometry  # type: ignore[attr-defined]  # SI; this figure is drawn in mm
+    mm = 1e3
     lo, hi = kin.x_range
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
 
@@ -30,17 +31,17 @@ def main() -> None:
         x = np.radians(x_deg)
         q = kin.inverse(x)
         q1, phi = x[0], x[0] + x[1]
-        P = g.L1 * np.array([np.cos(q1), -np.sin(q1)])
-        T = P + g.L2 * np.array([np.cos(phi), -np.sin(phi)])
+        P = mm * g.L1 * np.array([np.cos(q1), -np.sin(q1)])
+        T = P + mm * g.L2 * np.array([np.cos(phi), -np.sin(phi)])
         B, R1, R2 = kin.hinge_points(q)  # type: ignore[attr-defined]
-        A = np.array(g.A)
+        A = mm * np.array(g.A)
         ax.plot([0, P[0], T[0]], [0, P[1], T[1]], "-o", color=colour, lw=3,
                 label=f"finger q = ({x_deg[0]}°, {x_deg[1]}°)")
         ax.plot([A[0], B[0]], [A[1], B[1]], "-", color=colour, lw=1.5)
         ax.plot([R1[0], B[0], R2[0]], [R1[1], B[1], R2[1]], "--", color=colour, lw=1.2)
         ax.plot([R1[0], R2[0]], [R1[1], R2[1]], "s", color=colour, ms=5)
-    ax.plot(*g.G, "k^", ms=8, label="actuator base G")
-    ax.plot(*g.A, "ko", ms=6, label="crank pivot A")
+    ax.plot(*(mm * np.array(g.G)), "k^", ms=8, label="actuator base G")
+    ax.plot(*(mm * np.array(g.A)), "ko", ms=6, label="crank pivot A")
     ax.set_aspect("equal")
     ax.set_xlabel("x, distal [mm]")
     ax.set_ylabel("y, dorsal [mm]")

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -49,32 +50,70 @@ def _e(a: float) -> FloatArray:
     return np.array([np.cos(a), np.sin(a)])
 
 
+#: The surrogate's linkage as drawn [mm, degrees] (docs/simulator.md): written once here,
+#: the defaults of a device description's ``geometry`` section and, in SI, of
+#: :meth:`FingerGeometry.default`. Angle entries carry ``_deg`` in their name.
+DRAWING: dict[str, float | tuple[float, float]] = {
+    "L1": 45.0, "L2": 25.0, "A": (0.0, 10.0), "crank": 70.0, "rho": (42.77, 22.59),
+    "beta_deg": (-172.86, -116.79), "h": (12.0, 6.0), "G": (-60.0, 20.0), "lever": 20.0,
+    "lever_angle_deg": 90.0, "stroke_offset": 55.61, "theta_ref_deg": 15.0,
+    "x_lower_deg": (0.0, 0.0), "x_upper_deg": (45.0, 60.0), "margin_deg": 5.0,
+}
+
+
+def _si(value: float | tuple[float, ...] | list[float], factor: float | None
+        ) -> float | tuple[float, ...]:
+    """mm → m (``factor``) or degrees → radians (``None``), element-wise."""
+    def one(v: float) -> float:
+        return math.radians(v) if factor is None else float(v) * factor
+    return tuple(one(v) for v in value) if isinstance(value, tuple | list) else one(value)
+
+
 @dataclass(frozen=True)
 class FingerGeometry:
-    """Parameters of the surrogate finger module [mm, degrees]; defaults: docs/simulator.md."""
+    """Parameters of the surrogate finger module, in SI [m, rad]: link lengths ``L1``,
+    ``L2``; crank pivot ``A`` and actuator base ``G`` (points); ``crank``; rocker hinge
+    radii ``rho`` and angles ``beta``; slider heights ``h``; actuator ``lever`` at
+    ``lever_angle`` from the crank; ``stroke_offset``; the crank angle at zero stroke
+    ``theta_ref``; the workspace ``x_lower``–``x_upper`` and its ``margin``. A device
+    description writes them as drawn, in mm and degrees (:meth:`from_drawing`)."""
 
-    L1: float = 45.0
-    L2: float = 25.0
-    A: tuple[float, float] = (0.0, 10.0)
-    crank: float = 70.0
-    rho: tuple[float, float] = (42.77, 22.59)
-    beta_deg: tuple[float, float] = (-172.86, -116.79)
-    h: tuple[float, float] = (12.0, 6.0)
-    G: tuple[float, float] = (-60.0, 20.0)
-    lever: float = 20.0
-    lever_angle_deg: float = 90.0
-    stroke_offset: float = 55.61
-    theta_ref_deg: float = 15.0
-    x_lower_deg: tuple[float, float] = (0.0, 0.0)
-    x_upper_deg: tuple[float, float] = (45.0, 60.0)
-    margin_deg: float = 5.0
+    L1: float
+    L2: float
+    A: tuple[float, float]
+    crank: float
+    rho: tuple[float, float]
+    beta: tuple[float, float]
+    h: tuple[float, float]
+    G: tuple[float, float]
+    lever: float
+    lever_angle: float
+    stroke_offset: float
+    theta_ref: float
+    x_lower: tuple[float, float]
+    x_upper: tuple[float, float]
+    margin: float
 
     def __post_init__(self) -> None:
         for name in ("L1", "L2", "crank", "lever"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be > 0 mm (got {getattr(self, name)!r})")
-        if not all(lo < hi for lo, hi in zip(self.x_lower_deg, self.x_upper_deg, strict=True)):
-            raise ValueError("x_upper_deg: must exceed x_lower_deg for every joint")
+                raise ValueError(f"{name}: must be > 0 (got {getattr(self, name)!r})")
+        if not all(lo < hi for lo, hi in zip(self.x_lower, self.x_upper, strict=True)):
+            raise ValueError("x_upper: must exceed x_lower for every joint")
+
+    @classmethod
+    def from_drawing(cls, values: dict[str, Any]) -> FingerGeometry:
+        """The geometry from values as drawn (:data:`DRAWING`'s names and units: lengths
+        in mm, angles in degrees under ``name_deg``); a missing entry takes the default."""
+        drawn = {**DRAWING, **values}
+        return cls(**{name.removesuffix("_deg"): _si(value, None if name.endswith("_deg")
+                                                     else _MM)
+                      for name, value in drawn.items()})  # type: ignore[arg-type]
+
+    @classmethod
+    def default(cls) -> FingerGeometry:
+        """The surrogate's geometry (:data:`DRAWING` in SI)."""
+        return cls.from_drawing({})
 
 
 def _slope(c1: float, c2: float, coupling: float, a: float, b: float, c: float,
@@ -119,26 +158,30 @@ class SurrogateFinger(Kinematics):
 
     def __init__(self, geometry: FingerGeometry | None = None, tol: float = 1e-12,
                  max_iter: int = 30) -> None:
-        self.geometry = g = geometry or FingerGeometry()
+        self.geometry = g = geometry or FingerGeometry.default()
         self.tol, self.max_iter = tol, max_iter
-        self._A, self._G = np.array(g.A), np.array(g.G)
-        self._rho = np.array(g.rho)
-        self._beta = np.radians(g.beta_deg)
-        self._h = np.array(g.h)
-        self._alpha = np.radians(g.lever_angle_deg)
+        # the closure is solved in mm (its tolerance, the slider travels): lengths in mm
+        self._L1, self._L1_m = g.L1 / _MM, g.L1
+        self._crank, self._lever = g.crank / _MM, g.lever / _MM
+        self._stroke_offset = g.stroke_offset / _MM
+        self._A, self._G = np.array(g.A) / _MM, np.array(g.G) / _MM
+        self._rho = np.array(g.rho) / _MM
+        self._beta = np.array(g.beta)
+        self._h = np.array(g.h) / _MM
+        self._alpha = float(g.lever_angle)
         d = self._A - self._G
         self._d2 = float(d @ d)
         self._R = float(np.hypot(*d))
         self._psi = float(np.arctan2(d[1], d[0]))
         # the slider-crank branch through the reference crank angle
         s0 = self._cos_arg(0.0)
-        ref = np.radians(g.theta_ref_deg)
+        ref = float(g.theta_ref)
         cands = [self._psi - self._alpha + sgn * np.arccos(s0) for sgn in (1.0, -1.0)]
         wrapped = [abs((c - ref + np.pi) % (2 * np.pi) - np.pi) for c in cands]
         self._branch = 1.0 if wrapped[0] <= wrapped[1] else -1.0
-        self._x_lo = np.radians(g.x_lower_deg)
-        self._x_hi = np.radians(g.x_upper_deg)
-        self._margin = np.radians(g.margin_deg)
+        self._x_lo = np.array(g.x_lower)
+        self._x_hi = np.array(g.x_upper)
+        self._margin = float(g.margin)
         #: the workspace with its margin, as plain floats ((lo0, lo1), (hi0, hi1)) [rad]
         self._bounds = (tuple((self._x_lo - self._margin).tolist()),
                         tuple((self._x_hi + self._margin).tolist()))
@@ -209,14 +252,14 @@ class SurrogateFinger(Kinematics):
     def _newton_step(self, q_mm: FloatArray, x: FloatArray) -> FloatArray:
         f1, f2, c1, c2 = self._evaluate(q_mm, x)
         d1 = f1 / c1
-        d2 = (f2 - (c2 + self.geometry.L1 * math.cos(float(x[1]))) * d1) / c2
+        d2 = (f2 - (c2 + self._L1 * math.cos(float(x[1]))) * d1) / c2
         return np.array([d1, d2])
 
     def _newton_x(self, q_mm: FloatArray, x: FloatArray
                   ) -> tuple[FloatArray, float, float, tuple[float, ...] | None] | None:
         """Newton on x; the solution, its slider travels (c1, c2) [mm] and ∂x/∂q there
         (row-major, per mm of l_x and per rad of q_B), or ``None``."""
-        L1 = self.geometry.L1
+        L1 = self._L1
         x1, x2 = float(x[0]), float(x[1])
         for _ in range(self.max_iter):
             f1, f2, c1, c2, a, b, c, d = self._evaluate(q_mm, (x1, x2), derivatives=True)
@@ -254,7 +297,7 @@ class SurrogateFinger(Kinematics):
         q1 = angle(R[0], float(self._h[0]))
         if q1 is None:
             return None
-        P = self.geometry.L1 * np.array([np.cos(q1), -np.sin(q1)])
+        P = self._L1 * np.array([np.cos(q1), -np.sin(q1)])
         phi = angle(R[1] - P, float(self._h[1]))
         if phi is None:
             return None
@@ -272,7 +315,7 @@ class SurrogateFinger(Kinematics):
             slope: tuple[float, ...] | None = solved[4:]  # the forward solve's, at this point
         else:
             _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, xv, derivatives=True)
-            coupling = c2 + self.geometry.L1 * math.cos(float(xv[1]))
+            coupling = c2 + self._L1 * math.cos(float(xv[1]))
             slope = _slope(c1, c2, coupling, a, b, c, d)
         if slope is None:
             raise KinematicsError(f"the closure is singular at q={q!r} (a slider at 0)", q=q)
@@ -336,7 +379,7 @@ class SurrogateFinger(Kinematics):
         F = np.asarray(forces, dtype=np.float64)
         xv = np.asarray(x, dtype=np.float64)
         c1, c2 = self.slider_travel(q, xv)
-        L1 = self.geometry.L1 * _MM
+        L1 = self._L1_m
         return np.array([F[0] * c1 + F[1] * (c2 + L1 * np.cos(xv[1])), F[1] * c2])
 
     pads = 2
@@ -348,14 +391,14 @@ class SurrogateFinger(Kinematics):
         xv = np.asarray(x, dtype=np.float64)
         c1, c2 = self.slider_travel(q, xv)
         F2 = g[1] / c2
-        F1 = (g[0] - F2 * (c2 + self.geometry.L1 * _MM * math.cos(float(xv[1])))) / c1
+        F1 = (g[0] - F2 * (c2 + self._L1_m * math.cos(float(xv[1])))) / c1
         return np.array([F1, F2])
 
     def hinge_points(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(B, R1, R2) in the model frame [mm], for drawing."""
         q_mm = self._to_mm(q)
         th, _ = self._theta(float(q_mm[0]))
-        B = self._A + self.geometry.crank * _e(th)
+        B = self._A + self._crank * _e(th)
         R1x, R1y, R2x, R2y, *_ = self._hinges(q_mm)
         return B, np.array([R1x, R1y]), np.array([R2x, R2y])
 
@@ -368,19 +411,17 @@ class SurrogateFinger(Kinematics):
         return np.array([qv[0] / _MM, qv[1]])
 
     def _cos_arg(self, l_mm: float) -> float:
-        g = self.geometry
-        L = l_mm + g.stroke_offset
-        return (L * L - self._d2 - g.lever**2) / (2.0 * g.lever * self._R)
+        L = l_mm + self._stroke_offset
+        return (L * L - self._d2 - self._lever**2) / (2.0 * self._lever * self._R)
 
     def _theta(self, l_mm: float) -> tuple[float, float]:
         """θ and dθ/dl_x [rad/mm]."""
-        g = self.geometry
         c = self._cos_arg(l_mm)
         if not -1.0 < c < 1.0:
             raise KinematicsError(f"stroke l_x={l_mm * _MM:.4g} m is beyond the slider-crank")
         theta = self._psi - self._alpha + self._branch * math.acos(c)
-        L = l_mm + g.stroke_offset
-        dtheta = -self._branch / math.sqrt(1.0 - c * c) * L / (g.lever * self._R)
+        L = l_mm + self._stroke_offset
+        dtheta = -self._branch / math.sqrt(1.0 - c * c) * L / (self._lever * self._R)
         return theta, dtheta
 
     def _hinges(self, q_mm: FloatArray) -> Hinges:
@@ -397,7 +438,7 @@ class SurrogateFinger(Kinematics):
 
     def _compute_hinges(self, q_mm: FloatArray) -> Hinges:
         th, dth = self._theta(float(q_mm[0]))
-        crank = self.geometry.crank
+        crank = self._crank
         Bx = self._A[0] + crank * math.cos(th)
         By = self._A[1] + crank * math.sin(th)
         dBx, dBy = -crank * math.sin(th), crank * math.cos(th)
@@ -418,7 +459,7 @@ class SurrogateFinger(Kinematics):
          dR2y_dqb) = self._hinges(q_mm)
         q1, phi = float(x[0]), float(x[0]) + float(x[1])
         c1q, s1q, cph, sph = math.cos(q1), math.sin(q1), math.cos(phi), math.sin(phi)
-        L1 = self.geometry.L1
+        L1 = self._L1
         vx, vy = R2x - L1 * c1q, R2y + L1 * s1q  # R2 − P
         f1 = s1q * R1x + c1q * R1y - float(self._h[0])
         f2 = sph * vx + cph * vy - float(self._h[1])
@@ -445,7 +486,7 @@ class SurrogateFinger(Kinematics):
         """Φ_q (per mm of l_x, per rad of q_B) and Φ_x (per rad), in mm."""
         _, _, c1, c2, a, b, c, d = self._evaluate(q_mm, x, derivatives=True)
         Phi_q = np.array([[a, b], [c, d]])
-        Phi_x = np.array([[c1, 0.0], [c2 + self.geometry.L1 * math.cos(float(x[1])), c2]])
+        Phi_x = np.array([[c1, 0.0], [c2 + self._L1 * math.cos(float(x[1])), c2]])
         return Phi_q, Phi_x
 
     def _check_workspace(self, x: FloatArray, q: object = None, pose: object = None) -> None:

@@ -61,7 +61,8 @@ def subject_device(base: DeviceDescription,
     if len(subjects) != len(modules):
         raise ConfigurationError("study.device", f"{len(modules)} finger modules for "
                                  f"{len(subjects)} fingers of a subject")
-    fitted = [SurrogateFinger(dataclasses.replace(f.geometry, L1=s.L1_mm, L2=s.L2_mm))
+    fitted = [SurrogateFinger(dataclasses.replace(f.geometry, L1=s.L1_mm * 1e-3,
+                                                     L2=s.L2_mm * 1e-3))
               for f, s in zip(modules, subjects, strict=True)]
     kin: Kinematics = Hand(fitted) if isinstance(base.kinematics, Hand) else fitted[0]
     return dataclasses.replace(base, kinematics=kin)
