@@ -143,9 +143,12 @@ class BuildContext:
 
 
 class StrategySchema(StrictModel):
-    """Base of a strategy's schema: a ``name`` literal (its registry name) and ``build``."""
+    """Base of a strategy's schema: a ``name`` literal (its registry name), the rendering
+    stiffness K_i every strategy renders, and ``build``."""
 
     name: str
+    #: K_i [N·m/rad]: one value, or one per joint
+    stiffness: Positive | list[Positive]
 
     def build(self, ctx: BuildContext) -> strat.Strategy:
         """The strategy this section describes."""
@@ -288,7 +291,6 @@ class RlsKst(EstimatorSchema):
 
 class ForceSpaceConfig(StrategySchema):
     name: Literal["force_space"]
-    stiffness: Positive | list[Positive]
 
     def build(self, ctx: BuildContext) -> strat.ForceSpace:
         return strat.ForceSpace(self.stiffness)
@@ -296,7 +298,6 @@ class ForceSpaceConfig(StrategySchema):
 
 class OperationalSpaceConfig(StrategySchema):
     name: Literal["operational_space"]
-    stiffness: Positive | list[Positive]
     #: one of the estimators' schemas (the registry's union, see run_config_model)
     user_stiffness: EstimatorSchema
 
@@ -308,7 +309,6 @@ class OperationalSpaceConfig(StrategySchema):
 
 class ActuatorSpaceConfig(StrategySchema):
     name: Literal["actuator_space"]
-    stiffness: Positive | list[Positive]
     #: K_q per actuator; none: from the current J_a each step; ``workspace_average``: one
     #: constant averaged over the device's workspace (the paper's "avg")
     actuator_stiffness: Positive | list[Positive] | Literal["workspace_average"] | None = None
@@ -326,7 +326,6 @@ class ActuatorSpaceConfig(StrategySchema):
 
 class NaiveConfig(StrategySchema):
     name: Literal["naive"]
-    stiffness: Positive | list[Positive]
 
     def build(self, ctx: BuildContext) -> strat.Naive:
         return strat.Naive(self.stiffness)

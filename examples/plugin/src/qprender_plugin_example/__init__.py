@@ -74,8 +74,7 @@ class WeightedForceSpace(Strategy):
 class WeightedForceSpaceConfig(StrategySchema):
     """``strategy: {name: weighted_force_space, stiffness: 0.5, weights: [1.0, 4.0]}``"""
 
-    name: Literal["weighted_force_space"]
-    stiffness: Positive | list[Positive]
+    name: Literal["weighted_force_space"]  # stiffness (K_i) comes with StrategySchema
     weights: list[Positive] = Field(min_length=1)
 
     def build(self, ctx: BuildContext) -> WeightedForceSpace:
