@@ -43,17 +43,15 @@ from .strategies import (
 )
 
 if TYPE_CHECKING:
-    from .app.config import load_config
     from .device_description import DeviceDescription, load_device
     from .yamlio import ConfigFileError
 
 __version__ = "0.1.0"
 
-#: Names of the application layer (configuration files, device descriptions), imported on
-#: first use so that ``import qprender`` loads the rendering core only (no pydantic, no
-#: yaml): name → module.
+#: The device descriptions (files, read with pydantic and yaml), imported on first use so
+#: that ``import qprender`` loads the rendering core only: name → module. A run
+#: configuration is the application's: ``qprender.app.load_config``.
 _LAZY = {
-    "load_config": "app.config",
     "ConfigFileError": "yamlio",
     "DeviceDescription": "device_description",
     "load_device": "device_description",
@@ -104,7 +102,6 @@ __all__ = [
     "UnsupportedProblem",
     "__version__",
     "available_solvers",
-    "load_config",
     "load_device",
     "passivity",
     "render",

@@ -70,16 +70,18 @@ def test_from_jacobian_validates_what_is_not_a_models_output(case):
 
 
 def test_import_qprender_loads_the_core_only() -> None:
-    """The rendering core imports no pydantic and no yaml; the application names
-    (load_config, load_device, ...) are imported when first used."""
+    """The rendering core imports no pydantic and no yaml; the device descriptions
+    (load_device, ...) are imported when first used; a run configuration is the
+    application's (qprender.app.load_config), not a root name."""
     import subprocess
     import sys
 
     code = ("import sys, qprender as qr; "
             "assert 'pydantic' not in sys.modules and 'yaml' not in sys.modules, 'eager'; "
-            "assert 'load_config' in dir(qr); "
+            "assert 'load_config' not in dir(qr) and 'load_device' in dir(qr); "
             "qr.load_device; assert 'pydantic' in sys.modules; "
-            "from qprender import load_config, ConfigFileError, DeviceDescription; "
+            "from qprender import ConfigFileError, DeviceDescription; "
+            "from qprender.app import load_config; "
             "print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)

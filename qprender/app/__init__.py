@@ -4,5 +4,12 @@ command (:mod:`.cli`, one module per command group), the MCAP log (:mod:`.log`),
 figures (:mod:`.plots`) and the simulated study (:mod:`.study`).
 
 Importing :mod:`qprender` does not import this package (it needs pydantic, yaml, typer,
-rich and mcap); ``qprender.load_config`` imports it on first use.
+rich and mcap). Its entry point for Python users is :func:`load_config`::
+
+    from qprender.app import load_config
+    run = load_config("devices/index_finger/configs/grasp-force-space.yaml")
 """
+
+from .config import Run, load_config
+
+__all__ = ["Run", "load_config"]
