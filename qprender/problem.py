@@ -116,7 +116,10 @@ class QP:
         """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
         # a sum is finite only if every term is (barring overflow, which the exact check
         # below then settles): one reduction per array instead of an isfinite pass
-        total = self.P.sum() + self.q.sum() + self.A.sum() + self.b.sum() + self.G.sum()
+        # (np.add.reduce is what ndarray.sum calls, without its Python wrapper)
+        add = np.add.reduce
+        total = add(self.P, None) + add(self.q, None) + add(self.A, None) \
+            + add(self.b, None) + add(self.G, None)
         if not np.isfinite(total) and not (
             np.isfinite(self.P).all() and np.isfinite(self.q).all()
             and np.isfinite(self.A).all() and np.isfinite(self.b).all()
@@ -126,7 +129,7 @@ class QP:
         # bounds may be infinite but never NaN: lower is −inf or finite and upper +inf or
         # finite, so Σlower − Σupper is NaN only for a NaN (or an odd +inf lower bound,
         # which the exact check then clears)
-        if not np.isnan(self.lower.sum() - self.upper.sum()):
+        if not np.isnan(add(self.lower, None) - add(self.upper, None)):
             return True
         return not (np.isnan(self.lower).any() or np.isnan(self.upper).any())
 

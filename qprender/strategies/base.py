@@ -66,6 +66,7 @@ class Strategy(ABC):
 
     def __init__(self, stiffness: ArrayLike) -> None:
         self._stiffness = positive_parameter(stiffness, "stiffness")
+        self._diagonals: dict[int, FloatArray] = {}
 
     @property
     def stiffness(self) -> FloatArray:
@@ -74,8 +75,13 @@ class Strategy(ABC):
         return k
 
     def stiffness_diagonal(self, n: int) -> FloatArray:
-        """The diagonal of K_i for n joints [N·m/rad]."""
-        return broadcast(self._stiffness, n, "stiffness")
+        """The diagonal of K_i for n joints [N·m/rad], built once per n (read-only)."""
+        diagonal = self._diagonals.get(n)
+        if diagonal is None:
+            diagonal = broadcast(self._stiffness, n, "stiffness")
+            diagonal.setflags(write=False)
+            self._diagonals[n] = diagonal
+        return diagonal
 
     def desired_torque(self, state: RenderState, x_d: FloatArray) -> FloatArray:
         """γ_d = K_i (x_d − x) [N·m] (eq. 2)."""
