@@ -24,8 +24,10 @@ registry                      entry-point group          an entry is
 A schema is a pydantic model with a ``name`` (or, for estimators and devices, ``kind``)
 literal equal to its registry name and a ``build(context)`` method returning the runtime
 object (a device's schema has ``open`` instead, :mod:`qprender.app.devices`); see
-:mod:`qprender.app.config` and ``docs/plugins.md``. The solvers have their own registry,
-:mod:`qprender.solvers.registry`, because their names also depend on what is installed.
+:mod:`qprender.app.config` and ``docs/plugins.md``. The native solver backends are a
+registry of the same shape, ``qprender.solvers.registry.NATIVE`` (group
+``qprender.solvers``, an entry is a backend class), whose names are listed by
+:func:`qprender.available_solvers` only where their module imports.
 """
 
 from __future__ import annotations

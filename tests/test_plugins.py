@@ -10,6 +10,7 @@ import subprocess
 import sys
 from contextlib import ExitStack
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -253,3 +254,50 @@ def test_an_estimator_blend_reaches_the_regularizer(tmp_path: Path) -> None:
     limits = run.strategy.estimator.regularizer.limits  # type: ignore[attr-defined]
     assert limits.blend == 0.25
     np.testing.assert_array_equal(limits.target, np.diag([0.5, 0.5]))
+
+
+def test_a_solver_backend_plugin_is_available_by_name_and_still_guarded() -> None:
+    """The native backends are a registry like the others (group ``qprender.solvers``): a
+    registered backend is listed and used by name; its answers go through the guard like
+    any solver's; without ``bounded = True`` it is kept out of the device loop."""
+    from qprender.solvers import loop_solvers, make_backend
+    from qprender.solvers.base import SolverResult
+    from qprender.solvers.registry import NATIVE
+
+    NATIVE.register("exact", "qprender.solvers.closed_form:ClosedFormBackend")
+    NATIVE.register("liar", "tests.test_plugins:LyingBackend")
+    NATIVE.register("absent", "qprender_no_such_solver:Backend")
+    try:
+        assert {"exact", "liar"} <= set(available_solvers())
+        assert "absent" not in available_solvers()
+        assert "exact" in loop_solvers() and "liar" not in loop_solvers()
+        case = make_case(5, 4, 1)
+        strategy = qr.ForceSpace(case.k)
+        exact = qr.render(case.state, case.x_d, strategy, solver="exact")
+        assert exact.status is qr.Status.OK
+        lied = qr.render(case.state, case.x_d, strategy, solver="liar")
+        assert lied.status is qr.Status.FALLBACK  # "solved" is never trusted
+        np.testing.assert_allclose(lied.tau_a, exact.tau_a, rtol=1e-9)
+        assert LyingBackend.calls and isinstance(LyingBackend.calls[0], SolverResult)
+        with pytest.raises(qr.SolverNotFound, match="No module named 'qprender_no_such"):
+            make_backend("absent")
+    finally:
+        for name in ("exact", "liar", "absent"):
+            NATIVE.unregister(name)
+    assert "exact" not in available_solvers()
+
+
+class LyingBackend:
+    """A backend that claims success with an answer far from the optimum."""
+
+    calls: ClassVar[list[object]] = []
+
+    def solve(self, problem: object) -> object:
+        from qprender.solvers.base import SolverResult
+
+        result = SolverResult(np.full(4, 1e3), True, 1, "solved")
+        LyingBackend.calls.append(result)
+        return result
+
+    def reset(self) -> None:
+        pass

@@ -40,6 +40,9 @@ class Backend(ABC):
 
     #: The registry name.
     name: ClassVar[str]
+    #: Every solve stops within an iteration (and, where it can, a time) limit, so the
+    #: backend may run in the device loop (:func:`~qprender.solvers.loop_solvers`).
+    bounded: ClassVar[bool] = False
 
     def solve(self, problem: RenderProblem) -> SolverResult:
         """Solve one step's problem. May raise for bad data; the renderer catches that."""

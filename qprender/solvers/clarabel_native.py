@@ -40,6 +40,7 @@ class ClarabelBackend(Backend):
     """Native Clarabel with a kept solver object and data updates."""
 
     name = "clarabel"
+    bounded = True
 
     def __init__(self, **settings: Any) -> None:
         self.settings = {**SETTINGS, **settings}

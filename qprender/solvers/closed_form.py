@@ -22,6 +22,7 @@ class ClosedFormBackend(Backend):
     """
 
     name = "closed-form"
+    bounded = True
 
     def solve(self, problem: RenderProblem) -> SolverResult:
         closed = problem.closed_form()

@@ -28,6 +28,7 @@ class DAQPBackend(Backend):
     """Native DAQP with a kept ``daqp.Model``."""
 
     name = "daqp"
+    bounded = True
 
     def __init__(self, **settings: float) -> None:
         known = set(daqp.Model().settings)  # DAQP itself ignores names it does not know

@@ -36,6 +36,7 @@ class OSQPBackend(Backend):
     """Native OSQP with a kept workspace, data updates and warm start."""
 
     name = "osqp"
+    bounded = True
 
     def __init__(self, **settings: Any) -> None:
         self.settings = {**SETTINGS, **settings}

@@ -1,10 +1,12 @@
 """Solvers by name: which work here, and a fresh backend for a name.
 
-Names: ``closed-form``; ``daqp``, ``osqp``, ``clarabel`` (native APIs with kept
-workspaces); any other solver installed for ``qpsolvers`` (``proxqp``, ``quadprog``,
-``piqp``, ...); and ``qpsolvers:NAME`` to force the generic path for any of them. The name
-is looked up before anything is called, so an error inside a solver is never reported as
-"solver not found".
+Names: ``closed-form``; the native backends of :data:`NATIVE` (``daqp``, ``osqp``,
+``clarabel``: their own APIs with kept workspaces, plus any a plugin adds in the
+``qprender.solvers`` entry-point group, a :class:`~qprender.solvers.base.Backend` class);
+any other solver installed for ``qpsolvers`` (``proxqp``, ``quadprog``, ``piqp``, ...); and
+``qpsolvers:NAME`` to force the generic path for any of them. A native backend is available
+when its module imports (it imports its solver package). The name is looked up before
+anything is called, so an error inside a solver is never reported as "solver not found".
 """
 
 from __future__ import annotations
@@ -14,18 +16,19 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
-from ..errors import ConfigurationError, SolverNotFound
+from ..errors import ConfigurationError, PluginError, SolverNotFound
+from ..registry import Registry, load_target
 from .base import Backend
 
 CLOSED_FORM = "closed-form"
 GENERIC_PREFIX = "qpsolvers:"
 
-#: name → (module of ours, class name, third-party package it needs)
-_NATIVE: dict[str, tuple[str, str, str]] = {
-    "daqp": ("daqp_native", "DAQPBackend", "daqp"),
-    "osqp": ("osqp_native", "OSQPBackend", "osqp"),
-    "clarabel": ("clarabel_native", "ClarabelBackend", "clarabel"),
-}
+#: The native backends by name, in the one registry shape (:mod:`qprender.registry`).
+NATIVE = Registry("solver", "qprender.solvers", {
+    "daqp": "qprender.solvers.daqp_native:DAQPBackend",
+    "osqp": "qprender.solvers.osqp_native:OSQPBackend",
+    "clarabel": "qprender.solvers.clarabel_native:ClarabelBackend",
+}, field="solver.name")
 
 
 @cache
@@ -35,6 +38,27 @@ def _importable(package: str) -> bool:
     except ImportError:
         return False
     return True
+
+
+def _native(name: str) -> Callable[..., Backend] | PluginError:
+    """The backend class of a native name, or why it cannot be imported here (its solver
+    package is missing, or a plugin is broken)."""
+    entry = NATIVE.entry(name)
+    return _load_native(entry.name, entry.target, entry.origin)
+
+
+@cache
+def _load_native(name: str, target: str, origin: str) -> Callable[..., Backend] | PluginError:
+    try:
+        backend: Callable[..., Backend] = load_target(target, f"solver {name!r} from {origin}",
+                                                      NATIVE.field)
+    except PluginError as exc:
+        return exc
+    return backend
+
+
+def _native_names() -> list[str]:
+    return [n for n in NATIVE.names() if not isinstance(_native(n), PluginError)]
 
 
 def _qpsolvers_names() -> list[str]:
@@ -48,10 +72,10 @@ def _qpsolvers_names() -> list[str]:
 def available_solvers() -> list[str]:
     """Every solver name that works on this machine, closed form first."""
     generic = _qpsolvers_names()
-    names = [CLOSED_FORM]
-    names += [n for n, (_, _, pkg) in _NATIVE.items() if _importable(pkg)]
-    names += [n for n in generic if n not in _NATIVE]
-    names += [GENERIC_PREFIX + n for n in generic if n in _NATIVE]
+    native = NATIVE.names()
+    names = [CLOSED_FORM, *_native_names()]
+    names += [n for n in generic if n not in native]
+    names += [GENERIC_PREFIX + n for n in generic if n in native]
     return names
 
 
@@ -63,7 +87,11 @@ def loop_solvers() -> list[str]:
 
     def bounded(name: str) -> bool:
         inner = name[len(GENERIC_PREFIX):] if name.startswith(GENERIC_PREFIX) else name
-        return name == CLOSED_FORM or name in _NATIVE or inner in BOUNDS
+        if name in NATIVE:  # a native backend says so itself (a plugin's may not be)
+            backend = _native(name)
+            return not isinstance(backend, PluginError) and bool(
+                getattr(backend, "bounded", False))
+        return name == CLOSED_FORM or inner in BOUNDS
 
     return [n for n in available_solvers() if bounded(n)]
 
@@ -79,12 +107,12 @@ def _factory(name: str) -> Callable[..., Backend]:
         if inner not in generic:
             raise SolverNotFound(name, available_solvers())
         return _generic(inner)
-    if name in _NATIVE:
-        module, cls, package = _NATIVE[name]
-        if not _importable(package):
+    if name in NATIVE:
+        backend = _native(name)
+        if isinstance(backend, PluginError):
             raise SolverNotFound(name, available_solvers(),
-                                 f"The native {name} backend needs `pip install {package}`.")
-        return getattr(importlib.import_module(f"{__package__}.{module}"), cls)  # type: ignore[no-any-return]
+                                 f"The native {name} backend cannot be used here: {backend}.")
+        return backend
     if name in generic:
         return _generic(name)
     raise SolverNotFound(name, available_solvers())
