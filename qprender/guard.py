@@ -83,7 +83,7 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
             return math.nan
         z_inf = max(z_inf, abs(v))
     worst = -math.inf
-    rows = zip((C @ z).tolist(), np.abs(C).sum(axis=1).tolist(), lower.tolist(),
+    rows = zip((C @ z).tolist(), np.add.reduce(np.abs(C), 1).tolist(), lower.tolist(),
                upper.tolist(), strict=True)
     for cz, norm, lo, up in rows:
         if not math.isfinite(cz):

@@ -3,12 +3,15 @@
 ``numpy.linalg.lstsq`` calls the same routine (an SVD-based solve with a relative
 singular-value cut-off) but spends more time in its Python wrapper than LAPACK spends on
 these 2×1 to 20×20 systems. :func:`lstsq` keeps its meaning (same routine, same cut-off,
-same rank) and sizes the work arrays once per shape. ``tests/test_linalg.py`` checks it
-against ``numpy.linalg.lstsq``, rank-deficient and non-finite inputs included.
+same rank) and sizes the work arrays once per shape. A single column (one finger's passive
+joint) needs no SVD: its one singular value is ‖a‖, and x = (a/‖a‖)·b / ‖a‖ on plain
+floats. ``tests/test_linalg.py`` checks both against ``numpy.linalg.lstsq``, one-column,
+rank-deficient and non-finite inputs included.
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -42,6 +45,8 @@ def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[Flo
     """
     rows, cols = a.shape
     vector = b.ndim == 1
+    if cols == 1 and vector and rows > 0:
+        return _one_column(a[:, 0].tolist(), b.tolist())
     rhs = b.reshape(rows, 1) if vector else b
     nrhs = rhs.shape[1]
     if rcond is None:
@@ -61,3 +66,16 @@ def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[Flo
     if info != 0:
         return shaped(np.full((cols, nrhs), np.nan), 0)
     return shaped(sol[:cols], int(rank))
+
+
+def _one_column(a: list[float], b: list[float]) -> tuple[FloatArray, int]:
+    """:func:`lstsq` for one column and one right-hand side. As LAPACK's gelsd does for a
+    single column, the cut-off never removes the one singular value: rank 1 unless the
+    column is zero."""
+    if not (all(map(math.isfinite, a)) and all(map(math.isfinite, b))):
+        return np.full(1, np.nan), 0
+    norm = math.hypot(*a)
+    if norm == 0.0:
+        return np.zeros(1), 0
+    x = math.fsum((v / norm) * w for v, w in zip(a, b, strict=True)) / norm
+    return np.array([x]), 1

@@ -65,3 +65,27 @@ def test_empty_systems():
     assert x.shape == (0,) and rank == 0
     x, rank = lstsq(np.zeros((0, 2)), np.zeros(0))
     assert x.tolist() == [0.0, 0.0] and rank == 0
+
+
+@settings(max_examples=400, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 20),
+       magnitude=st.sampled_from([1e-150, 1e-8, 1.0, 1e8, 1e150]),
+       zero=st.booleans(), rcond=st.sampled_from([None, 1e-10, 0.5, 1.0, 2.0]))
+def test_one_column_matches_numpy(seed, rows, magnitude, zero, rcond):
+    """The one-column form (no SVD) against numpy's gelsd, over 300 orders of magnitude."""
+    rng = np.random.default_rng(seed)
+    a = np.zeros((rows, 1)) if zero else magnitude * rng.standard_normal((rows, 1))
+    b = rng.standard_normal(rows)
+    x, rank = lstsq(a, b, rcond)
+    x_ref, rank_ref = _oracle(a, b, rcond)
+    assert x.shape == x_ref.shape == (1,)
+    assert rank == rank_ref
+    np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_one_column_non_finite_gives_nan_and_rank_zero(bad):
+    x, rank = lstsq(np.array([[1.0], [bad]]), np.ones(2))
+    assert rank == 0 and np.isnan(x).all()
+    x, rank = lstsq(np.array([[1.0], [2.0]]), np.array([bad, 0.0]))
+    assert rank == 0 and np.isnan(x).all()
