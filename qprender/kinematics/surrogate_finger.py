@@ -1,10 +1,12 @@
 """The default device: a **surrogate** of the paper's underactuated index-finger module.
 
 The paper's link lengths are not published anywhere we could reach, so this is a surrogate
-with the same topology and sensors, designed and checked numerically for qprender (DESIGN
-§8). It is not "the Sarac parameters".
+with the same topology and sensors, designed and checked numerically for qprender
+(docs/simulator.md, "Kinematics of the surrogate finger"). It is not "the Sarac
+parameters".
 
-Geometry (mm and degrees inside the model, SI at the API). Origin at the MCP joint, x distal
+Geometry (mm and degrees inside the model and in the drawing, :data:`DRAWING`; SI at the
+API, :class:`FingerGeometry` included). Origin at the MCP joint, x distal
 along the metacarpal, y dorsal, flexion positive, e(φ) = (cos φ, sin φ).
 
 - Finger: proximal phalanx L1 along u1 = (cos q1, −sin q1), dorsal normal
