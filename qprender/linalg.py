@@ -1,4 +1,4 @@
-"""Least squares on the hot path: LAPACK's ``gelsd`` called directly.
+"""Least squares on the hot path (LAPACK's ``gelsd`` called directly), and :func:`clip`.
 
 ``numpy.linalg.lstsq`` calls the same routine (an SVD-based solve with a relative
 singular-value cut-off) but spends more time in its Python wrapper than LAPACK spends on
@@ -15,7 +15,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 FloatArray = NDArray[np.float64]
@@ -27,6 +27,17 @@ def _workspace(rows: int, cols: int, nrhs: int) -> tuple[int, int]:
     if info != 0:  # pragma: no cover - LAPACK refuses only impossible sizes
         raise ValueError(f"dgelsd workspace query failed for a {rows}×{cols} system")
     return max(int(work), 1), max(int(iwork), 1)
+
+
+_maximum, _minimum = np.maximum, np.minimum
+
+
+def clip(a: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> FloatArray:
+    """``numpy.clip(a, lower, upper)`` without its Python wrapper (1–2 µs a call here): the
+    same min(max(a, lower), upper), NaN propagating, ``upper`` winning where the bounds
+    cross. ``tests/test_linalg.py`` checks it against ``numpy.clip`` bit for bit."""
+    out: FloatArray = _minimum(_maximum(a, lower), upper)
+    return out
 
 
 def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[FloatArray, int]:

@@ -23,7 +23,7 @@ from functools import cached_property
 import numpy as np
 from scipy.linalg import lapack
 
-from .linalg import lstsq
+from .linalg import clip, lstsq
 from .problem import ClosedForm, RenderProblem
 from .state import FloatArray
 
@@ -137,7 +137,7 @@ class ActuatorReduction:
         lo, hi, consistent = self.intervals()
         if not consistent or np.any(lo > hi):
             return None
-        tau = np.clip(self.tau0, lo, hi)
+        tau = clip(self.tau0, lo, hi)
         coupled = [i for i, support in enumerate(self.supports) if len(support) > 1]
         for _ in range(20 if len(coupled) > 1 else 1):
             for i in coupled:
@@ -154,7 +154,7 @@ def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
     target, sign = (ub, 1.0) if value > ub else (lb, -1.0)
 
     def excess(lam: float) -> float:
-        return sign * (float(a @ np.clip(tau - sign * lam * a, lo, hi)) - target)
+        return sign * (float(a @ clip(tau - sign * lam * a, lo, hi)) - target)
 
     upper = 1.0
     for _ in range(200):
@@ -162,7 +162,7 @@ def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
             break
         upper *= 2.0
     else:
-        return np.clip(tau - sign * upper * a, lo, hi)
+        return clip(tau - sign * upper * a, lo, hi)
     lower = 0.0
     for _ in range(100):
         mid = 0.5 * (lower + upper)
@@ -170,7 +170,7 @@ def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
             lower = mid
         else:
             upper = mid
-    return np.clip(tau - sign * upper * a, lo, hi)
+    return clip(tau - sign * upper * a, lo, hi)
 
 
 def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorReduction:

@@ -20,6 +20,7 @@ from . import guard
 from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
+from .linalg import clip
 from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_rows
 from .projection import reduce_to_actuators
 from .solvers import CLOSED_FORM, make_backend
@@ -259,7 +260,7 @@ class Renderer:
                                                              bounded, tau)
         lim = self._actuator_limit(m)
         if lim is not None:  # the hard limit wins over the rate limit
-            tau = np.clip(tau, -lim, lim)
+            tau = clip(tau, -lim, lim)
         self._tau_prev = tau
         gamma_d = np.zeros(n)
         if problem is not None and np.all(np.isfinite(problem.gamma_d)):

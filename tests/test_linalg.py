@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qprender.linalg import lstsq
+from qprender.linalg import clip, lstsq
 
 
 def _oracle(a: np.ndarray, b: np.ndarray, rcond: float | None) -> tuple[np.ndarray, int]:
@@ -89,3 +89,21 @@ def test_one_column_non_finite_gives_nan_and_rank_zero(bad):
     assert rank == 0 and np.isnan(x).all()
     x, rank = lstsq(np.array([[1.0], [2.0]]), np.array([bad, 0.0]))
     assert rank == 0 and np.isnan(x).all()
+
+
+finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=500, deadline=None)
+@given(a=st.lists(finite_or_not, min_size=1, max_size=6), data=st.data())
+def test_clip_equals_numpy_clip_bit_for_bit(a, data):
+    """NaN in the value or a bound, infinite bounds, crossed bounds, scalar bounds."""
+    x = np.array(a)
+    lo = np.array(data.draw(st.lists(finite_or_not, min_size=len(a), max_size=len(a))))
+    hi = np.array(data.draw(st.lists(finite_or_not, min_size=len(a), max_size=len(a))))
+    for bounds in ((lo, hi), (float(lo[0]), float(hi[0])), (0.0, hi)):
+        got, ref = clip(x, *bounds), np.clip(x, *bounds)
+        assert got.shape == ref.shape
+        assert got.tobytes() == ref.tobytes(), (x, bounds, got, ref)
+    got, ref = clip(0.0, lo, hi), np.clip(0.0, lo, hi)
+    assert got.tobytes() == ref.tobytes()

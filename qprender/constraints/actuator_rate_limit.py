@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import numpy as np
 from numpy.typing import ArrayLike
 
+from ..linalg import clip
 from ..problem import InequalityRows
 from ..state import FloatArray
 from ..validation import broadcast, positive_parameter
@@ -34,7 +34,7 @@ class ActuatorRateLimit(Constraint):
         """Zero force, reached at most ``max_step`` per step: a renderer that cannot trust
         any answer still honours the rate limit on its way to zero."""
         step = broadcast(self.max_step, tau_prev.size, "max_step")
-        out: FloatArray = np.clip(0.0, tau_prev - step, tau_prev + step)
+        out: FloatArray = clip(0.0, tau_prev - step, tau_prev + step)
         return out
 
     def __repr__(self) -> str:

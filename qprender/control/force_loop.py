@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
+from ..linalg import clip
 from ..state import FloatArray
 
 
@@ -62,5 +63,5 @@ class ForceLoop:
         winding = saturated & (np.sign(v) == np.sign(e))
         self._integral = np.where(winding, self._integral, trial)
         v = self.kp * e + self.ki * self._integral
-        duty: FloatArray = np.clip(v / self.max_speed, -1.0, 1.0)
+        duty: FloatArray = clip(v / self.max_speed, -1.0, 1.0)
         return duty

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
+from ..linalg import clip
 from ..state import FloatArray
 
 
@@ -261,9 +262,9 @@ class SafetyFilter:
         self.mode = SafetyMode.ARMED
         ramp = self.ramp
         self._armed_periods += 1
-        target = np.clip(force, -lim.max_force, lim.max_force) * ramp
+        target = clip(force, -lim.max_force, lim.max_force) * ramp
         step = lim.max_slew * self.dt
-        out = np.clip(target, self._last - step, self._last + step)
-        out = np.clip(out, -lim.max_force, lim.max_force)
+        out = clip(target, self._last - step, self._last + step)
+        out = clip(out, -lim.max_force, lim.max_force)
         self._last = out
         return FilterOutput(out.copy(), True, SafetyMode.ARMED, faults)

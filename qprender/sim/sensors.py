@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..device_description import LinearSensorFile, PotentiometerFile
+from ..linalg import clip
 from ..state import FloatArray
 
 
@@ -41,6 +42,6 @@ class SensorModel:
         (what calibration removes)."""
         noisy = value + offset + (rng.normal(0.0, self.noise_std, value.shape)
                                   if self.noise_std else 0.0)
-        quantised = self.resolution * np.round(noisy / self.resolution)
-        clipped = np.clip(quantised, self.lower, self.upper)
-        return clipped, bool(np.any(clipped != quantised))
+        quantised = self.resolution * np.rint(noisy / self.resolution)  # np.round's ufunc
+        clipped = clip(quantised, self.lower, self.upper)
+        return clipped, bool(np.logical_or.reduce(clipped != quantised, None))

@@ -30,6 +30,7 @@ from scipy.linalg import lapack
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..device_description import DeviceDescription, load_device
 from ..errors import ConfigurationError, KinematicsError
+from ..linalg import clip
 from ..state import FloatArray
 from .finger import FingerModel, UserTorque, relaxed
 from .sensors import SensorModel
@@ -163,9 +164,9 @@ class Simulator(Device):
         self._enabled = command.enable
         value = np.where(np.isfinite(command.value), command.value, 0.0)
         if self.actuator == "force_source":
-            self._command = np.clip(value, -self.force_limit, self.force_limit)
+            self._command = clip(value, -self.force_limit, self.force_limit)
         else:
-            self._command = np.clip(value, -1.0, 1.0)
+            self._command = clip(value, -1.0, 1.0)
         if not self._enabled:
             self._command = np.zeros_like(self._command)
         h = self.dt / self.substeps
@@ -239,7 +240,7 @@ class Simulator(Device):
                     with np.errstate(divide="ignore", invalid="ignore"):
                         scale = np.where(np.abs(tau) > hold,
                                          (np.sign(tau) * hold - tau0) / span, 1.0)
-                    ldot = ldot * np.clip(np.nan_to_num(scale), 0.0, 1.0)
+                    ldot = ldot * clip(np.nan_to_num(scale), 0.0, 1.0)
                     qdot_p, xdot, tau = self._geared_response(J_a, J_p, D, f, ldot)
             self._tau = tau
             self._ldot = ldot
