@@ -179,9 +179,10 @@ def validate_file(model: type[M], path: str | Path, data: Any = None,
         raise ConfigFileError(path, line, field, message, more) from None
 
 
-def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int]
-            ) -> tuple[int | None, str, str]:
-    """(line, dotted field, message) of one pydantic error."""
+def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int],
+            keys: set[Any] | None = None) -> tuple[int | None, str, str]:
+    """(line, dotted field, message) of one pydantic error; ``keys``: the mapping keys the
+    data holds (default: those of ``marks``)."""
     loc = tuple(error["loc"])
     if error["type"] == "union_tag_invalid":  # point at the tag field itself
         loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
@@ -189,7 +190,8 @@ def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int]
     # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields
     clean = tuple(part for part in loc
                   if not (isinstance(part, str) and re.search(r"[\[\]\-\s:]", part)))
-    clean = tuple(part for part in clean if part in _path_keys(marks) or isinstance(part, int)
+    keys = _path_keys(marks) if keys is None else keys
+    clean = tuple(part for part in clean if part in keys or isinstance(part, int)
                   or part == clean[-1])
     field = ".".join(str(part) for part in clean)
     return _line_of(clean, marks), field, _describe(error)
@@ -197,6 +199,22 @@ def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int]
 
 def _path_keys(marks: dict[tuple[Any, ...], int]) -> set[Any]:
     return {part for key in marks for part in key}
+
+
+def _data_keys(data: Any) -> set[Any]:
+    """Every mapping key anywhere in ``data``."""
+    if isinstance(data, dict):
+        return set(data) | {k for v in data.values() for k in _data_keys(v)}
+    if isinstance(data, list | tuple):
+        return {k for v in data for k in _data_keys(v)}
+    return set()
+
+
+def first_error(exc: ValidationError, data: Any) -> tuple[str, str]:
+    """(dotted field, message) of the first error of validating ``data`` that is not from
+    a file (a mapping built in code), worded as :func:`validate_file` words it."""
+    _, field, message = _locate(dict(exc.errors()[0]), {}, _data_keys(data))
+    return field, message
 
 
 def is_study(data: Any) -> bool:

@@ -615,3 +615,30 @@ def test_a_matrix_field_takes_one_fingers_block_on_a_hand(tmp_path: Path) -> Non
     with pytest.raises(ConfigFileError, match=r"strategy\.user_stiffness\.matrix: must be a "
                                               r"10×10 matrix \(or one finger's block"):
         load_config(bad)
+
+
+def test_build_strategy_words_its_errors_as_a_config_file_does() -> None:
+    """A strategy section built in code (qprender.app.config.build_strategy) is validated
+    by the registered schema, and a bad field is named as ``qprender validate`` names it."""
+    import numpy as np
+
+    from qprender.app.config import build_strategy
+    from qprender.errors import ConfigurationError
+
+    os_ = build_strategy({"name": "operational_space", "stiffness": 0.5}, 2, 1,
+                         user_stiffness=np.eye(2) * 0.04)
+    np.testing.assert_array_equal(os_.user_stiffness(2), np.eye(2) * 0.04)
+    for section, words in (
+            ({"name": "force_space", "stiffness": -1.0},
+             "strategy.stiffness: must be > 0 (got -1.0)"),
+            ({"name": "force_space", "stiffness": 0.5, "bogus": 1},
+             "strategy.bogus: unknown field"),
+            ({"name": "operational_space", "stiffness": 0.5},
+             "strategy.user_stiffness: required field is missing"),
+            ({"name": "warp", "stiffness": 0.5}, "strategy.name: unknown strategy 'warp'")):
+        with pytest.raises(ConfigurationError) as err:
+            build_strategy(section, 2, 1)
+        assert str(err.value).startswith(words), str(err.value)
+    with pytest.raises(ConfigurationError, match="needs a device description"):
+        build_strategy({"name": "actuator_space", "stiffness": 0.5,
+                        "actuator_stiffness": "workspace_average"}, 2, 1)

@@ -54,7 +54,7 @@ from ..stiffness import (
     StiffnessLimits,
 )
 from ..strategies.actuator_space import workspace_average
-from ..yamlio import ConfigFileError, is_study, read_yaml, validate_file
+from ..yamlio import ConfigFileError, first_error, is_study, read_yaml, validate_file
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -117,16 +117,18 @@ class BuildContext:
     @property
     def n(self) -> int:
         """Finger joints of the device."""
-        if self.device is None and self.joints is not None:
-            return self.joints[0]
-        return self.description.kinematics.n
+        return self._counts()[0]
 
     @property
     def m(self) -> int:
         """Actuators of the device."""
+        return self._counts()[1]
+
+    def _counts(self) -> tuple[int, int]:
         if self.device is None and self.joints is not None:
-            return self.joints[1]
-        return self.description.kinematics.m
+            return self.joints
+        kin = self.description.kinematics
+        return kin.n, kin.m
 
     def at(self, field: str) -> BuildContext:
         """The context of a sub-field (``ctx.at("user_stiffness")``)."""
@@ -703,12 +705,12 @@ def build_strategy(section: Mapping[str, Any], n: int, m: int,
             and "user_stiffness" not in section:
         section["user_stiffness"] = {"kind": "fixed",
                                      "matrix": np.asarray(user_stiffness).tolist()}
+    data = {"strategy": section}
     try:
-        spec = condition_model().model_validate({"strategy": section})
+        spec = condition_model().model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        field = ".".join(str(part) for part in first["loc"])
-        raise ConfigurationError(field, first["msg"], first.get("input")) from None
+        field, message = first_error(exc, data)
+        raise ConfigurationError(field, message) from None
     return spec.strategy.build(BuildContext(Path.cwd(), None, "strategy", joints=(n, m)))
 
 

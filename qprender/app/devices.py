@@ -86,7 +86,7 @@ class SimDeviceConfig(SimulationConfig, DeviceSchema):
     def open(self, run: Run, seed: int | None, stack: ExitStack, *,
              skip_calibration: bool = False,
              relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
-        sim = self.simulator(run, seed)
+        sim = self.simulator(run, seed, relaxed_user)
         stack.enter_context(sim)
         return sim, sim
 
