@@ -168,10 +168,11 @@ def validate_file(model: type[M], path: str | Path, data: Any = None,
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        found = []
+        found: list[tuple[int | None, str, str]] = []
         for error in exc.errors():
             entry = _locate(dict(error), marks)
-            if entry not in found:
+            # one line per field: a union's other branches ("or a list") add nothing
+            if all(entry[:2] != seen[:2] for seen in found):
                 found.append(entry)
         (line, field, message), rest = found[0], found[1:]
         more = tuple(f"{path}:{ln}: {fd}: {msg}" if ln is not None else f"{path}: {fd}: {msg}"

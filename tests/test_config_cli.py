@@ -642,3 +642,13 @@ def test_build_strategy_words_its_errors_as_a_config_file_does() -> None:
     with pytest.raises(ConfigurationError, match="needs a device description"):
         build_strategy({"name": "actuator_space", "stiffness": 0.5,
                         "actuator_stiffness": "workspace_average"}, 2, 1)
+
+
+def test_a_field_with_a_union_type_gets_one_line(tmp_path: Path) -> None:
+    """``stiffness`` is one value or a list: a bad value is one line naming what was
+    expected, not one line per branch of the union ("input should be a valid list")."""
+    path = write(tmp_path, GOOD.replace("  stiffness: 0.5", "  stiffness: -0.5"))
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "strategy.stiffness: must be > 0 (got -0.5)" in lines[0], lines
