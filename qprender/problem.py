@@ -13,8 +13,10 @@ against (M, c); see :mod:`qprender.constraints`.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -69,7 +71,9 @@ class InequalityRows(NamedTuple):
     upper: FloatArray
 
     @staticmethod
+    @functools.lru_cache(maxsize=16)
     def empty(d: int) -> InequalityRows:
+        """No rows on d variables (made once per d; its arrays are empty)."""
         return InequalityRows(np.zeros((0, d)), np.zeros(0), np.zeros(0))
 
     @staticmethod
@@ -92,7 +96,12 @@ class InequalityRows(NamedTuple):
 
 @dataclass(frozen=True)
 class QP:
-    """A convex QP in the form every backend takes (see the module docstring)."""
+    """A convex QP in the form every backend takes (see the module docstring).
+
+    ``packed``, when given, is one flat array holding exactly the entries of P, q, A, b and
+    G, whose slices they are (see :class:`~qprender.plan.RenderPlan`): :meth:`is_finite`
+    then reduces it once.
+    """
 
     P: FloatArray
     q: FloatArray
@@ -101,6 +110,7 @@ class QP:
     G: FloatArray
     lower: FloatArray
     upper: FloatArray
+    packed: FloatArray | None = field(default=None, repr=False, compare=False)
 
     @property
     def d(self) -> int:
@@ -115,12 +125,16 @@ class QP:
     def is_finite(self) -> bool:
         """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
         # a sum is finite only if every term is (barring overflow, which the exact check
-        # below then settles): one reduction per array instead of an isfinite pass
-        # (np.add.reduce is what ndarray.sum calls, without its Python wrapper)
+        # below then settles): one reduction per array instead of an isfinite pass, or one
+        # in all when the data are packed (np.add.reduce is what ndarray.sum calls,
+        # without its Python wrapper; its float64 result is a float for math)
         add = np.add.reduce
-        total = add(self.P, None) + add(self.q, None) + add(self.A, None) \
-            + add(self.b, None) + add(self.G, None)
-        if not np.isfinite(total) and not (
+        if self.packed is not None:
+            total = add(self.packed, None)
+        else:
+            total = add(self.P, None) + add(self.q, None) + add(self.A, None) \
+                + add(self.b, None) + add(self.G, None)
+        if not math.isfinite(total) and not (
             np.isfinite(self.P).all() and np.isfinite(self.q).all()
             and np.isfinite(self.A).all() and np.isfinite(self.b).all()
             and np.isfinite(self.G).all()
@@ -129,7 +143,7 @@ class QP:
         # bounds may be infinite but never NaN: lower is −inf or finite and upper +inf or
         # finite, so Σlower − Σupper is NaN only for a NaN (or an odd +inf lower bound,
         # which the exact check then clears)
-        if not np.isnan(add(self.lower, None) - add(self.upper, None)):
+        if not math.isnan(add(self.lower, None) - add(self.upper, None)):
             return True
         return not (np.isnan(self.lower).any() or np.isnan(self.upper).any())
 

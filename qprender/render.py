@@ -2,6 +2,8 @@
 
 ``Renderer.build`` is a pure function of the state, the target and what the renderer
 remembers (the previous command, the energy-tank level): call it to inspect the QP.
+``Renderer.step`` writes the same QP into buffers it keeps between steps (its
+:class:`~qprender.plan.RenderPlan`, made once per problem shape).
 ``Renderer.step`` builds, solves, checks the answer with :mod:`qprender.guard` and, when the
 answer is rejected, falls back to the closed form projected onto the constraints (or to zero
 force). Numeric trouble never raises from ``step``; it shows in ``Proxy.status``.
@@ -21,7 +23,8 @@ from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
 from .linalg import clip
-from .problem import QP, ClosedForm, InequalityRows, RenderProblem, normalized_rows
+from .plan import RenderPlan
+from .problem import ClosedForm, InequalityRows, RenderProblem
 from .projection import reduce_to_actuators
 from .solvers import CLOSED_FORM, make_backend
 from .solvers.base import SolverResult
@@ -82,6 +85,9 @@ class Renderer:
         self._exact_backend = solver == CLOSED_FORM
         self._tau_prev: FloatArray | None = None
         self._tau_applied: FloatArray | None = None
+        self._tank = next((c for c in constraints if isinstance(c, EnergyTank)), None)
+        self._limits: dict[int, FloatArray | None] = {}
+        self._plan: RenderPlan | None = None
 
     @property
     def tau_prev(self) -> FloatArray | None:
@@ -89,9 +95,15 @@ class Renderer:
         return None if self._tau_prev is None else self._tau_prev.copy()
 
     @property
+    def plan(self) -> RenderPlan | None:
+        """The buffers the last step's QP was written into (``None`` before the first
+        step); see :mod:`qprender.plan`."""
+        return self._plan
+
+    @property
     def tank(self) -> EnergyTank | None:
         """The energy tank among the constraints, if any (its level is ``tank.energy``)."""
-        return next((c for c in self.constraints if isinstance(c, EnergyTank)), None)
+        return self._tank
 
     def applied(self, tau_a: FloatArray) -> None:
         """Say which command actually acted over the period after the last step (the safety
@@ -117,34 +129,50 @@ class Renderer:
         return self._tau_prev
 
     def _actuator_limit(self, m: int) -> FloatArray | None:
-        """The tightest per-actuator |τ_a| bound of the constraints, or ``None``."""
+        """The tightest per-actuator |τ_a| bound of the constraints, or ``None``: read once
+        per m (a renderer's constraints are fixed), read-only."""
+        if m in self._limits:
+            return self._limits[m]
         limits = [lim for c in self.constraints if (lim := c.actuator_limit(m)) is not None]
-        if len(limits) <= 1:
-            return limits[0] if limits else None
-        tightest: FloatArray = np.min(limits, axis=0)
+        tightest: FloatArray | None = np.min(limits, axis=0) if limits else None
+        if tightest is not None:
+            tightest.setflags(write=False)
+        self._limits[m] = tightest
         return tightest
 
     def build(self, state: RenderState, x_d: ArrayLike) -> RenderProblem:
-        """Assemble this step's QP (pure: it does not advance any state).
+        """Assemble this step's QP (pure: it does not advance any state). The problem's
+        arrays are its own.
 
         Raises:
             NonFiniteInput: ``x_d`` or the user stiffness holds NaN/inf.
         """
+        return self._assemble(state, x_d, None)[0]
+
+    def _assemble(self, state: RenderState, x_d: ArrayLike,
+                  kept: RenderPlan | None) -> tuple[RenderProblem, RenderPlan]:
+        """The problem of this step, written into ``kept`` when it has this step's shape
+        (the arrays are then only valid until the next load), else into a new plan."""
         xd = target_vector(x_d, state.n)
         terms = self.strategy.terms(state, xd)
-        ctx = RowContext(state, terms.actuator_map, terms.pose_map,
-                         self._previous_command(state.m))
+        m = state.m
         d = terms.objective.q.shape[0]
-        rows = InequalityRows.stack([c.rows(ctx) for c in self.constraints], d)
-        equality, deficient = normalized_rows(terms.equality)
-        qp = QP(terms.objective.P, terms.objective.q, equality.A, equality.b,
-                rows.G, rows.lower, rows.upper)
-        return RenderProblem(
-            qp=qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
+        if self.constraints:
+            ctx = RowContext(state, terms.actuator_map, terms.pose_map,
+                             self._previous_command(m))
+            rows = InequalityRows.stack([c.rows(ctx) for c in self.constraints], d)
+        else:
+            rows = InequalityRows.empty(d)
+        key = RenderPlan.key_of(state.n, m, terms.objective, terms.equality, rows)
+        plan = kept if kept is not None and kept.key == key \
+            else RenderPlan(key, self._actuator_limit(m))
+        deficient = plan.load(terms.objective, terms.equality, rows)
+        problem = RenderProblem(
+            qp=plan.qp, actuator_map=terms.actuator_map, pose_map=terms.pose_map,
             gamma_d=terms.gamma_d, closed_form=terms.closed_form,
-            actuator_limit=self._actuator_limit(state.m),
-            rank_deficient=deficient,
+            actuator_limit=plan.actuator_limit, rank_deficient=deficient,
         )
+        return problem, plan
 
     def step(self, state: RenderState, x_d: ArrayLike) -> Proxy:
         """Render one control step: the best command the device can actually produce.
@@ -164,7 +192,7 @@ class Renderer:
         for c in self.constraints:
             c.observe(state, acted)
         try:
-            problem = self.build(state, x_d)
+            problem, self._plan = self._assemble(state, x_d, self._plan)
         except NonFiniteInput as exc:
             return self._emit_zero(state, Status.INVALID_INPUT, str(exc), t0, t0)
         t1 = time.perf_counter()
@@ -237,7 +265,7 @@ class Renderer:
                                    t0, t1, problem, result)
         self._tau_prev = tau
         pose = problem.pose_map(z) if problem.pose_map is not None else None
-        tank = self.tank
+        tank = self._tank
         return Proxy(
             z=z, tau_a=tau, gamma_r=gamma, gamma_d=problem.gamma_d, status=status,
             solver=self.solver, x=pose, iterations=result.iterations, build_time=t1 - t0,
@@ -266,7 +294,7 @@ class Renderer:
         if problem is not None and np.all(np.isfinite(problem.gamma_d)):
             gamma_d = problem.gamma_d
         d = n if problem is None else problem.qp.d
-        tank = self.tank
+        tank = self._tank
         gamma = np.zeros(n)
         if tau.any():
             rendered = state.rendered_torque(tau)

@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qprender.problem import QP, Equality, normalized_rows
+from qprender.plan import RenderPlan
+from qprender.problem import QP, Equality, InequalityRows, Objective, normalized_rows
 
 
 def _finite_oracle(qp: QP) -> bool:
@@ -36,8 +37,14 @@ def test_is_finite_equals_the_oracle(seed, d, p, r, where, spoil, count) -> None
         flat = arrays[where].reshape(-1)
         flat[rng.integers(0, flat.size, count)] = spoil
     qp = QP(**arrays)
+    # the same arrays packed in a plan's buffer, as Renderer.step holds them
+    plan = RenderPlan((d, 1, d, p, r), None)
+    plan.load(Objective(qp.P, qp.q), Equality(qp.A, qp.b),
+              InequalityRows(qp.G, qp.lower, qp.upper), normalize=False)
     with np.errstate(all="ignore"):  # as inside Renderer.step
         assert qp.is_finite() == _finite_oracle(qp)
+        assert plan.qp.packed is not None
+        assert plan.qp.is_finite() == _finite_oracle(qp)
 
 
 def test_an_infinite_lower_bound_of_the_wrong_sign_is_not_nan() -> None:
