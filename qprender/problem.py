@@ -24,6 +24,23 @@ import numpy as np
 from .state import FloatArray
 
 
+@functools.lru_cache(maxsize=64)
+def identity(n: int) -> FloatArray:
+    """The n×n identity, made once per n and read-only: a constant block of a strategy's
+    terms (the renderer copies terms into its own buffers)."""
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
+@functools.lru_cache(maxsize=64)
+def zeros(k: int) -> FloatArray:
+    """A zero vector of length k, made once per k and read-only (see :func:`identity`)."""
+    out = np.zeros(k)
+    out.setflags(write=False)
+    return out
+
+
 class Objective(NamedTuple):
     """½ zᵀ P z + qᵀ z, with P symmetric positive definite (d×d)."""
 

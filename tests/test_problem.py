@@ -9,7 +9,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qprender.plan import RenderPlan
-from qprender.problem import QP, Equality, InequalityRows, Objective, normalized_rows
+from qprender.problem import (
+    QP,
+    Equality,
+    InequalityRows,
+    Objective,
+    identity,
+    normalized_rows,
+    zeros,
+)
 
 
 def _finite_oracle(qp: QP) -> bool:
@@ -67,3 +75,14 @@ def test_normalized_rows_equal_the_oracle(rows: int) -> None:
     A[0] = 0.0
     got, deficient = normalized_rows(Equality(A, b))
     assert deficient and not got.A[0].any() and got.b[0] == b[0]
+
+
+def test_constant_blocks_are_shared_and_read_only() -> None:
+    """identity(n) and zeros(k) are made once and cannot be written through (a strategy's
+    terms hand them out every step; the renderer copies them into its plan)."""
+    assert identity(3) is identity(3) and zeros(2) is zeros(2)
+    np.testing.assert_array_equal(identity(3), np.eye(3))
+    np.testing.assert_array_equal(zeros(2), np.zeros(2))
+    for constant in (identity(3), zeros(2)):
+        with pytest.raises(ValueError, match="read-only"):
+            constant[0] = 1.0

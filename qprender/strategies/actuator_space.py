@@ -9,7 +9,7 @@ from ..errors import ConfigurationError
 from ..kinematics.base import Kinematics
 from ..kinematics.hand import Hand
 from ..linalg import lstsq
-from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, zeros
 from ..state import FloatArray, RenderState
 from ..validation import broadcast, positive_parameter
 from .base import LSTSQ_RCOND, Strategy
@@ -82,7 +82,7 @@ class ActuatorSpace(Strategy):
         return StrategyTerms(
             objective=Objective(J.T @ J, -(J.T @ error)),
             equality=Equality(np.zeros((0, n)), np.zeros(0)),
-            actuator_map=AffineMap(M, np.zeros(m)),
+            actuator_map=AffineMap(M, zeros(m)),
             pose_map=None,
             closed_form=closed_form,
             gamma_d=self.desired_torque(state, x_d),

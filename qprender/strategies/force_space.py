@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, identity, zeros
 from ..state import FloatArray, RenderState
 from .base import Strategy, project_out
 
@@ -40,9 +38,9 @@ class ForceSpace(Strategy):
             return ClosedForm(z, deficient or state.degenerate)
 
         return StrategyTerms(
-            objective=Objective(np.eye(n), -gamma_d),
-            equality=Equality(state.J_p.T.copy(), np.zeros(n - state.m)),
-            actuator_map=AffineMap(state.J_a.T.copy(), np.zeros(state.m)),
+            objective=Objective(identity(n), -gamma_d),
+            equality=Equality(state.J_p.T.copy(), zeros(n - state.m)),
+            actuator_map=AffineMap(state.J_a.T.copy(), zeros(state.m)),
             pose_map=None,
             closed_form=closed_form,
             gamma_d=gamma_d,

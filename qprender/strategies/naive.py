@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, identity, zeros
 from ..state import FloatArray, RenderState
 from .base import Strategy
 
@@ -27,9 +27,9 @@ class Naive(Strategy):
         gamma_d = self.desired_torque(state, x_d)
         tau = state.J_a.T @ gamma_d
         return StrategyTerms(
-            objective=Objective(np.eye(m), -tau),
+            objective=Objective(identity(m), -tau),
             equality=Equality(np.zeros((0, m)), np.zeros(0)),
-            actuator_map=AffineMap(np.eye(m), np.zeros(m)),
+            actuator_map=AffineMap(identity(m), zeros(m)),
             pose_map=None,
             closed_form=lambda: ClosedForm(tau.copy(), state.degenerate),
             gamma_d=gamma_d,

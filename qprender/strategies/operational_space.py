@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError, NonFiniteInput
-from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms
+from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, identity, zeros
 from ..state import FloatArray, RenderState
 from .base import Strategy, project_out
 
@@ -103,10 +103,10 @@ class OperationalSpace(Strategy):
             return ClosedForm(x + step, deficient or state.degenerate)
 
         return StrategyTerms(
-            objective=Objective(np.eye(n), -x_d),
+            objective=Objective(identity(n), -x_d),
             equality=Equality(A, A @ x),
             actuator_map=AffineMap(M, -(M @ x)),
-            pose_map=AffineMap(np.eye(n), np.zeros(n)),
+            pose_map=AffineMap(identity(n), zeros(n)),
             closed_form=closed_form,
             gamma_d=self.desired_torque(state, x_d),
         )
