@@ -21,10 +21,23 @@ class ActuatorSaturation(Constraint):
     name = "actuator_saturation"
 
     def __init__(self, limit: ArrayLike) -> None:
-        self.limit = positive_parameter(limit, "limit")
+        self._limit = positive_parameter(limit, "limit")
+        self._limit.setflags(write=False)
+        self._per_m: dict[int, FloatArray] = {}
+
+    @property
+    def limit(self) -> FloatArray:
+        """The limit as given (read-only): one entry, or one per actuator."""
+        return self._limit
 
     def actuator_limit(self, m: int) -> FloatArray:
-        return broadcast(self.limit, m, "limit")
+        """The limit of each of m actuators, made once per m (read-only)."""
+        per = self._per_m.get(m)
+        if per is None:
+            per = broadcast(self._limit, m, "limit")
+            per.setflags(write=False)
+            self._per_m[m] = per
+        return per
 
     def rows(self, ctx: RowContext) -> InequalityRows:
         lim = self.actuator_limit(ctx.state.m)
