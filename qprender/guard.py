@@ -61,38 +61,41 @@ def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
     return scale
 
 
+#: The compiled row check, once :func:`load_kernels` has imported it.
+_row_kernel: Callable[..., float] | None = None
+
+
+def load_kernels() -> None:
+    """Import the compiled row check (:mod:`qprender.kernels`: numba, which compiles it or
+    loads it from its cache). A :class:`~qprender.Renderer` calls this when it is made, so
+    that no control period pays it; ``import qprender`` alone does not load numba."""
+    global _row_kernel
+    if _row_kernel is None:
+        from .kernels import max_row_violation as kernel
+
+        _row_kernel = kernel
+
+
 def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
                       upper: FloatArray) -> float:
     """max_i of the violation of lower_i ≤ c_i z ≤ upper_i over the row's tolerance
     ``min(FEAS_ATOL + FEAS_RTOL · max(|bound_i|, ‖c_i‖₁ ‖z‖∞), FEAS_CAP)``, where |bound_i|
     is the larger finite |lower_i|, |upper_i| (an infinite bound sets no scale).
 
-    Negative when every row holds with room to spare; −inf with no rows; NaN when z or a
-    product c_i z is not finite (a NaN never passes ``≤ 1``). An equality row a z = b is
-    the row with lower = upper = b.
+    Negative when every row holds with room to spare; −inf with no rows; NaN when z, a
+    product c_i z or a bound is NaN or not finite where it must be (a NaN never passes
+    ``≤ 1``). An equality row a z = b is the row with lower = upper = b.
 
-    Written on plain floats: these are a handful of rows, where a numpy expression costs
-    more in calls than in arithmetic. ``tests/test_guard.py`` keeps the numpy expression as
-    the oracle.
+    A compiled loop (:mod:`qprender.kernels`): these are a handful of rows, where a numpy
+    expression costs more in calls than in arithmetic. ``tests/test_guard.py`` keeps the
+    numpy expression as the oracle.
     """
-    if C.shape[0] == 0:
-        return -math.inf
-    z_inf = 0.0
-    for v in z.tolist():
-        if not math.isfinite(v):
-            return math.nan
-        z_inf = max(z_inf, abs(v))
-    worst = -math.inf
-    rows = zip((C @ z).tolist(), np.add.reduce(np.abs(C), 1).tolist(), lower.tolist(),
-               upper.tolist(), strict=True)
-    for cz, norm, lo, up in rows:
-        if not math.isfinite(cz):
-            return math.nan
-        bound = max(abs(up) if math.isfinite(up) else 0.0,
-                    abs(lo) if math.isfinite(lo) else 0.0)
-        tol = min(FEAS_ATOL + FEAS_RTOL * max(bound, norm * z_inf), FEAS_CAP)
-        worst = max(worst, (cz - up) / tol, (lo - cz) / tol)
-    return worst
+    kernel = _row_kernel
+    if kernel is None:
+        load_kernels()
+        kernel = _row_kernel
+        assert kernel is not None
+    return kernel(C, z, lower, upper, FEAS_ATOL, FEAS_RTOL, FEAS_CAP)
 
 
 def all_finite(v: FloatArray) -> bool:

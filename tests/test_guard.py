@@ -150,3 +150,24 @@ def test_row_violations_of_a_non_finite_or_overflowing_z_never_pass(bad) -> None
     with np.errstate(over="ignore"):  # as inside Renderer.step
         assert not guard.equality_violation(qp, z) <= 1.0
         assert not guard.inequality_violation(qp, z) <= 1.0
+
+
+def test_the_row_kernel_is_compiled_at_import_for_what_a_step_passes() -> None:
+    """The compiled row check (qprender.kernels) is ready before the first control period:
+    a renderer's steps (every strategy, with and without rows) add no compilation."""
+    from qprender import kernels
+
+    from .generators import STRATEGIES, make_case, strategy_for
+
+    compiled = kernels._max_row_violation
+    before = list(compiled.signatures)
+    assert before  # compiled (or loaded from the cache) when a Renderer was made
+    for name in STRATEGIES:
+        case = make_case(7, 4, 2)
+        for rows in ([], [qr.ActuatorSaturation(0.05)]):
+            for solver in ("closed-form", "daqp"):
+                if solver == "closed-form" and rows:
+                    continue  # the rows couple two actuators: a QP solver's problem
+                renderer = qr.Renderer(strategy_for(name, case), rows, solver=solver)
+                assert renderer.step(case.state, case.x_d).status.is_solver_answer
+    assert list(compiled.signatures) == before
