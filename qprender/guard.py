@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .linalg import lstsq
 from .problem import QP, ClosedForm, RenderProblem
 from .projection import reduce_to_actuators
@@ -61,21 +62,6 @@ def _row_scale(G: FloatArray, z: FloatArray) -> FloatArray:
     return scale
 
 
-#: The compiled row check, once :func:`load_kernels` has imported it.
-_row_kernel: Callable[..., float] | None = None
-
-
-def load_kernels() -> None:
-    """Import the compiled row check (:mod:`qprender.kernels`: numba, which compiles it or
-    loads it from its cache). A :class:`~qprender.Renderer` calls this when it is made, so
-    that no control period pays it; ``import qprender`` alone does not load numba."""
-    global _row_kernel
-    if _row_kernel is None:
-        from .kernels import max_row_violation as kernel
-
-        _row_kernel = kernel
-
-
 def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
                       upper: FloatArray) -> float:
     """max_i of the violation of lower_i ≤ c_i z ≤ upper_i over the row's tolerance
@@ -86,16 +72,11 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
     product c_i z or a bound is NaN or not finite where it must be (a NaN never passes
     ``≤ 1``). An equality row a z = b is the row with lower = upper = b.
 
-    A compiled loop (:mod:`qprender.kernels`): these are a handful of rows, where a numpy
+    A compiled loop (:mod:`qprender.kernels.compiled`): these are a handful of rows, where a numpy
     expression costs more in calls than in arithmetic. ``tests/test_guard.py`` keeps the
     numpy expression as the oracle.
     """
-    kernel = _row_kernel
-    if kernel is None:
-        load_kernels()
-        kernel = _row_kernel
-        assert kernel is not None
-    return kernel(C, z, lower, upper, FEAS_ATOL, FEAS_RTOL, FEAS_CAP)
+    return kernels.max_row_violation(C, z, lower, upper, FEAS_ATOL, FEAS_RTOL, FEAS_CAP)
 
 
 def all_finite(v: FloatArray) -> bool:

@@ -16,13 +16,13 @@ projection of τ₀ onto the rows.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.linalg import lapack
+from numpy.typing import NDArray
 
+from . import kernels
 from .linalg import clip, lstsq
 from .problem import ClosedForm, RenderProblem
 from .state import FloatArray
@@ -60,16 +60,17 @@ class ActuatorReduction:
         return self.z0 + self.W @ (tau - self.tau0)
 
     @cached_property
-    def supports(self) -> tuple[tuple[int, ...], ...]:
-        """For each row of R, the actuators it touches: its coefficients above
-        SEPARABLE_RTOL of the row's largest (plain floats: a handful of rows and
-        actuators)."""
-        out = []
-        for row in self.R.tolist():
-            peak = max((abs(a) for a in row), default=0.0)
-            cut = SEPARABLE_RTOL * max(peak, 1e-300)
-            out.append(tuple(j for j, a in enumerate(row) if abs(a) > cut))
-        return tuple(out)
+    def _bounds(self) -> tuple[FloatArray, FloatArray, bool, NDArray[np.int64]]:
+        """The per-actuator intervals, whether the rows on no actuator hold, and how many
+        actuators each row touches (:func:`qprender.kernels.intervals`, compiled)."""
+        return kernels.intervals(self.R, self.lower, self.upper, SEPARABLE_RTOL,
+                                 INTERVAL_TOL)
+
+    @property
+    def row_actuators(self) -> NDArray[np.int64]:
+        """For each row of R, how many actuators it touches: its coefficients above
+        SEPARABLE_RTOL of the row's largest."""
+        return self._bounds[3]
 
     @property
     def separable(self) -> bool:
@@ -85,7 +86,7 @@ class ActuatorReduction:
         if any(abs(v) > cut or v != v for i, row in enumerate(H) for j, v in enumerate(row)
                if i != j):
             return False
-        return all(len(support) <= 1 for support in self.supports)
+        return bool(np.all(self.row_actuators <= 1))
 
     def intervals(self) -> tuple[FloatArray, FloatArray, bool]:
         """Per-actuator [lo, hi] from the rows that touch one actuator each.
@@ -93,41 +94,17 @@ class ActuatorReduction:
         Returns lo, hi and whether the rows that touch no actuator hold. Rows touching
         several actuators are ignored here.
         """
-        lo, hi, consistent = self._interval_bounds()
-        return np.array(lo), np.array(hi), consistent
-
-    def _interval_bounds(self) -> tuple[list[float], list[float], bool]:
-        m = self.tau0.shape[0]
-        lo, hi = [-math.inf] * m, [math.inf] * m
-        consistent = True
-        rows = zip(self.supports, self.R.tolist(), self.lower.tolist(), self.upper.tolist(),
-                   strict=True)
-        for support, row, lb, ub in rows:
-            if not support:  # a row on no actuator: 0 must lie within its bounds
-                tol = INTERVAL_TOL * max(1.0, abs(lb) if math.isfinite(lb) else 1.0,
-                                         abs(ub) if math.isfinite(ub) else 1.0)
-                consistent = consistent and lb <= tol and ub >= -tol
-            elif len(support) == 1:
-                j = support[0]
-                a = row[j]
-                b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
-                lo[j], hi[j] = max(lo[j], b1), min(hi[j], b2)
-        return lo, hi, consistent
+        lo, hi, consistent, _ = self._bounds
+        return lo.copy(), hi.copy(), consistent
 
     def clip(self) -> FloatArray | None:
         """The exact solution of a separable problem, or ``None`` when infeasible: τ₀
         clipped into each actuator's interval (an interval empty by no more than
         INTERVAL_TOL relative is read as the point lo)."""
-        lo, hi, consistent = self._interval_bounds()
+        lo, hi, consistent, _ = self._bounds
         if not consistent:
             return None
-        tau = []
-        for t, a, b in zip(self.tau0.tolist(), lo, hi, strict=True):
-            if a > b + INTERVAL_TOL * max(1.0, abs(b)):
-                return None
-            b = max(a, b)
-            tau.append(min(max(t, a), b))  # τ₀ first: a NaN in it stays NaN
-        return np.array(tau)
+        return kernels.clip(self.tau0, lo, hi, INTERVAL_TOL)
 
     def project(self) -> FloatArray | None:
         """A feasible command near τ₀: exact Euclidean projection onto the per-actuator box
@@ -138,7 +115,7 @@ class ActuatorReduction:
         if not consistent or np.any(lo > hi):
             return None
         tau = clip(self.tau0, lo, hi)
-        coupled = [i for i, support in enumerate(self.supports) if len(support) > 1]
+        coupled = np.flatnonzero(self.row_actuators > 1).tolist()
         for _ in range(20 if len(coupled) > 1 else 1):
             for i in coupled:
                 tau = _project_row_in_box(tau, self.R[i], self.lower[i], self.upper[i], lo, hi)
@@ -174,31 +151,38 @@ def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
 
 
 def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorReduction:
-    """Write the step's QP on the actuator command (see the module docstring)."""
+    """Write the step's QP on the actuator command (see the module docstring).
+
+    The KKT solve and the products are one compiled kernel
+    (:func:`qprender.kernels.reduction`); a singular KKT matrix takes the minimum-norm
+    least-squares route. ``tests/test_projection.py`` keeps the numpy form as the oracle.
+    """
+    qp = problem.qp
+    M, c = problem.actuator_map
+    z0 = closed.z
+    found = kernels.reduction(qp.P, qp.A, M, c, qp.G, qp.lower, qp.upper, z0)
+    if found is None:
+        return _least_squares_reduction(problem, z0)
+    W, tau0, hessian, R, lower, upper, exact = found
+    return ActuatorReduction(z0=z0, tau0=tau0, W=W, hessian=hessian, R=R, lower=lower,
+                             upper=upper, exact_map=exact)
+
+
+def _least_squares_reduction(problem: RenderProblem, z0: FloatArray) -> ActuatorReduction:
+    """The reduction when the KKT matrix is singular: W from its minimum-norm solution."""
     qp = problem.qp
     M, c = problem.actuator_map
     d, m, p = qp.d, M.shape[0], qp.A.shape[0]
     k = d + p + m
-    kkt = np.zeros((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M], filled in place
-    kkt[:d, :d] = qp.P
-    kkt[d:d + p, :d] = qp.A
-    kkt[d + p:, :d] = M
-    kkt[:d, d:] = kkt[d:, :d].T
-    rhs = np.zeros((k, m))  # [0; 0; I]
-    for j in range(m):
-        rhs[d + p + j, j] = 1.0
-    _, _, sol, info = lapack.dgesv(kkt, rhs)  # LAPACK directly: a few µs less than numpy's
-    if info != 0:  # singular
-        sol = lstsq(kkt, rhs)[0]
-    W = sol[:d, :]
-    z0 = closed.z
+    C = np.vstack((qp.A, M))
+    kkt = np.block([[qp.P, C.T], [C, np.zeros((k - d, k - d))]])
+    rhs = np.zeros((k, m))
+    rhs[d + p:, :] = np.eye(m)
+    W = lstsq(kkt, rhs)[0][:d, :]
     tau0 = M @ z0 + c
-    # M W = I to 1e-9 (False for NaN too), on plain floats: an m×m block
-    exact = all(abs(v - (i == j)) <= 1e-9 for i, row in enumerate((M @ W).tolist())
-                for j, v in enumerate(row))
-    R = qp.G @ W
+    exact = bool(np.all(np.abs(M @ W - np.eye(m)) <= 1e-9))
     offset = qp.G @ (z0 - W @ tau0)
     return ActuatorReduction(
-        z0=z0, tau0=tau0, W=W, hessian=W.T @ qp.P @ W, R=R,
+        z0=z0, tau0=tau0, W=W, hessian=W.T @ qp.P @ W, R=qp.G @ W,
         lower=qp.lower - offset, upper=qp.upper - offset, exact_map=exact,
     )

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import guard
+from . import guard, kernels
 from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
@@ -81,7 +81,7 @@ class Renderer:
         self.solver = solver
         self.verify = verify
         check_settings(solver, solver_settings)  # a rejected setting fails here, not per step
-        guard.load_kernels()  # compiled here (or loaded from numba's cache), not in a step
+        kernels.load()  # compiled here (or loaded from numba's cache), never in a step
         self._backend = make_backend(solver, **solver_settings)
         self._exact_backend = solver == CLOSED_FORM
         self._tau_prev: FloatArray | None = None

@@ -152,22 +152,26 @@ def test_row_violations_of_a_non_finite_or_overflowing_z_never_pass(bad) -> None
         assert not guard.inequality_violation(qp, z) <= 1.0
 
 
-def test_the_row_kernel_is_compiled_at_import_for_what_a_step_passes() -> None:
-    """The compiled row check (qprender.kernels) is ready before the first control period:
-    a renderer's steps (every strategy, with and without rows) add no compilation."""
-    from qprender import kernels
+def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
+    """The compiled kernels (qprender.kernels) are ready before the first control period,
+    each for one signature (read-only float64 arrays of any layout), and a renderer's
+    steps (every strategy, with and without rows, closed form and daqp) compile nothing."""
+    from qprender.kernels import compiled as kernels
 
     from .generators import STRATEGIES, make_case, strategy_for
 
-    compiled = kernels._max_row_violation
-    before = list(compiled.signatures)
-    assert before  # compiled (or loaded from the cache) when a Renderer was made
+    compiled = (kernels._max_row_violation, kernels._reduction, kernels._intervals,
+                kernels._clip)
+    assert all(len(k.signatures) == 1 for k in compiled)
     for name in STRATEGIES:
-        case = make_case(7, 4, 2)
-        for rows in ([], [qr.ActuatorSaturation(0.05)]):
+        for n, m, rows in ((4, 2, []), (4, 2, [qr.ActuatorSaturation(0.05)]),
+                           (3, 1, [qr.ActuatorSaturation(0.05)])):
+            case = make_case(7, n, m)
             for solver in ("closed-form", "daqp"):
-                if solver == "closed-form" and rows:
+                if solver == "closed-form" and rows and m > 1:
                     continue  # the rows couple two actuators: a QP solver's problem
                 renderer = qr.Renderer(strategy_for(name, case), rows, solver=solver)
                 assert renderer.step(case.state, case.x_d).status.is_solver_answer
-    assert list(compiled.signatures) == before
+    assert all(len(k.signatures) == 1 for k in compiled)
+    with pytest.raises(TypeError):  # another type is refused, not compiled
+        kernels._clip(np.zeros(1, dtype=np.int64), np.zeros(1), np.ones(1), 1e-12)

@@ -1,5 +1,6 @@
-"""The actuator reduction's per-row bookkeeping against its clear, row-by-row form (the
-oracle): separability and the per-actuator intervals, on random rows of every kind (one
+"""The actuator reduction against its clear forms (the oracles): the reduction itself
+against its numpy expressions, and its per-row bookkeeping (separability, the per-actuator
+intervals, the clip) against the row-by-row form, on random rows of every kind (one
 actuator, several, none, zero coefficients, infinite bounds)."""
 
 from __future__ import annotations
@@ -8,7 +9,14 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qprender.projection import INTERVAL_TOL, SEPARABLE_RTOL, ActuatorReduction
+from qprender import kernels
+from qprender.problem import QP, AffineMap, ClosedForm, RenderProblem
+from qprender.projection import (
+    INTERVAL_TOL,
+    SEPARABLE_RTOL,
+    ActuatorReduction,
+    reduce_to_actuators,
+)
 
 
 def separable_oracle(r: ActuatorReduction) -> bool:
@@ -103,3 +111,108 @@ def test_clip_matches_the_numpy_oracle(r: ActuatorReduction, spoil: float | None
     assert (got is None) == (want is None)
     if got is not None:
         np.testing.assert_array_equal(got, want)
+
+
+# --- the reduction itself against its numpy form (the oracle) ------------------------------
+
+def reduction_oracle(problem: RenderProblem, z0: np.ndarray) -> ActuatorReduction:
+    """reduce_to_actuators as numpy expressions: the KKT system [[P, Cᵀ], [C, 0]] W' =
+    [0; 0; I] with C = [A; M], solved by LAPACK (least squares when singular)."""
+    qp = problem.qp
+    M, c = problem.actuator_map
+    d, m, p = qp.d, M.shape[0], qp.A.shape[0]
+    C = np.vstack((qp.A, M))
+    kkt = np.block([[qp.P, C.T], [C, np.zeros((p + m, p + m))]])
+    rhs = np.vstack((np.zeros((d + p, m)), np.eye(m)))
+    try:
+        W = np.linalg.solve(kkt, rhs)[:d]
+    except np.linalg.LinAlgError:
+        W = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:d]
+    tau0 = M @ z0 + c
+    offset = qp.G @ (z0 - W @ tau0)
+    return ActuatorReduction(z0=z0, tau0=tau0, W=W, hessian=W.T @ qp.P @ W, R=qp.G @ W,
+                             lower=qp.lower - offset, upper=qp.upper - offset,
+                             exact_map=bool(np.all(np.abs(M @ W - np.eye(m)) <= 1e-9)))
+
+
+@st.composite
+def problems(draw: st.DrawFn) -> tuple[RenderProblem, np.ndarray]:
+    """A rendering problem's shape: d variables, p ≤ d − m equality rows, m actuators, r
+    rows; P positive definite, or singular in the directions the rows do not pin."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    m = draw(st.integers(1, 4))
+    d = draw(st.integers(m, 8))
+    p = draw(st.integers(0, d - m))
+    r = draw(st.integers(0, 6))
+    B = rng.normal(size=(d, d))
+    P = B @ B.T + 0.1 * np.eye(d) if draw(st.booleans()) else np.eye(d)
+    A = rng.normal(size=(p, d)) * 10.0 ** rng.uniform(-2, 2, (p, 1))
+    M = rng.normal(size=(m, d)) * 10.0 ** rng.uniform(-1, 2)
+    G = rng.normal(size=(r, d))
+    lower = rng.normal(size=r) - 1.0
+    upper = lower + rng.uniform(0.0, 3.0, r)
+    lower[rng.random(r) < 0.2] = -np.inf
+    upper[rng.random(r) < 0.2] = np.inf
+    qp = QP(P, rng.normal(size=d), A, rng.normal(size=p), G, lower, upper)
+    amap = AffineMap(M, rng.normal(size=m))
+    problem = RenderProblem(qp=qp, actuator_map=amap, pose_map=None, gamma_d=np.zeros(d),
+                            closed_form=lambda: ClosedForm(np.zeros(d)))
+    return problem, rng.normal(size=d) * 10.0 ** rng.uniform(-2, 2)
+
+
+def _close(got: np.ndarray, want: np.ndarray, scale: float, rtol: float) -> None:
+    """Equal to ``rtol`` relative, or to ``rtol`` of the operands' scale where a difference
+    of large terms cancels (a bound less its offset)."""
+    np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * scale)
+
+
+def _solve_rtol(problem: RenderProblem) -> float:
+    """1e-12, or the forward-error bound of two backward-stable solves of the KKT system
+    (LAPACK's and the kernel's), 1e-15 × its condition number, when that is larger."""
+    qp, M = problem.qp, problem.actuator_map.M
+    C = np.vstack((qp.A, M))
+    k = C.shape[0]
+    kkt = np.block([[qp.P, C.T], [C, np.zeros((k, k))]])
+    return max(1e-12, 1e-15 * float(np.linalg.cond(kkt)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(problems())
+def test_the_reduction_equals_the_numpy_oracle(case: tuple[RenderProblem, np.ndarray]) -> None:
+    problem, z0 = case
+    got = reduce_to_actuators(problem, ClosedForm(z0))
+    want = reduction_oracle(problem, z0)
+    # the scale of the operands: ‖W‖ ‖M‖ for W, the terms of the products elsewhere
+    w_scale = float(np.max(np.abs(want.W), initial=1.0))
+    tau_scale = float(np.abs(problem.actuator_map.M).sum(axis=1).max()
+                      * np.abs(z0).max(initial=0.0) + np.abs(problem.actuator_map.c).max())
+    g = np.abs(problem.qp.G).sum(axis=1).max(initial=0.0)
+    offset_scale = g * (np.abs(z0).max(initial=0.0) + w_scale * tau_scale)
+    rtol = _solve_rtol(problem)
+    _close(got.W, want.W, w_scale, rtol)
+    _close(got.tau0, want.tau0, tau_scale, 1e-12)  # no solve: M z₀ + c
+    _close(got.hessian, want.hessian, w_scale**2 * float(np.abs(problem.qp.P).max()), rtol)
+    _close(got.R, want.R, g * w_scale, rtol)
+    finite_lo, finite_up = np.isfinite(want.lower), np.isfinite(want.upper)
+    np.testing.assert_array_equal(np.isfinite(got.lower), finite_lo)
+    np.testing.assert_array_equal(np.isfinite(got.upper), finite_up)
+    _close(got.lower[finite_lo], want.lower[finite_lo], offset_scale + 1.0, rtol)
+    _close(got.upper[finite_up], want.upper[finite_up], offset_scale + 1.0, rtol)
+    assert got.exact_map == want.exact_map
+
+
+def test_a_singular_kkt_matrix_takes_the_least_squares_route() -> None:
+    """Two equal actuator rows: the KKT matrix is singular, the kernel says so, and the
+    reduction is the minimum-norm one (M W ≠ I: not every command is reachable)."""
+    d = 3
+    qp = QP(np.eye(d), np.zeros(d), np.zeros((0, d)), np.zeros(0), np.eye(d)[:1],
+            np.array([-1.0]), np.array([1.0]))
+    M = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    assert kernels.reduction(qp.P, qp.A, M, np.zeros(2), qp.G, qp.lower, qp.upper,
+                             np.ones(d)) is None
+    problem = RenderProblem(qp=qp, actuator_map=AffineMap(M, np.zeros(2)), pose_map=None,
+                            gamma_d=np.zeros(d), closed_form=lambda: ClosedForm(np.ones(d)))
+    got = reduce_to_actuators(problem, ClosedForm(np.ones(d)))
+    want = reduction_oracle(problem, np.ones(d))
+    np.testing.assert_allclose(got.W, want.W, rtol=1e-12, atol=1e-14)
+    assert not got.exact_map and not want.exact_map

@@ -1,0 +1,31 @@
+"""Compiled kernels (numba) for the small loops of every control step.
+
+The kernels live in :mod:`qprender.kernels.compiled`; importing it loads numba and compiles
+them, or loads them from numba's cache. This package imports it on first use, or when
+:func:`load` is called (a :class:`~qprender.Renderer` calls it when it is made), so that
+``import qprender`` does not load numba and no control period pays the compilation.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first use
+    from .compiled import clip, intervals, max_row_violation, reduction
+
+__all__ = ["clip", "intervals", "load", "max_row_violation", "reduction"]
+
+
+def load() -> None:
+    """Compile the kernels (or load them from numba's cache) and bind them here."""
+    from . import compiled
+
+    for name in ("clip", "intervals", "max_row_violation", "reduction"):
+        globals()[name] = getattr(compiled, name)
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        load()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

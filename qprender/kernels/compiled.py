@@ -1,0 +1,262 @@
+"""Compiled kernels: the small loops of every control step, in numba's nopython mode.
+
+The guard's row check and the actuator reduction (:mod:`qprender.projection`) work on a
+handful of rows and actuators; written in numpy or Python they cost more in calls than in
+arithmetic (the row check: 4.6 µs a call against 1.3 µs compiled; docs/benchmarks.md has
+the rest). Each kernel is compiled eagerly, with ``cache=True``, when this module is
+imported, for float64 arrays of any layout; the module is imported when a
+:class:`~qprender.Renderer` is made (:func:`qprender.kernels.load`), so the compilation
+(about 3 s, once per installation) or the load from numba's cache (about 0.4 s) never
+falls inside a control period. The tests keep the clear numpy expression of each as its
+oracle (``tests/test_guard.py``, ``tests/test_projection.py``).
+
+Two-argument ``max``/``min`` are written out as :func:`_max`/:func:`_min`, Python's own
+rule (the first argument unless the second is larger/smaller), so that a NaN propagates
+exactly as it did in the Python forms.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from numba import types
+from numpy.typing import NDArray
+
+from ..state import FloatArray
+
+# Every kernel is compiled for read-only float64 arrays of any layout: numba passes a
+# writable or a C-ordered array to it without a conversion, so no other array a strategy
+# hands over (a transposed view, a shared read-only constant) triggers a compilation.
+_V = types.Array(types.float64, 1, "A", readonly=True)
+_M = types.Array(types.float64, 2, "A", readonly=True)
+_F = types.float64
+
+
+@numba.njit((_M, _V, _V, _V, _V, _F, _F, _F), cache=True, nogil=True)
+def _max_row_violation(C: Any, z: Any, Cz: Any, lower: Any, upper: Any, atol: float,
+                       rtol: float, cap: float) -> float:
+    if C.shape[0] == 0:
+        return -math.inf
+    z_inf = 0.0
+    for v in z:
+        if not math.isfinite(v):
+            return math.nan
+        z_inf = max(z_inf, abs(v))
+    worst = -math.inf
+    for i in range(C.shape[0]):
+        cz = Cz[i]
+        norm = 0.0
+        for j in range(C.shape[1]):
+            norm += abs(C[i, j])
+        if not math.isfinite(cz):
+            return math.nan
+        lo, up = lower[i], upper[i]
+        bound = max(abs(up) if math.isfinite(up) else 0.0, abs(lo) if math.isfinite(lo) else 0.0)
+        tol = min(atol + rtol * max(bound, norm * z_inf), cap)
+        over, under = (cz - up) / tol, (lo - cz) / tol
+        if over != over or under != under:  # a NaN bound: no row passes
+            return math.nan
+        worst = max(worst, over, under)
+    return worst
+
+
+def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray, upper: FloatArray,
+                      atol: float, rtol: float, cap: float) -> float:
+    """max_i of the violation of lower_i ≤ c_i z ≤ upper_i over the row's tolerance
+    ``min(atol + rtol · max(|bound_i|, ‖c_i‖₁ ‖z‖∞), cap)`` (see
+    :func:`qprender.guard.max_row_violation`, which states the tolerances).
+
+    The products C z are numpy's (BLAS's summation order, as in the oracle): a loop of
+    its own would differ in round-off, which a cancelling residual c_i z − b_i magnifies.
+    """
+    return float(_max_row_violation(C, z, C @ z, lower, upper, atol, rtol, cap))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _max(a: float, b: float) -> float:
+    return b if b > a else a
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _min(a: float, b: float) -> float:
+    return b if b < a else a
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_in_place(a: Any, b: Any) -> bool:
+    """a x = b by Gaussian elimination with partial pivoting (LAPACK's getrf/getrs rule),
+    x written into b; False when a pivot is exactly zero (a singular a, as getrf's
+    info > 0). Written out because numba's ``np.linalg.solve`` takes seconds to compile."""
+    k = a.shape[0]
+    for col in range(k):
+        pivot, best = col, abs(a[col, col])
+        for i in range(col + 1, k):
+            if abs(a[i, col]) > best:
+                pivot, best = i, abs(a[i, col])
+        if best == 0.0:
+            return False
+        if pivot != col:
+            for j in range(k):
+                a[col, j], a[pivot, j] = a[pivot, j], a[col, j]
+            for j in range(b.shape[1]):
+                b[col, j], b[pivot, j] = b[pivot, j], b[col, j]
+        for i in range(col + 1, k):
+            f = a[i, col] / a[col, col]
+            if f != 0.0:
+                for j in range(col + 1, k):
+                    a[i, j] -= f * a[col, j]
+                for j in range(b.shape[1]):
+                    b[i, j] -= f * b[col, j]
+    for col in range(k - 1, -1, -1):
+        for j in range(b.shape[1]):
+            v = b[col, j]
+            for t in range(col + 1, k):
+                v -= a[col, t] * b[t, j]
+            b[col, j] = v / a[col, col]
+    return True
+
+
+@numba.njit((_M, _M, _M, _V, _M, _V, _V, _V), cache=True, nogil=True)
+def _reduction(P: Any, A: Any, M: Any, c: Any, G: Any, lower: Any, upper: Any,
+               z0: Any) -> Any:
+    d, p, m, r = P.shape[0], A.shape[0], M.shape[0], G.shape[0]
+    k = d + p + m
+    kkt = np.zeros((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M]
+    for i in range(d):
+        for j in range(d):
+            kkt[i, j] = P[i, j]
+    for i in range(p):
+        for j in range(d):
+            kkt[d + i, j] = A[i, j]
+            kkt[j, d + i] = A[i, j]
+    for i in range(m):
+        for j in range(d):
+            kkt[d + p + i, j] = M[i, j]
+            kkt[j, d + p + i] = M[i, j]
+    rhs = np.zeros((k, m))  # [0; 0; I]
+    for j in range(m):
+        rhs[d + p + j, j] = 1.0
+    if not _solve_in_place(kkt, rhs):
+        return None
+    W = rhs[:d, :].copy()
+    tau0 = c.copy()
+    for i in range(m):
+        for j in range(d):
+            tau0[i] += M[i, j] * z0[j]
+    exact = True  # M W = I to 1e-9 (False for NaN too)
+    for i in range(m):
+        for j in range(m):
+            mw = 0.0
+            for t in range(d):
+                mw += M[i, t] * W[t, j]
+            if not abs(mw - (1.0 if i == j else 0.0)) <= 1e-9:
+                exact = False
+    base = z0.copy()  # z0 − W τ0
+    for t in range(d):
+        for j in range(m):
+            base[t] -= W[t, j] * tau0[j]
+    R = np.zeros((r, m))
+    lo = lower.copy()
+    up = upper.copy()
+    for i in range(r):
+        offset = 0.0
+        for t in range(d):
+            offset += G[i, t] * base[t]
+            for j in range(m):
+                R[i, j] += G[i, t] * W[t, j]
+        lo[i] -= offset
+        up[i] -= offset
+    PW = np.zeros((d, m))
+    for i in range(d):
+        for t in range(d):
+            for j in range(m):
+                PW[i, j] += P[i, t] * W[t, j]
+    H = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            for t in range(d):
+                H[i, j] += W[t, i] * PW[t, j]
+    return W, tau0, H, R, lo, up, exact
+
+
+def reduction(P: FloatArray, A: FloatArray, M: FloatArray, c: FloatArray, G: FloatArray,
+              lower: FloatArray, upper: FloatArray, z0: FloatArray
+              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                         FloatArray, bool] | None:
+    """The actuator reduction of :func:`qprender.projection.reduce_to_actuators`: W, τ₀,
+    WᵀPW, R = G W, the bounds less G (z₀ − W τ₀), and whether M W = I. ``None`` when the
+    KKT matrix is singular (the caller then takes the least-squares route)."""
+    found = _reduction(P, A, M, c, G, lower, upper, z0)
+    if found is None:
+        return None
+    W, tau0, H, R, lo, up, exact = found
+    return W, tau0, H, R, lo, up, bool(exact)
+
+
+@numba.njit((_M, _V, _V, _F, _F), cache=True, nogil=True)
+def _intervals(R: Any, lower: Any, upper: Any, separable_rtol: float,
+               interval_tol: float) -> Any:
+    r, m = R.shape
+    lo = np.full(m, -math.inf)
+    hi = np.full(m, math.inf)
+    counts = np.zeros(r, dtype=np.int64)
+    consistent = True
+    for i in range(r):
+        peak = 0.0
+        for j in range(m):
+            peak = _max(peak, abs(R[i, j]))
+        cut = separable_rtol * _max(peak, 1e-300)
+        touched, last = 0, -1
+        for j in range(m):
+            if abs(R[i, j]) > cut:
+                touched += 1
+                last = j
+        counts[i] = touched
+        lb, ub = lower[i], upper[i]
+        if touched == 0:  # a row on no actuator: 0 must lie within its bounds
+            tol = interval_tol * _max(_max(1.0, abs(lb) if math.isfinite(lb) else 1.0),
+                                      abs(ub) if math.isfinite(ub) else 1.0)
+            consistent = consistent and lb <= tol and ub >= -tol
+        elif touched == 1:
+            a = R[i, last]
+            b1, b2 = (lb / a, ub / a) if a > 0 else (ub / a, lb / a)
+            lo[last] = _max(lo[last], b1)
+            hi[last] = _min(hi[last], b2)
+    return lo, hi, consistent, counts
+
+
+def intervals(R: FloatArray, lower: FloatArray, upper: FloatArray, separable_rtol: float,
+              interval_tol: float) -> tuple[FloatArray, FloatArray, bool, NDArray[np.int64]]:
+    """Per-actuator [lo, hi] from the rows lower ≤ R τ ≤ upper that touch one actuator
+    each, whether the rows that touch none hold at τ = 0, and how many actuators each row
+    touches (coefficients above ``separable_rtol`` of the row's largest); see
+    :meth:`qprender.projection.ActuatorReduction.intervals`."""
+    lo, hi, consistent, counts = _intervals(R, lower, upper, separable_rtol, interval_tol)
+    return lo, hi, bool(consistent), counts
+
+
+@numba.njit((_V, _V, _V, _F), cache=True, nogil=True)
+def _clip(tau0: Any, lo: Any, hi: Any, interval_tol: float) -> Any:
+    tau = np.empty_like(tau0)
+    for j in range(tau0.shape[0]):
+        a, b = lo[j], hi[j]
+        if a > b + interval_tol * _max(1.0, abs(b)):
+            return tau, False
+        b = _max(a, b)
+        tau[j] = _min(_max(tau0[j], a), b)  # τ₀ first: a NaN in it stays NaN
+    return tau, True
+
+
+def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
+         interval_tol: float) -> FloatArray | None:
+    """τ₀ clipped into [lo, hi] per actuator, an interval empty by no more than
+    ``interval_tol`` relative read as the point lo; ``None`` when one is emptier."""
+    tau, ok = _clip(tau0, lo, hi, interval_tol)
+    return tau if ok else None
+
+
+for _kernel in (_max_row_violation, _reduction, _intervals, _clip):
+    _kernel.disable_compile()  # another argument type is an error, never a compilation
