@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .problem import QP, Equality, InequalityRows, Objective, normalized_rows
+from . import kernels
+from .problem import QP, Equality, InequalityRows, Objective
 from .state import FloatArray
 
 #: (n, m, d, p, r): joints, actuators, decision variables, equality rows, inequality rows.
@@ -59,14 +60,18 @@ class RenderPlan:
     def load(self, objective: Objective, equality: Equality, rows: InequalityRows,
              normalize: bool = True) -> bool:
         """Write one step's objective, underactuation rows (scaled to unit norm unless
-        ``normalize`` is False, see :func:`~qprender.problem.normalized_rows`) and inequality
-        rows into the buffers. Returns whether an underactuation row vanished."""
+        ``normalize`` is False, as :func:`~qprender.problem.normalized_rows` does, by the
+        same kernel) and inequality rows into the buffers. Returns whether an
+        underactuation row vanished."""
         qp = self.qp
         qp.P[...] = objective.P
         qp.q[...] = objective.q
-        scaled, deficient = normalized_rows(equality) if normalize else (equality, False)
-        qp.A[...] = scaled.A
-        qp.b[...] = scaled.b
+        deficient = False
+        if not normalize:
+            qp.A[...] = equality.A
+            qp.b[...] = equality.b
+        elif qp.A.shape[0]:
+            deficient = kernels.normalize_rows(equality.A, equality.b, qp.A, qp.b)
         if rows.G.shape[0]:
             qp.G[...] = rows.G
             qp.lower[...] = rows.lower

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .state import FloatArray
 
 
@@ -57,17 +58,17 @@ class Equality(NamedTuple):
 
 def normalized_rows(eq: Equality) -> tuple[Equality, bool]:
     """Scale each row of A z = b to unit norm (same feasible set, better conditioned and
-    independent of the scale of J_p or K_st). Returns the rows and whether one vanished."""
+    independent of the scale of J_p or K_st). Returns the rows and whether one vanished
+    (its norm at most 1e-300 + 1e-14 of the largest; it is kept as it is).
+
+    A compiled loop (:func:`qprender.kernels.compiled.normalize_rows`), which the renderer's
+    plan also writes its buffers with; ``tests/test_problem.py`` keeps the numpy form as
+    the oracle.
+    """
     if eq.A.shape[0] == 0:
         return eq, False
-    norms = np.sqrt(np.einsum("ij,ij->i", eq.A, eq.A))
-    values = norms.tolist()  # a handful of rows: their extremes on plain floats
-    scale = max(values)
-    if min(values) > 1e-300 + 1e-14 * scale:  # the common case: no row vanished
-        return Equality(eq.A / norms[:, None], eq.b / norms), False
-    zero = norms <= 1e-300 + 1e-14 * scale if scale > 0 else np.ones_like(norms, dtype=bool)
-    safe = np.where(zero, 1.0, norms)
-    return Equality(eq.A / safe[:, None], eq.b / safe), bool(np.any(zero))
+    A, b = np.empty(eq.A.shape), np.empty(eq.b.shape)
+    return Equality(A, b), kernels.normalize_rows(eq.A, eq.b, A, b)
 
 
 class AffineMap(NamedTuple):

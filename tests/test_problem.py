@@ -77,6 +77,41 @@ def test_normalized_rows_equal_the_oracle(rows: int) -> None:
     assert deficient and not got.A[0].any() and got.b[0] == b[0]
 
 
+def _normalized_oracle(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The numpy form: rows over their norms, a row at most 1e-300 + 1e-14 of the largest
+    norm (every row when that is 0) kept as it is."""
+    norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+    scale = float(norms.max())
+    zero = norms <= 1e-300 + 1e-14 * scale if scale > 0 else np.ones_like(norms, dtype=bool)
+    safe = np.where(zero, 1.0, norms)
+    return A / safe[:, None], b / safe, bool(zero.any())
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), p=st.integers(1, 6), d=st.integers(1, 10),
+       vanish=st.sampled_from(["none", "one", "all", "tiny"]))
+def test_normalized_rows_and_the_plan_equal_the_oracle(seed: int, p: int, d: int,
+                                                       vanish: str) -> None:
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(p, d)) * 10.0 ** rng.uniform(-100, 100, (p, 1))
+    b = rng.normal(size=p)
+    if vanish == "one":
+        A[rng.integers(p)] = 0.0
+    elif vanish == "all":
+        A[:] = 0.0
+    elif vanish == "tiny" and p > 1:
+        A[0] = A[1] * 1e-15
+    want_A, want_b, want_deficient = _normalized_oracle(A, b)
+    got, deficient = normalized_rows(Equality(A, b))
+    plan = RenderPlan((d, 1, d, p, 0), None)
+    plan_deficient = plan.load(Objective(np.eye(d), np.zeros(d)), Equality(A, b),
+                               InequalityRows.empty(d))
+    for A_, b_ in ((got.A, got.b), (plan.qp.A, plan.qp.b)):
+        np.testing.assert_allclose(A_, want_A, rtol=1e-14, atol=0.0)
+        np.testing.assert_allclose(b_, want_b, rtol=1e-14, atol=0.0)
+    assert deficient == plan_deficient == want_deficient
+
+
 def test_constant_blocks_are_shared_and_read_only() -> None:
     """identity(n) and zeros(k) are made once and cannot be written through (a strategy's
     terms hand them out every step; the renderer copies them into its plan)."""

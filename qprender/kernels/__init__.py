@@ -11,16 +11,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first use
-    from .compiled import clip, intervals, max_row_violation, reduction
+    from .compiled import clip, intervals, max_row_violation, normalize_rows, reduction
 
-__all__ = ["clip", "intervals", "load", "max_row_violation", "reduction"]
+__all__ = ["clip", "intervals", "load", "max_row_violation", "normalize_rows", "reduction"]
 
 
 def load() -> None:
     """Compile the kernels (or load them from numba's cache) and bind them here."""
     from . import compiled
 
-    for name in ("clip", "intervals", "max_row_violation", "reduction"):
+    for name in ("clip", "intervals", "max_row_violation", "normalize_rows", "reduction"):
         globals()[name] = getattr(compiled, name)
 
 

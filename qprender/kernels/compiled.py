@@ -33,6 +33,8 @@ from ..state import FloatArray
 _V = types.Array(types.float64, 1, "A", readonly=True)
 _M = types.Array(types.float64, 2, "A", readonly=True)
 _F = types.float64
+_W = types.Array(types.float64, 1, "A")  # written into
+_WM = types.Array(types.float64, 2, "A")
 
 
 @numba.njit((_M, _V, _V, _V, _V, _F, _F, _F), cache=True, nogil=True)
@@ -83,6 +85,38 @@ def _max(a: float, b: float) -> float:
 @numba.njit(cache=True, nogil=True, inline="always")
 def _min(a: float, b: float) -> float:
     return b if b < a else a
+
+
+@numba.njit((_M, _V, _WM, _W), cache=True, nogil=True)
+def _normalize_rows(A: Any, b: Any, A_out: Any, b_out: Any) -> bool:
+    p, d = A.shape
+    norms = np.empty(p)
+    scale = 0.0
+    for i in range(p):
+        total = 0.0
+        for j in range(d):
+            total += A[i, j] * A[i, j]
+        norms[i] = math.sqrt(total)
+        scale = _max(scale, norms[i])
+    vanished = False
+    for i in range(p):
+        norm = norms[i]
+        # a row vanished when its norm is at most 1e-300 + 1e-14 of the largest (every row
+        # when the largest is 0 or NaN): it is kept as it is
+        if not (scale > 0.0 and norm > 1e-300 + 1e-14 * scale):
+            vanished = True
+            norm = 1.0
+        for j in range(d):
+            A_out[i, j] = A[i, j] / norm
+        b_out[i] = b[i] / norm
+    return vanished
+
+
+def normalize_rows(A: FloatArray, b: FloatArray, A_out: FloatArray, b_out: FloatArray) -> bool:
+    """Each row of A z = b over its Euclidean norm, written into ``A_out``, ``b_out``; a row
+    whose norm is at most 1e-300 + 1e-14 of the largest is copied as it is. Returns whether
+    one was (see :func:`qprender.problem.normalized_rows`)."""
+    return bool(_normalize_rows(A, b, A_out, b_out))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -258,5 +292,5 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
     return tau if ok else None
 
 
-for _kernel in (_max_row_violation, _reduction, _intervals, _clip):
+for _kernel in (_max_row_violation, _normalize_rows, _reduction, _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
