@@ -80,8 +80,9 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
 
 
 def all_finite(v: FloatArray) -> bool:
-    """Every entry finite (a handful of entries: cheaper on floats than ``np.isfinite``)."""
-    return all(map(math.isfinite, v.tolist()))
+    """Every entry of the vector v finite (a compiled loop: a handful of entries, where
+    ``np.isfinite(v).all()`` costs more in calls)."""
+    return kernels.all_finite(v)
 
 
 def within_limit(tau: FloatArray, limit: FloatArray) -> bool:
@@ -214,6 +215,7 @@ def check(
     the optimum when rows couple actuators).
     """
     qp = problem.qp
+    z = np.asarray(z, dtype=np.float64)  # a backend's answer: any dtype it chose
     if not data_checked and not qp.is_finite():
         return GuardVerdict(False, Residuals(np.inf, np.inf), "non-finite problem data")
     if z.shape != (qp.d,) or not all_finite(z):

@@ -150,12 +150,12 @@ class RenderState:
         set_(state, "J", J)  # the cached full Jacobian: no hstack of the two views
         return state
 
-    @property
+    @cached_property
     def n(self) -> int:
         """Number of finger joints."""
         return int(self.x.shape[0])
 
-    @property
+    @cached_property
     def m(self) -> int:
         """Number of actuators."""
         return int(self.J_a.shape[1])

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 import qprender as qr
 from qprender import guard
-from qprender.problem import QP, RenderProblem
+from qprender.problem import QP, AffineMap, ClosedForm, RenderProblem
 from qprender.solvers import available_solvers
 from qprender.solvers.base import Backend, SolverResult
 
@@ -160,8 +160,8 @@ def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
 
     from .generators import STRATEGIES, make_case, strategy_for
 
-    compiled = (kernels._max_row_violation, kernels._normalize_rows, kernels._reduction,
-                kernels._intervals, kernels._clip)
+    compiled = (kernels._max_row_violation, kernels._all_finite, kernels._normalize_rows,
+                kernels._reduction, kernels._intervals, kernels._clip)
     assert all(len(k.signatures) == 1 for k in compiled)
     for name in STRATEGIES:
         for n, m, rows in ((4, 2, []), (4, 2, [qr.ActuatorSaturation(0.05)]),
@@ -175,3 +175,26 @@ def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
     assert all(len(k.signatures) == 1 for k in compiled)
     with pytest.raises(TypeError):  # another type is refused, not compiled
         kernels._clip(np.zeros(1, dtype=np.int64), np.zeros(1), np.ones(1), 1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), size=st.integers(0, 12),
+       spoil=st.sampled_from([None, np.nan, np.inf, -np.inf, 1e308]), strided=st.booleans())
+def test_all_finite_equals_the_numpy_oracle(seed, size, spoil, strided) -> None:
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=2 * size) * 10.0 ** rng.uniform(-300, 300)
+    if spoil is not None and size:
+        v[rng.integers(0, 2 * size)] = spoil
+    view = v[::2] if strided else v[:size]  # a strided view too: any layout
+    assert guard.all_finite(view) == bool(np.isfinite(view).all())
+
+
+def test_the_guard_takes_an_answer_of_any_float_dtype() -> None:
+    """A backend's z in float32 (or a list) is checked like any other, never an error."""
+    qp, z = _random_rows_qp(3, 3, 0, 0, near=False)
+    problem = RenderProblem(qp=qp, actuator_map=AffineMap(np.eye(3), np.zeros(3)),
+                            pose_map=None, gamma_d=np.zeros(3),
+                            closed_form=lambda: ClosedForm(z))
+    for answer in (z.astype(np.float32), z.tolist()):
+        verdict = guard.check(problem, answer, optimal=False)
+        assert verdict.ok, verdict.reason

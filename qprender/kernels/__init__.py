@@ -11,16 +11,26 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first use
-    from .compiled import clip, intervals, max_row_violation, normalize_rows, reduction
+    from .compiled import (
+        all_finite,
+        clip,
+        intervals,
+        max_row_violation,
+        normalize_rows,
+        reduction,
+    )
 
-__all__ = ["clip", "intervals", "load", "max_row_violation", "normalize_rows", "reduction"]
+__all__ = ["all_finite", "clip", "intervals", "load", "max_row_violation", "normalize_rows",
+           "reduction"]
 
 
 def load() -> None:
     """Compile the kernels (or load them from numba's cache) and bind them here."""
     from . import compiled
 
-    for name in ("clip", "intervals", "max_row_violation", "normalize_rows", "reduction"):
+    for name in __all__:
+        if name == "load":
+            continue
         globals()[name] = getattr(compiled, name)
 
 

@@ -77,6 +77,19 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray, upper: Fl
     return float(_max_row_violation(C, z, C @ z, lower, upper, atol, rtol, cap))
 
 
+@numba.njit((_V,), cache=True, nogil=True)
+def _all_finite(v: Any) -> bool:
+    for x in v:  # noqa: SIM110 (a loop numba compiles; no generator)
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+def all_finite(v: FloatArray) -> bool:
+    """Every entry of the vector v finite."""
+    return bool(_all_finite(v))
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _max(a: float, b: float) -> float:
     return b if b > a else a
@@ -292,5 +305,5 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
     return tau if ok else None
 
 
-for _kernel in (_max_row_violation, _normalize_rows, _reduction, _intervals, _clip):
+for _kernel in (_max_row_violation, _all_finite, _normalize_rows, _reduction, _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
