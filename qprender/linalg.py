@@ -4,19 +4,21 @@
 singular-value cut-off) but spends more time in its Python wrapper than LAPACK spends on
 these 2×1 to 20×20 systems. :func:`lstsq` keeps its meaning (same routine, same cut-off,
 same rank) and sizes the work arrays once per shape. A single column (one finger's passive
-joint) needs no SVD: its one singular value is ‖a‖, and x = (a/‖a‖)·b / ‖a‖ on plain
-floats. ``tests/test_linalg.py`` checks both against ``numpy.linalg.lstsq``, one-column,
-rank-deficient and non-finite inputs included.
+joint) needs no SVD: its one singular value is ‖a‖, and x = (a/‖a‖)·b / ‖a‖, a compiled
+loop (:func:`qprender.kernels.compiled.lstsq_one_column`). ``tests/test_linalg.py``
+checks both against ``numpy.linalg.lstsq``, one-column, rank-deficient and non-finite
+inputs included.
 """
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
+
+from . import kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -56,8 +58,8 @@ def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[Flo
     """
     rows, cols = a.shape
     vector = b.ndim == 1
-    if cols == 1 and vector and rows > 0:
-        return _one_column(a[:, 0].tolist(), b.tolist())
+    if cols == 1 and vector and rows > 0:  # no SVD: the one singular value is ‖a‖
+        return kernels.lstsq_one_column(a[:, 0], b)
     rhs = b.reshape(rows, 1) if vector else b
     nrhs = rhs.shape[1]
     if rcond is None:
@@ -77,16 +79,3 @@ def lstsq(a: FloatArray, b: FloatArray, rcond: float | None = None) -> tuple[Flo
     if info != 0:
         return shaped(np.full((cols, nrhs), np.nan), 0)
     return shaped(sol[:cols], int(rank))
-
-
-def _one_column(a: list[float], b: list[float]) -> tuple[FloatArray, int]:
-    """:func:`lstsq` for one column and one right-hand side. As LAPACK's gelsd does for a
-    single column, the cut-off never removes the one singular value: rank 1 unless the
-    column is zero."""
-    if not (all(map(math.isfinite, a)) and all(map(math.isfinite, b))):
-        return np.full(1, np.nan), 0
-    norm = math.hypot(*a)
-    if norm == 0.0:
-        return np.zeros(1), 0
-    x = math.fsum((v / norm) * w for v, w in zip(a, b, strict=True)) / norm
-    return np.array([x]), 1

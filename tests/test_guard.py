@@ -160,8 +160,8 @@ def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
 
     from .generators import STRATEGIES, make_case, strategy_for
 
-    compiled = (kernels._max_row_violation, kernels._all_finite, kernels._normalize_rows,
-                kernels._reduction, kernels._intervals, kernels._clip)
+    compiled = (kernels._max_row_violation, kernels._all_finite, kernels._one_column,
+                kernels._normalize_rows, kernels._reduction, kernels._intervals, kernels._clip)
     assert all(len(k.signatures) == 1 for k in compiled)
     for name in STRATEGIES:
         for n, m, rows in ((4, 2, []), (4, 2, [qr.ActuatorSaturation(0.05)]),

@@ -15,13 +15,14 @@ if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first 
         all_finite,
         clip,
         intervals,
+        lstsq_one_column,
         max_row_violation,
         normalize_rows,
         reduction,
     )
 
-__all__ = ["all_finite", "clip", "intervals", "load", "max_row_violation", "normalize_rows",
-           "reduction"]
+__all__ = ["all_finite", "clip", "intervals", "load", "lstsq_one_column", "max_row_violation",
+           "normalize_rows", "reduction"]
 
 
 def load() -> None:

@@ -90,6 +90,36 @@ def all_finite(v: FloatArray) -> bool:
     return bool(_all_finite(v))
 
 
+@numba.njit((_V, _V), cache=True, nogil=True)
+def _one_column(a: Any, b: Any) -> Any:
+    x = np.full(1, math.nan)
+    scale = 0.0
+    for i in range(a.shape[0]):
+        if not (math.isfinite(a[i]) and math.isfinite(b[i])):
+            return x, 0
+        scale = max(scale, abs(a[i]))
+    if scale == 0.0:
+        x[0] = 0.0
+        return x, 0
+    total = 0.0  # ‖a‖ without overflow or underflow: scaled by the largest entry
+    for v in a:
+        total += (v / scale) * (v / scale)
+    norm = scale * math.sqrt(total)
+    dot = 0.0
+    for i in range(a.shape[0]):
+        dot += (a[i] / norm) * b[i]
+    x[0] = dot / norm
+    return x, 1
+
+
+def lstsq_one_column(a: FloatArray, b: FloatArray) -> tuple[FloatArray, int]:
+    """The least-squares x of a x ≈ b for one column a and one right-hand side b, and the
+    rank: 1 unless a is zero (0); NaN and rank 0 when a or b is not finite (see
+    :func:`qprender.linalg.lstsq`)."""
+    x, rank = _one_column(a, b)
+    return x, int(rank)
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _max(a: float, b: float) -> float:
     return b if b > a else a
@@ -305,5 +335,6 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
     return tau if ok else None
 
 
-for _kernel in (_max_row_violation, _all_finite, _normalize_rows, _reduction, _intervals, _clip):
+for _kernel in (_max_row_violation, _all_finite, _one_column, _normalize_rows, _reduction,
+                _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
