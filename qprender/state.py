@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
+from . import kernels
 from .errors import InvalidStateError
 from .linalg import lstsq
 
@@ -192,17 +193,17 @@ class RenderState:
     def rendered_torque(self, tau_a: FloatArray) -> FloatArray:
         """The finger torque γ_r = J⁻ᵀ [τ_a; 0] an actuator command produces [N·m].
 
-        Solved with the LU factors of J kept by the state. When J is singular the
+        Solved with the LU factors of J kept by the state (a compiled ``getrs``:
+        :func:`qprender.kernels.compiled.lu_solve_transposed`). When J is singular the
         minimum-norm solution is returned (the passive joints then do not pin γ down
         uniquely).
         """
-        rhs = np.zeros(self.n)
-        rhs[: self.m] = tau_a
         if self.degenerate:
+            rhs = np.zeros(self.n)
+            rhs[: self.m] = tau_a
             return lstsq(self.J.T, rhs)[0]
         lu, piv, _ = self._lu
-        gamma: FloatArray = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
-        return gamma
+        return kernels.lu_solve_transposed(lu, piv, np.asarray(tau_a, dtype=np.float64))
 
 
 class Status(str, enum.Enum):

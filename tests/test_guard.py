@@ -154,15 +154,17 @@ def test_row_violations_of_a_non_finite_or_overflowing_z_never_pass(bad) -> None
 
 def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
     """The compiled kernels (qprender.kernels) are ready before the first control period,
-    each for one signature (read-only float64 arrays of any layout), and a renderer's
-    steps (every strategy, with and without rows, closed form and daqp) compile nothing."""
+    for read-only float64 arrays of any layout, and a renderer's steps (every strategy,
+    with and without rows, closed form and daqp) compile nothing."""
     from qprender.kernels import compiled as kernels
 
     from .generators import STRATEGIES, make_case, strategy_for
 
     compiled = (kernels._max_row_violation, kernels._all_finite, kernels._one_column,
-                kernels._normalize_rows, kernels._reduction, kernels._intervals, kernels._clip)
-    assert all(len(k.signatures) == 1 for k in compiled)
+                kernels._lu_solve_transposed, kernels._normalize_rows, kernels._reduction,
+                kernels._intervals, kernels._clip)
+    before = [list(k.signatures) for k in compiled]
+    assert all(before)
     for name in STRATEGIES:
         for n, m, rows in ((4, 2, []), (4, 2, [qr.ActuatorSaturation(0.05)]),
                            (3, 1, [qr.ActuatorSaturation(0.05)])):
@@ -172,7 +174,7 @@ def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
                     continue  # the rows couple two actuators: a QP solver's problem
                 renderer = qr.Renderer(strategy_for(name, case), rows, solver=solver)
                 assert renderer.step(case.state, case.x_d).status.is_solver_answer
-    assert all(len(k.signatures) == 1 for k in compiled)
+    assert [list(k.signatures) for k in compiled] == before
     with pytest.raises(TypeError):  # another type is refused, not compiled
         kernels._clip(np.zeros(1, dtype=np.int64), np.zeros(1), np.ones(1), 1e-12)
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import qprender as qr
 from qprender.errors import InvalidStateError
@@ -86,3 +88,26 @@ def test_import_qprender_loads_the_core_only() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), data=st.data())
+def test_the_compiled_transposed_lu_solve_equals_lapacks(seed: int, n: int, data) -> None:
+    """kernels.lu_solve_transposed against LAPACK's getrs (trans=1) on the same factors."""
+    from scipy.linalg import lapack
+
+    from qprender.kernels import compiled
+
+    m = data.draw(st.integers(1, n))
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3, (1, n)) + 0.1 * np.eye(n)
+    lu, piv, info = lapack.dgetrf(A)
+    assert info == 0
+    tau = rng.normal(size=m)
+    rhs = np.zeros(n)
+    rhs[:m] = tau
+    want = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
+    got = compiled.lu_solve_transposed(lu, piv, tau)
+    scale = float(np.abs(np.linalg.solve(A.T, rhs)).max())
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15 * np.linalg.cond(A) * scale)
+    np.testing.assert_allclose(A.T @ got, rhs, atol=1e-9 * (1 + np.abs(A).max() * scale))

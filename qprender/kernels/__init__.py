@@ -16,13 +16,14 @@ if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first 
         clip,
         intervals,
         lstsq_one_column,
+        lu_solve_transposed,
         max_row_violation,
         normalize_rows,
         reduction,
     )
 
-__all__ = ["all_finite", "clip", "intervals", "load", "lstsq_one_column", "max_row_violation",
-           "normalize_rows", "reduction"]
+__all__ = ["all_finite", "clip", "intervals", "load", "lstsq_one_column",
+           "lu_solve_transposed", "max_row_violation", "normalize_rows", "reduction"]
 
 
 def load() -> None:

@@ -120,6 +120,35 @@ def lstsq_one_column(a: FloatArray, b: FloatArray) -> tuple[FloatArray, int]:
     return x, int(rank)
 
 
+@numba.njit([(_M, types.Array(pivot, 1, "A", readonly=True), _V)
+             for pivot in (types.int32, types.int64)], cache=True, nogil=True)
+def _lu_solve_transposed(lu: Any, piv: Any, tau: Any) -> Any:
+    n, m = lu.shape[0], tau.shape[0]
+    x = np.zeros(n)
+    x[:m] = tau
+    for i in range(n):  # Uᵀ y = [τ; 0]: forward substitution
+        v = x[i]
+        for t in range(i):
+            v -= lu[t, i] * x[t]
+        x[i] = v / lu[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ w = y, L unit lower triangular
+        v = x[i]
+        for t in range(i + 1, n):
+            v -= lu[t, i] * x[t]
+        x[i] = v
+    for i in range(n - 1, -1, -1):  # the row interchanges, last first
+        j = piv[i]
+        x[i], x[j] = x[j], x[i]
+    return x
+
+
+def lu_solve_transposed(lu: FloatArray, piv: NDArray[np.int32], tau: FloatArray) -> FloatArray:
+    """x with Aᵀ x = [τ; 0], from LAPACK's ``getrf`` factors of A (``lu``, 0-based ``piv``
+    as scipy returns it, 32- or 64-bit): what ``getrs`` with ``trans=1`` computes."""
+    x: FloatArray = _lu_solve_transposed(lu, piv, tau)
+    return x
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _max(a: float, b: float) -> float:
     return b if b > a else a
@@ -335,6 +364,6 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
     return tau if ok else None
 
 
-for _kernel in (_max_row_violation, _all_finite, _one_column, _normalize_rows, _reduction,
-                _intervals, _clip):
+for _kernel in (_max_row_violation, _all_finite, _one_column, _lu_solve_transposed,
+                _normalize_rows, _reduction, _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
