@@ -3,10 +3,11 @@
 ``Renderer.build`` is a pure function of the state, the target and what the renderer
 remembers (the previous command, the energy-tank level): call it to inspect the QP.
 ``Renderer.step`` writes the same QP into buffers it keeps between steps (its
-:class:`~qprender.plan.RenderPlan`, made once per problem shape).
-``Renderer.step`` builds, solves, checks the answer with :mod:`qprender.guard` and, when the
-answer is rejected, falls back to the closed form projected onto the constraints (or to zero
-force). Numeric trouble never raises from ``step``; it shows in ``Proxy.status``.
+:class:`~qprender.plan.RenderPlan`, made once per problem shape), solves it, checks the
+answer with :mod:`qprender.guard` and, when the answer is rejected, falls back to the closed
+form projected onto the constraints (or to zero force). Numeric trouble never raises from
+``step``; it shows in ``Proxy.status``. A renderer's strategy, constraints and solver are
+fixed once it is made (``constraints`` is a tuple).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ class Renderer:
                     f"{type(c).__name__} bounds the proxy pose, but {type(strategy).__name__} "
                     "has no pose variable (only OperationalSpace does)", c)
         self.strategy = strategy
-        self.constraints = constraints
+        self.constraints: tuple[Constraint, ...] = tuple(constraints)
         self.solver = solver
         self.verify = verify
         check_settings(solver, solver_settings)  # a rejected setting fails here, not per step
