@@ -72,9 +72,9 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
     product c_i z or a bound is NaN or not finite where it must be (a NaN never passes
     ``≤ 1``). An equality row a z = b is the row with lower = upper = b.
 
-    A compiled loop (:mod:`qprender.kernels.compiled`): these are a handful of rows, where a numpy
-    expression costs more in calls than in arithmetic. ``tests/test_guard.py`` keeps the
-    numpy expression as the oracle.
+    A compiled loop (:mod:`qprender.kernels.compiled`): these are a handful of rows, where
+    a numpy expression costs more in calls than in arithmetic. ``tests/test_guard.py``
+    keeps the numpy expression as the oracle.
     """
     return kernels.max_row_violation(C, z, lower, upper, FEAS_ATOL, FEAS_RTOL, FEAS_CAP)
 

@@ -153,36 +153,23 @@ def _project_row_in_box(tau: FloatArray, a: FloatArray, lb: float, ub: float,
 def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorReduction:
     """Write the step's QP on the actuator command (see the module docstring).
 
-    The KKT solve and the products are one compiled kernel
-    (:func:`qprender.kernels.reduction`); a singular KKT matrix takes the minimum-norm
-    least-squares route. ``tests/test_projection.py`` keeps the numpy form as the oracle.
+    W solves the KKT system [[P, Cᵀ], [C, 0]] W' = [0; 0; I], C = [A; M]: by a compiled
+    elimination (:func:`qprender.kernels.compiled.kkt_solution`), or by minimum-norm least
+    squares when that matrix is singular; the products then are one compiled kernel
+    (:func:`qprender.kernels.compiled.reduction`). ``tests/test_projection.py`` keeps the
+    numpy form as the oracle.
     """
     qp = problem.qp
     M, c = problem.actuator_map
     z0 = closed.z
-    found = kernels.reduction(qp.P, qp.A, M, c, qp.G, qp.lower, qp.upper, z0)
-    if found is None:
-        return _least_squares_reduction(problem, z0)
-    W, tau0, hessian, R, lower, upper, exact = found
+    W = kernels.kkt_solution(qp.P, qp.A, M)
+    if W is None:  # singular: the minimum-norm solution
+        d, m, p = qp.d, M.shape[0], qp.A.shape[0]
+        C = np.vstack((qp.A, M))
+        kkt = np.block([[qp.P, C.T], [C, np.zeros((p + m, p + m))]])
+        rhs = np.vstack((np.zeros((d + p, m)), np.eye(m)))
+        W = lstsq(kkt, rhs)[0][:d, :]
+    tau0, hessian, R, lower, upper, exact = kernels.reduction(qp.P, M, c, qp.G, qp.lower,
+                                                              qp.upper, z0, W)
     return ActuatorReduction(z0=z0, tau0=tau0, W=W, hessian=hessian, R=R, lower=lower,
                              upper=upper, exact_map=exact)
-
-
-def _least_squares_reduction(problem: RenderProblem, z0: FloatArray) -> ActuatorReduction:
-    """The reduction when the KKT matrix is singular: W from its minimum-norm solution."""
-    qp = problem.qp
-    M, c = problem.actuator_map
-    d, m, p = qp.d, M.shape[0], qp.A.shape[0]
-    k = d + p + m
-    C = np.vstack((qp.A, M))
-    kkt = np.block([[qp.P, C.T], [C, np.zeros((k - d, k - d))]])
-    rhs = np.zeros((k, m))
-    rhs[d + p:, :] = np.eye(m)
-    W = lstsq(kkt, rhs)[0][:d, :]
-    tau0 = M @ z0 + c
-    exact = bool(np.all(np.abs(M @ W - np.eye(m)) <= 1e-9))
-    offset = qp.G @ (z0 - W @ tau0)
-    return ActuatorReduction(
-        z0=z0, tau0=tau0, W=W, hessian=W.T @ qp.P @ W, R=qp.G @ W,
-        lower=qp.lower - offset, upper=qp.upper - offset, exact_map=exact,
-    )

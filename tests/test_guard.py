@@ -161,8 +161,8 @@ def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
     from .generators import STRATEGIES, make_case, strategy_for
 
     compiled = (kernels._max_row_violation, kernels._all_finite, kernels._one_column,
-                kernels._lu_solve_transposed, kernels._normalize_rows, kernels._reduction,
-                kernels._intervals, kernels._clip)
+                kernels._lu_solve_transposed, kernels._normalize_rows, kernels._kkt_solution,
+                kernels._reduced, kernels._intervals, kernels._clip)
     before = [list(k.signatures) for k in compiled]
     assert all(before)
     for name in STRATEGIES:

@@ -208,11 +208,13 @@ def test_a_singular_kkt_matrix_takes_the_least_squares_route() -> None:
     qp = QP(np.eye(d), np.zeros(d), np.zeros((0, d)), np.zeros(0), np.eye(d)[:1],
             np.array([-1.0]), np.array([1.0]))
     M = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
-    assert kernels.reduction(qp.P, qp.A, M, np.zeros(2), qp.G, qp.lower, qp.upper,
-                             np.ones(d)) is None
+    assert kernels.kkt_solution(qp.P, qp.A, M) is None
     problem = RenderProblem(qp=qp, actuator_map=AffineMap(M, np.zeros(2)), pose_map=None,
                             gamma_d=np.zeros(d), closed_form=lambda: ClosedForm(np.ones(d)))
     got = reduce_to_actuators(problem, ClosedForm(np.ones(d)))
     want = reduction_oracle(problem, np.ones(d))
     np.testing.assert_allclose(got.W, want.W, rtol=1e-12, atol=1e-14)
+    for field in ("tau0", "hessian", "R", "lower", "upper"):
+        np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-12,
+                                   atol=1e-14, err_msg=field)
     assert not got.exact_map and not want.exact_map

@@ -225,10 +225,9 @@ def _solve_in_place(a: Any, b: Any) -> bool:
     return True
 
 
-@numba.njit((_M, _M, _M, _V, _M, _V, _V, _V), cache=True, nogil=True)
-def _reduction(P: Any, A: Any, M: Any, c: Any, G: Any, lower: Any, upper: Any,
-               z0: Any) -> Any:
-    d, p, m, r = P.shape[0], A.shape[0], M.shape[0], G.shape[0]
+@numba.njit((_M, _M, _M), cache=True, nogil=True)
+def _kkt_solution(P: Any, A: Any, M: Any) -> Any:
+    d, p, m = P.shape[0], A.shape[0], M.shape[0]
     k = d + p + m
     kkt = np.zeros((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M]
     for i in range(d):
@@ -245,9 +244,14 @@ def _reduction(P: Any, A: Any, M: Any, c: Any, G: Any, lower: Any, upper: Any,
     rhs = np.zeros((k, m))  # [0; 0; I]
     for j in range(m):
         rhs[d + p + j, j] = 1.0
-    if not _solve_in_place(kkt, rhs):
-        return None
-    W = rhs[:d, :].copy()
+    solved = _solve_in_place(kkt, rhs)
+    return rhs[:d, :].copy(), solved
+
+
+@numba.njit((_M, _M, _V, _M, _V, _V, _V, _M), cache=True, nogil=True)
+def _reduced(P: Any, M: Any, c: Any, G: Any, lower: Any, upper: Any, z0: Any,
+             W: Any) -> Any:
+    d, m, r = P.shape[0], M.shape[0], G.shape[0]
     tau0 = c.copy()
     for i in range(m):
         for j in range(d):
@@ -285,21 +289,24 @@ def _reduction(P: Any, A: Any, M: Any, c: Any, G: Any, lower: Any, upper: Any,
         for j in range(m):
             for t in range(d):
                 H[i, j] += W[t, i] * PW[t, j]
-    return W, tau0, H, R, lo, up, exact
+    return tau0, H, R, lo, up, exact
 
 
-def reduction(P: FloatArray, A: FloatArray, M: FloatArray, c: FloatArray, G: FloatArray,
-              lower: FloatArray, upper: FloatArray, z0: FloatArray
-              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-                         FloatArray, bool] | None:
-    """The actuator reduction of :func:`qprender.projection.reduce_to_actuators`: W, τ₀,
-    WᵀPW, R = G W, the bounds less G (z₀ − W τ₀), and whether M W = I. ``None`` when the
-    KKT matrix is singular (the caller then takes the least-squares route)."""
-    found = _reduction(P, A, M, c, G, lower, upper, z0)
-    if found is None:
-        return None
-    W, tau0, H, R, lo, up, exact = found
-    return W, tau0, H, R, lo, up, bool(exact)
+def kkt_solution(P: FloatArray, A: FloatArray, M: FloatArray) -> FloatArray | None:
+    """W = ∂z/∂τ of the actuator reduction: the first d rows of the solution of
+    [[P, Cᵀ], [C, 0]] W' = [0; 0; I], C = [A; M]. ``None`` when that matrix is singular
+    (the caller then takes the least-squares route)."""
+    W, solved = _kkt_solution(P, A, M)
+    return W if solved else None
+
+
+def reduction(P: FloatArray, M: FloatArray, c: FloatArray, G: FloatArray, lower: FloatArray,
+              upper: FloatArray, z0: FloatArray, W: FloatArray
+              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+    """The rest of :func:`qprender.projection.reduce_to_actuators` for a given W: τ₀ =
+    M z₀ + c, WᵀPW, R = G W, the bounds less G (z₀ − W τ₀), and whether M W = I."""
+    tau0, H, R, lo, up, exact = _reduced(P, M, c, G, lower, upper, z0, W)
+    return tau0, H, R, lo, up, bool(exact)
 
 
 @numba.njit((_M, _V, _V, _F, _F), cache=True, nogil=True)
@@ -365,5 +372,5 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
 
 
 for _kernel in (_max_row_violation, _all_finite, _one_column, _lu_solve_transposed,
-                _normalize_rows, _reduction, _intervals, _clip):
+                _normalize_rows, _kkt_solution, _reduced, _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
