@@ -6,7 +6,7 @@ arithmetic (the row check: 4.6 µs a call against 1.3 µs compiled; docs/benchma
 the rest). Each kernel is compiled eagerly, with ``cache=True``, when this module is
 imported, for float64 arrays of any layout; the module is imported when a
 :class:`~qprender.Renderer` is made (:func:`qprender.kernels.load`), so the compilation
-(about 3 s, once per installation) or the load from numba's cache (about 0.4 s) never
+(about 5 s, once per installation) or the load from numba's cache (about 0.3 s) never
 falls inside a control period. The tests keep the clear numpy expression of each as its
 oracle (``tests/test_guard.py``, ``tests/test_projection.py``).
 
