@@ -34,3 +34,25 @@ def broadcast(param: FloatArray, size: int, field: str) -> FloatArray:
                                  param)
     out: FloatArray = param.copy()
     return out
+
+
+class Broadcasts:
+    """A parameter broadcast (:func:`broadcast`) to each size it is asked for, made once per
+    size and read-only: a constant of every control step.
+
+    Args:
+        param: the parameter, one entry or ``size`` entries.
+        field: its name, for the error when a size does not fit.
+    """
+
+    def __init__(self, param: FloatArray, field: str) -> None:
+        self._param, self._field = param, field
+        self._by_size: dict[int, FloatArray] = {}
+
+    def __call__(self, size: int) -> FloatArray:
+        out = self._by_size.get(size)
+        if out is None:
+            out = broadcast(self._param, size, self._field)
+            out.setflags(write=False)
+            self._by_size[size] = out
+        return out

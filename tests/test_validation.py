@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import qprender as qr
-from qprender.validation import broadcast, positive_parameter
+from qprender.validation import Broadcasts, broadcast, positive_parameter
 
 
 @pytest.mark.parametrize("value", [0.5, [0.5, 2.0], np.array([1e-9])])
@@ -37,3 +37,14 @@ def test_broadcast_expands_one_value_checks_a_vector_and_copies() -> None:
     assert out is not vector
     with pytest.raises(qr.ConfigurationError, match="k: has 2 entries but the device needs 3"):
         broadcast(vector, 3, "k")
+
+
+def test_broadcasts_are_made_once_per_size_and_read_only() -> None:
+    per_size = Broadcasts(np.array([0.5]), "limit")
+    three = per_size(3)
+    assert per_size(3) is three and three.tolist() == [0.5, 0.5, 0.5]
+    assert per_size(1).tolist() == [0.5]
+    with pytest.raises(ValueError, match="read-only"):
+        three[0] = 1.0
+    with pytest.raises(qr.ConfigurationError, match="limit: has 2 entries"):
+        Broadcasts(np.array([0.5, 1.0]), "limit")(3)

@@ -6,7 +6,7 @@ from numpy.typing import ArrayLike
 
 from ..problem import InequalityRows
 from ..state import FloatArray
-from ..validation import broadcast, positive_parameter
+from ..validation import Broadcasts, positive_parameter
 from .base import Constraint, RowContext
 
 
@@ -23,7 +23,7 @@ class ActuatorSaturation(Constraint):
     def __init__(self, limit: ArrayLike) -> None:
         self._limit = positive_parameter(limit, "limit")
         self._limit.setflags(write=False)
-        self._per_m: dict[int, FloatArray] = {}
+        self._per_m = Broadcasts(self._limit, "limit")
 
     @property
     def limit(self) -> FloatArray:
@@ -32,12 +32,7 @@ class ActuatorSaturation(Constraint):
 
     def actuator_limit(self, m: int) -> FloatArray:
         """The limit of each of m actuators, made once per m (read-only)."""
-        per = self._per_m.get(m)
-        if per is None:
-            per = broadcast(self._limit, m, "limit")
-            per.setflags(write=False)
-            self._per_m[m] = per
-        return per
+        return self._per_m(m)
 
     def rows(self, ctx: RowContext) -> InequalityRows:
         lim = self.actuator_limit(ctx.state.m)

@@ -12,7 +12,7 @@ from ..errors import ConfigurationError, NonFiniteInput
 from ..linalg import lstsq
 from ..problem import StrategyTerms
 from ..state import FloatArray, RenderState
-from ..validation import broadcast, positive_parameter
+from ..validation import Broadcasts, positive_parameter
 
 #: Relative singular-value cut-off of the least-squares solves in the closed forms.
 LSTSQ_RCOND = 1e-10
@@ -66,7 +66,7 @@ class Strategy(ABC):
 
     def __init__(self, stiffness: ArrayLike) -> None:
         self._stiffness = positive_parameter(stiffness, "stiffness")
-        self._diagonals: dict[int, FloatArray] = {}
+        self._diagonals = Broadcasts(self._stiffness, "stiffness")
 
     @property
     def stiffness(self) -> FloatArray:
@@ -76,12 +76,7 @@ class Strategy(ABC):
 
     def stiffness_diagonal(self, n: int) -> FloatArray:
         """The diagonal of K_i for n joints [N·m/rad], built once per n (read-only)."""
-        diagonal = self._diagonals.get(n)
-        if diagonal is None:
-            diagonal = broadcast(self._stiffness, n, "stiffness")
-            diagonal.setflags(write=False)
-            self._diagonals[n] = diagonal
-        return diagonal
+        return self._diagonals(n)
 
     def desired_torque(self, state: RenderState, x_d: FloatArray) -> FloatArray:
         """γ_d = K_i (x_d − x) [N·m] (eq. 2)."""
