@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .problem import QP, Equality, InequalityRows, Objective
+from .problem import Equality, InequalityRows, Objective, packed_qp
 from .state import FloatArray
 
 #: (n, m, d, p, r): joints, actuators, decision variables, equality rows, inequality rows.
@@ -47,8 +47,8 @@ class RenderPlan:
         P, q, A, b, G, lower, upper = (buffer[s:e] for s, e in zip(starts, ends, strict=True))
         data_end = ends[4]  # P, q, A, b, G: the entries that must be finite
         self.key = key
-        self.qp = QP(P.reshape(d, d), q, A.reshape(p, d), b, G.reshape(r, d), lower, upper,
-                     packed=buffer[:data_end])
+        self.qp = packed_qp(buffer[:data_end], P.reshape(d, d), q, A.reshape(p, d), b,
+                            G.reshape(r, d), lower, upper)
         self.actuator_limit = actuator_limit
 
     @staticmethod
@@ -57,20 +57,15 @@ class RenderPlan:
         """The shape of one step's problem."""
         return (n, m, objective.q.shape[0], equality.A.shape[0], rows.G.shape[0])
 
-    def load(self, objective: Objective, equality: Equality, rows: InequalityRows,
-             normalize: bool = True) -> bool:
-        """Write one step's objective, underactuation rows (scaled to unit norm unless
-        ``normalize`` is False, as :func:`~qprender.problem.normalized_rows` does, by the
-        same kernel) and inequality rows into the buffers. Returns whether an
-        underactuation row vanished."""
+    def load(self, objective: Objective, equality: Equality, rows: InequalityRows) -> bool:
+        """Write one step's objective, underactuation rows (scaled to unit norm, as
+        :func:`~qprender.problem.normalized_rows` does, by the same kernel) and inequality
+        rows into the buffers. Returns whether an underactuation row vanished."""
         qp = self.qp
         qp.P[...] = objective.P
         qp.q[...] = objective.q
         deficient = False
-        if not normalize:
-            qp.A[...] = equality.A
-            qp.b[...] = equality.b
-        elif qp.A.shape[0]:
+        if qp.A.shape[0]:
             deficient = kernels.normalize_rows(equality.A, equality.b, qp.A, qp.b)
         if rows.G.shape[0]:
             qp.G[...] = rows.G

@@ -116,9 +116,10 @@ class InequalityRows(NamedTuple):
 class QP:
     """A convex QP in the form every backend takes (see the module docstring).
 
-    ``packed``, when given, is one flat array holding exactly the entries of P, q, A, b and
-    G, whose slices they are (see :class:`~qprender.plan.RenderPlan`): :meth:`is_finite`
-    then reduces it once.
+    ``packed`` is set only by :func:`packed_qp`: one flat array holding exactly the entries
+    of P, q, A, b and G, whose slices they are (see :class:`~qprender.plan.RenderPlan`);
+    :meth:`is_finite` then reduces it once. It is not an ``__init__`` field, so a QP made
+    from another (``dataclasses.replace``) never carries a stale one.
     """
 
     P: FloatArray
@@ -128,7 +129,7 @@ class QP:
     G: FloatArray
     lower: FloatArray
     upper: FloatArray
-    packed: FloatArray | None = field(default=None, repr=False, compare=False)
+    packed: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def d(self) -> int:
@@ -164,6 +165,15 @@ class QP:
         if not math.isnan(add(self.lower, None) - add(self.upper, None)):
             return True
         return not (np.isnan(self.lower).any() or np.isnan(self.upper).any())
+
+
+def packed_qp(data: FloatArray, P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray,
+              G: FloatArray, lower: FloatArray, upper: FloatArray) -> QP:
+    """A QP whose P, q, A, b and G are slices of the one flat array ``data``, which holds
+    exactly their entries (its finiteness check then reduces ``data`` once)."""
+    qp = QP(P, q, A, b, G, lower, upper)
+    object.__setattr__(qp, "packed", data)  # frozen, and not an __init__ field
+    return qp
 
 
 @dataclass(frozen=True)

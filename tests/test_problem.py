@@ -3,6 +3,8 @@ clear numpy forms (the oracles)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -45,14 +47,16 @@ def test_is_finite_equals_the_oracle(seed, d, p, r, where, spoil, count) -> None
         flat = arrays[where].reshape(-1)
         flat[rng.integers(0, flat.size, count)] = spoil
     qp = QP(**arrays)
-    # the same arrays packed in a plan's buffer, as Renderer.step holds them
+    # the same arrays in a plan's packed buffer, as Renderer.step holds them
     plan = RenderPlan((d, 1, d, p, r), None)
-    plan.load(Objective(qp.P, qp.q), Equality(qp.A, qp.b),
-              InequalityRows(qp.G, qp.lower, qp.upper), normalize=False)
+    for name, value in arrays.items():
+        getattr(plan.qp, name)[...] = value
     with np.errstate(all="ignore"):  # as inside Renderer.step
         assert qp.is_finite() == _finite_oracle(qp)
         assert plan.qp.packed is not None
         assert plan.qp.is_finite() == _finite_oracle(qp)
+        # a QP made from the plan's keeps no packed buffer of arrays it does not hold
+        assert dataclasses.replace(plan.qp, q=plan.qp.q.copy()).packed is None
 
 
 def test_an_infinite_lower_bound_of_the_wrong_sign_is_not_nan() -> None:

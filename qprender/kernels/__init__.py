@@ -27,18 +27,19 @@ __all__ = ["all_finite", "clip", "intervals", "kkt_solution", "load", "lstsq_one
            "lu_solve_transposed", "max_row_violation", "normalize_rows", "reduction"]
 
 
+_KERNELS = tuple(name for name in __all__ if name != "load")
+
+
 def load() -> None:
     """Compile the kernels (or load them from numba's cache) and bind them here."""
     from . import compiled
 
-    for name in __all__:
-        if name == "load":
-            continue
+    for name in _KERNELS:
         globals()[name] = getattr(compiled, name)
 
 
 def __getattr__(name: str) -> Any:
-    if name in __all__:
+    if name in _KERNELS:
         load()
         return globals()[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

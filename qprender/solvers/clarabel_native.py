@@ -56,7 +56,7 @@ class ClarabelBackend(Backend):
             free = ~fixed
             qp = replace(qp, A=np.vstack((qp.A, qp.G[fixed])),
                          b=np.concatenate((qp.b, qp.lower[fixed])), G=qp.G[free],
-                         lower=qp.lower[free], upper=qp.upper[free], packed=None)
+                         lower=qp.lower[free], upper=qp.upper[free])
         G, h, pattern = one_sided(qp)
         p = qp.A.shape[0]
         C = np.vstack((qp.A, G))
