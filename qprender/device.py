@@ -75,10 +75,12 @@ class Measurement:
 @dataclass(frozen=True)
 class DeviceEvent:
     """Something a device did or saw outside the control steps (the handshake, the final
-    frame), at ``t`` on the device's clock [s]."""
+    frame), at ``t`` on the device's clock [s]. ``fault`` marks what went wrong (a heartbeat
+    lapse the firmware reported during the handshake): ``qprender run`` reports those."""
 
     t: float
     what: str
+    fault: bool = False
 
 
 @dataclass(frozen=True)

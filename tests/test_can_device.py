@@ -392,3 +392,163 @@ def test_a_firmware_fault_latches_and_reaches_the_host() -> None:
         assert emulator.nodes[0].latched is None
     finally:
         close(host, emulator)
+
+
+class SteppedClock:
+    """The one clock of a host and its firmware: the firmware runs a period each time the
+    clock passes one (as its own process would), whatever the host is doing."""
+
+    def __init__(self, emulator: Emulator, period: float) -> None:
+        self.t, self.period, self.emulator = 0.0, period, emulator
+        self._next = period
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        end = self.t + dt
+        while end >= self._next:  # each period runs at its own time
+            self.t = self._next
+            self.emulator.step()
+            self._next += self.period
+        self.t = end
+
+
+class SlowReader(can.BusABC):
+    """The host's side of a link whose reader is slow, as python-can's slcan interface is
+    (one byte per system call: 0.4 ms a frame here, 0.8 ms on a loaded machine): every read
+    costs ``cost`` on the shared clock. Records when each host heartbeat went out."""
+
+    def __init__(self, inner: can.BusABC, clock: SteppedClock, cost: float) -> None:
+        self.inner, self.clock, self.cost = inner, clock, cost
+        self.heartbeats: list[float] = []
+        super().__init__(channel="slow")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == PROTOCOL.frame_id("HOST_HEARTBEAT"):
+            self.heartbeats.append(self.clock.t)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self.clock.advance(self.cost)
+        return self.inner.recv(timeout=0.0), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+@pytest.mark.parametrize("cost", [0.4e-3, 0.8e-3])
+def test_arming_after_a_backlog_keeps_the_heartbeat_and_arms(cost: float) -> None:
+    """A second of frames queued since the bus opened (the host built its loop meanwhile),
+    read slowly: from the first heartbeat on, heartbeats are never more than a heartbeat
+    period (plus one read slice) apart, the firmware never sees a lapse, and the device
+    arms. On the main of 2026-12-18 the backlog was read in one go after the first
+    heartbeat: a 160 ms gap, a latched host_heartbeat_timeout (failed first, at 0.8 ms)."""
+    period = 5e-3  # the bench's 200 Hz firmware
+    sim = Simulator(DEVICE, dt=period, seed=0)
+    device_bus = open_bus("virtual", f"backlog{cost}", 1_000_000)
+    emulator = Emulator(device_bus, PROTOCOL, sim, heartbeat_timeout=0.05)
+    clock = SteppedClock(emulator, period)
+    emulator.clock = clock
+    emulator.started = 0.0
+    host_bus = SlowReader(open_bus("virtual", f"backlog{cost}", 1_000_000), clock, cost)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, clock=clock, timeout=0.015)
+    try:
+        clock.advance(1.0)  # the host is busy: a second of STATE, PADS and heartbeats
+        assert emulator.faults_sent == [(1, FaultCode.NEVER_ARMED)]
+        host.arm()
+        beats = np.array(host_bus.heartbeats)
+        assert len(beats) >= 2
+        gaps = np.diff(np.append(beats, clock.t))  # up to the end of the handshake
+        assert gaps.max() <= host.heartbeat_period + host._slice() + cost + 1e-12, gaps.max()
+        assert (1, FaultCode.HOST_HEARTBEAT_TIMEOUT) not in emulator.faults_sent
+        assert not any(e.fault for e in host.events)
+        assert emulator.nodes[0].latched is None
+    finally:
+        close(host, emulator)
+
+
+def test_a_heartbeat_lapse_during_the_handshake_is_a_logged_device_fault() -> None:
+    """The host stalls inside the handshake (60 ms, beyond the firmware's 50 ms): the
+    firmware's lapse is reported on the host as a device fault event, and the handshake
+    clears the latch (failed first: the lapse was cleared silently)."""
+    period = 5e-3
+    sim = Simulator(DEVICE, dt=period, seed=0)
+    device_bus = open_bus("virtual", "lapse", 1_000_000)
+    emulator = Emulator(device_bus, PROTOCOL, sim, heartbeat_timeout=0.05)
+    clock = SteppedClock(emulator, period)
+    emulator.clock = clock
+    emulator.started = 0.0
+    stalled = [False]
+
+    class StallOnce(SlowReader):
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            super().send(msg, timeout)
+            if msg.arbitration_id == PROTOCOL.frame_id("COMMAND", 1) and not stalled[0]:
+                stalled[0] = True
+                self.clock.advance(0.06)  # the host process stopped right after a command
+
+    host_bus = StallOnce(open_bus("virtual", "lapse", 1_000_000), clock, 1e-4)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, clock=clock, timeout=0.015)
+    try:
+        host.arm()
+        assert (1, FaultCode.HOST_HEARTBEAT_TIMEOUT) in emulator.faults_sent
+        faults = [e.what for e in host.events if e.fault]
+        assert faults and "heartbeat lapse during the handshake" in faults[0]
+        assert emulator.nodes[0].latched is None
+    finally:
+        close(host, emulator)
+
+
+class GarbledBus(FailingBus):
+    """An interface whose parser meets a torn line, then a working queue of frames."""
+
+    def __init__(self, inner: can.BusABC) -> None:
+        super().__init__()
+        self.inner, self.torn = inner, 2
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.torn:
+            self.torn -= 1
+            raise ValueError("invalid literal for int() with base 10: 't'")  # slcan's
+        return self.inner.recv(timeout=0.0), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def test_a_torn_line_from_the_interface_is_a_bad_frame_not_a_crash() -> None:
+    """python-can's slcan parser raises ValueError on a torn line: counted as a bad frame,
+    the host goes on (failed first: the ValueError ended `qprender run` in a traceback)."""
+    sim = Simulator(DEVICE, seed=0)
+    device_bus = open_bus("virtual", "torn", 1_000_000)
+    emulator = Emulator(device_bus, PROTOCOL, sim)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL,
+                     GarbledBus(open_bus("virtual", "torn", 1_000_000)),
+                     clock=lambda: sim.t, timeout=0.0025, after_write=emulator.step)
+    try:
+        host.arm()
+        assert host.bad_frames == 2
+        host.write(Command.of("force", [1.0]))
+        assert not host.read().status & DeviceStatus.FAULT
+    finally:
+        close(host, emulator)
+
+
+class LinkErrorBus(FailingBus):
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        raise can.CanOperationError("Could not read from serial device")
+
+
+def test_a_link_lost_while_arming_is_a_device_error() -> None:
+    """A read error of the interface while arming (the adapter unplugged) is a
+    DeviceError naming it (failed first: python-can's CanOperationError escaped)."""
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, LinkErrorBus(), clock=lambda: 0.0)
+    with pytest.raises(qr.device.DeviceError, match=r"CAN link failed.*serial device"):
+        host.arm()
+    host.close()

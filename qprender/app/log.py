@@ -95,7 +95,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "qprender.DeviceEvent",
         "type": "object",
         "properties": {"t": {"type": "number", "description": "device clock [s]"},
-                       "what": {"type": "string"}},
+                       "what": {"type": "string"},
+                       "fault": {"type": "boolean",
+                                 "description": "something went wrong (reported by run)"}},
     },
 }
 
@@ -199,7 +201,7 @@ class RunLog:
 
     def device_event(self, e: DeviceEvent) -> None:
         """Log what the device did outside the steps (the handshake, the final frame)."""
-        self._add("/device", e.t, {"t": e.t, "what": e.what})
+        self._add("/device", e.t, {"t": e.t, "what": e.what, "fault": e.fault})
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""

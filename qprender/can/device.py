@@ -32,6 +32,7 @@ from typing import Any
 
 import can
 import numpy as np
+from can.interfaces.slcan import slcanBus as SlcanBus
 
 from ..device import (
     Command,
@@ -58,6 +59,10 @@ from .protocol import (
 #: as short as the STATE timeout (a serial write reports a timeout after a 12 ms stall of
 #: the host even when its bytes went out), and well under the firmware's heartbeat timeout.
 SEND_TIMEOUT = 0.03
+#: A read of the receive queue while arming lasts at most this fraction of the heartbeat
+#: period before the next heartbeat is due (python-can's slcan reader takes about 0.4 ms a
+#: frame here, so a backlog of a second of frames took half a second to read).
+DRAIN_SLICE = 0.25
 #: Tries per node, and the send timeout [s], of the final disable frame.
 FINAL_FRAME_TRIES = 3
 FINAL_FRAME_TIMEOUT = 0.1
@@ -65,6 +70,10 @@ FINAL_FRAME_TIMEOUT = 0.1
 #: STATE status bits a node may report (the DBC's; the same values as DeviceStatus)
 _STATUS_BITS = int(DeviceStatus.SENSOR_SATURATED | DeviceStatus.STALE | DeviceStatus.FAULT
                    | DeviceStatus.DISABLED)
+
+
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
 
 
 def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.BusABC:
@@ -107,7 +116,10 @@ class CanDevice(Device):
         clock: monotonic time [s] (injected in tests).
         after_write: called after each command is sent (the in-process emulator's step).
         calibration: sensor offsets to remove from every reading.
-        arm_timeout: how long :meth:`arm` waits for every node [s].
+        arm_timeout: how long :meth:`arm` waits for every node [s], once the receive
+            backlog is read.
+        flush_timeout: how long :meth:`arm` may take to read the receive backlog [s] (with
+            heartbeats: the firmware is kept alive meanwhile).
     """
 
     kind = "can"
@@ -117,7 +129,8 @@ class CanDevice(Device):
                  timeout: float = 0.005, heartbeat_period: float = 0.01,
                  clock: Callable[[], float] = time.monotonic,
                  after_write: Callable[[], None] | None = None,
-                 calibration: Calibration | None = None, arm_timeout: float = 0.5) -> None:
+                 calibration: Calibration | None = None, arm_timeout: float = 0.5,
+                 flush_timeout: float = 5.0) -> None:
         super().__init__(kinematics, command_mode)
         if protocol.nodes < kinematics.m:
             raise DeviceError(f"the protocol has {protocol.nodes} nodes for {kinematics.m} "
@@ -127,7 +140,7 @@ class CanDevice(Device):
             heartbeat_period
         self.after_write = after_write
         self.calibration = calibration
-        self.arm_timeout = arm_timeout
+        self.arm_timeout, self.flush_timeout = arm_timeout, flush_timeout
         # signal positions in the compiled layouts: no dict per frame
         state, pads = protocol.layout("STATE"), protocol.layout("PADS")
         self._ix_state = tuple(state.index(n) for n in ("stroke", "force", "q_passive",
@@ -157,6 +170,8 @@ class CanDevice(Device):
         self.lost_frames = 0
         self.repeated_frames = 0
         self.final_frame_sent = False
+        #: why the STATE stream is not trusted since the handshake ("" while it is)
+        self.stream_fault = ""
 
     def now(self) -> float:
         """The host's clock [s], the time base of every measurement."""
@@ -165,19 +180,32 @@ class CanDevice(Device):
     def arm(self) -> None:
         """The connect handshake (see the module docstring).
 
+        The first heartbeat goes out at once, and from then on one at least every
+        ``heartbeat_period`` until the first control period: the receive backlog queued
+        since the bus opened is discarded first (at once where the interface can,
+        python-can's ``slcan``; otherwise read in slices of :data:`DRAIN_SLICE` of the
+        heartbeat period, a heartbeat between slices), then disabled commands are sent until
+        the newest STATE of every node (the queue read to its end) came after the handshake
+        began and shows no fault. A heartbeat lapse the
+        firmware reports during the handshake is logged as a device fault
+        (:attr:`~qprender.device.DeviceEvent.fault`).
+
         Raises:
-            DeviceError: a node did not answer, or kept its fault latched, within
-                ``arm_timeout``; the message names the node and what it reported.
+            DeviceError: the backlog did not empty, or a node did not answer or kept its
+                fault latched, within ``arm_timeout``; or the link failed. The message
+                names the node and what it reported.
         """
-        self._drain()
+        self._next_heartbeat = -np.inf
+        self._beat()  # the firmware's watchdog runs from this heartbeat on
+        self._discard_backlog()
         if self.device_faults:
             self.events.append(DeviceEvent(self.clock(), "before arming, the device had "
                                            f"reported {self._faults_text()}"))
         self.device_faults.clear()
         self.send_failed = False
+        self.stream_fault = ""
         self._received_at = [None] * self.m
         self._counters = [RollingCounter(16) for _ in range(self.m)]
-        self._next_heartbeat = -np.inf  # a heartbeat with the first disabled command
         disabled = Command.zero(self.command_mode, self.m, enable=False)
         start = self.clock()
         while True:
@@ -185,9 +213,18 @@ class CanDevice(Device):
             self._write(disabled)
             if self.after_write is None:
                 time.sleep(0.001)
-            self._drain()
+            # only the newest state counts: the queue read to its end, a frame still in it
+            # may say the firmware latched since
+            emptied = self._drain(self._slice())
             waiting = [i + 1 for i in range(self.m) if not self._ready(i, armed_at)]
-            if not waiting and not self.send_failed:
+            if emptied and not waiting and not self.send_failed:
+                lapses = [n for n, c in self.device_faults
+                          if c is FaultCode.HOST_HEARTBEAT_TIMEOUT]
+                if lapses:
+                    self.events.append(DeviceEvent(
+                        self.clock(), "the firmware reported a host heartbeat lapse during "
+                        f"the handshake (node {', '.join(map(str, lapses))}); its latch was "
+                        "cleared by the handshake", fault=True))
                 self.device_faults.clear()  # the latches the handshake cleared
                 self.events.append(DeviceEvent(self.clock(), "armed: every node answered "
                                                "the disabled handshake"))
@@ -197,6 +234,38 @@ class CanDevice(Device):
                        ", ".join(self._node_text(i - 1) for i in waiting))
                 raise DeviceError(f"the device did not arm within {self.arm_timeout:g} s: "
                                   f"{why}")
+
+    def _slice(self) -> float:
+        """How long one read of the receive queue may take while arming [s]."""
+        return DRAIN_SLICE * self.heartbeat_period
+
+    def _beat(self) -> None:
+        """Send the host heartbeat when it is due (every ``heartbeat_period``)."""
+        now = self.clock()
+        if now >= self._next_heartbeat:
+            heartbeat = [0.0] * self._heartbeat_size
+            heartbeat[self._ix_host_counter] = self._tx % 256
+            self._send("HOST_HEARTBEAT", heartbeat, 0)
+            self._next_heartbeat = now + self.heartbeat_period
+
+    def _discard_backlog(self) -> None:
+        """Empty the receive queue without a heartbeat gap (see :meth:`arm`)."""
+        flush = getattr(self.bus, "flush", None) if isinstance(
+            self.bus, SlcanBus) else None
+        if flush is not None:  # python-can's slcan reads one byte per system call
+            try:
+                flush()
+            except Exception as exc:  # a serial error: the link is gone
+                raise DeviceError(f"the CAN link failed while arming: {_describe(exc)}") \
+                    from None
+        start = self.clock()
+        while not self._drain(self._slice()):
+            self._beat()
+            if self.clock() - start > self.flush_timeout:
+                raise DeviceError("the device did not arm: its receive queue did not empty "
+                                  f"within {self.flush_timeout:g} s (frames arrive faster "
+                                  "than this host reads them)")
+        self._beat()
 
     def _ready(self, i: int, since: float) -> bool:
         t = self._received_at[i]
@@ -218,15 +287,15 @@ class CanDevice(Device):
 
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
-        self._drain()
+        emptied = self._drain(self.timeout / 2)
         now = self.clock()
         status = DeviceStatus.OK
         for bits in self._status:
             status |= DeviceStatus(bits & _STATUS_BITS)
         stale = any(t is None or not now - t <= self.timeout for t in self._received_at)
-        if stale:
+        if stale or not emptied:  # frames still queued: the newest sample is behind them
             status |= DeviceStatus.STALE
-        if (self.send_failed or self.device_faults
+        if (self.send_failed or self.device_faults or self.stream_fault
                 or any(h in (DeviceState.FAULT, DeviceState.SAFE) for h in self._heartbeat)):
             status |= DeviceStatus.FAULT
         m = self.m
@@ -248,12 +317,7 @@ class CanDevice(Device):
         return values
 
     def _write(self, command: Command) -> None:
-        now = self.clock()
-        if now >= self._next_heartbeat:
-            heartbeat = [0.0] * self._heartbeat_size
-            heartbeat[self._ix_host_counter] = self._tx % 256
-            self._send("HOST_HEARTBEAT", heartbeat, 0)
-            self._next_heartbeat = now + self.heartbeat_period
+        self._beat()
         force = command.mode is CommandMode.FORCE
         mode = FrameMode.FORCE if force else FrameMode.PWM
         limit = self.force_limit if force else 1.0
@@ -305,39 +369,62 @@ class CanDevice(Device):
             self.send_failed = True  # the next read reports FAULT: the safe state follows
             self.last_error = f"{type(exc).__name__}: {exc}"
 
-    def _drain(self) -> None:
-        while (msg := self.bus.recv(timeout=0.0)) is not None:
-            if msg.is_error_frame or msg.is_remote_frame:
-                self.bad_frames += 1
-                continue
+    def _drain(self, budget: float | None = None) -> bool:
+        """Take in every frame waiting, for at most ``budget`` seconds on the device's clock
+        (``None``: no limit; in lockstep that clock stands still, and nothing arrives while
+        it does). True when the queue was found empty.
+
+        A line the interface cannot parse (python-can's slcan raises ``ValueError`` on a
+        torn line) is a bad frame; an error of the link itself is a :class:`DeviceError`.
+        """
+        deadline = None if budget is None else self.clock() + budget
+        while True:
             try:
-                name, node, v = self.protocol.unpack(msg.arbitration_id, msg.data)
-            except ProtocolError:
+                msg = self.bus.recv(timeout=0.0)
+            except (ValueError, IndexError):  # a malformed line from the interface
                 self.bad_frames += 1
-                name, node = self.protocol.message_of(msg.arbitration_id)
-                if name == "FAULT" and 1 <= node <= self.m:  # still a fault, whatever its form
-                    self.device_faults.append((node, -1))
-                continue
-            i = node - 1
-            if not 0 <= i < self.m:
-                continue
-            if name == "STATE":
-                stroke, force, q_passive, status, counter = self._ix_state
-                check = self._counters[i].check(int(v[counter]))
-                if check is CounterCheck.REPEATED:
-                    self.repeated_frames += 1
-                    continue  # a stale duplicate: not a fresh sample
-                if check is CounterCheck.LOST:
-                    self.lost_frames = sum(c.lost for c in self._counters)
-                self._state[i] = np.array([v[stroke], v[force], v[q_passive]])
-                self._status[i] = int(v[status])
-                self._received_at[i] = self.clock()
-            elif name == "PADS":
-                proximal, middle = self._ix_pads
-                self._pads[i] = np.array([v[proximal], v[middle]])
-            elif name == "DEVICE_HEARTBEAT":
-                self._heartbeat[i] = DeviceState(int(v[self._ix_heartbeat]))
-            elif name == "FAULT":
-                code = int(v[self._ix_fault])
-                self.device_faults.append((node, FaultCode(code) if code in
-                                           FaultCode._value2member_map_ else code))
+            except Exception as exc:  # CanOperationError, a serial error: the link failed
+                raise DeviceError(f"the CAN link failed: {_describe(exc)}") from None
+            else:
+                if msg is None:
+                    return True
+                self._take(msg)
+            if deadline is not None and self.clock() > deadline:
+                return False
+
+    def _take(self, msg: can.Message) -> None:
+        """Decode one received frame into the node's state, status, pads or faults."""
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.bad_frames += 1
+            return
+        try:
+            name, node, v = self.protocol.unpack(msg.arbitration_id, msg.data)
+        except ProtocolError:
+            self.bad_frames += 1
+            name, node = self.protocol.message_of(msg.arbitration_id)
+            if name == "FAULT" and 1 <= node <= self.m:  # still a fault, whatever its form
+                self.device_faults.append((node, -1))
+            return
+        i = node - 1
+        if not 0 <= i < self.m:
+            return
+        if name == "STATE":
+            stroke, force, q_passive, status, counter = self._ix_state
+            check = self._counters[i].check(int(v[counter]))
+            if check is CounterCheck.REPEATED:
+                self.repeated_frames += 1
+                return  # a stale duplicate: not a fresh sample
+            if check is CounterCheck.LOST:
+                self.lost_frames = sum(c.lost for c in self._counters)
+            self._state[i] = np.array([v[stroke], v[force], v[q_passive]])
+            self._status[i] = int(v[status])
+            self._received_at[i] = self.clock()
+        elif name == "PADS":
+            proximal, middle = self._ix_pads
+            self._pads[i] = np.array([v[proximal], v[middle]])
+        elif name == "DEVICE_HEARTBEAT":
+            self._heartbeat[i] = DeviceState(int(v[self._ix_heartbeat]))
+        elif name == "FAULT":
+            code = int(v[self._ix_fault])
+            self.device_faults.append((node, FaultCode(code) if code in
+                                       FaultCode._value2member_map_ else code))

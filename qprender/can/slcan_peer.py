@@ -10,10 +10,13 @@ talks to it through exactly the code path it uses with a real adapter. No networ
 involved: a pseudo-terminal is a pair of local file descriptors.
 
 Like an adapter, the peer relays frames to the host only while the channel is open
-(``O``/``L`` … ``C``), and drops them when the host does not read (a full terminal buffer),
-counting them in :attr:`SlcanPeer.dropped`. Configuration commands are acknowledged with
-``\\r`` (unknown ones with ``\\a``); transmitted frames are not acknowledged, as with an
-adapter whose transmit acknowledgements are off (python-can reads none).
+(``O``/``L`` … ``C``), and drops them when the host does not read, counting them in
+:attr:`SlcanPeer.dropped`. As an adapter's transmit FIFO, it drops whole lines only: a line
+the terminal took in part is finished before anything else is written, and a new line is
+dropped while :data:`FIFO_BYTES` are still waiting, so the host never reads a torn frame.
+Configuration commands are acknowledged with ``\\r`` (unknown ones with ``\\a``);
+transmitted frames are not acknowledged, as with an adapter whose transmit acknowledgements
+are off (python-can reads none).
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ import can
 #: Lawicel bit-rate codes (S0–S8) python-can sends, and the rates they stand for [bit/s].
 BITRATES = {"S0": 10_000, "S1": 20_000, "S2": 50_000, "S3": 100_000, "S4": 125_000,
             "S5": 250_000, "S6": 500_000, "S7": 750_000, "S8": 1_000_000}
+#: The adapter's transmit FIFO [bytes]: lines waiting for the host beyond this are dropped.
+FIFO_BYTES = 4096
 
 
 class SlcanPeer(can.BusABC):
@@ -49,6 +54,7 @@ class SlcanPeer(can.BusABC):
         self.dropped = 0
         self.malformed = 0
         self._buffer = bytearray()
+        self._pending = bytearray()  # what the terminal has not taken yet (whole lines)
         self.channel_info = f"SLCAN adapter peer on fd {fd}"
         super().__init__(channel=channel, **kwargs)
 
@@ -63,6 +69,7 @@ class SlcanPeer(can.BusABC):
         self._write(f"{head}{msg.dlc:d}{bytes(msg.data).hex().upper()}\r".encode())
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._flush()
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             msg = self._next_frame()
@@ -140,13 +147,29 @@ class SlcanPeer(can.BusABC):
         return can.Message(arbitration_id=frame_id, is_extended_id=extended, data=data,
                            timestamp=time.time(), channel=self.channel_info)
 
-    def _write(self, data: bytes) -> None:
-        try:
-            os.write(self.fd, data)
-        except (BlockingIOError, InterruptedError):
+    def _write(self, line: bytes) -> None:
+        """Queue one whole line for the host, or drop it whole when the FIFO is full."""
+        self._flush()
+        if len(self._pending) + len(line) > FIFO_BYTES:
             self.dropped += 1  # the host does not read: like an adapter's full buffer
-        except OSError:
-            self.dropped += 1
+            return
+        self._pending.extend(line)
+        self._flush()
+
+    def _flush(self) -> None:
+        """Hand the terminal what it takes of the queued lines (possibly part of one: the
+        rest goes first next time, so a line is never torn)."""
+        if not self._pending:
+            return
+        try:
+            written = os.write(self.fd, self._pending)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # EIO: no process has the terminal open: nobody to relay to
+            self.dropped += self._pending.count(b"\r")
+            self._pending.clear()
+            return
+        del self._pending[:written]
 
 
 class PseudoTerminal:

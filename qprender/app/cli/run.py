@@ -77,6 +77,9 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
     for event in controller.safety.events:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
     table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
+    device_faults = [e.what for e in controller.device.events if e.fault]
+    if device_faults:
+        table.add_row("device faults", "; ".join(device_faults))
     table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
     ident = identification(controller.estimator)
     if ident is not None:
@@ -149,7 +152,7 @@ def run(
     if run_log is not None:
         controller.listeners.append(run_log.step)
     start = time.perf_counter()
-    logged_events = 0
+    logged_events = logged_device_events = 0
     signals = StopSignals()
     try:
         with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
@@ -162,12 +165,15 @@ def run(
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
-                nonlocal logged_events
+                nonlocal logged_events, logged_device_events
                 if run_log is not None:
                     assert controller.safety is not None
                     for event in controller.safety.events[logged_events:]:
                         run_log.event(event)
                     logged_events = len(controller.safety.events)
+                    for device_event in device.events[logged_device_events:]:
+                        run_log.device_event(device_event)  # the handshake, as it happens
+                    logged_device_events = len(device.events)
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
@@ -201,7 +207,7 @@ def run(
         raise fail(1, f"interrupted by {name}: {closing}{where}") from None
     finally:
         if run_log is not None:
-            for event in device.events:
+            for event in device.events[logged_device_events:]:
                 run_log.device_event(event)
             run_log.close()
     wall = time.perf_counter() - start
