@@ -75,6 +75,10 @@ from .soak import RandomTargets, _rss_mb
 KINDS = ("silence", "garbage", "stale_bit", "disabled", "device_fault")
 #: How long a frame may take from the emulator to the host's read [s].
 DELIVERY = 0.002
+#: The device process ends by itself this long after the soak's length [s], should the
+#: host die (the host ends the soak; skipped ticks and re-arms made it outlive a device
+#: given only 5 s more, which crashed a 300 s soak at 292 s).
+DEVICE_BACKSTOP = 120.0
 
 
 def bench_config() -> Path:
@@ -192,10 +196,8 @@ def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segme
         injector = Injector(emulator, wire, run.dt, fault_rate, segment,
                             np.random.default_rng(seed))
         try:
-            with StopSignals():
-                serve(emulator, run.dt, clock, seconds, injector)
-        except KeyboardInterrupt:
-            pass
+            with StopSignals() as signals:
+                serve(emulator, run.dt, clock, seconds, injector, stop=signals.requested)
         finally:
             wire.shutdown()
             trace = emulator.trace
@@ -349,8 +351,11 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
     link = Path(spec.channel)
     with contextlib.suppress(FileNotFoundError):
         link.unlink()
-    device_proc = subprocess.Popen(_device_command(config, seconds + 5.0, seed, fault_rate,
-                                                   segment, report_path))
+    # the host decides the end: its loop ends on its own clock at ``seconds``, then it stops
+    # the device process (SIGTERM: the emulator's loop ends and writes its report); the
+    # device's own limit is only a backstop for a host that died
+    device_proc = subprocess.Popen(_device_command(config, seconds + DEVICE_BACKSTOP, seed,
+                                                   fault_rate, segment, report_path))
     try:
         deadline = time.monotonic() + 30.0
         while not link.exists():
@@ -359,7 +364,7 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
             time.sleep(0.05)
         body, rss_end, stats = _host(run, seconds, seed, segment)
     finally:
-        device_proc.terminate()
+        device_proc.terminate()  # the host's loop has ended: the device's ends now
         try:
             device_proc.wait(10.0)
         except subprocess.TimeoutExpired:
@@ -400,14 +405,16 @@ def _host(run: Run, seconds: float, seed: int, segment: float) -> tuple[SoakBody
                                             np.random.default_rng(seed + 2))
         controller.records = None  # checked as they come, not kept
         body = SoakBody(controller, steps, seed)
-        with StopSignals():
-            try:
-                stats = run_realtime(body, steps, run.dt, MonotonicClock())
-            except KeyboardInterrupt:
-                stats = None
+        end = time.monotonic() + seconds  # after the arming: the soak's length of loop
+
+        def stop() -> bool:
+            return signals.requested() or time.monotonic() >= end
+
+        with StopSignals() as signals:
+            stats = run_realtime(body, steps, run.dt, MonotonicClock(), stop=stop)
         rss_end = _rss_mb()
-    if stats is None:
-        raise KeyboardInterrupt
+    if signals.received is not None:
+        raise KeyboardInterrupt  # the caller's own stop: no report of a cut soak
     return body, rss_end, stats
 
 

@@ -208,13 +208,15 @@ class Emulator:
 
 
 def serve(emulator: Emulator, dt: float, clock: Clock, duration: float | None = None,
-          before_step: Callable[[int], None] | None = None) -> None:
+          before_step: Callable[[int], None] | None = None,
+          stop: Callable[[], bool] | None = None) -> None:
     """Pace ``emulator`` at one step per ``dt`` on ``clock`` from ``emulator.started``, for
-    ``duration`` seconds (``None``: until interrupted). ``before_step(k)`` runs before
-    period ``k`` (a fault injector). A late period is stepped at once, without catching up
-    on what passed: the firmware's clock, not the period count, drives its watchdog."""
+    ``duration`` seconds (``None``: until ``stop()`` is true, checked every period).
+    ``before_step(k)`` runs before period ``k`` (a fault injector). A late period is
+    stepped at once, without catching up on what passed: the firmware's clock, not the
+    period count, drives its watchdog."""
     k = 0
-    while duration is None or k * dt < duration:
+    while (duration is None or k * dt < duration) and not (stop is not None and stop()):
         target = emulator.started + k * dt
         clock.sleep_until(target)
         if before_step is not None:

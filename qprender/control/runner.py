@@ -99,6 +99,8 @@ def run_simulated(controller: Controller, steps: int,
     """The simulated clock: the device's own time base, one step after the other (until
     ``steps``, or until ``stop()`` is true after a step)."""
     stats = RunStats()
+    if stop is not None and stop():  # a stop asked for before the first period
+        return stats
     controller.start()
     for i in range(steps):
         record = controller.step()
@@ -143,6 +145,8 @@ def _collector_paused() -> Iterator[None]:
 
 def _paced(controller: LoopBody, steps: int, dt: float, clock: Clock, stats: RunStats,
            progress: Callable[[int], None] | None, stop: Callable[[], bool] | None) -> None:
+    if stop is not None and stop():  # a stop asked for before the first period
+        return
     controller.start(clock.now)
     start = clock.now()
     tick = 0

@@ -1,55 +1,106 @@
-"""Stop signals for the control loop: SIGINT, SIGTERM and SIGHUP all unwind the loop the
-way Ctrl-C does (a ``KeyboardInterrupt``), so that every device is closed, and its final
-disable frame sent, on the way out.
+"""Stop signals for the control loop: SIGINT, SIGTERM and SIGHUP ask the loop to stop.
 
-Only the first signal unwinds. From then on, and while the devices are being closed after
-a normal end (:meth:`StopSignals.shield`), further signals are counted and ignored: a
-second Ctrl-C, or a SIGTERM right after a SIGHUP, can never interrupt the shutdown before
-the final frame has gone out.
+A handler never raises into library code: it only records the signal (:attr:`StopSignals.
+received`); the loop runners read :meth:`StopSignals.requested` between periods, end the
+loop, and the devices are closed on the way out (each sends its final disable frame). A
+``KeyboardInterrupt`` raised wherever the main thread happened to be (inside python-can's
+virtual bus, with its queue's lock held) could leave the process hung and still sending
+enabled frames; a flag cannot.
+
+The shutdown is bounded: the first stop signal starts a hard deadline
+(:data:`HARD_DEADLINE` seconds) after which the process writes one line to stderr and exits
+with :data:`EXIT_HARD_DEADLINE`, whatever it is doing (the firmware's watchdog then stops the
+actuators). A second signal can only shorten that deadline, to :data:`SECOND_SIGNAL_DEADLINE`
+from then (long enough for every final frame: three tries of 0.1 s per node), never
+interrupt what is running.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
+import time
 from types import FrameType, TracebackType
 from typing import Any
 
 #: The signals that stop a run (SIGHUP: a closed terminal or a dropped SSH connection).
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
                      if hasattr(signal, name))
+#: Seconds from the first stop signal to the forced exit, when the shutdown has not ended.
+HARD_DEADLINE = 5.0
+#: Seconds from a second stop signal to the forced exit (it never lengthens the deadline).
+SECOND_SIGNAL_DEADLINE = 2.0
+#: The exit status of a forced exit.
+EXIT_HARD_DEADLINE = 3
 
 
 class StopSignals:
-    """A context manager that installs the handlers and, when no stop signal came,
-    restores the previous ones on exit (after a stop signal the stop signals are ignored
-    from then on: the process is ending, and a late second signal must not change how).
+    """A context manager that installs the handlers and restores the previous ones on exit
+    (after a stop signal the stop signals stay ignored: the process is ending, and a late
+    signal must not change how).
 
-    Outside the main thread Python allows no handlers: nothing is installed there (Ctrl-C
-    and exceptions still close the devices).
+    Outside the main thread Python allows no handlers: nothing is installed there.
+
+    Args:
+        hard_deadline: seconds from the first signal to the forced exit (``None``: none;
+            tests in a process that must survive pass ``None``).
 
     Attributes:
         received: the first stop signal received (``None`` when none came).
-        ignored: how many signals came after it, or during the shielded shutdown.
+        ignored: how many stop signals came after it.
+        deadline: the forced exit's time on ``time.monotonic()`` (``None``: none running).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, hard_deadline: float | None = HARD_DEADLINE) -> None:
         self.received: signal.Signals | None = None
         self.ignored = 0
-        self._shielded = False
+        self.hard_deadline = hard_deadline
+        self.deadline: float | None = None
         self._previous: dict[int, Any] = {}
+        self._wake = threading.Event()
+        self._done = False
+
+    def requested(self) -> bool:
+        """True once a stop signal has come (the loop ends after its current period)."""
+        return self.received is not None
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        if self._shielded:
+        # a handler runs between two bytecodes of the main thread: it sets values only
+        if self.received is None:
+            self.received = signal.Signals(signum)
+            self._start_deadline(self.hard_deadline)
+        else:
             self.ignored += 1
-            return
-        self._shielded = True  # before raising: a second signal finds the shield up
-        self.received = signal.Signals(signum)
-        raise KeyboardInterrupt
+            self._start_deadline(SECOND_SIGNAL_DEADLINE)
 
-    def shield(self) -> None:
-        """From now on, ignore stop signals (call it before closing the devices)."""
-        self._shielded = True
+    def _start_deadline(self, seconds: float | None) -> None:
+        if seconds is None or self.hard_deadline is None:
+            return
+        at = time.monotonic() + seconds
+        if self.deadline is not None and self.deadline <= at:
+            return  # a later signal never lengthens the sequence
+        first = self.deadline is None
+        self.deadline = at
+        if first:
+            threading.Thread(target=self._watch, name="qprender-stop-deadline",
+                             daemon=True).start()
+        else:
+            self._wake.set()
+
+    def _watch(self) -> None:
+        while not self._done:
+            deadline = self.deadline
+            assert deadline is not None
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                name = self.received.name if self.received is not None else "a stop signal"
+                os.write(2, f"error: the shutdown after {name} did not end within its "
+                            "deadline: exiting (the device's watchdog stops the actuators)\n"
+                         .encode())
+                os._exit(EXIT_HARD_DEADLINE)
+            self._wake.wait(remaining)
+            self._wake.clear()
 
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
@@ -59,10 +110,12 @@ class StopSignals:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
+        self._done = True  # the shutdown this guarded has ended: no forced exit
+        self._wake.set()
         if self.received is not None:
-            # the process is on its way out: a late second signal must neither raise nor
-            # kill it (changing its exit code) after the final frame; ignored at the OS
-            # level, which also lasts through the interpreter's shutdown
+            # the process is on its way out: a late signal must neither interrupt nor kill
+            # it (changing its exit code); ignored at the OS level, which also lasts
+            # through the interpreter's shutdown
             for sig in self._previous:
                 signal.signal(sig, signal.SIG_IGN)
             self._previous.clear()

@@ -70,11 +70,8 @@ def emulate(
     console.print(f"emulating {cfg.device.name} on {where} at {spec.bitrate} bit/s, "
                   f"{1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
     start = emulator.started
-    try:
-        with stack, StopSignals():
-            serve(emulator, cfg.dt, clock, duration)
-    except KeyboardInterrupt:
-        pass
+    with stack, StopSignals() as signals:
+        serve(emulator, cfg.dt, clock, duration, stop=signals.requested)
     trace, k = emulator.trace, emulator.periods
     if report is not None:
         def rel(t: float | None) -> float | None:

@@ -160,8 +160,6 @@ def run(
                                       TextColumn("{task.completed}/{task.total} steps"),
                                       TimeRemainingColumn(), console=console,
                                       transient=True) as progress:
-            # closing runs in reverse: the shield goes up before any device is closed
-            stack.callback(signals.shield)
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
@@ -177,39 +175,35 @@ def run(
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
-            def latched() -> bool:  # the safe state is latched: end the run, close
+            def stop() -> bool:  # a stop signal, or the safe state latched: end, close
                 assert controller.safety is not None
-                return controller.safety.mode is SafetyMode.SAFE
+                return signals.requested() or controller.safety.mode is SafetyMode.SAFE
 
             control = cfg.spec.control
-            try:
-                with scheduled(control.cpu, control.realtime_priority, pace) as placed:
-                    if placed:
-                        progress.console.print(", ".join(placed), highlight=False)
-                    if pace:
-                        stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(),
-                                             tick, latched)
-                    else:
-                        stats = run_simulated(controller, steps, tick, latched)
-            finally:
-                signals.shield()
+            with scheduled(control.cpu, control.realtime_priority, pace) as placed:
+                if placed:
+                    progress.console.print(", ".join(placed), highlight=False)
+                if pace:
+                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(),
+                                         tick, stop)
+                else:
+                    stats = run_simulated(controller, steps, tick, stop)
     except SchedulingError as exc:  # before the first period: nothing was commanded
         raise fail(2, f"{cfg.path}: {exc}") from None
     except QPRenderError as exc:
         where = f" (log: {log_path})" if log_path else ""
         raise fail(1, f"runtime fault: {exc}{where}") from None
-    except KeyboardInterrupt:
-        where = f" (log: {log_path})" if log_path else ""
-        name = signals.received.name if signals.received is not None else "SIGINT"
-        closing = ("the device was sent zero force and closed" if device.final_frame_sent
-                   else "the final zero-force frame could not be sent: the device's "
-                   "watchdog must stop it")
-        raise fail(1, f"interrupted by {name}: {closing}{where}") from None
     finally:
         if run_log is not None:
             for event in device.events[logged_device_events:]:
                 run_log.device_event(event)
             run_log.close()
+    if signals.received is not None:
+        where = f" (log: {log_path})" if log_path else ""
+        closing = ("the device was sent zero force and closed" if device.final_frame_sent
+                   else "the final zero-force frame could not be sent: the device's "
+                   "watchdog must stop it")
+        raise fail(1, f"interrupted by {signals.received.name}: {closing}{where}")
     wall = time.perf_counter() - start
     console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
     ident = identification(controller.estimator)
