@@ -61,3 +61,4 @@ nav:
       - Devices and kinematics: api/devices.md
       - The control loop: api/control.md
       - Configuration, registries, logs: api/application.md
+  - Changelog: changelog.md

@@ -58,7 +58,7 @@ import numpy as np
 
 from qprender.app.assembly import build_controller, build_device
 from qprender.app.config import Run, load_config
-from qprender.app.devices import CanDeviceConfig
+from qprender.app.schemas.devices import CanDeviceSchema
 from qprender.can.emulator import Emulator, serve
 from qprender.can.protocol import FaultCode, Protocol
 from qprender.can.slcan_peer import PseudoTerminal, SlcanPeer
@@ -184,7 +184,7 @@ def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segme
     """The device process: emulator + fault injector on the config's pseudo-terminal."""
     run = load_config(config)
     spec = run.spec.device
-    assert isinstance(spec, CanDeviceConfig) and spec.emulator is not None
+    assert isinstance(spec, CanDeviceSchema) and spec.emulator is not None
     assert spec.interface == "slcan" and run.dbc is not None
     sim = spec.emulator.simulator(run, seed)
     protocol = Protocol(run.dbc, nodes=run.device.kinematics.m)
@@ -340,7 +340,7 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
     config = config or bench_config()
     run: Run = load_config(config)
     spec = run.spec.device
-    if not isinstance(spec, CanDeviceConfig) or spec.interface != "slcan" \
+    if not isinstance(spec, CanDeviceSchema) or spec.interface != "slcan" \
             or spec.emulator is None:
         raise ValueError(f"{config}: the bench soak needs device.kind: can, interface: slcan "
                          "and an emulator section")

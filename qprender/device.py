@@ -3,7 +3,7 @@
 Shaped like python-can's ``BusABC``: ``read()`` returns what the sensors give, ``write()``
 sends one command, ``close()`` is idempotent, and a device is a context manager. A run
 configuration names its device by kind (``device.kind``): the kind's schema, from
-:data:`qprender.registry.DEVICES`, opens the backend (:mod:`qprender.app.devices`).
+:data:`qprender.app.schemas.DEVICES`, opens the backend (:mod:`qprender.app.schemas.devices`).
 """
 
 from __future__ import annotations

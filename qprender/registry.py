@@ -9,7 +9,8 @@ package adds a component by declaring, in its own ``pyproject.toml``::
     [project.entry-points."qprender.strategies"]
     weighted_force_space = "my_package.module:WeightedForceSpaceConfig"
 
-The registries, their groups and what their entries are:
+This module is the mechanism only; the registries themselves, and the schemas they name,
+live with the application's schemas (:mod:`qprender.app.schemas`, one module per family):
 
 ============================  =========================  =====================================
 registry                      entry-point group          an entry is
@@ -23,11 +24,12 @@ registry                      entry-point group          an entry is
 
 A schema is a pydantic model with a ``name`` (or, for estimators and devices, ``kind``)
 literal equal to its registry name and a ``build(context)`` method returning the runtime
-object (a device's schema has ``open`` instead, :mod:`qprender.app.devices`); see
-:mod:`qprender.app.config` and ``docs/plugins.md``. The native solver backends are a
-registry of the same shape, ``qprender.solvers.registry.NATIVE`` (group
-``qprender.solvers``, an entry is a backend class), whose names are listed by
-:func:`qprender.available_solvers` only where their module imports.
+object (a device's schema has ``open`` instead); see :mod:`qprender.app.schemas` and
+``docs/plugins.md``. Nothing here names the application: the core lists no component.
+The native solver backends are a registry of the same shape,
+``qprender.solvers.registry.NATIVE`` (group ``qprender.solvers``, an entry is a backend
+class), whose names are listed by :func:`qprender.available_solvers` only where their
+module imports.
 """
 
 from __future__ import annotations
@@ -174,47 +176,3 @@ def load_target(target: str, what: str, field: str = "name") -> Any:
             raise PluginError(field, f"{what}: {module} has no {attribute!r} ({target})",
                               target) from None
     return obj
-
-
-STRATEGIES = Registry("strategy", "qprender.strategies", {
-    "force_space": "qprender.app.config:ForceSpaceConfig",
-    "operational_space": "qprender.app.config:OperationalSpaceConfig",
-    "actuator_space": "qprender.app.config:ActuatorSpaceConfig",
-    "naive": "qprender.app.config:NaiveConfig",
-}, field="strategy.name")
-
-CONSTRAINTS = Registry("constraint", "qprender.constraints", {
-    "actuator_saturation": "qprender.app.config:SaturationConfig",
-    "actuator_rate_limit": "qprender.app.config:RateLimitConfig",
-    "proxy_joint_limits": "qprender.app.config:JointLimitsConfig",
-    "energy_tank": "qprender.app.config:EnergyTankConfig",
-    "passivity_controller": "qprender.app.config:PassivityControllerConfig",
-}, field="constraints.name")
-
-SCENARIOS = Registry("scenario", "qprender.scenarios", {
-    "free_motion": "qprender.app.config:FreeMotionConfig",
-    "virtual_grasp": "qprender.app.config:VirtualGraspConfig",
-    "grasp_and_release": "qprender.app.config:GraspAndReleaseConfig",
-    "trajectory_tracking": "qprender.app.config:TrajectoryConfig",
-}, field="scenario.name")
-
-ESTIMATORS = Registry("stiffness estimator", "qprender.estimators", {
-    "fixed": "qprender.app.config:FixedKst",
-    "difference_quotient": "qprender.app.config:DifferenceQuotientKst",
-    "rls": "qprender.app.config:RlsKst",
-    "subject": "qprender.app.config:SubjectKst",
-}, field="strategy.user_stiffness.kind")
-
-DEVICES = Registry("device", "qprender.devices", {
-    "sim": "qprender.app.devices:SimDeviceConfig",
-    "can": "qprender.app.devices:CanDeviceConfig",
-}, field="device.kind")
-
-#: Every registry by the plural a user reads in ``qprender info``.
-REGISTRIES: dict[str, Registry] = {
-    "strategies": STRATEGIES,
-    "constraints": CONSTRAINTS,
-    "scenarios": SCENARIOS,
-    "stiffness estimators": ESTIMATORS,
-    "devices": DEVICES,
-}

@@ -9,8 +9,8 @@ import scipy.linalg as sla
 from hypothesis import strategies as st
 
 import qprender as qr
-from qprender import registry
 from qprender.app.config import build_strategy
+from qprender.app.schemas import STRATEGIES as STRATEGY_REGISTRY
 
 FloatArray = np.ndarray
 
@@ -97,7 +97,7 @@ def strategy_for(name: str, case: Case) -> qr.Strategy:
 
 
 #: every built-in strategy (a new one is in every test that takes this list)
-STRATEGIES = tuple(registry.STRATEGIES.names())
+STRATEGIES = tuple(STRATEGY_REGISTRY.names())
 
 
 def closed_form_torque(strategy: qr.Strategy, case: Case) -> tuple[FloatArray, FloatArray]:

@@ -181,12 +181,12 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
     hold_periods, latches the safe state, and the run exits 1 naming the fault."""
     import numpy as np
 
-    from qprender.app.devices import SimulationConfig
+    from qprender.app.schemas.devices import SimulationSchema
     from qprender.device import Measurement
 
-    build = SimulationConfig.simulator
+    build = SimulationSchema.simulator
 
-    def broken(self: SimulationConfig, run: object, seed: int | None = None,
+    def broken(self: SimulationSchema, run: object, seed: int | None = None,
                relaxed_user: bool = False) -> object:
         sim = build(self, run, seed, relaxed_user)  # type: ignore[arg-type]
         read = sim._read
@@ -200,7 +200,7 @@ def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
         sim._read = bad_read  # type: ignore[method-assign]
         return sim
 
-    monkeypatch.setattr(SimulationConfig, "simulator", broken)
+    monkeypatch.setattr(SimulationSchema, "simulator", broken)
     result = runner.invoke(app, ["run", "--duration", "0.1"])
     assert result.exit_code == 1, result.output
     assert "safe state" in result.output and "non_finite_measurement" in result.output

@@ -18,16 +18,9 @@ import pytest
 import qprender as qr
 from qprender.app.assembly import build_device
 from qprender.app.config import load_config, run_config_model
+from qprender.app.schemas import CONSTRAINTS, DEVICES, ESTIMATORS, SCENARIOS, STRATEGIES
 from qprender.device import Command
-from qprender.registry import (
-    CONSTRAINTS,
-    DEVICES,
-    ESTIMATORS,
-    SCENARIOS,
-    STRATEGIES,
-    PluginError,
-    Registry,
-)
+from qprender.registry import PluginError, Registry
 from qprender.solvers import available_solvers
 
 from .generators import make_case
@@ -166,7 +159,7 @@ def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
 
 def test_register_adds_a_component_in_process_and_refuses_a_built_in() -> None:
     registry = Registry("strategy", "qprender.test.none", {"force_space": "x:y"})
-    registry.register("mine", "qprender.app.config:NaiveConfig")
+    registry.register("mine", "qprender.app.schemas.strategies:NaiveSchema")
     assert registry.names() == ["force_space", "mine"]
     assert registry.entry("mine").origin == "register()"
     with pytest.raises(qr.ConfigurationError, match="built-in"):
@@ -197,9 +190,9 @@ def test_a_schema_that_is_not_a_schema_or_misnames_itself_is_refused() -> None:
             run_config_model()
     finally:
         STRATEGIES.unregister("not_a_schema")
-    STRATEGIES.register("misnamed", "qprender.app.config:NaiveConfig")
+    STRATEGIES.register("misnamed", "qprender.app.schemas.strategies:NaiveSchema")
     try:
-        with pytest.raises(PluginError, match=r"NaiveConfig.name must be Literal\['misnamed'\]"):
+        with pytest.raises(PluginError, match=r"NaiveSchema.name must be Literal\['misnamed'\]"):
             run_config_model()
     finally:
         STRATEGIES.unregister("misnamed")

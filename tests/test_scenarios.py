@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qprender.app.config import GraspCycle
+from qprender.app.schemas.scenarios import GraspCycle
 from qprender.scenarios import GraspAndRelease, VirtualGrasp
 from qprender.scenarios.virtual_grasp import (
     LIMITS,

@@ -469,12 +469,13 @@ def test_the_subjects_true_stiffness_is_refused_in_a_run_configuration(
 def test_a_workspace_average_actuator_stiffness_in_a_run_configuration() -> None:
     """``actuator_stiffness: workspace_average`` builds ActuatorSpace with the constant K_q
     averaged over the device's workspace (the study's actuator_space_avg)."""
-    from qprender.app.config import ActuatorSpaceConfig, BuildContext
+    from qprender.app.schemas.base import BuildContext
+    from qprender.app.schemas.strategies import ActuatorSpaceSchema
     from qprender.strategies.actuator_space import workspace_average
 
     device = qr.load_device(DEVICE)
     ctx = BuildContext(CONFIGS, device, "strategy")
-    spec = ActuatorSpaceConfig(name="actuator_space", stiffness=0.5,
+    spec = ActuatorSpaceSchema(name="actuator_space", stiffness=0.5,
                                actuator_stiffness="workspace_average")
     strategy = spec.build(ctx)
     state = qr.RenderState.from_jacobian(np.radians([20.0, 25.0]), device.kinematics.jacobian(
@@ -489,7 +490,7 @@ def test_a_workspace_average_actuator_stiffness_in_a_run_configuration() -> None
             values.append(0.5 * np.sum(kin.jacobian(q, [x1, x2])[:, 0] ** 2))
     assert K_q == pytest.approx(np.mean(values), rel=1e-12)
     with pytest.raises(qr.ConfigurationError, match="one scalar stiffness"):
-        ActuatorSpaceConfig(name="actuator_space", stiffness=[0.5, 0.4],
+        ActuatorSpaceSchema(name="actuator_space", stiffness=[0.5, 0.4],
                             actuator_stiffness="workspace_average").build(ctx)
 
 

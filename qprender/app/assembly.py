@@ -1,5 +1,5 @@
 """Assemble what a configuration describes: the device (opened by its kind's schema,
-:mod:`qprender.app.devices`) and the controller. Shared by ``qprender run``, the benchmarks
+:mod:`qprender.app.schemas.devices`) and the controller. Shared by ``qprender run``, the benchmarks
 and the study."""
 
 from __future__ import annotations

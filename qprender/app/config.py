@@ -3,425 +3,62 @@ scenario, loop and safety limits to use.
 
 Validated with pydantic v2 (unknown keys are errors; strings never become numbers or
 booleans). ``device.kind``, ``strategy.name``, ``scenario.name``, each constraint's
-``name`` and ``user_stiffness.kind`` select a variant; the strategy, constraint, scenario
-and estimator variants are the schemas of :mod:`qprender.registry` (plugins included),
-each of which builds its object (``build(BuildContext)``). SI units; a field in another
-unit carries it in its name (``limits_deg``). Relative paths are relative to the config
-file. Errors read ``file:line: dotted.field: what was expected (got value)``. See
-docs/configuration.md and docs/plugins.md.
+``name`` and ``user_stiffness.kind`` select a variant; the variants are the schemas of the
+registries in :mod:`qprender.app.schemas` (plugins included), each of which builds its
+object (``build(BuildContext)``). This module holds the run file itself: the solver,
+control and safety sections, the run's union of the registered schemas, and loading. SI
+units; a field in another unit carries it in its name (``limits_deg``). Relative paths are
+relative to the config file. Errors read ``file:line: dotted.field: what was expected (got
+value)``. See docs/configuration.md and docs/plugins.md.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
 from collections.abc import Callable, Mapping
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, Union, get_args
+from typing import Annotated, Any, Union, get_args
 
 import numpy as np
-import scipy.linalg
 from pydantic import Field, ValidationError, create_model, field_validator
 
 from .. import constraints as cons
 from .. import strategies as strat
 from ..can.calibration import calibration_path
-from ..constraints.observer import rated_margin, sensor_margin
 from ..control.safety import SafetyLimits
-from ..device import Device
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import ConfigurationError, QPRenderError
-from ..registry import (
-    CONSTRAINTS,
-    DEVICES,
-    ESTIMATORS,
-    SCENARIOS,
-    STRATEGIES,
-    PluginError,
-    Registry,
-)
-from ..scenarios import FreeMotion, GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
-from ..scenarios.virtual_grasp import LIMITS_DEG, SQUEEZE_DEG, START_DEG
-from ..sim.simulator import Simulator
+from ..registry import PluginError, Registry
+from ..scenarios import Scenario
 from ..solvers import available_solvers, loop_solvers
 from ..solvers.registry import check_settings
-from ..stiffness import (
-    DifferenceQuotient,
-    RecursiveLeastSquares,
-    Regularizer,
-    StiffnessLimits,
-)
-from ..strategies.actuator_space import workspace_average
 from ..yamlio import ConfigFileError, first_error, is_study, read_yaml, validate_file
+from .schemas.base import (
+    BuildContext,
+    ConstraintSchema,
+    DeviceSchema,
+    EstimatorSchema,
+    NonNegative,
+    PerJoint,
+    Positive,
+    ScenarioSchema,
+    StrategySchema,
+    default_of,
+)
+from .schemas.constraints import CONSTRAINTS, ActuatorSaturationSchema
+from .schemas.devices import DEVICES
+from .schemas.estimators import ESTIMATORS
+from .schemas.scenarios import SCENARIOS
+from .schemas.strategies import STRATEGIES, OperationalSpaceSchema
 
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-#: per-joint values: one, one per joint, or one finger's pattern repeated over a hand
-PerJoint = Annotated[list[float], Field(min_length=1)]
+#: the base classes a plugin's schema subclasses, re-exported where plugins import them
+__all__ = ["BuildContext", "ConstraintSchema", "DeviceSchema", "EstimatorSchema",
+           "NonNegative", "PerJoint", "Positive", "Run", "RunConfig", "ScenarioSchema",
+           "StrategySchema", "build_strategy", "condition_model", "default_of",
+           "load_config", "run_config_model"]
 
-def default_of(builder: Callable[..., Any], name: str) -> Any:
-    """The default of argument ``name`` of ``builder`` (a class or a factory; a tuple as a
-    list): a schema takes its defaults from what it builds, so that each is written once."""
-    value = inspect.signature(builder).parameters[name].default
-    if value is inspect.Parameter.empty:
-        raise TypeError(f"{builder.__qualname__}({name}) has no default")
-    return list(value) if isinstance(value, tuple) else value
-
-
-#: the runtime classes whose defaults the schemas below take (written once, there)
-_LIMITS = StiffnessLimits()
+#: the runtime class whose defaults the safety section takes (written once, there)
 _SAFETY_DEFAULTS = SafetyLimits(max_force=1.0)  # every default but the force, which is required
-
-
-# --- components: built by their schema, chosen by name from a registry -----------------
-@dataclass(frozen=True)
-class BuildContext:
-    """What a component schema's ``build`` may read.
-
-    Attributes:
-        path: the configuration file (relative paths are relative to it).
-        device: the loaded device description; ``None`` for a component built for bare
-            joint and actuator counts (:func:`build_strategy`), which then reads ``joints``.
-        field: the dotted field of the component ("strategy", "constraints.0"), which
-            error messages name.
-    """
-
-    path: Path
-    device: DeviceDescription | None
-    field: str
-    #: K_i of the strategy being built, n×n [N·m/rad] (for an estimator's blend toward it)
-    rendering_stiffness: np.ndarray | None = None
-    #: the control period [s]
-    dt: float = 1e-3
-    #: the smallest actuator_saturation limit of the configuration [N], if it has one
-    actuator_limit: float | None = None
-    #: the simulated subject's true K_st, n×n [N·m/rad] (a study's trial has one)
-    true_stiffness: np.ndarray | None = None
-    #: (n, m) when there is no device description
-    joints: tuple[int, int] | None = None
-
-    @property
-    def description(self) -> DeviceDescription:
-        """The device description, for a component that needs more than n and m.
-
-        Raises:
-            ConfigurationError: there is none (a component built for bare counts).
-        """
-        if self.device is None:
-            raise ConfigurationError(self.field, "needs a device description (its actuator, "
-                                     "sensors or kinematics), and none was given")
-        return self.device
-
-    @property
-    def n(self) -> int:
-        """Finger joints of the device."""
-        return self._counts()[0]
-
-    @property
-    def m(self) -> int:
-        """Actuators of the device."""
-        return self._counts()[1]
-
-    def _counts(self) -> tuple[int, int]:
-        if self.device is None and self.joints is not None:
-            return self.joints
-        kin = self.description.kinematics
-        return kin.n, kin.m
-
-    def at(self, field: str) -> BuildContext:
-        """The context of a sub-field (``ctx.at("user_stiffness")``)."""
-        return dataclasses.replace(self, field=f"{self.field}.{field}")
-
-    def radians(self, values: list[float], name: str) -> np.ndarray:
-        """A per-joint field in degrees as radians for the device's n joints: one value,
-        one per joint, or one finger's pattern repeated over a hand."""
-        return _per_joint(values, self.n, f"{self.field}.{name}")
-
-    def matrix(self, rows: list[list[float]], name: str) -> np.ndarray:
-        """An n×n matrix field, or one finger's block repeated along a hand's diagonal."""
-        return _matrix(rows, self.n, f"{self.field}.{name}")
-
-
-class StrategySchema(StrictModel):
-    """Base of a strategy's schema: a ``name`` literal (its registry name), the rendering
-    stiffness K_i every strategy renders, and ``build``."""
-
-    name: str
-    #: K_i [N·m/rad]: one value, or one per joint
-    stiffness: Positive | list[Positive]
-
-    def build(self, ctx: BuildContext) -> strat.Strategy:
-        """The strategy this section describes."""
-        raise NotImplementedError(f"{type(self).__name__} does not define build()")
-
-
-class ConstraintSchema(StrictModel):
-    """Base of a constraint's schema."""
-
-    name: str
-    #: its rows couple several actuators (closed-form cannot solve them on a hand)
-    couples_actuators: ClassVar[bool] = False
-
-    def build(self, ctx: BuildContext) -> cons.Constraint:
-        """The constraint this entry describes."""
-        raise NotImplementedError(f"{type(self).__name__} does not define build()")
-
-
-class ScenarioSchema(StrictModel):
-    """Base of a scenario's schema."""
-
-    name: str
-
-    def build(self, ctx: BuildContext) -> Scenario:
-        """The scenario this section describes."""
-        raise NotImplementedError(f"{type(self).__name__} does not define build()")
-
-    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
-        """(field, pose in degrees) the finger must be able to take; each is checked
-        against the device's joint range before the run (default: none)."""
-        return []
-
-
-class EstimatorSchema(StrictModel):
-    """Base of a user-stiffness (K_st) estimator's schema, chosen by ``kind``."""
-
-    kind: str
-
-    def build(self, ctx: BuildContext) -> Any:
-        """The estimator (a fixed matrix or an object with ``current()``)."""
-        raise NotImplementedError(f"{type(self).__name__} does not define build()")
-
-
-class DeviceSchema(StrictModel):
-    """Base of a device kind's schema (:mod:`qprender.app.devices`): a ``kind`` literal (its
-    registry name), the device description, and ``open``."""
-
-    kind: str
-    #: the device description (``device.yaml``), relative to the config file
-    description: str
-
-    def check(self, spec: RunConfig, device: DeviceDescription, config: Path) -> None:
-        """Checks of this section against the rest of the run, before anything is opened
-        (raise :class:`~qprender.ConfigurationError` naming the field; default: none)."""
-
-    def message_database(self, config: Path, device: DeviceDescription) -> Path | None:
-        """The CAN message database this device speaks, if any (default: none)."""
-        return None
-
-    def calibration_file(self, config: Path) -> Path | None:
-        """The calibration file this section names, if any (default: none, and the
-        calibration is looked for beside the device description)."""
-        return None
-
-    def open(self, run: Run, seed: int | None, stack: ExitStack, *,
-             skip_calibration: bool = False,
-             relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
-        """Open the device; ``stack`` closes it. Returns the device and the simulator
-        behind it (the device itself, an in-process emulator's, or ``None`` for real
-        hardware). ``seed`` replaces a simulator's; ``skip_calibration`` opens a device
-        that has none yet; ``relaxed_user`` makes a simulated user do nothing."""
-        raise NotImplementedError(f"{type(self).__name__} does not define open()")
-
-
-# --- strategy ----------------------------------------------------------------------------
-class LimitsConfig(StrictModel):
-    """Regularisation rows of an estimated K_st [N·m/rad]."""
-
-    # the defaults are written once, in stiffness.StiffnessLimits
-    margin: Positive = _LIMITS.margin
-    k_min: Positive = _LIMITS.k_min
-    k_max: Positive = _LIMITS.k_max
-    max_step: Positive | None = _LIMITS.max_step
-    blend: Annotated[float, Field(ge=0, lt=1)] = _LIMITS.blend
-
-    def build(self, ctx: BuildContext) -> Regularizer:
-        """The regularizer; a ``blend`` pulls the estimate toward the strategy's K_i."""
-        target = ctx.rendering_stiffness if self.blend > 0 else None
-        return Regularizer(StiffnessLimits(self.margin, self.k_min, self.k_max, self.max_step,
-                                           self.blend, target))
-
-
-class FixedKst(EstimatorSchema):
-    kind: Literal["fixed"]
-    matrix: list[list[float]]
-
-    def build(self, ctx: BuildContext) -> np.ndarray:
-        """The matrix itself: OperationalSpace renders with a fixed K_st as given (no
-        estimator to update each step)."""
-        return ctx.matrix(self.matrix, "matrix")
-
-
-class SubjectKst(EstimatorSchema):
-    """The simulated subject's true K_st (its passive stiffness plus the user's active
-    stiffness): only a study's trial has one (``qprender study``)."""
-
-    kind: Literal["subject"]
-
-    def build(self, ctx: BuildContext) -> np.ndarray:
-        if ctx.true_stiffness is None:
-            raise ConfigurationError(f"{ctx.field}.kind", "'subject' is a simulated "
-                                     "subject's true K_st, which only a study has; give the "
-                                     "matrix instead (kind: fixed)", "subject")
-        return np.asarray(ctx.true_stiffness, dtype=np.float64)
-
-
-class DifferenceQuotientKst(EstimatorSchema):
-    kind: Literal["difference_quotient"]
-    initial: list[list[float]]
-    min_dx_deg: Positive = 1.0
-    limits: LimitsConfig = LimitsConfig()
-
-    def build(self, ctx: BuildContext) -> DifferenceQuotient:
-        return DifferenceQuotient(ctx.matrix(self.initial, "initial"),
-                                  np.radians(self.min_dx_deg), self.limits.build(ctx))
-
-
-class RlsKst(EstimatorSchema):
-    kind: Literal["rls"]
-    initial: list[list[float]]
-    forgetting: Annotated[float, Field(gt=0, le=1)] = 0.999
-    min_excitation_deg2: Positive = 1.0
-    limits: LimitsConfig = LimitsConfig()
-
-    def build(self, ctx: BuildContext) -> RecursiveLeastSquares:
-        return RecursiveLeastSquares(ctx.matrix(self.initial, "initial"), self.forgetting,
-                                     np.radians(1.0) ** 2 * self.min_excitation_deg2,
-                                     regularizer=self.limits.build(ctx))
-
-
-class ForceSpaceConfig(StrategySchema):
-    name: Literal["force_space"]
-
-    def build(self, ctx: BuildContext) -> strat.ForceSpace:
-        return strat.ForceSpace(self.stiffness)
-
-
-class OperationalSpaceConfig(StrategySchema):
-    name: Literal["operational_space"]
-    #: one of the estimators' schemas (the registry's union, see run_config_model)
-    user_stiffness: EstimatorSchema
-
-    def build(self, ctx: BuildContext) -> strat.OperationalSpace:
-        k_i = np.diag(np.resize(np.asarray(self.stiffness, dtype=np.float64), ctx.n))
-        sub = dataclasses.replace(ctx.at("user_stiffness"), rendering_stiffness=k_i)
-        return strat.OperationalSpace(self.stiffness, self.user_stiffness.build(sub))
-
-
-class ActuatorSpaceConfig(StrategySchema):
-    name: Literal["actuator_space"]
-    #: K_q per actuator; none: from the current J_a each step; ``workspace_average``: one
-    #: constant averaged over the device's workspace (the paper's "avg")
-    actuator_stiffness: Positive | list[Positive] | Literal["workspace_average"] | None = None
-
-    def build(self, ctx: BuildContext) -> strat.ActuatorSpace:
-        k_q = self.actuator_stiffness
-        if k_q == "workspace_average":
-            if not isinstance(self.stiffness, float | int):
-                raise ConfigurationError(f"{ctx.field}.actuator_stiffness", "a workspace "
-                                         "average needs one scalar stiffness k",
-                                         self.stiffness)
-            k_q = workspace_average(ctx.description.kinematics, float(self.stiffness))
-        return strat.ActuatorSpace(self.stiffness, k_q)
-
-
-class NaiveConfig(StrategySchema):
-    name: Literal["naive"]
-
-    def build(self, ctx: BuildContext) -> strat.Naive:
-        return strat.Naive(self.stiffness)
-
-
-# --- constraints -------------------------------------------------------------------------
-class SaturationConfig(ConstraintSchema):
-    name: Literal["actuator_saturation"]
-    limit: Positive | list[Positive]
-
-    def build(self, ctx: BuildContext) -> cons.ActuatorSaturation:
-        return cons.ActuatorSaturation(self.limit)
-
-
-class RateLimitConfig(ConstraintSchema):
-    name: Literal["actuator_rate_limit"]
-    max_step: Positive | list[Positive]
-
-    def build(self, ctx: BuildContext) -> cons.ActuatorRateLimit:
-        return cons.ActuatorRateLimit(self.max_step)
-
-
-class JointLimitsConfig(ConstraintSchema):
-    name: Literal["proxy_joint_limits"]
-    lower_deg: list[float]
-    upper_deg: list[float]
-    couples_actuators: ClassVar[bool] = True
-
-    def build(self, ctx: BuildContext) -> cons.ProxyJointLimits:
-        return cons.ProxyJointLimits(np.radians(self.lower_deg), np.radians(self.upper_deg))
-
-
-def _rated_stroke(ctx: BuildContext) -> float:
-    """The largest stroke per period at the actuator's rated speed [m]."""
-    return rated_margin(ctx.description.actuator.max_speed_m_s, ctx.dt)
-
-
-def _trend_noise(ctx: BuildContext, window: int) -> float:
-    """3σ of a ``window``-period trend of the device's stroke sensor [m per period]."""
-    stroke = ctx.description.sensors.stroke_m
-    return sensor_margin(stroke.resolution, stroke.noise_std, window)
-
-
-def _energy_margin(ctx: BuildContext, window: int) -> float:
-    """The default δ of the tank's rows: without a trend, the rated stroke per period;
-    with one, the stroke sensor's part (3σ of the trend's noise)."""
-    return _rated_stroke(ctx) if window == 0 else _trend_noise(ctx, window)
-
-
-class EnergyTankConfig(ConstraintSchema):
-    name: Literal["energy_tank"]
-    capacity: Positive
-    initial: NonNegative | None = None
-    minimum: NonNegative = 0.0
-    #: δ [m per period]; default: the rated stroke per period (window 0), else the sensor's
-    margin: Positive | None = None
-    window: Annotated[int, Field(ge=0, le=10_000)] = 0
-
-    def build(self, ctx: BuildContext) -> cons.EnergyTank:
-        margin = self.margin if self.margin is not None else _energy_margin(ctx, self.window)
-        return cons.EnergyTank(self.capacity, self.initial, self.minimum, margin=margin,
-                               window=self.window)
-
-
-class PassivityControllerConfig(ConstraintSchema):
-    name: Literal["passivity_controller"]
-    #: the largest dissipating force [N]; default: the configuration's actuator_saturation
-    #: limit, else the actuator's force_limit_N (never above it)
-    limit: Positive | None = None
-    #: the largest damping [N·s/m]; default: the limit reached at 2 % of the rated speed
-    damping: Positive | None = None
-    initial: NonNegative = 0.0
-    #: δ, the largest stroke per period [m]; default: the rated stroke per period
-    margin: Positive | None = None
-    #: δ_t [m per period]; default: 3σ of the trend's sensor noise plus the rated stroke
-    #: per period over the window's lag (N/2 periods at 1 % of the rated speed)
-    trend_margin: Positive | None = None
-    window: Annotated[int, Field(ge=1, le=10_000)] = 20
-
-    def build(self, ctx: BuildContext) -> cons.PassivityController:
-        act = ctx.description.actuator
-        margin = self.margin if self.margin is not None else _rated_stroke(ctx)
-        trend = self.trend_margin if self.trend_margin is not None else (
-            _trend_noise(ctx, self.window) + 0.01 * margin * self.window / 2)
-        saturation = ctx.actuator_limit if ctx.actuator_limit is not None else act.force_limit_N
-        if self.limit is not None and self.limit > saturation:
-            raise ConfigurationError(f"{ctx.field}.limit", f"{self.limit:g} N is above the "
-                                     f"actuator's limit ({saturation:g} N): the dissipating "
-                                     "force would be infeasible", self.limit)
-        limit = self.limit if self.limit is not None else saturation
-        damping = self.damping if self.damping is not None else (
-            limit / (50.0 * act.max_speed_m_s))
-        return cons.PassivityController(margin, limit, damping, trend_margin=trend,
-                                        initial=self.initial, window=self.window)
 
 
 # --- solver, scenario, control, safety ---------------------------------------------------
@@ -442,104 +79,6 @@ class SolverConfig(StrictModel):
                              "so it cannot run the device loop (it runs in `qprender bench` "
                              f"and through the API); bounded solvers here: {', '.join(loop)}")
         return name
-
-
-class FreeMotionConfig(ScenarioSchema):
-    name: Literal["free_motion"]
-    center_deg: PerJoint = Field(default_factory=lambda: [20.0, 25.0])
-    amplitude_deg: PerJoint = Field(default_factory=lambda: [10.0, 10.0])
-    period: Positive = default_of(FreeMotion, "period")
-    active_stiffness: Positive = default_of(FreeMotion, "active_stiffness")
-    duration: Positive = default_of(FreeMotion, "duration")
-
-    def build(self, ctx: BuildContext) -> FreeMotion:
-        return FreeMotion(ctx.radians(self.center_deg, "center_deg"),
-                          ctx.radians(self.amplitude_deg, "amplitude_deg"), self.period,
-                          self.active_stiffness, self.duration)
-
-
-class GraspObject(StrictModel):
-    """The virtual object and the closing user of the grasp scenarios."""
-
-    limits_deg: PerJoint = Field(default_factory=lambda: list(LIMITS_DEG))
-    start_deg: PerJoint = Field(default_factory=lambda: list(START_DEG))
-    squeeze_deg: PerJoint = Field(default_factory=lambda: list(SQUEEZE_DEG))
-    closing_time: Positive = default_of(VirtualGrasp, "closing_time")
-    active_stiffness: Positive = default_of(VirtualGrasp, "active_stiffness")
-
-    def poses(self, ctx: BuildContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(limits, start, squeeze) for the device's joints [rad]: each field one value, one
-        per joint, or one finger's pattern."""
-        return (ctx.radians(self.limits_deg, "limits_deg"),
-                ctx.radians(self.start_deg, "start_deg"),
-                ctx.radians(self.squeeze_deg, "squeeze_deg"))
-
-    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
-        return [("limits_deg", np.resize(np.asarray(self.limits_deg, dtype=float), n)),
-                ("start_deg", np.resize(np.asarray(self.start_deg, dtype=float), n))]
-
-
-class GraspSettings(GraspObject):
-    """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
-    (shared by run and study configurations)."""
-
-    duration: Positive = default_of(VirtualGrasp, "duration")
-
-
-    def virtual_grasp(self, ctx: BuildContext) -> VirtualGrasp:
-        """The scenario these settings describe, on the device of ``ctx``."""
-        return VirtualGrasp(*self.poses(ctx), self.closing_time, self.active_stiffness,
-                            self.duration)
-
-
-class VirtualGraspConfig(GraspSettings, ScenarioSchema):
-    name: Literal["virtual_grasp"]
-
-    def build(self, ctx: BuildContext) -> VirtualGrasp:
-        return self.virtual_grasp(ctx)
-
-
-class GraspCycle(GraspObject):
-    """The phases of :class:`~qprender.scenarios.GraspAndRelease` after the closing (shared
-    by run and study configurations)."""
-
-    hold_time: NonNegative = default_of(GraspAndRelease, "hold_time")
-    opening_time: Positive = default_of(GraspAndRelease, "opening_time")
-    rest_time: NonNegative = default_of(GraspAndRelease, "rest_time")
-
-    def grasp_and_release(self, ctx: BuildContext) -> GraspAndRelease:
-        """The scenario these settings describe, on the device of ``ctx``."""
-        return GraspAndRelease(*self.poses(ctx), self.closing_time, self.hold_time,
-                               self.opening_time, self.rest_time, self.active_stiffness)
-
-
-class GraspAndReleaseConfig(GraspCycle, ScenarioSchema):
-    name: Literal["grasp_and_release"]
-
-    def build(self, ctx: BuildContext) -> GraspAndRelease:
-        return self.grasp_and_release(ctx)
-
-
-class TrajectoryConfig(ScenarioSchema):
-    name: Literal["trajectory_tracking"]
-    center_deg: PerJoint
-    amplitude_deg: PerJoint
-    period: Positive = default_of(TrajectoryTracking, "period")
-    cycles: Annotated[int, Field(ge=1)] = default_of(TrajectoryTracking, "cycles")
-    phase_deg: PerJoint | None = None
-
-    def build(self, ctx: BuildContext) -> TrajectoryTracking:
-        return TrajectoryTracking(ctx.radians(self.center_deg, "center_deg"),
-                                  ctx.radians(self.amplitude_deg, "amplitude_deg"),
-                                  self.period, self.cycles,
-                                  None if self.phase_deg is None else
-                                  ctx.radians(self.phase_deg, "phase_deg"))
-
-    def poses_deg(self, n: int) -> list[tuple[str, np.ndarray]]:
-        """The extremes center ± amplitude."""
-        center = np.resize(np.asarray(self.center_deg, dtype=float), n)
-        amplitude = np.abs(np.resize(np.asarray(self.amplitude_deg, dtype=float), n))
-        return [("center_deg", center - amplitude), ("center_deg", center + amplitude)]
 
 
 class ForceLoopConfig(StrictModel):
@@ -637,7 +176,7 @@ def _rendering_sections() -> tuple[Any, Any]:
     """The strategy section's union and the constraints list's item union."""
     estimator = _choice(ESTIMATORS, EstimatorSchema, "kind")
     # the one schema with a nested registry: its estimator field becomes that union
-    operational = create_model("OperationalSpaceConfig", __base__=OperationalSpaceConfig,
+    operational = create_model("OperationalSpaceSchema", __base__=OperationalSpaceSchema,
                                __module__=__name__, user_stiffness=(estimator, ...))
     strategy = _choice(STRATEGIES, StrategySchema, "name", {"operational_space": operational})
     constraints: Any = list[_choice(CONSTRAINTS, ConstraintSchema, "name")]  # type: ignore[misc]
@@ -746,25 +285,6 @@ class Run:
         return self.spec.device.calibration_file(self.path) or calibration_path(self.device)
 
 
-def _matrix(rows: list[list[float]], n: int, field: str) -> np.ndarray:
-    K = np.array(rows, dtype=np.float64)
-    if K.ndim == 2 and K.shape[0] == K.shape[1] and K.shape[0] < n and n % K.shape[0] == 0:
-        return np.asarray(scipy.linalg.block_diag(*[K] * (n // K.shape[0])))  # one finger's
-    if K.shape != (n, n):
-        raise ConfigurationError(field, f"must be a {n}×{n} matrix (or one finger's block, "
-                                 f"repeated over a hand), got shape {K.shape}", rows)
-    return K
-
-
-def _per_joint(values: list[float], n: int, field: str) -> np.ndarray:
-    """Degrees from the file as radians for n joints: one value, one per joint, or one
-    finger's pattern repeated over a hand (n a multiple of the count)."""
-    if not values or n % len(values):
-        raise ConfigurationError(field, f"needs 1, {n}, or a divisor of {n} values (one "
-                                 f"finger's pattern), got {len(values)}", values)
-    return np.radians(np.resize(np.asarray(values, dtype=np.float64), n))
-
-
 def _build(path: Path, spec: RunConfig) -> Run:
     dev_path = (path.parent / spec.device.description).resolve()
     device = load_device(dev_path)
@@ -774,7 +294,7 @@ def _build(path: Path, spec: RunConfig) -> Run:
     strategy = spec.strategy.build(ctx)
     constraints: list[cons.Constraint] = []
     limits = [float(np.min(c.limit)) for c in spec.constraints
-              if isinstance(c, SaturationConfig)]
+              if isinstance(c, ActuatorSaturationSchema)]
     for i, c in enumerate(spec.constraints):
         constraint = c.build(BuildContext(path, device, f"constraints.{i}", dt=dt,
                                           actuator_limit=min(limits, default=None)))
@@ -817,7 +337,7 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
                                  f"above the actuator's rating of {rating:g} N "
                                  f"({device.name})", spec.safety.max_force_N)
     saturation = [(i, c) for i, c in enumerate(spec.constraints)
-                  if isinstance(c, SaturationConfig)]
+                  if isinstance(c, ActuatorSaturationSchema)]
     for i, c in saturation:
         limit = max(np.ravel(c.limit))
         if limit > rating:

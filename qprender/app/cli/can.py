@@ -21,7 +21,7 @@ from ...control.signals import StopSignals
 from ...errors import QPRenderError
 from ...resources import devices_dir
 from ..assembly import build_device
-from ..devices import CanDeviceConfig
+from ..schemas.devices import CanDeviceSchema
 from .common import app, console, fail, load_run
 
 
@@ -43,7 +43,7 @@ def emulate(
 
     cfg = load_run(config)
     spec = cfg.spec.device
-    if not isinstance(spec, CanDeviceConfig) or spec.emulator is None or cfg.dbc is None:
+    if not isinstance(spec, CanDeviceSchema) or spec.emulator is None or cfg.dbc is None:
         raise fail(2, f"{cfg.path}: device: emulate needs device.kind: can with an "
                        "emulator section")
     if spec.interface == "virtual" and duration is None:
@@ -120,7 +120,7 @@ def calibrate(
     potentiometer at the reference pose, check the stroke range; write calibration.yaml
     next to the device description."""
     cfg = load_run(config)
-    if not isinstance(cfg.spec.device, CanDeviceConfig):
+    if not isinstance(cfg.spec.device, CanDeviceSchema):
         raise fail(2, f"{cfg.path}: device: calibrate needs device.kind: can")
     if samples < 10:
         raise fail(2, f"--samples: needs at least 10 (got {samples})")

@@ -25,7 +25,7 @@ from ...control.signals import StopSignals
 from ...control.summary import RunSummary
 from ...device_description import shipped_devices
 from ...errors import QPRenderError
-from ...registry import BUILT_IN, REGISTRIES
+from ...registry import BUILT_IN
 from ...resources import default_config, devices_dir
 from ...solvers import available_solvers
 from ...stiffness import identification
@@ -33,6 +33,7 @@ from ...yamlio import ConfigFileError, is_study, read_yaml
 from ..assembly import build_controller, build_device
 from ..config import Run
 from ..log import RunLog
+from ..schemas import REGISTRIES
 from .common import app, console, fail, load_run
 
 

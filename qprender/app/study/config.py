@@ -15,7 +15,9 @@ from ...errors import ConfigurationError, PluginError, QPRenderError
 from ...resources import devices_dir
 from ...scenarios import TrajectoryTracking
 from ...yamlio import ConfigFileError, is_study, read_yaml, validate_file
-from ..config import GraspCycle, GraspSettings, condition_model, default_of
+from ..config import condition_model
+from ..schemas.base import default_of
+from ..schemas.scenarios import GraspCycle, GraspSettings
 from .conditions import builtin_conditions, with_stiffness
 from .experiment import finger_modules
 from .settings import Settings

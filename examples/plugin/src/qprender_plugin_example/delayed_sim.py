@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field
 
 from qprender.app.config import DeviceSchema, Run
-from qprender.app.devices import SimulationConfig
+from qprender.app.schemas.devices import SimulationSchema
 from qprender.device import Device, Measurement
 from qprender.sim import Simulator
 
@@ -35,7 +35,7 @@ class DelayedSimulator(Simulator):
         return self._held[0]
 
 
-class DelayedSimConfig(SimulationConfig, DeviceSchema):
+class DelayedSimConfig(SimulationSchema, DeviceSchema):
     """The device section of ``kind: delayed_sim``: every field of ``kind: sim`` and the
     delay."""
 

@@ -18,21 +18,22 @@ from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from ..can.calibration import load_calibration
-from ..can.device import CanDevice, open_bus
-from ..can.emulator import Emulator
-from ..can.protocol import Protocol
-from ..device import CommandMode, Device
-from ..device_description import DeviceDescription, StrictModel
-from ..errors import ConfigurationError
-from ..sim import FingerModel, Simulator, relaxed
-from .config import DeviceSchema, Positive, default_of
+from ...can.calibration import load_calibration
+from ...can.device import CanDevice, open_bus
+from ...can.emulator import Emulator
+from ...can.protocol import Protocol
+from ...device import CommandMode, Device
+from ...device_description import DeviceDescription, StrictModel
+from ...errors import ConfigurationError
+from ...registry import Registry
+from ...sim import FingerModel, Simulator, relaxed
+from .base import DeviceSchema, Positive, default_of
 
 if TYPE_CHECKING:
-    from .config import Run, RunConfig
+    from ..config import Run, RunConfig
 
 
-class FingerConfig(StrictModel):
+class FingerModelSchema(StrictModel):
     """The simulated finger (per joint; a single value applies to every joint)."""
 
     stiffness: Positive | list[Positive] = default_of(FingerModel.default, "stiffness")
@@ -40,13 +41,13 @@ class FingerConfig(StrictModel):
     rest_deg: list[float] | None = None
 
 
-class SimulationConfig(StrictModel):
+class SimulationSchema(StrictModel):
     """The simulated device and finger (used by ``kind: sim`` and by the emulator)."""
 
     actuator: Literal["force_source", "geared"] = "force_source"
     substeps: Annotated[int, Field(ge=1, le=100)] = default_of(Simulator, "substeps")
     seed: int = 0
-    finger: FingerConfig = FingerConfig()
+    finger: FingerModelSchema = FingerModelSchema()
     initial_pose_deg: list[float] | None = None
     #: what :meth:`simulator` builds (a device plugin may give a subclass)
     simulator_class: ClassVar[type[Simulator]] = Simulator
@@ -78,7 +79,7 @@ class SimulationConfig(StrictModel):
         return None
 
 
-class SimDeviceConfig(SimulationConfig, DeviceSchema):
+class SimulatorSchema(SimulationSchema, DeviceSchema):
     """The simulated device (the default: runs anywhere, in lockstep or paced)."""
 
     kind: Literal["sim"]
@@ -91,7 +92,7 @@ class SimDeviceConfig(SimulationConfig, DeviceSchema):
         return sim, sim
 
 
-class EmulatorConfig(SimulationConfig):
+class EmulatorSchema(SimulationSchema):
     """The device emulator: in-process on ``interface: virtual`` (tests and demos), or the
     device side of a two-process bench (``qprender emulate``)."""
 
@@ -108,7 +109,7 @@ def command_mode(actuator: str) -> CommandMode:
     return CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
 
 
-class CanDeviceConfig(DeviceSchema):
+class CanDeviceSchema(DeviceSchema):
     """The exoskeleton on a CAN bus. ``interface``, ``channel`` and ``bitrate`` have no
     defaults and are never taken from the environment or ~/.canrc; ``options`` go to the
     python-can interface as they are (e.g. ``sleep_after_open: 0`` for ``slcan``).
@@ -128,7 +129,7 @@ class CanDeviceConfig(DeviceSchema):
     heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
     #: the calibration file (relative to this config); default: beside the description
     calibration: str | None = None
-    emulator: EmulatorConfig | None = None
+    emulator: EmulatorSchema | None = None
 
     @property
     def in_process(self) -> bool:
@@ -205,3 +206,9 @@ class CanDeviceConfig(DeviceSchema):
                            after_write=emulator.step, calibration=calibration)
         stack.enter_context(device)
         return device, sim
+
+
+DEVICES = Registry("device", "qprender.devices", {
+    "sim": f"{__name__}:SimulatorSchema",
+    "can": f"{__name__}:CanDeviceSchema",
+}, field="device.kind")
