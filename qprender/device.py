@@ -17,10 +17,10 @@ from types import TracebackType
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .arrays import FloatArray
 from .errors import ConfigurationError
 from .errors import DeviceError as DeviceError  # defined in the one hierarchy, used here
 from .kinematics import Kinematics
-from .state import FloatArray
 
 
 class DeviceStatus(enum.IntFlag):

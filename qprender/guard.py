@@ -27,10 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
+from .arrays import FloatArray
 from .linalg import lstsq
 from .problem import QP, ClosedForm, RenderProblem
 from .projection import reduce_to_actuators
-from .state import FloatArray, Residuals
+from .state import Residuals
 
 FEAS_ATOL = 1e-9
 FEAS_RTOL = 1e-7

@@ -15,12 +15,11 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.linalg import lapack
 
 from . import kernels
-
-FloatArray = NDArray[np.float64]
+from .arrays import FloatArray
 
 
 @lru_cache(maxsize=64)

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .state import FloatArray, RenderState
+from .arrays import FloatArray
+from .state import RenderState
 from .strategies.base import Strategy
 
 #: Relative tolerance of the verdict: eigenvalues ≥ −PSD_RTOL·‖R‖ count as ≥ 0, and a skew

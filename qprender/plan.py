@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
+from .arrays import FloatArray
 from .problem import Equality, InequalityRows, Objective, packed_qp
-from .state import FloatArray
 
 #: (n, m, d, p, r): joints, actuators, decision variables, equality rows, inequality rows.
 PlanKey = tuple[int, int, int, int, int]

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import kernels
-from .state import FloatArray
+from .arrays import FloatArray
 
 
 @functools.lru_cache(maxsize=64)

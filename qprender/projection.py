@@ -23,9 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
+from .arrays import FloatArray
 from .linalg import clip, lstsq
 from .problem import ClosedForm, RenderProblem
-from .state import FloatArray
 
 #: Relative size below which an off-diagonal Hessian entry or a row coefficient counts as 0.
 SEPARABLE_RTOL = 1e-12

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import guard, kernels
+from .arrays import FloatArray
 from .constraints.base import Constraint, RowContext
 from .constraints.energy_tank import EnergyTank
 from .errors import ConfigurationError, NonFiniteInput, UnsupportedProblem
@@ -30,7 +31,7 @@ from .projection import reduce_to_actuators
 from .solvers import CLOSED_FORM, make_backend
 from .solvers.base import SolverResult
 from .solvers.registry import check_settings
-from .state import FloatArray, Proxy, RenderState, Residuals, Status
+from .state import Proxy, RenderState, Residuals, Status
 from .strategies.base import Strategy, target_vector
 
 #: The default solver: exact on these problems and the fastest QP backend measured here.

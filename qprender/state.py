@@ -16,10 +16,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 from . import kernels
+from .arrays import FloatArray
 from .errors import InvalidStateError
 from .linalg import lstsq
-
-FloatArray = NDArray[np.float64]
 
 #: J is treated as singular (and the state as degenerate) below this reciprocal condition number.
 RCOND_DEGENERATE = 1e-10

@@ -25,10 +25,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import guard
+from .arrays import FloatArray
 from .errors import ConfigurationError
 from .problem import QP
 from .solvers import make_backend
-from .state import FloatArray
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .arrays import FloatArray
 from .errors import ConfigurationError
-from .state import FloatArray
 
 
 def positive_parameter(value: ArrayLike, field: str) -> FloatArray:

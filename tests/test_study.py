@@ -470,8 +470,7 @@ def test_a_workspace_average_actuator_stiffness_in_a_run_configuration() -> None
     """``actuator_stiffness: workspace_average`` builds ActuatorSpace with the constant K_q
     averaged over the device's workspace (the study's actuator_space_avg)."""
     from qprender.app.schemas.base import BuildContext
-    from qprender.app.schemas.strategies import ActuatorSpaceSchema
-    from qprender.strategies.actuator_space import workspace_average
+    from qprender.app.schemas.strategies import ActuatorSpaceSchema, workspace_average
 
     device = qr.load_device(DEVICE)
     ctx = BuildContext(CONFIGS, device, "strategy")

@@ -26,11 +26,11 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..device import Command, Device
 from ..device_description import DeviceDescription
 from ..errors import CalibrationError as CalibrationError  # defined in the one hierarchy, used here
 from ..errors import ConfigurationError
-from ..state import FloatArray
 
 FILE_NAME = "calibration.yaml"
 #: The largest potentiometer offset taken for a mounting offset [rad]; more means the finger

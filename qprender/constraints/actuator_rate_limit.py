@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..linalg import clip
 from ..problem import InequalityRows
-from ..state import FloatArray
 from ..validation import broadcast, positive_parameter
 from .base import Constraint, RowContext
 

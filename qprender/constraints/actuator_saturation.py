@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..problem import InequalityRows
-from ..state import FloatArray
 from ..validation import Broadcasts, positive_parameter
 from .base import Constraint, RowContext
 

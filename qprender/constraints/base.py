@@ -6,8 +6,9 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
+from ..arrays import FloatArray
 from ..problem import AffineMap, InequalityRows
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,9 @@ from collections import deque
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 
 #: bounds smaller than this [N or N·m] are taken as 0
 FORCE_FLOOR = 1e-9

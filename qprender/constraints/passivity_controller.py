@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from ..problem import InequalityRows
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 from ..validation import broadcast, positive_parameter
 from .base import Constraint, RowContext
 from .observer import PassivityObserver, increment_bounds

@@ -17,10 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..render import Renderer
 from ..scenarios.base import Scenario
-from ..state import FloatArray, Proxy, RenderState
+from ..state import Proxy, RenderState
 from ..strategies import OperationalSpace
 from .force_loop import ForceLoop
 from .safety import Fault, SafetyFilter, SafetyLimits, SafetyMode

@@ -16,9 +16,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from ..linalg import clip
-from ..state import FloatArray
 
 
 class ForceLoop:

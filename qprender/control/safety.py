@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from ..linalg import clip
-from ..state import FloatArray
 
 
 class Fault(str, enum.Enum):

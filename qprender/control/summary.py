@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 from .controller import StepRecord
 
 

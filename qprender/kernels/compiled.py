@@ -25,7 +25,7 @@ import numpy as np
 from numba import types
 from numpy.typing import NDArray
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 
 # Every kernel is compiled for read-only float64 arrays of any layout: numba passes a
 # writable or a C-ordered array to it without a conversion, so no other array a strategy

@@ -13,7 +13,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..state import FloatArray, RenderState
+from ..arrays import FloatArray
+from ..state import RenderState
 
 
 class Kinematics(ABC):

@@ -7,8 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
-from ..state import FloatArray
 from .base import Kinematics
 
 

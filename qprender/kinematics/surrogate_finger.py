@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import KinematicsError
-from ..state import FloatArray
 from .base import Kinematics
 
 _MM = 1e-3  # m per mm

@@ -6,7 +6,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 
 
 class Scenario(ABC):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 from .base import Scenario
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 from .base import Scenario
 
 #: The paper's object and closing user, per joint (MCP, PIP) [degrees]: written once here;

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError
-from ..state import FloatArray
 
 #: γ_u(t [s], x [rad]) → user torque [N·m]
 UserTorque = Callable[[float, FloatArray], FloatArray]

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..device_description import LinearSensorFile, PotentiometerFile
 from ..linalg import clip
-from ..state import FloatArray
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import lapack
 
+from ..arrays import FloatArray
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..device_description import DeviceDescription, load_device
 from ..errors import ConfigurationError, KinematicsError
 from ..linalg import clip
-from ..state import FloatArray
 from .finger import FingerModel, UserTorque, relaxed
 from .sensors import SensorModel
 

@@ -8,8 +8,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..problem import QP, RenderProblem
-from ..state import FloatArray
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
+from ..arrays import FloatArray
 from ..problem import QP
-from ..state import FloatArray
 from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, one_sided
 
 #: Per-solver settings that make answers agree with the closed form to 1e-7.

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..state import FloatArray
+from ..arrays import FloatArray
 
 
 class DensePattern:

@@ -5,35 +5,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import ConfigurationError
-from ..kinematics.base import Kinematics
-from ..kinematics.hand import Hand
+from ..arrays import FloatArray
 from ..linalg import lstsq
 from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, zeros
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 from ..validation import broadcast, positive_parameter
 from .base import LSTSQ_RCOND, Strategy
-
-
-def workspace_average(kin: Kinematics, stiffness: float, grid: int = 9) -> float:
-    """A constant K_q for :class:`ActuatorSpace`: k·‖J_a[:, 0]‖² averaged over a
-    ``grid`` × ``grid`` grid of a two-joint finger's pose range (over every finger of a
-    hand), the paper's "avg" variant [N/m]."""
-    fingers = kin.fingers if isinstance(kin, Hand) else [kin]
-    values = []
-    for finger in fingers:
-        if finger.n != 2 or finger.m != 1:
-            raise ConfigurationError("actuator_stiffness", "a workspace average is defined "
-                                     f"for two-joint, one-actuator fingers, got n={finger.n},"
-                                     f" m={finger.m}")
-        lo, hi = finger.x_range
-        q = None
-        for x1 in np.linspace(lo[0], hi[0], grid):
-            for x2 in np.linspace(lo[1], hi[1], grid):
-                q = finger.inverse([x1, x2], q)
-                J = finger.jacobian(q, [x1, x2])
-                values.append(stiffness * float(np.linalg.norm(J[:, 0])) ** 2)
-    return float(np.mean(values))
 
 
 class ActuatorSpace(Strategy):

@@ -8,10 +8,11 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError, NonFiniteInput
 from ..linalg import lstsq
 from ..problem import StrategyTerms
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 from ..validation import Broadcasts, positive_parameter
 
 #: Relative singular-value cut-off of the least-squares solves in the closed forms.

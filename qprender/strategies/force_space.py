@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from ..arrays import FloatArray
 from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, identity, zeros
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 from .base import Strategy, project_out
 
 

@@ -7,9 +7,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..errors import ConfigurationError, NonFiniteInput
 from ..problem import AffineMap, ClosedForm, Equality, Objective, StrategyTerms, identity, zeros
-from ..state import FloatArray, RenderState
+from ..state import RenderState
 from .base import Strategy, project_out
 
 #: Estimates beyond this magnitude [N·m/rad] are not stiffnesses; treated like NaN.

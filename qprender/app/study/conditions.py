@@ -14,11 +14,11 @@ import copy
 from pathlib import Path
 from typing import Any
 
+from ...arrays import FloatArray
 from ...constraints import ActuatorSaturation
 from ...constraints.base import Constraint
 from ...device_description import DeviceDescription
 from ...errors import ConfigurationError
-from ...state import FloatArray
 from ...strategies import Strategy
 from ..config import BuildContext, ConditionConfig, condition_model
 from .settings import Settings

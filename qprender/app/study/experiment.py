@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import block_diag
 
+from ...arrays import FloatArray
 from ...constraints import ActuatorSaturation
 from ...constraints.base import Constraint
 from ...control import Controller, SafetyFilter, SafetyLimits, StepRecord
@@ -33,7 +34,7 @@ from ...passivity import PassivityVerdict, analyse, rendered_stiffness
 from ...render import Renderer
 from ...scenarios import Scenario
 from ...sim import FingerModel, Simulator
-from ...state import FloatArray, Proxy, RenderState
+from ...state import Proxy, RenderState
 from ...stiffness import identification
 from ...strategies import ForceSpace, Strategy
 from .conditions import builtin_conditions, make_condition

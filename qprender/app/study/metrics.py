@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from ...state import FloatArray
+from ...arrays import FloatArray
 
 
 def rms(values: ArrayLike, axis: int | None = 0) -> FloatArray:

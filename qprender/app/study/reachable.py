@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from ...arrays import FloatArray
 from ...errors import KinematicsError
 from ...kinematics.base import Kinematics
-from ...state import FloatArray
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from ...arrays import FloatArray
 from ...scenarios import Scenario, TrajectoryTracking
 from ...sim import FingerModel
-from ...state import FloatArray
 from ..config import BuildContext
 from .config import Study
 from .experiment import Trace, finger_modules, simulate, trace_metrics
