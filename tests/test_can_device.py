@@ -438,6 +438,20 @@ class SlowReader(can.BusABC):
         super().shutdown()
 
 
+def stepped_pair(name: str, reader: type[SlowReader], cost: float
+                 ) -> tuple[CanDevice, Emulator, SteppedClock]:
+    """A host on a ``reader`` bus and the bench's 200 Hz firmware, on one stepped clock."""
+    period = 5e-3
+    sim = Simulator(DEVICE, dt=period, seed=0)
+    emulator = Emulator(open_bus("virtual", name, 1_000_000), PROTOCOL, sim,
+                        heartbeat_timeout=0.05)
+    clock = SteppedClock(emulator, period)
+    emulator.clock, emulator.started = clock, 0.0
+    host_bus = reader(open_bus("virtual", name, 1_000_000), clock, cost)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, clock=clock, timeout=0.015)
+    return host, emulator, clock
+
+
 @pytest.mark.parametrize("cost", [0.4e-3, 0.8e-3])
 def test_arming_after_a_backlog_keeps_the_heartbeat_and_arms(cost: float) -> None:
     """A second of frames queued since the bus opened (the host built its loop meanwhile),
@@ -445,15 +459,9 @@ def test_arming_after_a_backlog_keeps_the_heartbeat_and_arms(cost: float) -> Non
     period (plus one read slice) apart, the firmware never sees a lapse, and the device
     arms. On the main of 2026-12-18 the backlog was read in one go after the first
     heartbeat: a 160 ms gap, a latched host_heartbeat_timeout (failed first, at 0.8 ms)."""
-    period = 5e-3  # the bench's 200 Hz firmware
-    sim = Simulator(DEVICE, dt=period, seed=0)
-    device_bus = open_bus("virtual", f"backlog{cost}", 1_000_000)
-    emulator = Emulator(device_bus, PROTOCOL, sim, heartbeat_timeout=0.05)
-    clock = SteppedClock(emulator, period)
-    emulator.clock = clock
-    emulator.started = 0.0
-    host_bus = SlowReader(open_bus("virtual", f"backlog{cost}", 1_000_000), clock, cost)
-    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, clock=clock, timeout=0.015)
+    host, emulator, clock = stepped_pair(f"backlog{cost}", SlowReader, cost)
+    host_bus = host.bus
+    assert isinstance(host_bus, SlowReader)
     try:
         clock.advance(1.0)  # the host is busy: a second of STATE, PADS and heartbeats
         assert emulator.faults_sent == [(1, FaultCode.NEVER_ARMED)]
@@ -473,13 +481,6 @@ def test_a_heartbeat_lapse_during_the_handshake_is_a_logged_device_fault() -> No
     """The host stalls inside the handshake (60 ms, beyond the firmware's 50 ms): the
     firmware's lapse is reported on the host as a device fault event, and the handshake
     clears the latch (failed first: the lapse was cleared silently)."""
-    period = 5e-3
-    sim = Simulator(DEVICE, dt=period, seed=0)
-    device_bus = open_bus("virtual", "lapse", 1_000_000)
-    emulator = Emulator(device_bus, PROTOCOL, sim, heartbeat_timeout=0.05)
-    clock = SteppedClock(emulator, period)
-    emulator.clock = clock
-    emulator.started = 0.0
     stalled = [False]
 
     class StallOnce(SlowReader):
@@ -489,8 +490,7 @@ def test_a_heartbeat_lapse_during_the_handshake_is_a_logged_device_fault() -> No
                 stalled[0] = True
                 self.clock.advance(0.06)  # the host process stopped right after a command
 
-    host_bus = StallOnce(open_bus("virtual", "lapse", 1_000_000), clock, 1e-4)
-    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, clock=clock, timeout=0.015)
+    host, emulator, _ = stepped_pair("lapse", StallOnce, 1e-4)
     try:
         host.arm()
         assert (1, FaultCode.HOST_HEARTBEAT_TIMEOUT) in emulator.faults_sent
