@@ -322,9 +322,16 @@ CAN = (ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.ya
     (CAN.replace("  timeout: 0.0025", "  timeout: 0.0025\n  heartbeat_period: 0.025")
      .replace("heartbeat_timeout: 0.05", "heartbeat_timeout: 0.04"),
      "device.heartbeat_period"),
+    # failed first (issue 29): 1e12 N/s was accepted; a period may move the set-point by at
+    # most the rated force (30 N): 30 000 N/s at 1 kHz
+    (GOOD.replace("max_slew_N_per_s: 5000.0", "max_slew_N_per_s: 1.0e12"),
+     "safety.max_slew_N_per_s"),
+    (GOOD.replace("max_slew_N_per_s: 5000.0", "max_slew_N_per_s: 30001"),
+     "safety.max_slew_N_per_s"),
 ], ids=["force-above-rating", "saturation-above-rating", "inf-force", "inf-engage",
         "nan-stale", "hold-1e6", "misses-1e6", "heartbeat-1e9", "heartbeat-inf",
-        "can-timeout-100", "heartbeat-period-long", "heartbeat-vs-timeout"])
+        "can-timeout-100", "heartbeat-period-long", "heartbeat-vs-timeout", "slew-1e12",
+        "slew-above-rated-per-period"])
 def test_limits_are_checked_against_the_device_and_bounded(tmp_path: Path, text: str,
                                                            field: str) -> None:
     """Each bad limit is refused by `validate` and by `run` (exit 2, the field named) before

@@ -336,6 +336,13 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
         raise ConfigurationError("safety.max_force_N", f"{spec.safety.max_force_N:g} N is "
                                  f"above the actuator's rating of {rating:g} N "
                                  f"({device.name})", spec.safety.max_force_N)
+    slew_step = spec.safety.max_slew_N_per_s / spec.control.rate_hz
+    if slew_step > rating * (1 + 1e-12):
+        raise ConfigurationError("safety.max_slew_N_per_s", f"{spec.safety.max_slew_N_per_s:g} "
+                                 f"N/s moves the set-point {slew_step:g} N in one period, more "
+                                 f"than the actuator's rating of {rating:g} N ({device.name}): "
+                                 f"at most {rating * spec.control.rate_hz:g} N/s at "
+                                 f"{spec.control.rate_hz:g} Hz", spec.safety.max_slew_N_per_s)
     saturation = [(i, c) for i, c in enumerate(spec.constraints)
                   if isinstance(c, ActuatorSaturationSchema)]
     for i, c in saturation:
