@@ -208,15 +208,19 @@ class CanDevice(Device):
         self._counters = [RollingCounter(16) for _ in range(self.m)]
         disabled = Command.zero(self.command_mode, self.m, enable=False)
         start = self.clock()
+        next_command = -np.inf
         while True:
-            armed_at = self.clock()
-            self._write(disabled)
-            if self.after_write is None:
-                time.sleep(0.001)
+            # a disabled command every half heartbeat period (every pass in lockstep, where
+            # only a command moves the clock); the queue read in slices in between, a
+            # heartbeat between slices
+            if self.after_write is not None or self.clock() >= next_command:
+                self._write(disabled)
+                next_command = self.clock() + 0.5 * self.heartbeat_period
             # only the newest state counts: the queue read to its end, a frame still in it
             # may say the firmware latched since
             emptied = self._drain(self._slice())
-            waiting = [i + 1 for i in range(self.m) if not self._ready(i, armed_at)]
+            self._beat()
+            waiting = [i + 1 for i in range(self.m) if not self._ready(i, start)]
             if emptied and not waiting and not self.send_failed:
                 lapses = [n for n, c in self.device_faults
                           if c is FaultCode.HOST_HEARTBEAT_TIMEOUT]
@@ -231,9 +235,13 @@ class CanDevice(Device):
                 return
             if self.clock() - start > self.arm_timeout:
                 why = (f"sending failed ({self.last_error})" if self.send_failed else
-                       ", ".join(self._node_text(i - 1) for i in waiting))
+                       ", ".join(self._node_text(i - 1) for i in waiting) if waiting else
+                       "its receive queue was never read to its end (frames arrive faster "
+                       "than this host reads them)")
                 raise DeviceError(f"the device did not arm within {self.arm_timeout:g} s: "
                                   f"{why}")
+            if emptied and self.after_write is None:
+                time.sleep(0.0005)  # nothing to read yet: the firmware's answer is on its way
 
     def _slice(self) -> float:
         """How long one read of the receive queue may take while arming [s]."""
