@@ -26,6 +26,21 @@ ENGAGE, MAX_FORCE, HEARTBEAT_TIMEOUT = 0.2, 25.0, 0.05
 pytestmark = pytest.mark.slow
 
 
+def _fifo_allowed() -> bool:
+    """SCHED_FIFO is permitted here (root, CAP_SYS_NICE or an rtprio limit); probed in a
+    child, so this process keeps its scheduler."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+#: What these tests need to be honest on a loaded machine: the bench's two processes at a
+#: real-time priority, as a hardware bench runs them (docs/control-loop.md), so that other
+#: processes cannot stall a 5 ms period for the 45 ms the host's deadline watchdog allows.
+#: Without it (not permitted here), load can trip that watchdog, a correct trip that the
+#: tests retry; the safety promises checked are the same either way.
+PRIORITY = "  realtime_priority: 50\n" if _fifo_allowed() else ""
+
+
 def qprender(*args: str, **kw: Any) -> subprocess.Popen[str]:
     env = {**os.environ, "COLUMNS": "100", "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "qprender", *args], text=True,
@@ -43,6 +58,7 @@ class Bench:
         text = CONFIG.read_text().replace("/tmp/qprender-bench-slcan", str(self.link))
         text = text.replace("../device.yaml", str(ROOT / "devices" / "index_finger"
                                                   / "device.yaml"))
+        text = text.replace("control:\n  rate_hz: 200\n", f"control:\n  rate_hz: 200\n{PRIORITY}")
         self.config = folder / "bench.yaml"
         self.config.write_text(text)
         self.report = folder / "report.json"

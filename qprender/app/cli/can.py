@@ -17,6 +17,7 @@ from ...can.emulator import Emulator, serve
 from ...can.protocol import Protocol
 from ...can.slcan_peer import PseudoTerminal, SlcanPeer
 from ...control import MonotonicClock
+from ...control.scheduling import SchedulingError, scheduled
 from ...control.signals import StopSignals
 from ...errors import QPRenderError
 from ...resources import devices_dir
@@ -35,7 +36,8 @@ def emulate(
                                                      "when it stops")] = None,
 ) -> None:
     """Run the device emulator (the simulated finger behind the CAN protocol) in this
-    process, on its own clock, paced at the control rate: the device side of a
+    process, on its own clock, paced at the control rate (placed by the config's
+    control.cpu and control.realtime_priority, as the host is): the device side of a
     two-process bench. With interface slcan it serves a pseudo-terminal at the config's
     channel, as a USB-CAN adapter would; `qprender run` on the same config is the host."""
     import json
@@ -70,8 +72,16 @@ def emulate(
     console.print(f"emulating {cfg.device.name} on {where} at {spec.bitrate} bit/s, "
                   f"{1 / cfg.dt:g} Hz (Ctrl-C to stop)", highlight=False)
     start = emulator.started
-    with stack, StopSignals() as signals:
-        serve(emulator, cfg.dt, clock, duration, stop=signals.requested)
+    control = cfg.spec.control
+    try:
+        # the firmware's loop is placed as the host's is (control.cpu, realtime_priority)
+        with stack, StopSignals() as signals, \
+                scheduled(control.cpu, control.realtime_priority, True) as placed:
+            if placed:
+                console.print(", ".join(placed), highlight=False)
+            serve(emulator, cfg.dt, clock, duration, stop=signals.requested)
+    except SchedulingError as exc:
+        raise fail(2, f"{cfg.path}: {exc}") from None
     trace, k = emulator.trace, emulator.periods
     if report is not None:
         def rel(t: float | None) -> float | None:
