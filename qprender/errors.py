@@ -154,5 +154,10 @@ class PluginError(ConfigurationError):
     attribute is missing). The message names the plugin that declared it."""
 
 
+class LogWriteError(QPRenderError, OSError):
+    """A run's log could not be written (a full disk, a removed folder): raised once, at the
+    first failed write; the log writes nothing after it."""
+
+
 class LogFormatError(QPRenderError, ValueError):
     """A file that is not a qprender MCAP log."""

@@ -659,3 +659,21 @@ def test_a_field_with_a_union_type_gets_one_line(tmp_path: Path) -> None:
     assert result.exit_code == 2
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1 and "strategy.stiffness: must be > 0 (got -0.5)" in lines[0], lines
+
+
+def test_a_log_that_cannot_be_written_stops_the_run_with_one_line(tmp_path: Path) -> None:
+    """`run --log /dev/full`: a fault at once (the safe state, the final frame), exit 1, the
+    log named as not kept, no "log:" line, no traceback (failed first: a traceback from
+    the log writer, after the final frame). A log path that cannot be opened is refused
+    before the first period (exit 2)."""
+    result = runner.invoke(app, ["run", "--duration", "0.3", "--log", "/dev/full"])
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert "listener_error" in text and "could not be written" in text, text
+    assert "nothing was kept" in text and "log: /dev/full" not in text
+    assert "Traceback" not in text
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    (tmp_path / "file").write_text("")  # a file where the folder should be
+    result = runner.invoke(app, ["run", "--duration", "0.3", "--log",
+                                 str(tmp_path / "file" / "x.mcap")])
+    assert result.exit_code == 2 and "--log: cannot write" in result.output, result.output

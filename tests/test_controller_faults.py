@@ -302,3 +302,27 @@ def test_pwm_commands_stay_finite_when_the_force_sensor_is_not() -> None:
     for _ in range(5):
         ctrl.step()
     assert ctrl.device.command_mode is CommandMode.PWM
+
+
+def test_a_listener_that_raises_never_breaks_the_step_and_trips_the_safe_state() -> None:
+    """A step's listener (the log writer on a full disk) raises: the step returns, the
+    listener is dropped, and the next step trips the safe state naming it (failed first:
+    the listener's exception escaped the step)."""
+    sim = Simulator(DEVICE, seed=0)
+    calls = []
+
+    def broken(record: object) -> None:
+        calls.append(record)
+        raise OSError(28, "No space left on device")
+
+    controller = Controller(sim, qr.Renderer(qr.ForceSpace(0.5)), VirtualGrasp(), DT,
+                            SafetyFilter(LIMITS, 1, DT), listeners=[broken])
+    controller.start()
+    first = controller.step()
+    assert first.mode is SafetyMode.ARMED and len(calls) == 1
+    second = controller.step()
+    assert Fault.LISTENER_ERROR in second.faults and second.mode is SafetyMode.SAFE
+    assert not second.command.enable and np.all(second.command.value == 0.0)
+    assert "No space left on device" in second.detail and "broken" in second.detail
+    controller.step()
+    assert len(calls) == 1  # dropped

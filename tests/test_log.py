@@ -244,3 +244,34 @@ def test_a_cut_log_is_recovered_into_one_that_standard_readers_accept(tmp_path: 
     result = runner.invoke(app, ["recover", str(head), "--out", str(tmp_path / "h.mcap")])
     assert result.exit_code == 1 and "no message before the cut" in result.output
     assert not (tmp_path / "h.mcap").exists()
+
+
+def test_a_log_that_cannot_be_written_says_so_and_never_raises_at_close(
+        tmp_path: Path) -> None:
+    """A full disk: the first failed write raises LogWriteError once (the controller turns
+    it into a fault), later writes are dropped, close() never raises, lost() says why."""
+    import pytest
+
+    from qprender.errors import LogWriteError
+
+    log = RunLog("/dev/full", {"k": 1}, flush_interval=0.0)
+    controller = _grasp_log(tmp_path / "unused.mcap", 1)
+    record = controller.records[-1] if controller.records else None
+    assert record is not None
+    with pytest.raises(LogWriteError, match="No space left"):
+        for _ in range(100):
+            log.step(record)
+    log.step(record)  # no second raise
+    log.close()
+    assert "No space left" in log.lost()
+
+
+def test_a_log_whose_folder_was_removed_is_not_reported_as_written(tmp_path: Path) -> None:
+    """Failed first: the run said "log: PATH" for a file that no longer existed."""
+    import shutil
+
+    folder = tmp_path / "logs"
+    log = RunLog(folder / "run.mcap", {"k": 1})
+    shutil.rmtree(folder)  # the writes go on into an unlinked file
+    log.close()
+    assert "removed" in log.lost()

@@ -45,6 +45,7 @@ from ..control.controller import StepRecord
 from ..control.safety import SafetyEvent
 from ..device import DeviceEvent
 from ..errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
+from ..errors import LogWriteError
 
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
 
@@ -151,6 +152,8 @@ class RunLog:
         self._t0: float | None = None  # the first message's measurement time
         self._stamp = 0
         self._closed = False
+        #: why the log stopped being written ("" while it is written)
+        self.error = ""
 
     def _add(self, topic: str, t: float, payload: dict[str, Any]) -> None:
         # log time: the opening's wall clock + the device time since the first message,
@@ -162,13 +165,32 @@ class RunLog:
         offset = round((t - self._t0) * 1e9) if finite and self._t0 is not None else 0
         self._stamp = max(self._stamp + 1, self._origin + offset)
         published = max(round(t * 1e9), 0) if finite else 0
-        self._writer.add_message(self._channels[topic], self._stamp,
-                                 json.dumps(payload).encode(), published, self._seq)
-        self._seq += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_interval:
-            self._writer.flush()
-            self._last_flush = now
+        if self.error:
+            return  # it failed before: nothing more is written
+        try:
+            self._writer.add_message(self._channels[topic], self._stamp,
+                                     json.dumps(payload).encode(), published, self._seq)
+            self._seq += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self.flush_interval:
+                self._writer.flush()
+                self._last_flush = now
+        except (OSError, ValueError) as exc:  # a full disk, a closed file
+            self._failed(exc)
+
+    def _failed(self, exc: BaseException) -> None:
+        self.error = f"{type(exc).__name__}: {exc}"
+        raise LogWriteError(f"the log {self.path} could not be written: {self.error}") \
+            from None
+
+    def lost(self) -> str:
+        """Why the log holds nothing worth keeping, or "": a write failed, or the file is
+        gone from its folder (the folder was removed while the run wrote into it)."""
+        if self.error:
+            return f"it could not be written ({self.error})"
+        if not self.path.is_file():
+            return "the file was removed while the run wrote it (its folder is gone)"
+        return ""
 
     def step(self, r: StepRecord) -> None:
         """Log one control step (and its solver timing)."""
@@ -204,12 +226,21 @@ class RunLog:
         self._add("/device", e.t, {"t": e.t, "what": e.what, "fault": e.fault})
 
     def close(self) -> None:
-        """Write the summary and close the file (idempotent)."""
+        """Write the summary and close the file (idempotent, never raises: a failure is
+        in :attr:`error`, see :meth:`lost`)."""
         if self._closed:
             return
         self._closed = True
-        self._writer.finish()
-        self._file.close()
+        try:
+            if not self.error:
+                self._writer.finish()
+        except (OSError, ValueError) as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+        finally:
+            try:
+                self._file.close()
+            except OSError as exc:  # the last buffered bytes could not be written
+                self.error = self.error or f"{type(exc).__name__}: {exc}"
 
     def __enter__(self) -> RunLog:
         return self

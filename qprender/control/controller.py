@@ -86,6 +86,10 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+def _name(listener: Callable[[StepRecord], None]) -> str:
+    return str(getattr(listener, "__qualname__", None) or type(listener).__name__)
+
+
 @dataclass
 class Controller:
     """The control loop's step, over the device interface only.
@@ -108,7 +112,10 @@ class Controller:
             :data:`RECENT_RECORDS` (a ring, so memory stays flat over any run length); a
             list keeps every step (a study trial asks for that); ``None`` keeps none.
         listeners: called with every step's record, in order, right after the command
-            is written (the log writer, the run summary, a progress display).
+            is written (the log writer, the run summary, a progress display). A listener
+            that raises is dropped, and the next step trips the safe state
+            (``listener_error``, its error in the detail): a run whose log cannot be
+            written stops at once, never silently.
     """
 
     device: Device
@@ -126,6 +133,7 @@ class Controller:
     _clock: Callable[[], float] = time.monotonic
     _enabled_streak: int = 0
     _link_lost: bool = False
+    _listener_failed: str = ""
 
     def __post_init__(self) -> None:
         kin = self.device.kinematics
@@ -173,6 +181,8 @@ class Controller:
             detail = _describe(exc)
         if not faults:
             faults |= self._status_faults(meas, age, now)
+            if Fault.LISTENER_ERROR in faults:
+                detail = self._listener_failed
         x = np.full(kin.n, np.nan)
         x_d = np.full(kin.n, np.nan)
         proxy: Proxy | None = None
@@ -221,8 +231,13 @@ class Controller:
                             out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
         if self.records is not None:
             self.records.append(record)
-        for listener in self.listeners:
-            listener(record)
+        for listener in list(self.listeners):
+            try:
+                listener(record)
+            except Exception as exc:  # never a broken step: the next one trips the safe state
+                self.listeners.remove(listener)  # it is not called again
+                self._listener_failed = self._listener_failed or (
+                    f"a listener of the steps failed ({_name(listener)}): {_describe(exc)}")
         return record
 
     def _status_faults(self, meas: Measurement, age: float, now: float | None) -> set[Fault]:
@@ -230,6 +245,8 @@ class Controller:
         faults: set[Fault] = set()
         if self._link_lost:
             faults.add(Fault.LINK_LOST)
+        if self._listener_failed:
+            faults.add(Fault.LISTENER_ERROR)
         if not meas.is_finite():
             faults.add(Fault.NON_FINITE_MEASUREMENT)
         status = meas.status

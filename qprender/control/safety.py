@@ -13,8 +13,9 @@ Faults and their reactions (each logged with its cause, as :class:`SafetyEvent`)
   periods within the last ``fault_window`` periods (an intermittent fault) also means the
   safe state;
 - ``max_deadline_misses`` consecutive deadline misses, more than ``max_window_misses``
-  misses within the last ``fault_window`` periods, a device fault or a lost link: the safe
-  state at once;
+  misses within the last ``fault_window`` periods, a device fault, a lost link, or a
+  listener of the steps that failed (the log could not be written): the safe state at
+  once;
 - renderer fallback or zero force: pass the (guarded) command on, and log it.
 
 The safe state (zero force, actuators disabled) is latched until :meth:`SafetyFilter.rearm`.
@@ -45,15 +46,17 @@ class Fault(str, enum.Enum):
     DEADLINE_MISSES = "deadline_misses"
     DEVICE_FAULT = "device_fault"
     LINK_LOST = "link_lost"
+    LISTENER_ERROR = "listener_error"
 
 
 #: Faults that hold the last safe command for a few periods before the safe state.
 HOLD_FAULTS = frozenset({Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT,
                          Fault.KINEMATICS, Fault.NON_FINITE_COMMAND, Fault.STEP_ERROR})
 #: Faults that go to the safe state at once.
-TRIP_FAULTS = frozenset({Fault.DEADLINE_MISSES, Fault.DEVICE_FAULT, Fault.LINK_LOST})
+TRIP_FAULTS = frozenset({Fault.DEADLINE_MISSES, Fault.DEVICE_FAULT, Fault.LINK_LOST,
+                         Fault.LISTENER_ERROR})
 #: The order in which a cause is named when several faults come together (root causes first).
-PRIORITY = (Fault.LINK_LOST, Fault.DEVICE_FAULT, Fault.DEADLINE_MISSES,
+PRIORITY = (Fault.LINK_LOST, Fault.DEVICE_FAULT, Fault.LISTENER_ERROR, Fault.DEADLINE_MISSES,
             Fault.NON_FINITE_MEASUREMENT, Fault.STALE_MEASUREMENT, Fault.KINEMATICS,
             Fault.STEP_ERROR, Fault.NON_FINITE_COMMAND, Fault.SOLVER_FALLBACK)
 

@@ -146,10 +146,14 @@ def run(
     steps = cfg.steps
     log_path = None if no_log else (log or Path("qprender-logs") / (
         f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
-    run_log = None if log_path is None else RunLog(log_path, {
-        "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
-        "duration": cfg.duration, "seed": None if sim is None else sim.seed,
-        **provenance(cfg, device)}, device_description=cfg.device.path)
+    try:
+        run_log = None if log_path is None else RunLog(log_path, {
+            "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
+            "duration": cfg.duration, "seed": None if sim is None else sim.seed,
+            **provenance(cfg, device)}, device_description=cfg.device.path)
+    except OSError as exc:  # before the first period: nothing was commanded
+        stack.close()
+        raise fail(2, f"--log: cannot write {log_path}: {exc.strerror or exc}") from None
     if run_log is not None:
         controller.listeners.append(run_log.step)
     start = time.perf_counter()
@@ -192,15 +196,14 @@ def run(
     except SchedulingError as exc:  # before the first period: nothing was commanded
         raise fail(2, f"{cfg.path}: {exc}") from None
     except QPRenderError as exc:
-        where = f" (log: {log_path})" if log_path else ""
-        raise fail(1, f"runtime fault: {exc}{where}") from None
+        raise fail(1, f"runtime fault: {exc}{_log_note(run_log)}") from None
     finally:
         if run_log is not None:
             for event in device.events[logged_device_events:]:
                 run_log.device_event(event)
             run_log.close()
+    where = _log_note(run_log)
     if signals.received is not None:
-        where = f" (log: {log_path})" if log_path else ""
         closing = ("the device was sent zero force and closed" if device.final_frame_sent
                    else "the final zero-force frame could not be sent: the device's "
                    "watchdog must stop it")
@@ -214,16 +217,30 @@ def run(
                       "too few directions: its largest excitation was "
                       f"{ident['excitation']:.2g}× the estimator's threshold "
                       "(user_stiffness.min_excitation_deg2).", highlight=False)
-    if log_path is not None:
+    if run_log is not None and not run_log.lost():
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)
     assert controller.safety is not None
     if controller.safety.mode is SafetyMode.SAFE:
         last = controller.safety.events[-1]
-        where = f" (log: {log_path})" if log_path else ""
-        raise fail(1, f"the safety filter latched the safe state at t = {last.t:.3f} s: "
-                       f"{last.fault.value} ({last.action}){where}"
+        when = (f"at t = {last.t:.3f} s" if math.isfinite(last.t) else
+                "with no device time (no measurement came)")
+        detail = (f": {last.detail}" if last.fault is Fault.LISTENER_ERROR and not
+                  (run_log is not None and run_log.lost()) else "")  # else the note says it
+        raise fail(1, f"the safety filter latched the safe state {when}: "
+                       f"{last.fault.value} ({last.action}{detail}){where}"
                        f"{_advice(last.fault, stats, cfg.dt)}")
+    if where.startswith(" (the log"):
+        raise fail(1, f"the run ended, but{where[1:-1]}")
+
+
+def _log_note(run_log: RunLog | None) -> str:
+    """Where the log is, for a message: `` (log: PATH)``, or why there is none to read."""
+    if run_log is None:
+        return ""
+    lost = run_log.lost()
+    return f" (the log {run_log.path}: {lost}; nothing was kept)" if lost else \
+        f" (log: {run_log.path})"
 
 
 def _advice(fault: Fault, stats: RunStats, dt: float) -> str:
