@@ -181,7 +181,9 @@ def test_out_of_range_commands_trip_the_firmware() -> None:
     host, emulator, sim = pair("range")
     host.write(Command.of("force", [1.0]))
     rogue = open_bus("virtual", "range", 1_000_000)
-    fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 2, "enable": 1, "pwm_duty": 0.5}, 1)
+    # in sequence (the host's next counter), so that the range check is what trips
+    fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 2, "enable": 1, "pwm_duty": 0.5,
+                                               "counter": host._tx % 16}, 1)
     rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     emulator.step()  # a PWM command to a force-mode finger: out of range
     assert (1, FaultCode.COMMAND_OUT_OF_RANGE) in emulator.faults_sent
@@ -552,3 +554,55 @@ def test_a_link_lost_while_arming_is_a_device_error() -> None:
     with pytest.raises(qr.device.DeviceError, match=r"CAN link failed.*serial device"):
         host.arm()
     host.close()
+
+
+def test_a_second_source_of_commands_latches_the_counter_fault() -> None:
+    """A third node sends its own COMMAND frames (20 N) while the host commands: the
+    firmware applies at most one of them, then latches COMMAND_COUNTER (failed first: the
+    counter check was discarded and the rogue 20 N was applied every period)."""
+    host, emulator, sim = pair("rogue-command")
+    try:
+        host.arm()
+        rogue = open_bus("virtual", "rogue-command", 1_000_000)
+        applied = 0
+        for k in range(200):
+            fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 1, "enable": 1,
+                                                       "force_setpoint": 20.0,
+                                                       "counter": k % 16}, 1)
+            host.write(Command.of("force", [0.0], enable=False))  # the host, latched safe
+            rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            emulator.step()  # a firmware period in which the rogue's frame came last
+            applied += int(sim._enabled and sim._command[0] == 20.0)
+        assert applied <= 1, applied
+        assert (1, FaultCode.COMMAND_COUNTER) in emulator.faults_sent
+        rogue.shutdown()
+    finally:
+        close(host, emulator)
+
+
+def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:
+    """A node replays the device's STATE frames 200 ms late (40 frames at 200 Hz) between
+    the fresh ones: the host's counter check sees the stream step back and reports a device
+    fault, and no replayed sample is used (failed first: 200 of 200 steps ran on the
+    replayed data, the counter anomalies only counted)."""
+    host, emulator, sim = pair("replay")
+    try:
+        host.arm()
+        sniffer = open_bus("virtual", "replay", 1_000_000)
+        recorded = []
+        for _ in range(60):
+            host.write(Command.of("force", [1.0]))
+            recorded += [m for m in drain(sniffer)
+                         if PROTOCOL.message_of(m.arbitration_id)[0] == "STATE"]
+            assert not host.read().status & DeviceStatus.FAULT
+        rogue = open_bus("virtual", "replay", 1_000_000)
+        faulted = 0
+        for k in range(20):
+            rogue.send(recorded[k])  # 40+ frames old
+            host.write(Command.of("force", [1.0]))
+            faulted += bool(host.read().status & DeviceStatus.FAULT)
+        assert faulted >= 19 and "STATE counter" in host.stream_fault
+        sniffer.shutdown()
+        rogue.shutdown()
+    finally:
+        close(host, emulator)

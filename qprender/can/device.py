@@ -418,10 +418,17 @@ class CanDevice(Device):
             return
         if name == "STATE":
             stroke, force, q_passive, status, counter = self._ix_state
+            before = self._counters[i].last
             check = self._counters[i].check(int(v[counter]))
-            if check is CounterCheck.REPEATED:
-                self.repeated_frames += 1
-                return  # a stale duplicate: not a fresh sample
+            if check in (CounterCheck.REPEATED, CounterCheck.BACKWARD):
+                if check is CounterCheck.REPEATED:
+                    self.repeated_frames += 1
+                # a replayed frame or a second source: the stream is not trusted until the
+                # next handshake, and the sample is not used
+                self.stream_fault = self.stream_fault or (
+                    f"node {node}: STATE counter {check.value} ({before} then "
+                    f"{int(v[counter])}): a replayed frame or a second source")
+                return
             if check is CounterCheck.LOST:
                 self.lost_frames = sum(c.lost for c in self._counters)
             self._state[i] = np.array([v[stroke], v[force], v[q_passive]])

@@ -1,6 +1,8 @@
 """The device emulator: the simulator behind the CAN protocol, on the device side of a bus.
 
-It implements the firmware contract of docs/can-protocol.md: every command is range-checked;
+It implements the firmware contract of docs/can-protocol.md: every command is range-checked
+and its rolling counter checked (a repeat, a step back or a gap of more than
+:data:`MAX_GAP` frames latches ``COMMAND_COUNTER``: a second source or a replay);
 no host heartbeat for longer than ``heartbeat_timeout`` (also before the first heartbeat
 ever arrives) means zero force, actuator disabled, and a ``FAULT`` frame that says why; the
 safe state is latched until the host re-arms (``enable`` 0 then 1 after a fresh heartbeat).
@@ -23,8 +25,19 @@ import numpy as np
 from ..control.runner import Clock
 from ..device import Command, CommandMode, DeviceStatus
 from ..sim import Simulator
-from .protocol import DeviceState, FaultCode, FrameMode, Protocol, ProtocolError, RollingCounter
+from .protocol import (
+    CounterCheck,
+    DeviceState,
+    FaultCode,
+    FrameMode,
+    Protocol,
+    ProtocolError,
+    RollingCounter,
+)
 
+#: COMMAND frames one gap of the counter may skip (lost on the bus) before the firmware
+#: takes the sequence as broken (FAULT 3): a second source or a replay.
+MAX_GAP = 2
 #: How many enabled commands :class:`CommandTrace` keeps from the first one on.
 EARLY_COMMANDS = 2000
 
@@ -73,6 +86,7 @@ class _Node:
     counter: RollingCounter = field(default_factory=lambda: RollingCounter(16))
     latched: FaultCode | None = None
     tx: int = 0
+    lost_before: int = 0  # the counter's lost frames up to the last accepted command
 
 
 class Emulator:
@@ -143,7 +157,16 @@ class Emulator:
             return
         i = decoded.node - 1
         node, v = self.nodes[i], decoded.values
-        node.counter.check(int(v["counter"]))
+        if node.latched is not None:  # a re-arming host counts afresh
+            node.counter = RollingCounter(16)
+        check = node.counter.check(int(v["counter"]))
+        if check in (CounterCheck.REPEATED, CounterCheck.BACKWARD) or (
+                check is CounterCheck.LOST and node.counter.lost > node.lost_before + MAX_GAP):
+            # a command out of sequence: a second source, or a replay; nothing is applied
+            self.trace.command(now, i + 1, False, 0.0)
+            self._latch(i, FaultCode.COMMAND_COUNTER)
+            return
+        node.lost_before = node.counter.lost
         mode, enable = FrameMode(int(v["mode"])), bool(v["enable"])
         expected = FrameMode.FORCE if self.sim.command_mode is CommandMode.FORCE else FrameMode.PWM
         if mode not in (FrameMode.DISABLED, expected):

@@ -175,16 +175,23 @@ class CounterCheck(str, enum.Enum):
     OK = "ok"
     LOST = "lost"  #: frames were skipped (the count is in ``RollingCounter.lost``)
     REPEATED = "repeated"  #: the same counter again: a stale or duplicated frame
+    BACKWARD = "backward"  #: the counter went back: a replayed frame, or a second source
 
 
 class RollingCounter:
-    """Checks a modulo-``modulus`` rolling counter, frame by frame."""
+    """Checks a modulo-``modulus`` rolling counter, frame by frame.
+
+    A step of 1 is ok; 2 … ``modulus // 2`` is a gap (frames lost); 0 a repeat; more than
+    half the modulus forward is read as a step back (a replayed frame, a second sender
+    interleaving its own count). With 4 bits a step back of up to 7 is told from a gap.
+    """
 
     def __init__(self, modulus: int = 16) -> None:
         self.modulus = modulus
         self.last: int | None = None
         self.lost = 0
         self.repeated = 0
+        self.backward = 0
 
     def check(self, value: int) -> CounterCheck:
         v = int(value) % self.modulus
@@ -198,5 +205,8 @@ class RollingCounter:
         self.last = v
         if step == 1:
             return CounterCheck.OK
+        if step > self.modulus // 2:
+            self.backward += 1
+            return CounterCheck.BACKWARD
         self.lost += step - 1
         return CounterCheck.LOST
