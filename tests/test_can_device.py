@@ -585,7 +585,7 @@ def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:
     the fresh ones: the host's counter check sees the stream step back and reports a device
     fault, and no replayed sample is used (failed first: 200 of 200 steps ran on the
     replayed data, the counter anomalies only counted)."""
-    host, emulator, sim = pair("replay")
+    host, emulator, _ = pair("replay")
     try:
         host.arm()
         sniffer = open_bus("virtual", "replay", 1_000_000)
