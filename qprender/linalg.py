@@ -12,6 +12,7 @@ inputs included.
 
 from __future__ import annotations
 
+import importlib
 from functools import lru_cache
 
 import numpy as np
@@ -30,14 +31,25 @@ def _workspace(rows: int, cols: int, nrhs: int) -> tuple[int, int]:
     return max(int(work), 1), max(int(iwork), 1)
 
 
-_maximum, _minimum = np.maximum, np.minimum
+def _numpy_clip_ufunc() -> np.ufunc:
+    """numpy's clip ufunc, which numpy.clip calls through its Python wrappers."""
+    try:
+        umath = importlib.import_module("numpy._core.umath")  # numpy >= 2
+    except ImportError:  # pragma: no cover - numpy 1.x
+        umath = importlib.import_module("numpy.core.umath")
+    ufunc: np.ufunc = umath.clip
+    return ufunc
+
+
+_clip_ufunc = _numpy_clip_ufunc()
 
 
 def clip(a: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> FloatArray:
-    """``numpy.clip(a, lower, upper)`` without its Python wrapper (1–2 µs a call here): the
-    same min(max(a, lower), upper), NaN propagating, ``upper`` winning where the bounds
-    cross. ``tests/test_linalg.py`` checks it against ``numpy.clip`` bit for bit."""
-    out: FloatArray = _minimum(_maximum(a, lower), upper)
+    """``numpy.clip(a, lower, upper)`` without its Python wrappers (1–2 µs a call here):
+    numpy's own clip ufunc, so NaN propagates, ``upper`` wins where the bounds cross and a
+    −0.0 inside [0, 0] stays −0.0, as in numpy.clip (min(max()) made it +0.0: a hypothesis
+    case found it). ``tests/test_linalg.py`` checks it against ``numpy.clip`` bit for bit."""
+    out: FloatArray = _clip_ufunc(a, lower, upper)
     return out
 
 
