@@ -64,6 +64,18 @@ def _stepping(log: Path, host: subprocess.Popen[str], timeout: float = 60.0) -> 
     return False
 
 
+def _stacks(pid: int) -> str:
+    """The hung process's threads, where py-spy is installed (else nothing)."""
+    import shutil
+
+    spy = shutil.which("py-spy")
+    if spy is None:
+        return ""
+    dump = subprocess.run([spy, "dump", "--pid", str(pid)], capture_output=True, text=True,
+                          timeout=60)
+    return "\n" + dump.stdout[-3000:]
+
+
 def trial(config: Path, folder: Path, rng: random.Random, env: dict[str, str]) -> str:
     """One trial (module docstring); its outcome."""
     log = folder / "trial.mcap"
@@ -83,9 +95,10 @@ def trial(config: Path, folder: Path, rng: random.Random, env: dict[str, str]) -
     try:
         out, err = host.communicate(timeout=HANG_AFTER)
     except subprocess.TimeoutExpired:
+        where = _stacks(host.pid)
         host.kill()
-        host.communicate()
-        return "hang"
+        out, err = host.communicate()
+        return f"hang: after {first.name}, {second.name}: {(out + err).strip()[-300:]}{where}"
     text = out + err
     if "Traceback" in text or host.returncode != 1 or "interrupted by" not in text:
         return f"other: exit {host.returncode}: {text.strip()[-300:]}"

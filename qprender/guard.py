@@ -45,6 +45,11 @@ OPT_ATOL = 1e-9
 OPT_RTOL = 1e-7
 #: Rows this close to a bound (relative) are candidates for the active set in verification.
 ACTIVE_RTOL = 1e-5
+#: The KKT certificate of an answer that no independent optimum checks (the closed-form
+#: backend's, whose formula the command check would compare with itself): the stationarity
+#: residual over the size of its terms, and each multiplier's sign.
+KKT_ATOL = 1e-12
+KKT_RTOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -156,6 +161,26 @@ def refined_optimum(qp: QP, z: FloatArray) -> FloatArray | None:
     return None
 
 
+def kkt_error(qp: QP, z: FloatArray) -> float:
+    """How far z is from satisfying the QP's optimality conditions, from the problem's data
+    alone: ≤ 1 certifies z optimal (given that its rows hold, which the guard checks
+    first). Shares no code with any backend.
+
+    With g = P z + q and the rows active at z (within the feasibility tolerance), the
+    multipliers y are the least-squares fit of g + Aᵀν + G_Sᵀμ = 0; the certificate needs
+    the residual within ``KKT_ATOL + KKT_RTOL`` × the size of its terms (|P||z| + |q| +
+    |C|ᵀ|y| per component) and every multiplier of an active bound of the right sign
+    (μ ≥ 0 at an upper bound, ≤ 0 at a lower one, free where lower = upper). A multiplier
+    of the wrong sign drops its row and the fit is made again (its row may be active with
+    a zero multiplier), as an active-set method would; the result is the worst ratio.
+
+    A compiled loop (:mod:`qprender.kernels.compiled`); ``tests/test_guard.py`` keeps the
+    numpy form as its oracle.
+    """
+    return kernels.kkt_error(qp.P, qp.q, qp.A, qp.G, qp.lower, qp.upper, z, FEAS_ATOL,
+                             FEAS_RTOL, FEAS_CAP, KKT_ATOL, KKT_RTOL)
+
+
 def optimality_error(qp: QP, z: FloatArray) -> float:
     """Distance from z to the refined optimum over its tolerance (inf when none is found)."""
     zr = refined_optimum(qp, z)
@@ -203,6 +228,7 @@ def check(
     closed_form: Callable[[], ClosedForm] | None = None,
     data_checked: bool = False,
     optimal: bool = True,
+    certify: bool = False,
 ) -> GuardVerdict:
     """Accept or reject a decision variable z for ``problem``.
 
@@ -213,7 +239,9 @@ def check(
     optimum otherwise). ``data_checked`` skips the first check when the caller has just
     made it. ``closed_form`` is the problem's (cached) closed form. ``optimal=False``
     skips the command check (for the renderer's own fallback, a safe projection that is not
-    the optimum when rows couple actuators).
+    the optimum when rows couple actuators). ``certify`` checks z's KKT certificate
+    (:func:`kkt_error`) instead: for the closed-form backend, whose answer the command
+    check would compare with the very formula that made it.
     """
     qp = problem.qp
     z = np.asarray(z, dtype=np.float64)  # a backend's answer: any dtype it chose
@@ -246,6 +274,10 @@ def check(
     if not cmd <= 1.0:
         return GuardVerdict(False, residuals, f"command off the exact optimum's ({cmd:.3g}× "
                        "tolerance)")
+    kkt = kkt_error(qp, z) if certify else 0.0
+    if not kkt <= 1.0:
+        return GuardVerdict(False, residuals, f"no optimality certificate (KKT conditions "
+                            f"violated, {kkt:.3g}× tolerance)")
     if opt is not None and not opt <= 1.0:
         return GuardVerdict(False, residuals, f"not optimal ({opt:.3g}× tolerance)")
     return GuardVerdict(True, residuals, tau_a=tau)

@@ -214,10 +214,11 @@ class Renderer:
         verdict = None
         if result.z is not None and result.found:
             # "solved" is never trusted (the guard checks it); "failed" always is. The
-            # closed-form backend's answer is the exact optimum by construction (the very
-            # formula the command check compares with): its rows are checked, not that.
+            # closed-form backend's answer would be compared with the very formula that
+            # made it: it is certified from the problem's data instead (KKT conditions)
             verdict = guard.check(problem, result.z, self.verify, closed_form,
-                                  data_checked=True, optimal=not self._exact_backend)
+                                  data_checked=True, optimal=not self._exact_backend,
+                                  certify=self._exact_backend)
         if verdict is not None and verdict.ok and result.z is not None:
             deficient = (problem.rank_deficient or (bool(cache) and cache[0].rank_deficient)
                          or state.degenerate)

@@ -4,6 +4,8 @@ absolutely as well as relatively."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,11 +13,12 @@ from hypothesis import strategies as st
 
 import qprender as qr
 from qprender import guard
+from qprender.app.config import build_strategy
 from qprender.problem import QP, AffineMap, ClosedForm, RenderProblem
 from qprender.solvers import available_solvers
 from qprender.solvers.base import Backend, SolverResult
 
-from .generators import hand_case, make_case
+from .generators import Case, cases, hand_case, make_case
 
 #: Every backend that qprender can run here, native and generic.
 SOLVERS = [s for s in available_solvers() if s != "closed-form"]
@@ -57,6 +60,115 @@ def test_a_feasible_answer_of_the_wrong_sign_is_rejected_on_the_hot_path(
     assert proxy.status is qr.Status.FALLBACK, proxy.message
     assert "command off the exact optimum" in proxy.message
     np.testing.assert_allclose(proxy.tau_a, honest.tau_a, rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize("problem", ["finger", "hand", "finger+tank", "finger, saturated"])
+def test_the_closed_form_backends_wrong_answer_is_rejected_by_its_kkt_certificate(
+        problem: str) -> None:
+    """The closed-form backend's answer, negated (feasible, the command of the wrong sign),
+    is refused by the KKT certificate computed from the problem's data alone (failed
+    first: the closed-form backend's answers skipped the optimality check and the wrong
+    sign went out as ok)."""
+    case = make_case(3, 2, 1) if problem != "hand" else hand_case(3, 5)
+    limit = 1e3 if problem != "finger, saturated" else 0.5
+    constraints: list[qr.Constraint] = [qr.ActuatorSaturation(limit)]
+    if problem == "finger+tank":
+        constraints.append(qr.EnergyTank(capacity=10.0, margin=2e-5))
+    # (OperationalSpace's rows have b ≠ 0: its negated answer breaks them, caught there;
+    # its certificate is exercised below on random states)
+    renderer = qr.Renderer(qr.ForceSpace(case.k), constraints, solver="closed-form")
+    honest = renderer.step(case.state, case.x_d)
+    assert honest.status is qr.Status.OK, honest.message  # the honest answer certifies
+    assert np.max(np.abs(honest.tau_a)) > 1e-3
+    renderer.reset()
+    renderer._backend = Flipped(renderer._backend)
+    proxy = renderer.step(case.state, case.x_d)
+    assert proxy.status is qr.Status.FALLBACK, proxy.message
+    assert "no optimality certificate" in proxy.message
+    np.testing.assert_allclose(proxy.tau_a, honest.tau_a, rtol=1e-7, atol=1e-9)
+
+
+def kkt_error_oracle(qp: QP, z: np.ndarray) -> float:
+    """The numpy form of :func:`qprender.guard.kkt_error`, its oracle (np.linalg.lstsq
+    for the multipliers)."""
+    g = qp.P @ z + qp.q
+    terms = np.abs(qp.P) @ np.abs(z) + np.abs(qp.q)
+    r = qp.G.shape[0]
+    side = np.zeros(0, dtype=np.int8)
+    G_active = np.zeros((0, qp.d))
+    if r:
+        gz = qp.G @ z
+        bound = np.maximum(np.where(np.isfinite(qp.upper), np.abs(qp.upper), 0.0),
+                           np.where(np.isfinite(qp.lower), np.abs(qp.lower), 0.0))
+        scale = np.maximum(bound, guard._row_scale(qp.G, z))
+        tol = np.minimum(guard.FEAS_ATOL + guard.FEAS_RTOL * scale, guard.FEAS_CAP)
+        up = np.isfinite(qp.upper) & (qp.upper - gz <= tol)
+        lo = np.isfinite(qp.lower) & (gz - qp.lower <= tol)
+        active = np.flatnonzero(up | lo)
+        G_active = qp.G[active]
+        side = np.where(up[active] & lo[active], 0, np.where(up[active], 1, -1)).astype(np.int8)
+    p = qp.A.shape[0]
+    keep = np.ones(side.size, dtype=bool)
+    worst = np.inf
+    for _ in range(side.size + 1):
+        C = np.vstack((qp.A, G_active[keep]))
+        if C.shape[0]:
+            y = np.linalg.lstsq(C.T, -g, rcond=None)[0]
+            residual = g + C.T @ y
+            scale = terms + np.abs(C.T) @ np.abs(y)
+        else:
+            y, residual, scale = np.zeros(0), g, terms
+        stationarity = float(np.max(np.abs(residual) / (guard.KKT_ATOL + guard.KKT_RTOL * scale),
+                                    initial=0.0))
+        signed = y[p:] * side[keep]  # ≥ 0 where the sign is right
+        size = guard.KKT_ATOL + guard.KKT_RTOL * float(np.max(np.abs(y), initial=0.0))
+        wrong = float(np.max(-signed, initial=0.0)) / size
+        worst = max(stationarity, wrong)
+        if not (wrong > 1.0) or not math.isfinite(worst):
+            return worst
+        keep[np.flatnonzero(keep)[int(np.argmin(signed))]] = False  # drop the worst row
+    return worst
+
+
+@settings(max_examples=300)
+@given(case=cases(max_n=12), strategy=st.sampled_from(["force_space", "operational_space",
+                                                       "actuator_space", "naive"]),
+       limit=st.floats(0.01, 100.0))
+def test_the_kkt_certificate_holds_for_every_closed_form_answer(case: Case, strategy: str,
+                                                                limit: float) -> None:
+    """On random states, every strategy, saturated (one actuator) or not: the closed
+    form's answer certifies (kkt_error ≤ 1), and the same answer moved along a feasible direction by
+    1e-3 of its size does not."""
+    s = build_strategy({"name": strategy, "stiffness": case.k}, case.state.n, case.state.m,
+                       user_stiffness=case.K_st)
+    # the closed form clips exactly only one actuator at a time: saturation where m = 1
+    constraints = [qr.ActuatorSaturation(limit)] if case.state.m == 1 else []
+    renderer = qr.Renderer(s, constraints, solver="closed-form")
+    proxy = renderer.step(case.state, case.x_d)
+    if proxy.status is not qr.Status.OK:
+        return  # degenerate or not separable: nothing certified as ok
+    problem = renderer.build(case.state, case.x_d)
+    qp = problem.qp
+    assert guard.kkt_error(qp, proxy.z) <= 1.0
+    assert kkt_error_oracle(qp, proxy.z) <= 1.0
+    # a feasible move: within the null space of A and of the active rows
+    rows = np.vstack((qp.A, qp.G))
+    null = np.linalg.svd(rows)[2][np.linalg.matrix_rank(rows):] if rows.shape[0] else \
+        np.eye(qp.d)
+    if null.shape[0] == 0:
+        return  # z is fixed by its rows: nothing else is feasible
+    g = qp.P @ proxy.z + qp.q
+    direction = null.T @ (null @ (qp.P @ null[0]))
+    if np.linalg.norm(direction) < 1e-9 * max(np.linalg.norm(g), 1.0):
+        return  # a flat direction of the objective: moving along it stays optimal
+    moved = proxy.z + 1e-3 * max(float(np.max(np.abs(proxy.z))), 1e-6) * null[0]
+    assert guard.kkt_error(qp, moved) > 1.0
+    assert kkt_error_oracle(qp, moved) > 1.0
+    # the kernel against its oracle, where neither is within 10 % of the verdict's edge
+    for point in (proxy.z, moved):
+        compiled, clear = guard.kkt_error(qp, point), kkt_error_oracle(qp, point)
+        if abs(np.log(max(clear, 1e-300))) > 0.1:
+            assert (compiled <= 1.0) == (clear <= 1.0), (compiled, clear)
 
 
 def test_row_tolerance_is_capped_however_large_z_is() -> None:

@@ -15,6 +15,7 @@ if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first 
         all_finite,
         clip,
         intervals,
+        kkt_error,
         kkt_solution,
         lstsq_one_column,
         lu_solve_transposed,
@@ -23,7 +24,8 @@ if TYPE_CHECKING:  # the names' types, for mypy; at run time they bind on first 
         reduction,
     )
 
-__all__ = ["all_finite", "clip", "intervals", "kkt_solution", "load", "lstsq_one_column",
+__all__ = ["all_finite", "clip", "intervals", "kkt_error", "kkt_solution", "load",
+           "lstsq_one_column",
            "lu_solve_transposed", "max_row_violation", "normalize_rows", "reduction"]
 
 

@@ -374,3 +374,132 @@ def clip(tau0: FloatArray, lo: FloatArray, hi: FloatArray,
 for _kernel in (_max_row_violation, _all_finite, _one_column, _lu_solve_transposed,
                 _normalize_rows, _kkt_solution, _reduced, _intervals, _clip):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_multipliers(C: Any, g: Any, y: Any) -> None:
+    """y = argmin ‖g + Cᵀ y‖ by the normal equations (C Cᵀ + δ I) y = −C g, δ = 1e-14 of the
+    largest diagonal (rows that repeat or are parallel share a multiplier instead of making
+    the system singular), and one step of iterative refinement; y written in place."""
+    k, d = C.shape
+    if k == 0:
+        return
+    N = np.empty((k, k))
+    biggest = 0.0
+    for i in range(k):
+        for j in range(k):
+            v = 0.0
+            for t in range(d):
+                v += C[i, t] * C[j, t]
+            N[i, j] = v
+        biggest = _max(biggest, N[i, i])
+    delta = 1e-14 * biggest if biggest > 0.0 else 1e-300
+    r = g.copy()
+    y[:] = 0.0
+    for _ in range(2):  # the fit, then one refinement on its residual
+        a = N.copy()
+        for i in range(k):
+            a[i, i] += delta
+        b = np.empty((k, 1))
+        for i in range(k):
+            v = 0.0
+            for t in range(d):
+                v += C[i, t] * r[t]
+            b[i, 0] = -v
+        if not _solve_in_place(a, b):
+            return
+        for i in range(k):
+            y[i] += b[i, 0]
+        for t in range(d):
+            v = g[t]
+            for i in range(k):
+                v += C[i, t] * y[i]
+            r[t] = v
+
+
+@numba.njit((_M, _V, _M, _M, _V, _V, _V, _F, _F, _F, _F, _F), cache=True, nogil=True)
+def _kkt_error(P: Any, q: Any, A: Any, G: Any, lower: Any, upper: Any, z: Any,
+               feas_atol: float, feas_rtol: float, feas_cap: float, kkt_atol: float,
+               kkt_rtol: float) -> float:
+    d, p, r = P.shape[0], A.shape[0], G.shape[0]
+    g = np.empty(d)
+    terms = np.empty(d)
+    zmax = 0.0
+    for t in range(d):
+        zmax = _max(zmax, abs(z[t]))
+    for i in range(d):
+        v, w = q[i], abs(q[i])
+        for t in range(d):
+            v += P[i, t] * z[t]
+            w += abs(P[i, t]) * abs(z[t])
+        g[i], terms[i] = v, w
+    # the rows active at z, and their side: +1 upper, -1 lower, 0 both (an equality)
+    active = np.empty(r, dtype=np.int64)
+    side = np.empty(r, dtype=np.int64)
+    na = 0
+    for i in range(r):
+        gz, l1 = 0.0, 0.0
+        for t in range(d):
+            gz += G[i, t] * z[t]
+            l1 += abs(G[i, t])
+        bound = 0.0
+        if math.isfinite(upper[i]):
+            bound = _max(bound, abs(upper[i]))
+        if math.isfinite(lower[i]):
+            bound = _max(bound, abs(lower[i]))
+        tol = _min(feas_atol + feas_rtol * _max(bound, l1 * zmax), feas_cap)
+        up = math.isfinite(upper[i]) and upper[i] - gz <= tol
+        lo = math.isfinite(lower[i]) and gz - lower[i] <= tol
+        if up or lo:
+            active[na] = i
+            side[na] = 0 if (up and lo) else (1 if up else -1)
+            na += 1
+    keep = np.ones(na, dtype=np.bool_)
+    worst = math.inf
+    for _ in range(na + 1):
+        k = p
+        for j in range(na):
+            if keep[j]:
+                k += 1
+        C = np.empty((k, d))
+        rowside = np.zeros(k, dtype=np.int64)
+        where = np.full(k, -1, dtype=np.int64)
+        for i in range(p):
+            C[i, :] = A[i, :]
+        row = p
+        for j in range(na):
+            if keep[j]:
+                C[row, :] = G[active[j], :]
+                rowside[row], where[row] = side[j], j
+                row += 1
+        y = np.zeros(k)
+        _fit_multipliers(C, g, y)
+        ymax = 0.0
+        for i in range(k):
+            ymax = _max(ymax, abs(y[i]))
+        stationarity = 0.0
+        for t in range(d):
+            v, w = g[t], terms[t]
+            for i in range(k):
+                v += C[i, t] * y[i]
+                w += abs(C[i, t]) * abs(y[i])
+            stationarity = _max(stationarity, abs(v) / (kkt_atol + kkt_rtol * w))
+        size = kkt_atol + kkt_rtol * ymax
+        wrong, drop = 0.0, -1
+        for i in range(p, k):
+            signed = y[i] * rowside[i]
+            if -signed / size > wrong:
+                wrong, drop = -signed / size, where[i]
+        worst = _max(stationarity, wrong)
+        if not wrong > 1.0 or not math.isfinite(worst):
+            return worst
+        keep[drop] = False  # the worst row leaves: it may be active with a zero multiplier
+    return worst
+
+
+def kkt_error(P: FloatArray, q: FloatArray, A: FloatArray, G: FloatArray, lower: FloatArray,
+              upper: FloatArray, z: FloatArray, feas_atol: float, feas_rtol: float,
+              feas_cap: float, kkt_atol: float, kkt_rtol: float) -> float:
+    """The guard's KKT certificate (:func:`qprender.guard.kkt_error`), compiled."""
+    return float(_kkt_error(P, q, A, G, lower, upper, z, feas_atol, feas_rtol, feas_cap,
+                            kkt_atol, kkt_rtol))
