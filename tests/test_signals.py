@@ -152,3 +152,25 @@ def test_a_late_second_signal_never_lengthens_it() -> None:
     done, wall = hang(0.5, "time.sleep(0.2); os.kill(os.getpid(), signal.SIGTERM)")
     assert done.returncode == EXIT_HARD_DEADLINE, done
     assert 0.5 <= wall < 0.2 + SECOND_SIGNAL_DEADLINE
+
+
+def test_a_handler_takes_no_lock_the_main_thread_may_hold() -> None:
+    """The main thread is inside Event.set of the guard when the second signal comes (seen
+    in a double-signal trial: the handler's own Event.set waited for that lock forever,
+    and so did the deadline's thread). The handlers only assign values: with that lock
+    held by the interrupted code, both return."""
+    stops = StopSignals(hard_deadline=5.0)
+    done: list[bool] = []
+
+    def interrupted() -> None:
+        with stops._done._cond:  # what Event.set holds when the handler runs
+            stops._handle(signal.SIGINT, None)
+            stops._handle(signal.SIGTERM, None)
+        done.append(True)
+
+    worker = threading.Thread(target=interrupted, daemon=True)
+    worker.start()
+    worker.join(10.0)
+    assert done == [True], "a handler waited for a lock the interrupted code held"
+    assert stops.received is signal.SIGINT and stops.ignored == 1
+    assert stops.deadline is not None

@@ -12,7 +12,8 @@ The shutdown is bounded: the first stop signal starts a hard deadline
 with :data:`EXIT_HARD_DEADLINE`, whatever it is doing (the firmware's watchdog then stops the
 actuators). A second signal can only shorten that deadline, to :data:`SECOND_SIGNAL_DEADLINE`
 from then (long enough for every final frame: three tries of 0.1 s per node), never
-interrupt what is running.
+interrupt what is running. A handler only assigns values (the main thread may hold any lock
+when it runs); the deadline is kept by a thread that polls it.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ HARD_DEADLINE = 5.0
 SECOND_SIGNAL_DEADLINE = 2.0
 #: The exit status of a forced exit.
 EXIT_HARD_DEADLINE = 3
+#: How often the forced exit's thread looks at the deadline [s].
+WATCH_PERIOD = 0.05
 
 
 class StopSignals:
@@ -58,60 +61,51 @@ class StopSignals:
         self.hard_deadline = hard_deadline
         self.deadline: float | None = None
         self._previous: dict[int, Any] = {}
-        self._wake = threading.Event()
-        self._done = False
+        self._done = threading.Event()  # set by __exit__ (the main thread), never a handler
 
     def requested(self) -> bool:
         """True once a stop signal has come (the loop ends after its current period)."""
         return self.received is not None
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        # a handler runs between two bytecodes of the main thread: it sets values only
+        # A handler runs between two bytecodes of the main thread, which may hold any lock
+        # at that moment (an Event's, a queue's): it only assigns plain values. Taking a
+        # lock here deadlocked a run whose second signal came inside Event.set.
         if self.received is None:
             self.received = signal.Signals(signum)
-            self._start_deadline(self.hard_deadline)
+            seconds = self.hard_deadline
         else:
             self.ignored += 1
-            self._start_deadline(SECOND_SIGNAL_DEADLINE)
-
-    def _start_deadline(self, seconds: float | None) -> None:
-        if seconds is None or self.hard_deadline is None:
-            return
-        at = time.monotonic() + seconds
-        if self.deadline is not None and self.deadline <= at:
-            return  # a later signal never lengthens the sequence
-        first = self.deadline is None
-        self.deadline = at
-        if first:
-            threading.Thread(target=self._watch, name="qprender-stop-deadline",
-                             daemon=True).start()
-        else:
-            self._wake.set()
+            seconds = SECOND_SIGNAL_DEADLINE
+        if seconds is not None and self.hard_deadline is not None:
+            at = time.monotonic() + seconds
+            if self.deadline is None or at < self.deadline:  # only ever shortened
+                self.deadline = at
 
     def _watch(self) -> None:
-        while not self._done:
+        """The forced exit: polls the deadline the handlers set (no lock is shared with
+        them), until the guarded block ends."""
+        while not self._done.wait(WATCH_PERIOD):
             deadline = self.deadline
-            assert deadline is not None
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if deadline is not None and time.monotonic() >= deadline:
                 name = self.received.name if self.received is not None else "a stop signal"
                 os.write(2, f"error: the shutdown after {name} did not end within its "
                             "deadline: exiting (the device's watchdog stops the actuators)\n"
                          .encode())
                 os._exit(EXIT_HARD_DEADLINE)
-            self._wake.wait(remaining)
-            self._wake.clear()
 
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
+            if self.hard_deadline is not None:
+                threading.Thread(target=self._watch, name="qprender-stop-deadline",
+                                 daemon=True).start()
             for sig in STOP_SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self._done = True  # the shutdown this guarded has ended: no forced exit
-        self._wake.set()
+        self._done.set()  # the block this guarded has ended: no forced exit
         if self.received is not None:
             # the process is on its way out: a late signal must neither interrupt nor kill
             # it (changing its exit code); ignored at the OS level, which also lasts
