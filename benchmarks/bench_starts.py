@@ -30,6 +30,7 @@ import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from qprender.resources import devices_dir
 
@@ -121,6 +122,16 @@ def bench_starts(starts: int, hog: int = 6, duration: float = 0.5) -> StartsRepo
                         time.monotonic() - begin, os.getloadavg(), failures)
 
 
+def report_out(report: StartsReport | Any, path: Path | None) -> int:
+    """Print a report (a dataclass with ``ok()``) as JSON, write it to ``path`` when given;
+    the exit status: 0 when it is ok."""
+    text = json.dumps(asdict(report), indent=1)
+    print(text)
+    if path is not None:
+        path.write_text(text, encoding="utf-8")
+    return 0 if report.ok() else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("starts", type=int)
@@ -128,12 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=0.5, help="each run's length [s]")
     parser.add_argument("--json", type=Path, help="write the report here")
     args = parser.parse_args(argv)
-    report = bench_starts(args.starts, args.hog, args.duration)
-    text = json.dumps(asdict(report), indent=1)
-    print(text)
-    if args.json is not None:
-        args.json.write_text(text, encoding="utf-8")
-    return 0 if report.ok() else 1
+    return report_out(bench_starts(args.starts, args.hog, args.duration), args.json)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ status), else ``ok``. Run it with
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
 import signal
@@ -29,12 +28,12 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from qprender.resources import devices_dir
 
-from .bench_starts import bench_folder
+from .bench_starts import bench_folder, report_out
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 HANG_AFTER = 30.0
@@ -151,12 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="write the report here")
     args = parser.parse_args(argv)
-    report = signal_trials(args.trials, args.path, args.seed)
-    text = json.dumps(asdict(report), indent=1)
-    print(text)
-    if args.json is not None:
-        args.json.write_text(text, encoding="utf-8")
-    return 0 if report.ok() else 1
+    return report_out(signal_trials(args.trials, args.path, args.seed), args.json)
 
 
 if __name__ == "__main__":
