@@ -666,13 +666,16 @@ def test_a_log_that_cannot_be_written_stops_the_run_with_one_line(tmp_path: Path
     log named as not kept, no "log:" line, no traceback (failed first: a traceback from
     the log writer, after the final frame). A log path that cannot be opened is refused
     before the first period (exit 2)."""
-    result = runner.invoke(app, ["run", "--duration", "0.3", "--log", "/dev/full"])
-    assert result.exit_code == 1, result.output
-    text = " ".join(result.output.split())
-    assert "listener_error" in text and "could not be written" in text, text
-    assert "nothing was kept" in text and "log: /dev/full" not in text
-    assert "Traceback" not in text
-    assert result.exception is None or isinstance(result.exception, SystemExit)
+    # a run that flushes (every 0.25 s of wall time) fails inside the loop, the safe state
+    # at once (listener_error); one whose writes all sat in the buffer fails at the close
+    for duration in ("3", "0.05"):
+        result = runner.invoke(app, ["run", "--duration", duration, "--log", "/dev/full"])
+        assert result.exit_code == 1, result.output
+        text = " ".join(result.output.split())
+        assert "could not be written" in text and "nothing was kept" in text, text
+        assert "listener_error" in text or "the run ended, but the log /dev/full" in text, text
+        assert "log: /dev/full" not in text and "Traceback" not in text
+        assert result.exception is None or isinstance(result.exception, SystemExit)
     (tmp_path / "file").write_text("")  # a file where the folder should be
     result = runner.invoke(app, ["run", "--duration", "0.3", "--log",
                                  str(tmp_path / "file" / "x.mcap")])

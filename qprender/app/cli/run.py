@@ -231,7 +231,7 @@ def run(
                        f"{last.fault.value} ({last.action}{detail}){where}"
                        f"{_advice(last.fault, stats, cfg.dt)}")
     if where.startswith(" (the log"):
-        raise fail(1, f"the run ended, but{where[1:-1]}")
+        raise fail(1, f"the run ended, but {where.strip()[1:-1]}")
 
 
 def _log_note(run_log: RunLog | None) -> str:
