@@ -258,11 +258,9 @@ class CanDevice(Device):
 
     def _discard_backlog(self) -> None:
         """Empty the receive queue without a heartbeat gap (see :meth:`arm`)."""
-        flush = getattr(self.bus, "flush", None) if isinstance(
-            self.bus, SlcanBus) else None
-        if flush is not None:  # python-can's slcan reads one byte per system call
+        if isinstance(self.bus, SlcanBus):  # its reader takes one system call per byte
             try:
-                flush()
+                self.bus.flush()
             except Exception as exc:  # a serial error: the link is gone
                 raise DeviceError(f"the CAN link failed while arming: {_describe(exc)}") \
                     from None
