@@ -231,13 +231,16 @@ class Controller:
                             out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
         if self.records is not None:
             self.records.append(record)
-        for listener in list(self.listeners):
+        failed: list[Callable[[StepRecord], None]] | None = None  # no list per step
+        for listener in self.listeners:
             try:
                 listener(record)
             except Exception as exc:  # never a broken step: the next one trips the safe state
-                self.listeners.remove(listener)  # it is not called again
+                failed = [*(failed or ()), listener]
                 self._listener_failed = self._listener_failed or (
                     f"a listener of the steps failed ({_name(listener)}): {_describe(exc)}")
+        for listener in failed or ():
+            self.listeners.remove(listener)  # it is not called again
         return record
 
     def _status_faults(self, meas: Measurement, age: float, now: float | None) -> set[Fault]:
