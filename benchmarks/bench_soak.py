@@ -246,7 +246,6 @@ class SoakBody:
 
     def __init__(self, controller: Controller, steps: int, seed: int) -> None:
         self.controller = controller
-        assert controller.safety is not None
         self.limit = controller.safety.limits.max_force
         self.rng = np.random.default_rng(seed + 1)
         # np.full writes every page now: the arrays do not grow the resident size later
@@ -267,7 +266,6 @@ class SoakBody:
 
     def step(self, now: float | None = None, deadline_misses: int = 0) -> StepRecord:
         c = self.controller
-        assert c.safety is not None
         record = c.step(now=now, deadline_misses=deadline_misses)
         k = self.k
         if k < self.host_t.size:

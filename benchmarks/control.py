@@ -74,7 +74,7 @@ def control_steps(quick: bool = False) -> list[StepRow]:
             controller = build_controller(run, dev, sim)
             controller.records = None
             times = ComputeTimes()
-            controller.listeners.append(times)
+            controller.add_listener(times)
             t0 = time.perf_counter()
             run_simulated(controller, steps)
             wall = time.perf_counter() - t0

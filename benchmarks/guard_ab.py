@@ -81,7 +81,7 @@ def main(rounds: int = 7, steps: int = 500) -> None:
                 with ExitStack() as stack:
                     device, sim = build_device(run, None, stack)
                     controller = build_controller(run, device, sim)
-                    controller.listeners.append(step_times)
+                    controller.add_listener(step_times)
                     run_simulated(controller, 1500)
                 compute.setdefault((name, on), []).extend(step_times[150:])
     switch(True)

@@ -125,7 +125,6 @@ def soak(seconds: float = 3600.0, seed: int = 0, segment: float = 0.5,
         controller = build_controller(run, device, sim)
         controller.scenario = scenario
         controller.records = None  # checked as they come, not kept
-        assert controller.safety is not None
         safety = controller.safety
         limit = safety.limits.max_force
         read = device.read

@@ -9,13 +9,14 @@ configuration names its device by kind (``device.kind``): the kind's schema, fro
 from __future__ import annotations
 
 import enum
+import math
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from .arrays import FloatArray
 from .errors import ConfigurationError
@@ -102,9 +103,6 @@ class Command:
         """The zero command: no force, or zero duty."""
         return Command(mode, np.zeros(m), enable)
 
-    @staticmethod
-    def of(mode: CommandMode | str, value: ArrayLike, enable: bool = True) -> Command:
-        return Command(CommandMode(mode), np.asarray(value, dtype=np.float64).reshape(-1), enable)
 
 
 class Device(ABC):
@@ -120,12 +118,32 @@ class Device(ABC):
     #: Set by ``close()`` when its zero-force, disabled command reached the device.
     final_frame_sent: bool = False
 
-    def __init__(self, kinematics: Kinematics, command_mode: CommandMode) -> None:
+    def __init__(self, kinematics: Kinematics, command_mode: CommandMode,
+                 force_limit: float) -> None:
+        if not (math.isfinite(force_limit) and force_limit > 0):
+            raise ConfigurationError("device.force_limit", "must be finite and > 0 N "
+                                     f"(got {force_limit!r})", force_limit)
         self.kinematics = kinematics
         self.command_mode = command_mode
+        #: the largest force set-point the device takes [N] (its actuators' rating); the
+        #: safety filter's limit by default
+        self.force_limit = float(force_limit)
         self._closed = False
         #: what the device did outside the control steps (logged by ``qprender run``)
         self.events: list[DeviceEvent] = []
+        self._subscribers: list[Callable[[DeviceEvent], None]] = []
+
+    def subscribe(self, callback: Callable[[DeviceEvent], None]) -> None:
+        """Call ``callback`` with every :class:`DeviceEvent` from now on, as it happens (a
+        controller pushes them to its listeners)."""
+        self._subscribers.append(callback)
+
+    def _event(self, what: str, fault: bool = False) -> None:
+        """Record what the device did or saw, at its clock's time, and push it."""
+        event = DeviceEvent(self.now(), what, fault)
+        self.events.append(event)
+        for callback in self._subscribers:
+            callback(event)
 
     @property
     def m(self) -> int:

@@ -143,22 +143,6 @@ class Regularizer:
         return out
 
 
-class FixedStiffness:
-    """A constant K_st (no estimation): ``current()`` returns it."""
-
-    def __init__(self, K: ArrayLike) -> None:
-        self.K = np.asarray(K, dtype=np.float64)
-        if self.K.ndim != 2 or self.K.shape[0] != self.K.shape[1]:
-            raise ConfigurationError("user_stiffness", f"must be square, got {self.K.shape}")
-
-    def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
-        """Nothing to learn."""
-
-    def current(self) -> FloatArray:
-        K: FloatArray = self.K.copy()
-        return K
-
-
 class _Estimator:
     """Shared holding logic: regularise each new raw estimate, keep the last good one."""
 

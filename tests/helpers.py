@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from qprender.control import Controller, ForceLoop, SafetyFilter, StepRecord
-from qprender.device import Device
+from qprender.control.controller import delivered_works
+from qprender.device import Command, CommandMode, Device
 from qprender.render import Renderer
 from qprender.scenarios import Scenario
 
@@ -37,3 +42,13 @@ def run(device: Device, renderer: Renderer, scenario: Scenario, steps: int, dt: 
     for _ in range(steps):
         controller.step()
     return records
+
+
+def command(mode: CommandMode | str, value: ArrayLike, enable: bool = True) -> Command:
+    """A command from a mode's name and a list of values."""
+    return Command(CommandMode(mode), np.asarray(value, dtype=np.float64).reshape(-1), enable)
+
+
+def delivered_energy(records: Sequence[StepRecord]) -> float:
+    """The actuators' work on the finger over a run [J]: the sum of ``delivered_works``."""
+    return float(delivered_works(records).sum())

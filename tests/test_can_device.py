@@ -20,7 +20,7 @@ from qprender.device import Command, CommandMode, DeviceStatus
 from qprender.scenarios import TrajectoryTracking
 from qprender.sim import Simulator
 
-from .helpers import ROOT
+from .helpers import ROOT, command
 
 DEVICE = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
 PROTOCOL = Protocol(ROOT / "devices" / "index_finger" / "can.dbc", nodes=5)
@@ -63,7 +63,7 @@ def driven_pair(name: str, force: float) -> tuple[CanDevice, Emulator, Simulator
     host, emulator, sim = pair(name)
     sniffer = open_bus("virtual", name, 1_000_000)
     for _ in range(5):
-        host.write(Command.of("force", [force]))
+        host.write(command("force", [force]))
     drain(sniffer)
     return host, emulator, sim, sniffer
 
@@ -105,7 +105,7 @@ def test_closed_loop_over_can_matches_the_in_process_simulator() -> None:
 def test_host_silence_zeroes_the_force_within_timeout_plus_one_period() -> None:
     host, emulator, sim = pair("silence", heartbeat_timeout=0.02)
     for _ in range(30):
-        host.write(Command.of("force", [5.0]))
+        host.write(command("force", [5.0]))
     assert sim.truth().tau_a[0] > 4.0
     silent_from = sim.t
     while sim.t < silent_from + 0.02 + DT - 1e-12:  # the host stops; the firmware runs on
@@ -133,7 +133,7 @@ def test_emulator_silence_makes_the_host_go_safe() -> None:
                       SafetyFilter(SafetyLimits(25.0, hold_periods=3), 1, DT))
     for _ in range(20):
         ctrl.step()
-    host.after_write = lambda: sim.write(Command.of("force", [0.0]))  # time runs, no frames
+    host.after_write = lambda: sim.write(command("force", [0.0]))  # time runs, no frames
     records = [ctrl.step() for _ in range(10)]
     # record 0 still reads the last STATE sent; then the same sample comes back (fresh
     # enough), until the device itself reports STALE: no STATE for `timeout` (2.5 ms)
@@ -141,7 +141,7 @@ def test_emulator_silence_makes_the_host_go_safe() -> None:
     stale_bit = [bool(r.measurement is not None and r.measurement.status & DeviceStatus.STALE)
                  for r in records]
     assert first == 3 and stale_bit[:5] == [False, False, False, True, True]
-    assert ctrl.safety is not None and ctrl.safety.mode is SafetyMode.SAFE
+    assert ctrl.safety.mode is SafetyMode.SAFE
     assert ctrl.safety.events[-1].fault.value == "stale_measurement"
     safe = next(i for i, r in enumerate(records) if r.mode is SafetyMode.SAFE)
     assert safe == first + 3  # 3 periods held (hold_periods), the 4th is the safe state
@@ -150,7 +150,7 @@ def test_emulator_silence_makes_the_host_go_safe() -> None:
 
 def test_garbage_short_and_wrong_id_frames_are_faults_not_crashes() -> None:
     host, emulator, _ = pair("garbage")
-    host.write(Command.of("force", [1.0]))
+    host.write(command("force", [1.0]))
     rogue = open_bus("virtual", "garbage", 1_000_000)
     for frame in (can.Message(arbitration_id=0x180, data=b"\x01", is_extended_id=False),
                   can.Message(arbitration_id=0x7AB, data=b"\x00" * 8, is_extended_id=False),
@@ -164,7 +164,7 @@ def test_garbage_short_and_wrong_id_frames_are_faults_not_crashes() -> None:
 
 def test_counter_gaps_and_repeats_are_detected() -> None:
     host, emulator, _ = pair("counters")
-    host.write(Command.of("force", [1.0]))
+    host.write(command("force", [1.0]))
     host.read()
     rogue = open_bus("virtual", "counters", 1_000_000)
     values = {"stroke": 0.001, "force": 0.0, "q_passive": -0.01, "status": 0}
@@ -179,7 +179,7 @@ def test_counter_gaps_and_repeats_are_detected() -> None:
 
 def test_out_of_range_commands_trip_the_firmware() -> None:
     host, emulator, sim = pair("range")
-    host.write(Command.of("force", [1.0]))
+    host.write(command("force", [1.0]))
     rogue = open_bus("virtual", "range", 1_000_000)
     # in sequence (the host's next counter), so that the range check is what trips
     fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 2, "enable": 1, "pwm_duty": 0.5,
@@ -195,7 +195,7 @@ def test_out_of_range_commands_trip_the_firmware() -> None:
 def test_nan_set_points_are_never_encoded() -> None:
     host, emulator, _ = pair("nan")
     sniffer = open_bus("virtual", "nan", 1_000_000)
-    host.write(Command.of("force", [np.nan]))
+    host.write(command("force", [np.nan]))
     frames = drain(sniffer)
     commands = [PROTOCOL.decode(f.arbitration_id, bytes(f.data)) for f in frames
                 if f.arbitration_id == 0x100]
@@ -276,7 +276,7 @@ def test_shutdown_with_frames_in_flight() -> None:
     crash, and the final disable frame still goes out."""
     host, emulator, sim = pair("inflight")
     for _ in range(5):
-        host.write(Command.of("force", [2.0]))
+        host.write(command("force", [2.0]))
     for _ in range(50):
         emulator.step()  # frames pile up on the host side
     host.close()
@@ -369,7 +369,7 @@ class OSErrorBus(FailingBus):
 
 def test_close_never_raises_for_a_failed_final_frame() -> None:
     host = CanDevice(DEVICE.kinematics, PROTOCOL, OSErrorBus(), clock=lambda: 0.0)
-    host.write(Command.of("force", [1.0]))  # does not raise either
+    host.write(command("force", [1.0]))  # does not raise either
     assert host.send_failed and "No buffer space" in host.last_error
     host.close()
     assert host.closed and not host.final_frame_sent
@@ -536,7 +536,7 @@ def test_a_torn_line_from_the_interface_is_a_bad_frame_not_a_crash() -> None:
     try:
         host.arm()
         assert host.bad_frames == 2
-        host.write(Command.of("force", [1.0]))
+        host.write(command("force", [1.0]))
         assert not host.read().status & DeviceStatus.FAULT
     finally:
         close(host, emulator)
@@ -569,7 +569,7 @@ def test_a_second_source_of_commands_latches_the_counter_fault() -> None:
             fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 1, "enable": 1,
                                                        "force_setpoint": 20.0,
                                                        "counter": k % 16}, 1)
-            host.write(Command.of("force", [0.0], enable=False))  # the host, latched safe
+            host.write(command("force", [0.0], enable=False))  # the host, latched safe
             rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
             emulator.step()  # a firmware period in which the rogue's frame came last
             applied += int(sim._enabled and sim._command[0] == 20.0)
@@ -591,7 +591,7 @@ def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:
         sniffer = open_bus("virtual", "replay", 1_000_000)
         recorded = []
         for _ in range(60):
-            host.write(Command.of("force", [1.0]))
+            host.write(command("force", [1.0]))
             recorded += [m for m in drain(sniffer)
                          if PROTOCOL.message_of(m.arbitration_id)[0] == "STATE"]
             assert not host.read().status & DeviceStatus.FAULT
@@ -599,7 +599,7 @@ def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:
         faulted = 0
         for k in range(20):
             rogue.send(recorded[k])  # 40+ frames old
-            host.write(Command.of("force", [1.0]))
+            host.write(command("force", [1.0]))
             faulted += bool(host.read().status & DeviceStatus.FAULT)
         assert faulted >= 19 and "STATE counter" in host.stream_fault
         sniffer.shutdown()

@@ -63,7 +63,8 @@ class Wrapped(Device):
                  read: Callable[[int, Measurement], Measurement] | None = None,
                  write_error: Callable[[int], BaseException | None] | None = None) -> None:
         self.sim = Simulator(description, seed=0)
-        super().__init__(kinematics or Scripted(self.sim.kinematics), self.sim.command_mode)
+        super().__init__(kinematics or Scripted(self.sim.kinematics), self.sim.command_mode,
+                         self.sim.force_limit)
         self.read_hook, self.write_error = read, write_error
         self.k = 0
         self.sent: list[Command] = []
@@ -129,7 +130,7 @@ def test_bad_kinematics_is_a_kinematics_fault_not_an_exception(bad: Callable[[st
     assert Fault.KINEMATICS in records[0].faults
     assert records[0].mode is SafetyMode.HOLDING and records[-1].mode is SafetyMode.SAFE
     assert records[0].detail  # the error is named
-    assert ctrl.safety is not None and ctrl.safety.events[-1].fault is Fault.KINEMATICS
+    assert ctrl.safety.events[-1].fault is Fault.KINEMATICS
     bounded(device)
 
 

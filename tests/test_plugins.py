@@ -19,12 +19,11 @@ import qprender as qr
 from qprender.app.assembly import build_device
 from qprender.app.config import load_config, run_config_model
 from qprender.app.schemas import CONSTRAINTS, DEVICES, ESTIMATORS, SCENARIOS, STRATEGIES
-from qprender.device import Command
 from qprender.registry import PluginError, Registry
 from qprender.solvers import available_solvers
 
 from .generators import make_case
-from .helpers import ROOT
+from .helpers import ROOT, command
 
 try:
     import tomllib
@@ -122,7 +121,7 @@ def test_the_plugin_device_opens_from_yaml_and_delays_its_measurements(
         times = []
         for _ in range(5):
             times.append(device.read().t)
-            device.write(Command.of("force", [0.0]))
+            device.write(command("force", [0.0]))
     np.testing.assert_allclose(times, [0.0, 0.0, 0.0, run.dt, 2 * run.dt], atol=1e-12)
     assert device.closed  # the stack closed it
 

@@ -18,11 +18,11 @@ from hypothesis import strategies as st
 from qprender.app.assembly import build_controller, build_device
 from qprender.app.config import load_config
 from qprender.control import Controller, StepRecord
-from qprender.control.controller import RECENT_RECORDS, delivered_energy
+from qprender.control.controller import RECENT_RECORDS
 from qprender.control.durations import BINS_PER_DECADE, LOW, Durations
 from qprender.control.summary import RunSummary
 
-from .helpers import ROOT
+from .helpers import ROOT, delivered_energy
 
 CONFIG = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space.yaml"
 #: One bin of :class:`Durations`, as a ratio.
@@ -40,7 +40,7 @@ def test_listeners_get_every_record_in_order_and_none_are_kept() -> None:
         ctrl = controller(stack)
         ctrl.records = None
         seen: list[StepRecord] = []
-        ctrl.listeners.append(seen.append)
+        ctrl.add_listener(seen.append)
         ctrl.start()
         returned = [ctrl.step() for _ in range(50)]
     assert seen == returned  # the very objects, in order
@@ -74,7 +74,7 @@ def test_the_run_summary_agrees_with_the_list_based_oracle() -> None:
         trial: list[StepRecord] = []
         ctrl.records = trial
         summary = RunSummary()
-        ctrl.listeners.append(summary)
+        ctrl.add_listener(summary)
         ctrl.start()
         for _ in range(1500):  # through contact with the virtual object
             ctrl.step()

@@ -218,7 +218,7 @@ def test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe(
                 ctrl.records[k].mode is not SafetyMode.SAFE:
             assert Fault.NON_FINITE_MEASUREMENT in ctrl.records[k].faults, (k, slot)
     faulty_steps = [r for r in ctrl.records if r.faults]
-    assert ctrl.safety is not None
+
     if faulty_steps:
         assert ctrl.safety.events, "a fault happened but nothing was logged"
         logged = {e.fault for e in ctrl.safety.events}
@@ -256,7 +256,7 @@ def test_realtime_runner_skips_after_a_stall_instead_of_bursting() -> None:
     assert stats.steps == 40
     assert stats.deadline_misses == 10  # ticks 10..19 were skipped, not replayed
     assert clock.t == pytest.approx((40 - 1 + 10) * DT)  # no burst: one step per tick
-    assert ctrl.safety is not None and ctrl.safety.mode is SafetyMode.SAFE  # 10 ≥ K = 4 in a row
+    assert ctrl.safety.mode is SafetyMode.SAFE  # 10 ≥ K = 4 in a row
     assert ctrl.safety.events[0].fault is Fault.DEADLINE_MISSES
 
 
@@ -264,7 +264,7 @@ def test_fewer_than_k_consecutive_misses_do_not_trip() -> None:
     ctrl = controller()
     stats = run_realtime(ctrl, 30, DT, FakeClock({5: 0.0025, 20: 0.0025}))
     assert stats.deadline_misses == 4
-    assert ctrl.safety is not None and ctrl.safety.mode is not SafetyMode.SAFE
+    assert ctrl.safety.mode is not SafetyMode.SAFE
 
 
 def test_the_paced_loop_runs_without_the_garbage_collector() -> None:

@@ -14,7 +14,7 @@ from qprender.device_description import LinearSensorFile, Range
 from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
 from qprender.sim import FingerModel, Simulator
 
-from .helpers import DEVICES, run
+from .helpers import DEVICES, command, run
 
 FINGER = qr.load_device(DEVICES / "index_finger" / "device.yaml")
 HAND = qr.load_device(DEVICES / "hand" / "device.yaml")
@@ -45,7 +45,7 @@ def test_force_source_settles_to_the_set_point() -> None:
     sim = Simulator(FINGER)
     forces = []
     for _ in range(50):
-        sim.write(Command.of("force", [4.0]))
+        sim.write(command("force", [4.0]))
         forces.append(sim.truth().tau_a[0])
     assert forces[-1] == pytest.approx(4.0, rel=1e-3)
     assert max(forces) <= 4.0 + 1e-12
@@ -60,7 +60,7 @@ def test_geared_actuator_follows_a_force_set_point_with_the_pi_loop() -> None:
     forces = []
     for _ in range(3000):
         meas = sim.read()
-        sim.write(Command.of("pwm", loop.update([2.0], meas.tau_a, sim.dt)))
+        sim.write(command("pwm", loop.update([2.0], meas.tau_a, sim.dt)))
         forces.append(sim.truth().tau_a[0])
     f = np.array(forces)
     assert abs(f[-500:].mean() - 2.0) < 0.05
@@ -75,7 +75,7 @@ def test_the_device_torque_is_always_renderable(actuator: str) -> None:
     mode = CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
     scale = 10.0 if actuator == "force_source" else 0.5
     for _ in range(500):
-        sim.write(Command.of(mode, scale * rng.uniform(-1, 1, 1)))
+        sim.write(command(mode, scale * rng.uniform(-1, 1, 1)))
         truth = sim.truth()
         residual = truth.J[:, 1:].T @ truth.gamma_dev
         assert np.abs(residual).max() <= 1e-12 * max(1.0, np.abs(truth.gamma_dev).max())
@@ -85,7 +85,7 @@ def trace(seed: int) -> np.ndarray:
     sim = Simulator(FINGER, seed=seed)
     out = []
     for i in range(200):
-        sim.write(Command.of("force", [3.0 * np.sin(i / 20)]))
+        sim.write(command("force", [3.0 * np.sin(i / 20)]))
         m = sim.read()
         out.append(np.concatenate(([m.t], m.q, m.tau_a, m.pad_forces)))
     return np.array(out)
@@ -109,7 +109,7 @@ def test_sensors_quantise_and_flag_saturation() -> None:
         update={"fsr_N": narrow}))
     sim = Simulator(desc, seed=1)
     for _ in range(200):
-        sim.write(Command.of("force", [10.0]))  # pads beyond the 0.5 N range
+        sim.write(command("force", [10.0]))  # pads beyond the 0.5 N range
     meas = sim.read()
     assert meas.status & DeviceStatus.SENSOR_SATURATED
     assert np.abs(meas.pad_forces).max() == 0.5
@@ -120,7 +120,7 @@ def test_pad_readings_give_back_the_device_torque() -> None:
     formula of docs/simulator.md recovers γ_dev (to the sensor noise)."""
     sim = Simulator(FINGER, seed=4)
     for _ in range(100):
-        sim.write(Command.of("force", [3.0]))
+        sim.write(command("force", [3.0]))
     truth = sim.truth()
     pads = FINGER.kinematics.pad_forces(truth.gamma_dev, truth.q, truth.x)
     back = FINGER.kinematics.pad_torques(pads, truth.q, truth.x)  # type: ignore[attr-defined]
@@ -132,9 +132,9 @@ def test_device_interface_contract() -> None:
     with sim:
         assert isinstance(sim.read().t, float)
         with pytest.raises(qr.ConfigurationError, match="force commands"):
-            sim.write(Command.of("pwm", [0.1]))
+            sim.write(command("pwm", [0.1]))
         with pytest.raises(qr.ConfigurationError, match="needs 1 values"):
-            sim.write(Command.of("force", [0.1, 0.2]))
+            sim.write(command("force", [0.1, 0.2]))
     assert sim.closed
     sim.close()  # idempotent
     with pytest.raises(DeviceError, match="closed"):
@@ -143,9 +143,9 @@ def test_device_interface_contract() -> None:
 
 def test_non_finite_commands_never_move_the_actuator() -> None:
     sim = Simulator(FINGER)
-    sim.write(Command.of("force", [np.nan]))
+    sim.write(command("force", [np.nan]))
     assert np.all(np.isfinite(sim.truth().tau_a)) and sim.truth().tau_a[0] == 0.0
-    sim.write(Command.of("force", [1e9]))
+    sim.write(command("force", [1e9]))
     assert abs(sim.truth().tau_a[0]) <= FINGER.actuator.force_limit_N
 
 

@@ -10,17 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import qprender as qr
-from qprender.device import Command
 from qprender.sim import Simulator
 from qprender.stiffness import (
     DifferenceQuotient,
-    FixedStiffness,
     RecursiveLeastSquares,
     Regularizer,
     StiffnessLimits,
 )
 
-from .helpers import FINGER_CONFIGS, FINGER_FILE
+from .helpers import FINGER_CONFIGS, FINGER_FILE, command
 
 LIMITS = StiffnessLimits(margin=0.005, k_min=0.005, k_max=1.0)
 K_TRUE = np.array([[0.045, 0.008], [0.008, 0.035]])
@@ -55,7 +53,7 @@ def test_rls_converges_to_the_simulated_fingers_stiffness() -> None:
     est = RecursiveLeastSquares(np.eye(2) * 0.1, forgetting=1.0,
                                 regularizer=Regularizer(LIMITS))
     for _ in range(24000):
-        sim.write(Command.of("force", [0.0]))
+        sim.write(command("force", [0.0]))
         truth = sim.truth()
         est.update(truth.x, truth.gamma_user + truth.gamma_dev)
     K_f = np.diag(sim.finger.stiffness)
@@ -206,8 +204,15 @@ def test_rate_limit_and_blend() -> None:
     np.testing.assert_allclose(blended, np.eye(2) * 0.15, atol=1e-9)
 
 
+class Constant:
+    """An estimator that reports a constant K_st (``current`` only: nothing to learn)."""
+
+    def current(self) -> np.ndarray:
+        return K_TRUE.copy()
+
+
 def test_operational_space_takes_an_estimator() -> None:
-    est = FixedStiffness(K_TRUE)
+    est = Constant()
     state = qr.RenderState([0.1, 0.2], [[60.0], [-10.0]], [[1.8], [-10.0]])
     a = qr.render(state, [0.4, 0.5], qr.OperationalSpace(0.5, est))
     b = qr.render(state, [0.4, 0.5], qr.OperationalSpace(0.5, K_TRUE))

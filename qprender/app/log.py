@@ -42,6 +42,7 @@ from mcap.writer import Writer
 
 from .. import __version__
 from ..control.controller import StepRecord
+from ..control.listener import Listener, LoopEvent
 from ..control.safety import SafetyEvent
 from ..device import DeviceEvent
 from ..errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
@@ -113,8 +114,10 @@ def _vec(a: Any) -> list[float | None] | None:
     return [float(v) if math.isfinite(float(v)) else None for v in np.ravel(a)]
 
 
-class RunLog:
-    """Writes one run to an MCAP file. Use as a context manager, or call :meth:`close`.
+class RunLog(Listener):
+    """Writes one run to an MCAP file. Use as a context manager, or call :meth:`close`; as
+    a controller's listener (:class:`~qprender.control.listener.StepListener`) it logs every
+    step and event it is handed and closes when the listeners are stopped.
 
     Args:
         path: the .mcap file (its folder is created).
@@ -215,6 +218,21 @@ class RunLog:
                 "iterations": p.iterations, "build_time_us": p.build_time * 1e6,
                 "solve_time_us": p.solve_time * 1e6, "compute_time_us": r.compute_time * 1e6,
             })
+
+    def on_step(self, record: StepRecord) -> None:
+        """The listener interface: :meth:`step`."""
+        self.step(record)
+
+    def on_event(self, event: LoopEvent) -> None:
+        """The listener interface: :meth:`event` or :meth:`device_event`."""
+        if isinstance(event, SafetyEvent):
+            self.event(event)
+        else:
+            self.device_event(event)
+
+    def stop(self) -> None:
+        """The listener interface: :meth:`close`."""
+        self.close()
 
     def event(self, e: SafetyEvent) -> None:
         """Log one safety event."""

@@ -39,7 +39,6 @@ from ..device import (
     CommandMode,
     Device,
     DeviceError,
-    DeviceEvent,
     DeviceStatus,
     Measurement,
 )
@@ -131,13 +130,12 @@ class CanDevice(Device):
                  after_write: Callable[[], None] | None = None,
                  calibration: Calibration | None = None, arm_timeout: float = 0.5,
                  flush_timeout: float = 5.0) -> None:
-        super().__init__(kinematics, command_mode)
+        super().__init__(kinematics, command_mode, force_limit)
         if protocol.nodes < kinematics.m:
             raise DeviceError(f"the protocol has {protocol.nodes} nodes for {kinematics.m} "
                               "actuators")
         self.protocol, self.bus, self.clock = protocol, bus, clock
-        self.force_limit, self.timeout, self.heartbeat_period = force_limit, timeout, \
-            heartbeat_period
+        self.timeout, self.heartbeat_period = timeout, heartbeat_period
         self.after_write = after_write
         self.calibration = calibration
         self.arm_timeout, self.flush_timeout = arm_timeout, flush_timeout
@@ -199,8 +197,7 @@ class CanDevice(Device):
         self._beat()  # the firmware's watchdog runs from this heartbeat on
         self._discard_backlog()
         if self.device_faults:
-            self.events.append(DeviceEvent(self.clock(), "before arming, the device had "
-                                           f"reported {self._faults_text()}"))
+            self._event(f"before arming, the device had reported {self._faults_text()}")
         self.device_faults.clear()
         self.send_failed = False
         self.stream_fault = ""
@@ -225,13 +222,11 @@ class CanDevice(Device):
                 lapses = [n for n, c in self.device_faults
                           if c is FaultCode.HOST_HEARTBEAT_TIMEOUT]
                 if lapses:
-                    self.events.append(DeviceEvent(
-                        self.clock(), "the firmware reported a host heartbeat lapse during "
-                        f"the handshake (node {', '.join(map(str, lapses))}); its latch was "
-                        "cleared by the handshake", fault=True))
+                    self._event("the firmware reported a host heartbeat lapse during the "
+                                f"handshake (node {', '.join(map(str, lapses))}); its latch "
+                                "was cleared by the handshake", fault=True)
                 self.device_faults.clear()  # the latches the handshake cleared
-                self.events.append(DeviceEvent(self.clock(), "armed: every node answered "
-                                               "the disabled handshake"))
+                self._event("armed: every node answered the disabled handshake")
                 return
             if self.clock() - start > self.arm_timeout:
                 why = (f"sending failed ({self.last_error})" if self.send_failed else
@@ -353,16 +348,15 @@ class CanDevice(Device):
                         break
                 sent = sent and not self.send_failed
             self.final_frame_sent = sent
-            self.events.append(DeviceEvent(self.clock(), "final disable frame sent to every "
-                                           "node" if self.final_frame_sent else
-                                           f"final disable frame failed: {self.last_error}"))
+            self._event("final disable frame sent to every node" if self.final_frame_sent
+                        else f"final disable frame failed: {self.last_error}")
             if self.after_write is not None:
                 self.after_write()
         finally:
             try:
                 self.bus.shutdown()
             except Exception as exc:  # a bus that fails to shut down is already gone
-                self.events.append(DeviceEvent(self.clock(), f"bus shutdown failed: {exc}"))
+                self._event(f"bus shutdown failed: {exc}")
 
     # --- internals -----------------------------------------------------------------------
     def _send(self, name: str, values: Sequence[float], node: int,

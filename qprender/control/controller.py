@@ -11,19 +11,21 @@ from __future__ import annotations
 import itertools
 import time
 from collections import deque
-from collections.abc import Callable, MutableSequence, Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable, Iterable, MutableSequence, Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..arrays import FloatArray
 from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..render import Renderer
 from ..scenarios.base import Scenario
 from ..state import Proxy, RenderState
-from ..strategies import OperationalSpace
+from ..strategies import OperationalSpace, StiffnessEstimator
 from .force_loop import ForceLoop
+from .listener import LoopEvent, StepListener, as_listener, listener_name
 from .safety import Fault, SafetyFilter, SafetyLimits, SafetyMode
 
 
@@ -86,11 +88,16 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
-def _name(listener: Callable[[StepRecord], None]) -> str:
-    return str(getattr(listener, "__qualname__", None) or type(listener).__name__)
+@runtime_checkable
+class OnlineEstimator(StiffnessEstimator, Protocol):
+    """What the controller feeds each step: a K_st estimator that learns online
+    (:mod:`qprender.stiffness`)."""
+
+    def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
+        """One sample: the pose x [rad] and the torque γ the user felt [N·m]."""
+        ...
 
 
-@dataclass
 class Controller:
     """The control loop's step, over the device interface only.
 
@@ -106,45 +113,86 @@ class Controller:
         safety: the :class:`SafetyFilter` (default: limits from the device's force limit).
         dt: control period [s].
         force_loop: the PI loop, required for PWM devices.
-        estimator: a K_st estimator with ``update(x, gamma)`` (fed the sensed device torque);
-            by default the renderer's own, when its strategy estimates K_st online.
-        records: keeps step records for inspection: by default the last
+        estimator: an :class:`OnlineEstimator` of K_st (fed the sensed device torque); by
+            default the renderer's own, when its strategy's estimator learns online (has
+            ``update``).
+        records: keeps step records for inspection: by default (``"recent"``) the last
             :data:`RECENT_RECORDS` (a ring, so memory stays flat over any run length); a
             list keeps every step (a study trial asks for that); ``None`` keeps none.
-        listeners: called with every step's record, in order, right after the command
-            is written (the log writer, the run summary, a progress display). A listener
+        listeners: :class:`~qprender.control.listener.StepListener` objects (or plain
+            callables of the records), handed every step's record right after the command
+            is written and every safety and device event as it happens (the log writer,
+            the run summary, a progress display); see :meth:`add_listener`. A listener
             that raises is dropped, and the next step trips the safe state
             (``listener_error``, its error in the detail): a run whose log cannot be
             written stops at once, never silently.
     """
 
-    device: Device
-    renderer: Renderer
-    scenario: Scenario
-    dt: float
-    safety: SafetyFilter | None = None
-    force_loop: ForceLoop | None = None
-    estimator: Any = None
-    records: MutableSequence[StepRecord] | None = field(
-        default_factory=lambda: deque(maxlen=RECENT_RECORDS))
-    listeners: list[Callable[[StepRecord], None]] = field(default_factory=list)
-    _previous: Measurement | None = None
-    _x: FloatArray | None = None
-    _clock: Callable[[], float] = time.monotonic
-    _enabled_streak: int = 0
-    _link_lost: bool = False
-    _listener_failed: str = ""
-
-    def __post_init__(self) -> None:
-        kin = self.device.kinematics
-        if self.safety is None:
-            limit = float(getattr(self.device, "force_limit", 1e3))
-            self.safety = SafetyFilter(SafetyLimits(max_force=limit), kin.m, self.dt)
-        if self.device.command_mode is CommandMode.PWM and self.force_loop is None:
+    def __init__(self, device: Device, renderer: Renderer, scenario: Scenario, dt: float,
+                 safety: SafetyFilter | None = None, force_loop: ForceLoop | None = None,
+                 estimator: OnlineEstimator | None = None,
+                 records: MutableSequence[StepRecord] | Literal["recent"] | None = "recent",
+                 listeners: Iterable[StepListener | Callable[[StepRecord], None]] = ()
+                 ) -> None:
+        self.device, self.renderer, self.scenario, self.dt = device, renderer, scenario, dt
+        kin = device.kinematics
+        self.safety: SafetyFilter = safety or SafetyFilter(
+            SafetyLimits(max_force=device.force_limit), kin.m, dt)
+        if device.command_mode is CommandMode.PWM and force_loop is None:
             raise ValueError("a PWM device needs a ForceLoop")
-        if self.estimator is None and isinstance(self.renderer.strategy, OperationalSpace):
-            self.estimator = self.renderer.strategy.estimator
-        self.scenario.reset()
+        self.force_loop = force_loop
+        own = renderer.strategy.estimator if isinstance(renderer.strategy, OperationalSpace) \
+            else None
+        if estimator is None and isinstance(own, OnlineEstimator):
+            estimator = own  # one that learns: fed every step
+        self.estimator: OnlineEstimator | None = estimator
+        self.records: MutableSequence[StepRecord] | None = (
+            deque(maxlen=RECENT_RECORDS) if isinstance(records, str) else records)
+        self.listeners: list[StepListener] = [as_listener(x) for x in listeners]
+        self._previous: Measurement | None = None
+        self._x: FloatArray | None = None
+        self._clock: Callable[[], float] = time.monotonic
+        self._enabled_streak = 0
+        self._link_lost = False
+        self._listener_failed = ""
+        self._failed: list[StepListener] = []
+        self.safety.subscribe(self._push_event)
+        device.subscribe(self._push_event)
+        scenario.reset()
+
+    def add_listener(self, listener: StepListener | Callable[[StepRecord], None]) -> None:
+        """Hand ``listener`` every step's record and every event from now on (a plain
+        callable is called with each record)."""
+        self.listeners.append(as_listener(listener))
+
+    def stop_listeners(self) -> None:
+        """The run is over: call every listener's ``stop`` once (the log is closed), in
+        order; one that raises does not keep the others from stopping."""
+        listeners, self.listeners = self.listeners, []
+        for listener in listeners:
+            try:
+                listener.stop()
+            except Exception as exc:
+                self._listener_failed = self._listener_failed or _failure(listener, exc)
+
+    def _push_event(self, event: LoopEvent) -> None:
+        for listener in self.listeners:
+            try:
+                listener.on_event(event)
+            except Exception as exc:  # never a broken step: the next one trips the safe state
+                self._drop(listener, exc)
+        self._remove_failed()
+
+    def _drop(self, listener: StepListener, exc: Exception) -> None:
+        self._failed.append(listener)
+        self._listener_failed = self._listener_failed or _failure(listener, exc)
+
+    def _remove_failed(self) -> None:
+        if self._failed:
+            for listener in self._failed:
+                if listener in self.listeners:
+                    self.listeners.remove(listener)  # it is not called again
+            self._failed.clear()
 
     def start(self, clock: Callable[[], float] | None = None) -> None:
         """Arm right before the first period: the device's handshake
@@ -153,7 +201,6 @@ class Controller:
         that the age of a sample is measured on it); default ``time.monotonic``."""
         self._clock = clock or time.monotonic
         self.device.arm()
-        assert self.safety is not None
         self.safety.rearm()
 
     def step(self, now: float | None = None, deadline_misses: int = 0) -> StepRecord:
@@ -166,7 +213,6 @@ class Controller:
             deadline_misses: deadlines missed just before this step.
         """
         start = time.perf_counter()
-        assert self.safety is not None
         dev, kin = self.device, self.device.kinematics
         m, limits = kin.m, self.safety.limits
         faults: set[Fault] = set()
@@ -231,16 +277,12 @@ class Controller:
                             out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
         if self.records is not None:
             self.records.append(record)
-        failed: list[Callable[[StepRecord], None]] | None = None  # no list per step
         for listener in self.listeners:
             try:
-                listener(record)
+                listener.on_step(record)
             except Exception as exc:  # never a broken step: the next one trips the safe state
-                failed = [*(failed or ()), listener]
-                self._listener_failed = self._listener_failed or (
-                    f"a listener of the steps failed ({_name(listener)}): {_describe(exc)}")
-        for listener in failed or ():
-            self.listeners.remove(listener)  # it is not called again
+                self._drop(listener, exc)
+        self._remove_failed()
         return record
 
     def _status_faults(self, meas: Measurement, age: float, now: float | None) -> set[Fault]:
@@ -257,7 +299,6 @@ class Controller:
             faults.add(Fault.DEVICE_FAULT)
         if status & DeviceStatus.DISABLED and self._enabled_streak > DISABLED_GRACE:
             faults.add(Fault.DEVICE_FAULT)  # the device disabled itself
-        assert self.safety is not None
         elapsed = 0.0 if now is None else self._clock() - now
         prev = self._previous
         # a sample older than stale_after, or one whose time went back; the same sample
@@ -283,6 +324,10 @@ class Controller:
         return Command(CommandMode.PWM, duty, enable)
 
 
+def _failure(listener: StepListener, exc: Exception) -> str:
+    return f"a listener of the steps failed ({listener_name(listener)}): {_describe(exc)}"
+
+
 def delivered_works(records: Sequence[StepRecord]) -> FloatArray:
     """Work of each actuator on the finger over a run [J]: Σ force_k (q_a,k+1 − q_a,k), from
     the filtered force set-points and the sensed stroke (steps whose strokes are not all
@@ -292,10 +337,4 @@ def delivered_works(records: Sequence[StepRecord]) -> FloatArray:
         if np.isfinite(b.q_a).all() and np.isfinite(a.q_a).all():
             total += a.force * (b.q_a - a.q_a)
     return total
-
-
-def delivered_energy(records: Sequence[StepRecord]) -> float:
-    """Work of the actuators on the finger over a run [J]: the sum of
-    :func:`delivered_works`."""
-    return float(delivered_works(records).sum())
 

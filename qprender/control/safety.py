@@ -24,6 +24,7 @@ The safe state (zero force, actuators disabled) is latched until :meth:`SafetyFi
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -175,11 +176,18 @@ class SafetyFilter:
     def __init__(self, limits: SafetyLimits, m: int, dt: float) -> None:
         _finite_positive("dt", dt)
         self.limits, self.m, self.dt = limits, m, dt
+        #: every reaction so far, in order
         self.events: list[SafetyEvent] = []
+        self._subscribers: list[Callable[[SafetyEvent], None]] = []
         self._faults = WindowCount(limits.fault_window)
         self._misses = WindowCount(limits.fault_window)
         self._consecutive = 0
         self.rearm()
+
+    def subscribe(self, callback: Callable[[SafetyEvent], None]) -> None:
+        """Call ``callback`` with every :class:`SafetyEvent` from now on, as it is logged
+        (a controller pushes them to its listeners)."""
+        self._subscribers.append(callback)
 
     def rearm(self) -> None:
         """Leave the safe state: forces ramp up again from zero, from the next sample on
@@ -202,7 +210,10 @@ class SafetyFilter:
 
     def _log(self, t: float, fault: Fault, action: str, host_t: float | None,
              detail: str) -> None:
-        self.events.append(SafetyEvent(t, fault, action, host_t, detail))
+        event = SafetyEvent(t, fault, action, host_t, detail)
+        self.events.append(event)
+        for callback in self._subscribers:
+            callback(event)
 
     def _safe(self, t: float, faults: frozenset[Fault], action: str, host_t: float | None,
               detail: str) -> FilterOutput:

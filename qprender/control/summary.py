@@ -12,15 +12,17 @@ import numpy as np
 
 from ..arrays import FloatArray
 from .controller import StepRecord
+from .listener import Listener
 
 
-class RunSummary:
+class RunSummary(Listener):
     """Per-joint RMS torque and pose errors, the actuators' delivered energy, device time.
 
     Attributes:
         steps: records seen. rendered: those with a renderer result (the errors are
         over these). energy: Σ force_k · (q_a,k+1 − q_a,k) over consecutive records whose
-        strokes are finite [J], as :func:`~qprender.control.controller.delivered_energy`.
+        strokes are finite [J], as the sum of
+        :func:`~qprender.control.controller.delivered_works`.
         first_t, last_t: the first and last measurement times [s].
     """
 
@@ -34,7 +36,7 @@ class RunSummary:
         self._force: FloatArray | None = None
         self._q_a: FloatArray | None = None
 
-    def __call__(self, record: StepRecord) -> None:
+    def on_step(self, record: StepRecord) -> None:
         """Count one step (the listener interface)."""
         self.add(record)
 

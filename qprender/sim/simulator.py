@@ -102,7 +102,7 @@ class Simulator(Device):
             raise ConfigurationError("substeps", f"must be an integer ≥ 1 (got {substeps!r})",
                                      substeps)
         super().__init__(desc.kinematics, CommandMode.FORCE if actuator == "force_source"
-                         else CommandMode.PWM)
+                         else CommandMode.PWM, desc.actuator.force_limit_N)
         # the physics' own copy of the model: its warm starts (and caches) follow the true
         # state, never the controller's estimate, and the controller's never follow it
         kin = self._physics = copy.deepcopy(desc.kinematics)
@@ -127,7 +127,7 @@ class Simulator(Device):
             "pot": SensorModel.potentiometer(s.potentiometer), "fsr": SensorModel.linear(s.fsr_N),
         }
         a = desc.actuator
-        self.force_limit, self.max_speed = a.force_limit_N, a.max_speed_m_s
+        self.max_speed = a.max_speed_m_s
         self._stroke_range = (a.stroke_m.min, a.stroke_m.max)
         x0 = self.finger.rest if x_init is None else np.asarray(x_init, dtype=np.float64)
         self._q = kin.inverse(x0)

@@ -73,7 +73,6 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
     table.add_row(escape("lateness median / p99 [µs]"),
                   f"{s['lateness_median_us']:.0f} / {s['lateness_p99_us']:.0f}")
     table.add_row("deadline misses", f"{stats.deadline_misses}")
-    assert controller.safety is not None
     faults: dict[str, int] = {}
     for event in controller.safety.events:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
@@ -131,7 +130,7 @@ def run(
     controller = build_controller(cfg, device, sim)
     controller.records = None  # pushed to the listeners, never kept: memory stays flat
     summary = RunSummary()
-    controller.listeners.append(summary)
+    controller.add_listener(summary)
     pace = cfg.spec.control.realtime if realtime is None else realtime
     if sim is None:
         pace = True  # real hardware (or an emulator of its own) is always paced
@@ -155,9 +154,8 @@ def run(
         stack.close()
         raise fail(2, f"--log: cannot write {log_path}: {exc.strerror or exc}") from None
     if run_log is not None:
-        controller.listeners.append(run_log.step)
+        controller.add_listener(run_log)  # every step and event, as it happens
     start = time.perf_counter()
-    logged_events = logged_device_events = 0
     signals = StopSignals()
     try:
         with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
@@ -168,20 +166,10 @@ def run(
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
-                nonlocal logged_events, logged_device_events
-                if run_log is not None:
-                    assert controller.safety is not None
-                    for event in controller.safety.events[logged_events:]:
-                        run_log.event(event)
-                    logged_events = len(controller.safety.events)
-                    for device_event in device.events[logged_device_events:]:
-                        run_log.device_event(device_event)  # the handshake, as it happens
-                    logged_device_events = len(device.events)
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
             def stop() -> bool:  # a stop signal, or the safe state latched: end, close
-                assert controller.safety is not None
                 return signals.requested() or controller.safety.mode is SafetyMode.SAFE
 
             control = cfg.spec.control
@@ -198,10 +186,7 @@ def run(
     except QPRenderError as exc:
         raise fail(1, f"runtime fault: {exc}{_log_note(run_log)}") from None
     finally:
-        if run_log is not None:
-            for event in device.events[logged_device_events:]:
-                run_log.device_event(event)
-            run_log.close()
+        controller.stop_listeners()  # after the device's close: its final frame is logged
     where = _log_note(run_log)
     if signals.received is not None:
         closing = ("the device was sent zero force and closed" if device.final_frame_sent
@@ -220,7 +205,6 @@ def run(
     if run_log is not None and not run_log.lost():
         console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
                       highlight=False)
-    assert controller.safety is not None
     if controller.safety.mode is SafetyMode.SAFE:
         last = controller.safety.events[-1]
         when = (f"at t = {last.t:.3f} s" if math.isfinite(last.t) else
