@@ -56,10 +56,6 @@ class StiffnessAnalysis:
     skew_norm: float
     verdict: PassivityVerdict
 
-    @property
-    def passive(self) -> bool:
-        return self.verdict is PassivityVerdict.PASSIVE
-
 
 def rendered_stiffness(strategy: Strategy, state: RenderState) -> FloatArray:
     """R with γ_r = R (x_d − x) for the strategy's equality-only closed form [N·m/rad]."""

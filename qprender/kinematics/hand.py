@@ -50,10 +50,6 @@ class Hand(Kinematics):
     def m(self) -> int:
         return self._m
 
-    def finger_slices(self) -> list[tuple[FloatArray, FloatArray]]:
-        """(indices into x, indices into q) of each finger."""
-        return list(zip(self._x_idx, self._q_idx, strict=True))
-
     @property
     def x_range(self) -> tuple[FloatArray, FloatArray]:
         lo, hi = np.empty(self._n), np.empty(self._n)

@@ -251,12 +251,6 @@ class SurrogateFinger(Kinematics):
             float(q_mm[0]), float(q_mm[1]), float(x[0]), float(x[1]), *slope)
         return x
 
-    def _newton_step(self, q_mm: FloatArray, x: FloatArray) -> FloatArray:
-        f1, f2, c1, c2 = self._evaluate(q_mm, x)
-        d1 = f1 / c1
-        d2 = (f2 - (c2 + self._L1 * math.cos(float(x[1]))) * d1) / c2
-        return np.array([d1, d2])
-
     def _newton_x(self, q_mm: FloatArray, x: FloatArray
                   ) -> tuple[FloatArray, float, float, tuple[float, ...] | None] | None:
         """Newton on x; the solution, its slider travels (c1, c2) [mm] and ∂x/∂q there
@@ -366,10 +360,6 @@ class SurrogateFinger(Kinematics):
         return None
 
     # --- model quantities --------------------------------------------------------------
-    def crank_angle(self, l_x: float) -> float:
-        """θ(l_x) of the slider-crank [rad], l_x in m."""
-        return self._theta(l_x / _MM)[0]
-
     def slider_travel(self, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """(c1, c2): the slider positions along the phalanges [m]."""
         c1, c2 = self._sliders(self._to_mm(q), np.asarray(x, dtype=np.float64))
