@@ -220,3 +220,30 @@ def test_a_registry_target_string_is_an_import(tmp_path: Path) -> None:
     (package / "registry.py").write_text(
         'TABLE = {"naive": "qprender.app.config:NaiveSchema"}\n')
     assert imports(package)["qprender.registry"] == {"qprender.app.config": True}
+
+
+#: What the study's report and figures may import from the study package: its data
+#: (results), and the figures (the report draws them). Everything else there computes.
+STUDY = "qprender.app.study"
+REPORTING = {f"{STUDY}.report", f"{STUDY}.figures"}
+REPORTING_MAY_IMPORT = {f"{STUDY}.results", f"{STUDY}.figures"}
+
+
+def computing_imports(graph: Mapping[str, Mapping[str, bool]]) -> list[str]:
+    """Every import of the report or the figures of a study module that computes (the
+    runner, the experiment, the statistics, the reachable set, ...), at run time."""
+    return sorted(f"{module} -> {target}" for module in REPORTING
+                  for target, runs in graph[module].items()
+                  if runs and target.startswith(STUDY) and target not in REPORTING_MAY_IMPORT)
+
+
+def test_the_study_report_and_figures_import_nothing_that_computes() -> None:
+    """The study computes, then reports: the report and the figures read a StudyResult
+    (before, the report imported the runner's trajectories and reachable set and the
+    figures the experiment's energy curve)."""
+    assert computing_imports(GRAPH) == []
+
+
+def test_a_planted_computing_import_of_the_report_is_found() -> None:
+    assert computing_imports(planted(GRAPH, [(f"{STUDY}.report", f"{STUDY}.runner")])) == [
+        f"{STUDY}.report -> {STUDY}.runner"]

@@ -363,7 +363,8 @@ class SurrogateFinger(Kinematics):
     def slider_travel(self, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """(c1, c2): the slider positions along the phalanges [m]."""
         c1, c2 = self._sliders(self._to_mm(q), np.asarray(x, dtype=np.float64))
-        return np.array([c1, c2]) * _MM
+        travel: FloatArray = np.array([c1, c2]) * _MM
+        return travel
 
     def pad_torques(self, forces: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """Joint torques [N·m] from the normal pad forces F = (F1, F2) [N] at the sliders:

@@ -86,7 +86,8 @@ class FingerModel:
         stop = self.stop_stiffness * (np.maximum(self.lower - x, 0.0)
                                       - np.maximum(x - self.upper, 0.0))
         K, d = self.stiffness, x - self.rest
-        return (-(K @ d) if K.ndim == 2 else -K * d) + stop
+        torque: FloatArray = (-(K @ d) if K.ndim == 2 else -K * d) + stop
+        return torque
 
     def stored_energy(self, x: FloatArray) -> float:
         """Elastic energy in the finger (and its stops) [J]."""

@@ -80,7 +80,7 @@ def _study_digest(rows: list[dict[str, Any]]) -> Table:
     means over subjects (and trajectories) of the grasp's torque error and net energy, the
     closed cycle's true net energy and the tracking's torque and pose errors. ``rows``: one
     per trial (metrics.csv)."""
-    from ..study.report import by_condition
+    from ..study.results import by_condition
 
     columns = (("grasp", "torque_error", "grasp τ", 1.0),
                ("grasp", "delivered_energy", "grasp mJ", 1e3),

@@ -9,10 +9,10 @@ from typing import Any
 
 from .conditions import CONDITIONS
 from .config import Study, StudyConfig, load_study
-from .experiment import Trace
-from .metrics import PairedTest, paired_t, rms_ratio
-from .reachable import ReachableSet, reachable_set
-from .runner import Task, TaskResult, run_tasks, tasks
+from .metrics import paired_t, rms_ratio
+from .reachable import reachable_set
+from .results import PairedTest, ReachableSet, StudyResult, Task, TaskResult, Trace, Trajectory
+from .runner import compute_study, run_tasks, tasks
 from .settings import Settings
 from .subjects import Population, Subject, sample_subjects
 
@@ -20,15 +20,17 @@ from .subjects import Population, Subject, sample_subjects
 def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
               scheduler: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Run every trial of ``study`` and write tables, figures and the summary to ``out``."""
+    """Run every trial of ``study`` and compute its statistics
+    (:func:`~qprender.app.study.runner.compute_study`), then write tables, figures and the
+    summary to ``out`` (:func:`~qprender.app.study.report.write`)."""
     from .report import write
 
-    results = run_tasks(study, tasks(study), jobs, backend, scheduler, progress)
-    return write(study, results, out)
+    return write(compute_study(study, jobs, backend, scheduler, progress), out)
 
 
 __all__ = [
     "CONDITIONS", "PairedTest", "Population", "ReachableSet", "Settings", "Study",
-    "StudyConfig", "Subject", "Task", "TaskResult", "Trace", "load_study", "paired_t",
-    "reachable_set", "rms_ratio", "run_study", "run_tasks", "sample_subjects", "tasks",
+    "StudyConfig", "StudyResult", "Subject", "Task", "TaskResult", "Trace", "Trajectory",
+    "compute_study", "load_study", "paired_t", "reachable_set", "rms_ratio", "run_study",
+    "run_tasks", "sample_subjects", "tasks",
 ]

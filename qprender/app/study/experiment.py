@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,7 @@ from ...stiffness import identification
 from ...strategies import ForceSpace, Strategy
 from .conditions import builtin_conditions, make_condition
 from .metrics import rms_ratio
+from .results import Trace
 from .settings import Settings
 from .subjects import Subject
 
@@ -101,44 +101,6 @@ class ObservedRenderer(Renderer):
             self.eigenvalues.append((i, a.symmetric_eigenvalues, a.skew_norm,
                                      a.verdict is PassivityVerdict.ACTIVE))
         return proxy
-
-
-@dataclass
-class Trace:
-    """Per-step arrays of one trial (rows are control steps); ``eig_*``, ``skew`` and
-    ``active`` (the rendered stiffness's symmetric part has a negative eigenvalue) are
-    sampled at steps ``eig_steps``. ``x`` is the pose the controller reconstructed from its
-    sensors (quantised: 0.35–1.1° in the PIP), ``x_true`` the simulated finger's own pose;
-    pose errors use ``x_true``."""
-
-    t: FloatArray
-    x: FloatArray
-    x_true: FloatArray
-    x_d: FloatArray
-    x_proxy: FloatArray
-    gamma_d: FloatArray
-    gamma_star: FloatArray
-    gamma_cmd: FloatArray
-    gamma_act: FloatArray
-    gamma_best: FloatArray
-    gamma_pads: FloatArray
-    force: FloatArray
-    q_a: FloatArray
-    tank: FloatArray
-    eig_steps: FloatArray
-    eig_min: FloatArray
-    eig_max: FloatArray
-    skew: FloatArray
-    active: FloatArray
-    delivered_energy: float
-    #: the work the actuators did on the simulated finger (ground truth, every substep) [J]
-    true_energy: float
-    #: per actuator: the observed (force set-point × sensed stroke) and the true work [J]
-    delivered_works: FloatArray = field(default_factory=lambda: np.zeros(0))
-    true_works: FloatArray = field(default_factory=lambda: np.zeros(0))
-    statuses: dict[str, int] = field(default_factory=dict)
-    #: the K_st estimator's report (``identification()``), for conditions with one
-    estimator: dict[str, float] = field(default_factory=dict)
 
 
 def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: str,
@@ -213,6 +175,8 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
     arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
     eig = renderer.eigenvalues
     delivered = delivered_works(trial)
+    work = np.einsum("ij,ij->i", arrays["force"][:-1], np.diff(arrays["q_a"], axis=0))
+    energy = np.concatenate(([0.0], np.cumsum(np.nan_to_num(work))))
     return Trace(
         **arrays, x_true=np.asarray([truth[i] for i in rendered], dtype=np.float64),
         gamma_best=np.asarray(renderer.best, dtype=np.float64)[:len(records)],
@@ -222,15 +186,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         active=np.array([float(e[3]) for e in eig]),
         delivered_energy=float(delivered.sum()), statuses=statuses,
         true_energy=float(true_works.sum()), estimator=estimator, delivered_works=delivered,
-        true_works=true_works)
-
-
-def energy_curve(trace: Trace) -> FloatArray:
-    """Cumulative energy the actuators delivered to the finger [J], per step (as
-    :func:`~qprender.control.controller.delivered_energy`)."""
-    work = np.einsum("ij,ij->i", trace.force[:-1], np.diff(trace.q_a, axis=0))
-    curve: FloatArray = np.concatenate(([0.0], np.cumsum(np.nan_to_num(work))))
-    return curve
+        true_works=true_works, energy=energy)
 
 
 def trace_metrics(trace: Trace, fingers: int = 1) -> dict[str, float]:

@@ -1,5 +1,6 @@
 """The study's figures (matplotlib, Agg): analogues of the paper's Fig. 6, 7, 9, 10–12,
-the reachable set and the stiffness sweep."""
+the reachable set and the stiffness sweep. Each draws data a
+:class:`~qprender.app.study.results.StudyResult` holds, and computes nothing of its own."""
 
 from __future__ import annotations
 
@@ -9,10 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .experiment import energy_curve
-from .metrics import PairedTest
-from .reachable import ReachableSet
-from .runner import TaskResult
+from .results import PairedTest, ReachableSet, TaskResult, Trajectory
 
 JOINTS = ("MCP", "PIP")
 
@@ -86,7 +84,7 @@ def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
         if r.trace is None:
             continue
         tr = r.trace
-        axes[1].plot(tr.t, energy_curve(tr) * 1e3, label=r.task.condition)
+        axes[1].plot(tr.t, tr.energy * 1e3, label=r.task.condition)
         t = tr.t[tr.eig_steps.astype(int)]
         line = axes[2].plot(t, tr.eig_min, label=f"{r.task.condition} min")[0]
         axes[2].plot(t, tr.eig_max, ":", color=line.get_color())
@@ -129,14 +127,15 @@ def fsr_check(results: Sequence[TaskResult], path: Path) -> None:
     plt.close(fig)
 
 
-def reachable(curve: ReachableSet, trajectories: dict[str, tuple[np.ndarray, np.ndarray]],
+def reachable(curve: ReachableSet, trajectories: dict[str, Trajectory],
               results: Sequence[TaskResult], path: Path) -> None:
     """The reachable curve, the two desired trajectories and the traced subject's paths."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 5),
                              squeeze=False)
     phase = np.linspace(0, 2 * np.pi, 200)
-    for ax, (name, (center, amplitude)) in zip(axes[0], trajectories.items(), strict=True):
+    for ax, (name, trajectory) in zip(axes[0], trajectories.items(), strict=True):
+        center, amplitude = trajectory.center, trajectory.amplitude
         ok = curve.within_limit
         ax.plot(np.degrees(curve.x[ok, 0]), np.degrees(curve.x[ok, 1]), color="0.6", lw=4,
                 label="holdable poses (relaxed, nominal subject)")

@@ -10,13 +10,27 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
 from ...arrays import FloatArray
+from .results import (  # defined with the study's other data, used here
+    CONFIDENCE as CONFIDENCE,
+)
+from .results import (
+    CORRECTION as CORRECTION,
+)
+from .results import (
+    IDENTICAL_RTOL as IDENTICAL_RTOL,
+)
+from .results import (
+    MIN_SUBJECTS_FOR_STARS as MIN_SUBJECTS_FOR_STARS,
+)
+from .results import (
+    PairedTest as PairedTest,
+)
 
 
 def rms(values: ArrayLike, axis: int | None = 0) -> FloatArray:
@@ -41,55 +55,6 @@ def rms_ratio(error: ArrayLike, reference: ArrayLike) -> tuple[FloatArray, float
         total_den = float(rms(r, axis=None))
         overall = float(rms(e, axis=None)) / total_den if total_den > 0 else float("nan")
     return per_joint, overall
-
-
-#: Significance stars are drawn only from this many subjects up: with fewer, a p-value
-#: rests on too few differences to mark anything.
-MIN_SUBJECTS_FOR_STARS = 5
-#: Two conditions whose per-subject values agree to this (relative) render the same: they
-#: are flagged as identical and not tested (a t-test on differences of 1e-15 is noise).
-IDENTICAL_RTOL = 1e-9
-#: The level of the confidence interval of the mean difference.
-CONFIDENCE = 0.95
-#: How the p-values of a study are adjusted for multiple comparisons (see :func:`adjust`).
-CORRECTION = "Benjamini–Hochberg (false discovery rate)"
-
-
-@dataclass(frozen=True)
-class PairedTest:
-    """A paired t-test between two conditions over subjects.
-
-    Attributes:
-        mean_difference: mean over subjects of a − b.
-        t, p: the statistic and its two-sided p-value (NaN when ``identical``).
-        effect_size: Cohen's d_z, mean(a − b) / sd(a − b) (NaN when identical).
-        ci_low, ci_high: the :data:`CONFIDENCE` interval of the mean difference.
-        p_adjusted: p adjusted over the test's family (:func:`adjust`); equal to p for a
-            test on its own.
-        identical: the two conditions' values agree to :data:`IDENTICAL_RTOL`: no test.
-    """
-
-    a: str
-    b: str
-    metric: str
-    mean_difference: float
-    t: float
-    p: float
-    subjects: int
-    effect_size: float = float("nan")
-    ci_low: float = float("nan")
-    ci_high: float = float("nan")
-    p_adjusted: float = float("nan")
-    identical: bool = False
-
-    @property
-    def stars(self) -> str:
-        """``**`` for an adjusted p < 0.01, ``*`` for < 0.05, else empty; always empty for
-        identical conditions and below :data:`MIN_SUBJECTS_FOR_STARS` subjects."""
-        if self.identical or self.subjects < MIN_SUBJECTS_FOR_STARS:
-            return ""
-        p = self.p_adjusted
-        return "**" if p < 0.01 else "*" if p < 0.05 else ""
 
 
 def paired_t(a: ArrayLike, b: ArrayLike, name_a: str = "a", name_b: str = "b",

@@ -14,39 +14,13 @@ curve is beyond the device, whatever the strategy; a slow sinusoid along it is i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.optimize import brentq
 
 from ...arrays import FloatArray
 from ...errors import KinematicsError
 from ...kinematics.base import Kinematics
-
-
-@dataclass(frozen=True)
-class ReachableSet:
-    """The curve of holdable poses, sampled along the first joint.
-
-    Attributes:
-        x: poses on the curve, shape (k, 2) [rad], ordered by the first joint.
-        force: the actuator force that holds each pose [N].
-        within_limit: whether that force is within the actuator limit.
-    """
-
-    x: FloatArray
-    force: FloatArray
-    within_limit: np.ndarray
-
-    def second_joint(self, x1: FloatArray | float) -> FloatArray:
-        """The curve's second-joint angle at first-joint angles ``x1`` (interpolated) [rad]."""
-        ok = self.within_limit
-        return np.asarray(np.interp(x1, self.x[ok, 0], self.x[ok, 1]), dtype=np.float64)
-
-    def distance(self, poses: FloatArray) -> FloatArray:
-        """For each pose (rows), its second-joint distance from the curve [rad]."""
-        p = np.atleast_2d(poses)
-        return np.asarray(np.abs(p[:, 1] - self.second_joint(p[:, 0])), dtype=np.float64)
+from .results import ReachableSet as ReachableSet  # the data, kept with the study's results
 
 
 def reachable_set(kin: Kinematics, stiffness: FloatArray, rest: FloatArray,

@@ -9,7 +9,7 @@ a Dask cluster (a local one unless a scheduler address is given).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from functools import partial
 from typing import Any
 
@@ -19,46 +19,12 @@ from ...arrays import FloatArray
 from ...scenarios import Scenario, TrajectoryTracking
 from ...sim import FingerModel
 from ..config import BuildContext
+from .analysis import study_tests
 from .config import Study
-from .experiment import Trace, finger_modules, simulate, trace_metrics
-from .reachable import ReachableSet, reachable_set
-from .subjects import Subject, sample_hand
-
-#: The subject whose traces are kept for the figures.
-TRACED_SUBJECT = 0
-
-
-@dataclass(frozen=True)
-class Task:
-    """One trial: experiment (``grasp``, ``cycle``, ``tracking``, ``sweep``), trajectory
-    (tracking and sweep: ``inside`` or ``beyond``), condition, subject index, rendering
-    stiffness."""
-
-    experiment: str
-    trajectory: str
-    condition: str
-    subject: int
-    stiffness: float
-
-    @property
-    def keep_trace(self) -> bool:
-        return self.subject == TRACED_SUBJECT and self.experiment != "sweep"
-
-
-@dataclass
-class TaskResult:
-    """A trial's task, its subject (one :class:`Subject` per finger module), its metrics
-    and, for the traced subject, its trace."""
-
-    task: Task
-    subjects: tuple[Subject, ...]
-    metrics: dict[str, float]
-    trace: Trace | None
-
-    @property
-    def subject(self) -> Subject:
-        """The subject's first finger (the only one on a one-finger device)."""
-        return self.subjects[0]
+from .experiment import finger_modules, simulate, trace_metrics
+from .reachable import reachable_set
+from .results import ReachableSet, StudyResult, Task, TaskResult, Trajectory, rows
+from .subjects import sample_hand
 
 
 def tasks(study: Study) -> list[Task]:
@@ -160,6 +126,24 @@ def run_task(study: Study, task: Task,
                      active, study.conditions.get(task.condition))
     return TaskResult(task, subjects, trace_metrics(trace, len(modules)),
                       trace if task.keep_trace else None)
+
+
+def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
+                  scheduler: str | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> StudyResult:
+    """Run every trial of ``study`` (as :func:`run_tasks`) and compute all that the report
+    shows: the table of trials, the tracking trajectories with their distance from the
+    holdable curve, that curve, and every paired test (adjusted over the study)."""
+    trials = run_tasks(study, tasks(study), jobs, backend, scheduler, progress)
+    table = rows(trials)
+    curve = nominal_reachable(study) if study.spec.tracking is not None else None
+    paths: dict[str, Trajectory] = {}
+    if curve is not None:
+        sine = np.sin(np.linspace(0, 2 * np.pi, 100))[:, None]
+        for name, (center, amplitude) in trajectories(study, curve).items():
+            distance = curve.distance(center[None, :] + amplitude[None, :] * sine)
+            paths[name] = Trajectory(center, amplitude, float(distance.max()))
+    return StudyResult(study, trials, table, paths, curve, study_tests(study, table, list(paths)))
 
 
 def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = "joblib",
