@@ -49,6 +49,10 @@ class StepRecord:
         measurement: the measurement the step read (input joints, pad forces).
         host_t: the host's monotonic clock at the read [s].
         detail: what went wrong, when an error inside the step became a fault.
+        state: the :class:`~qprender.state.RenderState` the step rendered from (J at the
+            pose, with its LU factors), ``None`` when it did not render; kept so that a
+            trace needs no second Jacobian (``state.rendered_torque(tau_sensed)`` is the
+            torque the device applied on the finger).
     """
 
     t: float
@@ -65,6 +69,7 @@ class StepRecord:
     measurement: Measurement | None = None
     host_t: float = float("nan")
     detail: str = ""
+    state: RenderState | None = None
 
 
 #: Periods the device may report DISABLED while it is commanded enabled (the round trip of
@@ -232,6 +237,7 @@ class Controller:
         x = np.full(kin.n, np.nan)
         x_d = np.full(kin.n, np.nan)
         proxy: Proxy | None = None
+        rendered: RenderState | None = None
         desired = np.full(m, np.nan)
         if not faults & _NO_RENDER:
             stage = Fault.KINEMATICS
@@ -254,6 +260,7 @@ class Controller:
                 if not proxy.status.is_solver_answer:
                     faults.add(Fault.SOLVER_FALLBACK)
                 desired = proxy.tau_a
+                rendered = state
                 self._x = x
         late = 0.0 if now is None else self._clock() - now
         if age + late > limits.stale_after:  # the step overran: its sample is too old
@@ -274,7 +281,8 @@ class Controller:
         if not out.faults & _NO_RENDER:
             self._previous = meas
         record = StepRecord(meas.t, x, x_d, proxy, out.force, command, out.faults,
-                            out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail)
+                            out.mode, meas.tau_a, meas.q_a, compute, meas, host_t, detail,
+                            rendered)
         if self.records is not None:
             self.records.append(record)
         for listener in self.listeners:

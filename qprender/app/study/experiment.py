@@ -155,10 +155,8 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
     statuses: dict[str, int] = {}
     for r in records:
         p = r.proxy
-        assert p is not None and r.measurement is not None
+        assert p is not None and r.measurement is not None and r.state is not None
         meas = r.measurement
-        J = kin.jacobian(meas.q, r.x)
-        state = RenderState.from_jacobian(r.x, J, kin.m)
         rows["t"].append(r.t)
         rows["x"].append(r.x)
         rows["x_d"].append(r.x_d)
@@ -166,7 +164,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         rows["gamma_d"].append(p.gamma_d)
         rows["gamma_star"].append(p.gamma_r if p.gamma_star is None else p.gamma_star)
         rows["gamma_cmd"].append(p.gamma_r)
-        rows["gamma_act"].append(state.rendered_torque(meas.tau_a))
+        rows["gamma_act"].append(r.state.rendered_torque(meas.tau_a))
         rows["gamma_pads"].append(kin.pad_torques(meas.pad_forces, meas.q, r.x))
         rows["force"].append(r.force)
         rows["q_a"].append(r.q_a)
