@@ -33,13 +33,13 @@ SLOW_TESTS = frozenset({
     "test_bench.py::test_a_short_soak_finds_no_unsafe_command_and_memory_stays_flat",
     "test_stiffness.py::test_rls_converges_to_the_simulated_fingers_stiffness",
     "test_stiffness.py::test_rls_recovers_a_known_stiffness_to_5_percent",
-    "test_plugins.py::test_validate_and_run_a_config_that_names_all_three",
+    "test_registry.py::test_validate_and_run_a_config_that_names_all_three",
     "test_figures.py::test_the_run_plots_say_what_they_draw",
     "test_safety.py::test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe",
     "test_constraints.py::TestEnergyTank::test_passive_for_any_motion_within_the_margin",
 })
 #: Every parameter of these tests is slow.
-SLOW_PREFIXES = ("test_simulator.py::test_every_scenario_runs_under_every_strategy[",)
+SLOW_PREFIXES = ("test_sim.py::test_every_scenario_runs_under_every_strategy[",)
 
 
 @pytest.hookimpl(tryfirst=True)  # before -k and -m deselect anything

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,39 @@ FINGER_DBC = FINGER_DIR / "can.dbc"
 HAND_DIR = DEVICES / "hand"
 HAND_FILE = HAND_DIR / "device.yaml"
 HAND_CONFIGS = HAND_DIR / "configs"
+#: the shipped devices' names
+DEVICE_NAMES = ("index_finger", "hand")
+#: every shipped run file (the study configs: tests/test_study.py; the two-process bench's:
+#: tests/test_hil_bench.py)
+RUN_CONFIGS = sorted(p for d in DEVICE_NAMES for p in (DEVICES / d / "configs").glob("*.yaml")
+                     if "study" not in p.stem and "bench" not in p.stem)
+#: the shipped ForceSpace grasp's run file, as text (the base of every edited config)
+GOOD = (FINGER_CONFIGS / "grasp-force-space.yaml").read_text()
+
+
+def write_run(tmp_path: Path, text: str) -> Path:
+    """``text`` as ``run.yaml`` in ``tmp_path``, beside a copy of the finger's device.yaml
+    (its ``../device.yaml`` made ``device.yaml``)."""
+    (tmp_path / "device.yaml").write_text(FINGER_FILE.read_text())
+    p = tmp_path / "run.yaml"
+    p.write_text(text.replace("../device.yaml", "device.yaml"), encoding="utf-8")
+    return p
+
+
+def line_of(text: str, needle: str) -> int:
+    """The 1-based number of the first line of ``text`` holding ``needle``."""
+    return next(i for i, line in enumerate(text.splitlines(), 1) if needle in line)
+
+
+def grasp_controller(stack: ExitStack) -> Controller:
+    """The controller of the shipped ForceSpace grasp, on its simulator (closed with
+    ``stack``), built as ``qprender run`` builds it."""
+    from qprender.app.assembly import build_controller, build_device
+    from qprender.app.config import load_config
+
+    run = load_config(FINGER_CONFIGS / "grasp-force-space.yaml")
+    device, sim = build_device(run, 0, stack)
+    return build_controller(run, device, sim)
 
 
 def run(device: Device, renderer: Renderer, scenario: Scenario, steps: int, dt: float,

@@ -57,7 +57,7 @@ MUTATIONS = (
              ("tests/test_safety.py::test_rearm_ramps_again_from_zero_on_a_late_clock",)),
     Mutation("hold-limit", "qprender/control/safety.py",
              "            if self._held > lim.hold_periods:",
-             "            if False:", ("tests/test_safety.py", "tests/test_controller_faults.py")),
+             "            if False:", ("tests/test_safety.py", "tests/test_controller.py")),
     Mutation("hold-decay", "qprender/control/safety.py",
              "            self._last = self._last * (1.0 - 1.0 / (lim.hold_periods + 2 - "
              "self._held))\n", "",
@@ -84,18 +84,18 @@ MUTATIONS = (
     Mutation("device-fault-bit", "qprender/control/controller.py",
              "        if status & DeviceStatus.FAULT:\n"
              "            faults.add(Fault.DEVICE_FAULT)\n",
-             "", ("tests/test_controller_faults.py",)),
+             "", ("tests/test_controller.py",)),
     Mutation("disabled-bit", "qprender/control/controller.py",
              "        if status & DeviceStatus.DISABLED and self._enabled_streak > DISABLED_GRACE:",
-             "        if False:", ("tests/test_controller_faults.py",)),
+             "        if False:", ("tests/test_controller.py",)),
     Mutation("stale-age", "qprender/control/controller.py",
              "        if age + late > limits.stale_after:",
              "        if False:",
-             ("tests/test_controller_faults.py::test_an_overrunning_step_drops_its_command",)),
+             ("tests/test_controller.py::test_an_overrunning_step_drops_its_command",)),
     Mutation("step-errors", "qprender/control/controller.py",
              "            except Exception as exc:  # nothing escapes the step",
              "            except ArithmeticError as exc:  # nothing escapes the step",
-             ("tests/test_controller_faults.py",)),
+             ("tests/test_controller.py",)),
     Mutation("can-state-timeout", "qprender/can/device.py",
              "        if stale:\n            status |= DeviceStatus.STALE", "        if False:\n"
              "            pass", ("tests/test_can_device.py::test_emulator_silence_makes_the_"
@@ -122,7 +122,7 @@ MUTATIONS = (
              "    if not cmd <= 1.0:\n", "    if False:\n", ("tests/test_guard.py",)),
     Mutation("rating", "qprender/app/config.py",
              "    if spec.safety.max_force_N > rating:", "    if False:",
-             ("tests/test_config_cli.py::test_limits_are_checked_against_the_device_and_"
+             ("tests/test_config.py::test_limits_are_checked_against_the_device_and_"
               "bounded",)),
     Mutation("signal-shield", "qprender/control/signals.py",
              "        if self._shielded:\n", "        if False:\n",

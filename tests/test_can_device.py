@@ -4,7 +4,6 @@ no virtual bus may leak out of a test."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import can
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 
 import qprender as qr
-from qprender.can import FaultCode, Protocol
+from qprender.can import FaultCode
 from qprender.can.device import CanDevice, open_bus
 from qprender.can.emulator import Emulator
 from qprender.control import Controller, SafetyFilter, SafetyLimits, SafetyMode
@@ -20,57 +19,8 @@ from qprender.device import Command, CommandMode, DeviceStatus
 from qprender.scenarios import TrajectoryTracking
 from qprender.sim import Simulator
 
-from .helpers import ROOT, command
-
-DEVICE = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
-PROTOCOL = Protocol(ROOT / "devices" / "index_finger" / "can.dbc", nodes=5)
-DT = 1e-3
-
-
-def noiseless() -> qr.DeviceDescription:
-    """The device with its sensor noise off (quantisation and ranges kept)."""
-    s = DEVICE.sensors
-    quiet = {name: getattr(s, name).model_copy(update={"noise_std": 0.0})
-             for name in ("stroke_m", "force_N", "fsr_N")}
-    quiet["potentiometer"] = s.potentiometer.model_copy(update={"noise_std_deg": 0.0})
-    return dataclasses.replace(DEVICE, sensors=s.model_copy(update=quiet))
-
-
-def pair(name: str, seed: int = 0, actuator: str = "force_source",
-         device: qr.DeviceDescription = DEVICE,
-         **emulator_kw: float) -> tuple[CanDevice, Emulator, Simulator]:
-    sim = Simulator(device, actuator=actuator, seed=seed)  # type: ignore[arg-type]
-    device_bus = open_bus("virtual", name, 1_000_000)
-    emulator = Emulator(device_bus, PROTOCOL, sim, **emulator_kw)
-    host_bus = open_bus("virtual", name, 1_000_000)
-    mode = CommandMode.FORCE if actuator == "force_source" else CommandMode.PWM
-    host = CanDevice(DEVICE.kinematics, PROTOCOL, host_bus, mode, clock=lambda: sim.t,
-                     timeout=0.0025, after_write=emulator.step)
-    return host, emulator, sim
-
-
-def drain(bus: can.BusABC) -> list[can.Message]:
-    """Every frame waiting on ``bus``."""
-    frames = []
-    while (msg := bus.recv(timeout=0.0)) is not None:
-        frames.append(msg)
-    return frames
-
-
-def driven_pair(name: str, force: float) -> tuple[CanDevice, Emulator, Simulator, can.BusABC]:
-    """A host–emulator pair that has been commanded ``force`` for 5 periods, and a sniffer on
-    its bus with those frames already drained."""
-    host, emulator, sim = pair(name)
-    sniffer = open_bus("virtual", name, 1_000_000)
-    for _ in range(5):
-        host.write(command("force", [force]))
-    drain(sniffer)
-    return host, emulator, sim, sniffer
-
-
-def close(host: CanDevice, emulator: Emulator) -> None:
-    host.close()
-    emulator.bus.shutdown()
+from .can_pairs import DEVICE, DT, PROTOCOL, close, drain, driven_pair, noiseless, pair
+from .helpers import command
 
 
 def test_closed_loop_over_can_matches_the_in_process_simulator() -> None:
@@ -100,29 +50,6 @@ def test_closed_loop_over_can_matches_the_in_process_simulator() -> None:
     assert np.isfinite(over_can).all()
     err = np.abs(over_can[:, 1:] - in_process[:, 1:])
     assert np.degrees(err.max()) < 0.05
-
-
-def test_host_silence_zeroes_the_force_within_timeout_plus_one_period() -> None:
-    host, emulator, sim = pair("silence", heartbeat_timeout=0.02)
-    for _ in range(30):
-        host.write(command("force", [5.0]))
-    assert sim.truth().tau_a[0] > 4.0
-    silent_from = sim.t
-    while sim.t < silent_from + 0.02 + DT - 1e-12:  # the host stops; the firmware runs on
-        emulator.step()
-    assert emulator.faults_sent == [(1, FaultCode.HOST_HEARTBEAT_TIMEOUT)]
-    assert sim._command[0] == 0.0 and not sim._enabled
-    host._drain()
-    assert host.device_faults and host.read().status & DeviceStatus.FAULT
-    close(host, emulator)
-
-
-def test_no_heartbeat_ever_means_never_armed() -> None:
-    host, emulator, _ = pair("never", heartbeat_timeout=0.01)
-    for _ in range(12):
-        emulator.step()
-    assert emulator.faults_sent == [(1, FaultCode.NEVER_ARMED)]
-    close(host, emulator)
 
 
 def test_emulator_silence_makes_the_host_go_safe() -> None:
@@ -173,21 +100,6 @@ def test_counter_gaps_and_repeats_are_detected() -> None:
         rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     host.read()
     assert host.repeated_frames == 1 and host.lost_frames >= 3
-    rogue.shutdown()
-    close(host, emulator)
-
-
-def test_out_of_range_commands_trip_the_firmware() -> None:
-    host, emulator, sim = pair("range")
-    host.write(command("force", [1.0]))
-    rogue = open_bus("virtual", "range", 1_000_000)
-    # in sequence (the host's next counter), so that the range check is what trips
-    fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 2, "enable": 1, "pwm_duty": 0.5,
-                                               "counter": host._tx % 16}, 1)
-    rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-    emulator.step()  # a PWM command to a force-mode finger: out of range
-    assert (1, FaultCode.COMMAND_OUT_OF_RANGE) in emulator.faults_sent
-    assert sim._command[0] == 0.0
     rogue.shutdown()
     close(host, emulator)
 
@@ -381,21 +293,6 @@ def test_a_bus_that_cannot_open_is_a_device_error_naming_it(tmp_path: Path) -> N
         open_bus("slcan", str(tmp_path / "no-such-tty"), 1_000_000, sleep_after_open=0)
 
 
-def test_a_firmware_fault_latches_and_reaches_the_host() -> None:
-    host, emulator, _ = pair("firmware-fault")
-    try:
-        host.arm()
-        emulator.fault(1, FaultCode.SENSOR_FAULT)
-        assert emulator.nodes[0].latched is FaultCode.SENSOR_FAULT
-        host.write(Command.zero(CommandMode.FORCE, 1, enable=True))
-        assert host.read().status & DeviceStatus.FAULT
-        assert (1, FaultCode.SENSOR_FAULT) in host.device_faults
-        host.arm()  # the handshake clears the latch
-        assert emulator.nodes[0].latched is None
-    finally:
-        close(host, emulator)
-
-
 class SteppedClock:
     """The one clock of a host and its firmware: the firmware runs a period each time the
     clock passes one (as its own process would), whatever the host is doing."""
@@ -554,30 +451,6 @@ def test_a_link_lost_while_arming_is_a_device_error() -> None:
     with pytest.raises(qr.device.DeviceError, match=r"CAN link failed.*serial device"):
         host.arm()
     host.close()
-
-
-def test_a_second_source_of_commands_latches_the_counter_fault() -> None:
-    """A third node sends its own COMMAND frames (20 N) while the host commands: the
-    firmware applies at most one of them, then latches COMMAND_COUNTER (failed first: the
-    counter check was discarded and the rogue 20 N was applied every period)."""
-    host, emulator, sim = pair("rogue-command")
-    try:
-        host.arm()
-        rogue = open_bus("virtual", "rogue-command", 1_000_000)
-        applied = 0
-        for k in range(200):
-            fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 1, "enable": 1,
-                                                       "force_setpoint": 20.0,
-                                                       "counter": k % 16}, 1)
-            host.write(command("force", [0.0], enable=False))  # the host, latched safe
-            rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-            emulator.step()  # a firmware period in which the rogue's frame came last
-            applied += int(sim._enabled and sim._command[0] == 20.0)
-        assert applied <= 1, applied
-        assert (1, FaultCode.COMMAND_COUNTER) in emulator.faults_sent
-        rogue.shutdown()
-    finally:
-        close(host, emulator)
 
 
 def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:

@@ -30,6 +30,7 @@ import pytest
 from sybil import Example, Sybil
 from sybil.parsers.markdown import CodeBlockParser, SkipParser
 
+from qprender.control.summary import RunSummary
 from qprender.resources import devices_dir
 from qprender.yamlio import read_yaml
 
@@ -147,3 +148,14 @@ def test_a_failing_block_fails_the_test(tmp_path: Path) -> None:
     assert len(failures) == 4, failures
     assert "boom" in failures[0] and "exit 1" in failures[1] and "given twice" in failures[2]
     assert "exit 2" in failures[3] and "strategy.name" in failures[3]
+
+
+def test_the_snippet_of_docs_control_loop_runs() -> None:
+    text = (ROOT / "docs" / "control-loop.md").read_text(encoding="utf-8")
+    blocks = text.split("```python\n")[1:]
+    assert blocks, "docs/control-loop.md has no python snippet"
+    for block in blocks:
+        namespace: dict[str, object] = {}
+        exec(compile(block.split("```")[0], "docs/control-loop.md", "exec"), namespace)
+        summary = namespace["summary"]
+        assert isinstance(summary, RunSummary) and summary.steps == 2000

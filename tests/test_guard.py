@@ -264,33 +264,6 @@ def test_row_violations_of_a_non_finite_or_overflowing_z_never_pass(bad) -> None
         assert not guard.inequality_violation(qp, z) <= 1.0
 
 
-def test_the_kernels_are_compiled_before_a_step_and_never_in_one() -> None:
-    """The compiled kernels (qprender.kernels) are ready before the first control period,
-    for read-only float64 arrays of any layout, and a renderer's steps (every strategy,
-    with and without rows, closed form and daqp) compile nothing."""
-    from qprender.kernels import compiled as kernels
-
-    from .generators import STRATEGIES, make_case, strategy_for
-
-    compiled = (kernels._max_row_violation, kernels._all_finite, kernels._one_column,
-                kernels._lu_solve_transposed, kernels._normalize_rows, kernels._kkt_solution,
-                kernels._reduced, kernels._intervals, kernels._clip)
-    before = [list(k.signatures) for k in compiled]
-    assert all(before)
-    for name in STRATEGIES:
-        for n, m, rows in ((4, 2, []), (4, 2, [qr.ActuatorSaturation(0.05)]),
-                           (3, 1, [qr.ActuatorSaturation(0.05)])):
-            case = make_case(7, n, m)
-            for solver in ("closed-form", "daqp"):
-                if solver == "closed-form" and rows and m > 1:
-                    continue  # the rows couple two actuators: a QP solver's problem
-                renderer = qr.Renderer(strategy_for(name, case), rows, solver=solver)
-                assert renderer.step(case.state, case.x_d).status.is_solver_answer
-    assert [list(k.signatures) for k in compiled] == before
-    with pytest.raises(TypeError):  # another type is refused, not compiled
-        kernels._clip(np.zeros(1, dtype=np.int64), np.zeros(1), np.ones(1), 1e-12)
-
-
 @settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), size=st.integers(0, 12),
        spoil=st.sampled_from([None, np.nan, np.inf, -np.inf, 1e308]), strided=st.booleans())

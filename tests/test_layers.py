@@ -247,3 +247,54 @@ def test_the_study_report_and_figures_import_nothing_that_computes() -> None:
 def test_a_planted_computing_import_of_the_report_is_found() -> None:
     assert computing_imports(planted(GRAPH, [(f"{STUDY}.report", f"{STUDY}.runner")])) == [
         f"{STUDY}.report -> {STUDY}.runner"]
+
+
+#: The tests mirror the code: a module ``qprender.<package>.<module>`` of the core or of the
+#: device layer is tested in ``tests/test_<package>.py`` (where the package is the unit:
+#: the strategies, the constraints, the solvers, ...), ``tests/test_<module>.py`` or
+#: ``tests/test_<package>_<module>.py``; a top-level module in ``tests/test_<module>.py``.
+TEST_FILES = frozenset(p.name for p in (ROOT / "tests").glob("test_*.py"))
+
+
+def untested(modules: Iterable[str], test_files: frozenset[str] = TEST_FILES) -> list[str]:
+    """The modules of layers 0 and 1 (packages' ``__init__`` aside) without a test file."""
+    out = []
+    for module in modules:
+        parts = module.split(".")[1:]
+        if (module == FACADE or layer_of(module) == 2
+                or (PACKAGE.joinpath(*parts) / "__init__.py").is_file()):
+            continue
+        names = {f"test_{parts[0]}.py", f"test_{parts[-1]}.py", f"test_{'_'.join(parts)}.py"}
+        if not names & test_files:
+            out.append(module)
+    return sorted(out)
+
+
+def test_every_core_and_device_module_has_its_test_file() -> None:
+    assert untested(GRAPH) == []
+
+
+def test_a_module_without_a_test_file_is_found() -> None:
+    assert untested([*GRAPH, "qprender.can.rogue", "qprender.control.rogue"]) == [
+        "qprender.can.rogue", "qprender.control.rogue"]
+    # a package with a file of its own is the unit: any of its modules is covered
+    assert untested(["qprender.kinematics.rogue"]) == []
+    assert untested(["qprender.can.codec"], TEST_FILES - {"test_can_codec.py"}) == [
+        "qprender.can.codec"]
+
+
+def layout_names(readme: str) -> set[str]:
+    """The files and folders README's Layout section names (``state.py``, ``sim/``)."""
+    section = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    return set(re.findall(r"`(?:qprender/)?(\w+(?:\.py|/))`", section))
+
+
+def test_readme_layout_names_every_module_and_package_of_the_tree() -> None:
+    tree = {p.name + "/" if p.is_dir() else p.name for p in PACKAGE.iterdir()
+            if (p.suffix == ".py" or (p / "__init__.py").is_file())
+            and p.name not in ("__init__.py", "__main__.py")}
+    named = layout_names((ROOT / "README.md").read_text(encoding="utf-8"))
+    assert sorted(tree - named) == [], "README's Layout does not name these"
+    files = {p.name for p in PACKAGE.rglob("*.py")}
+    assert sorted(n for n in named if n.endswith(".py") and n not in files) == [], \
+        "README's Layout names files that are not in the package"

@@ -10,6 +10,9 @@ from hypothesis import strategies as st
 import qprender as qr
 from qprender.errors import InvalidStateError
 
+J_A = np.array([[60.0], [-10.0]])
+J_P = np.array([[1.8], [-10.0]])
+
 
 def _arrays(n: int = 3, m: int = 1, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
@@ -90,24 +93,47 @@ def test_import_qprender_loads_the_core_only() -> None:
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
-@settings(max_examples=300, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), data=st.data())
-def test_the_compiled_transposed_lu_solve_equals_lapacks(seed: int, n: int, data) -> None:
-    """kernels.lu_solve_transposed against LAPACK's getrs (trans=1) on the same factors."""
-    from scipy.linalg import lapack
+@pytest.mark.parametrize(
+    ("kwargs", "argument"),
+    [
+        ({"x": [np.nan, 0.0], "J_a": J_A, "J_p": J_P}, "x"),
+        ({"x": [0.0, 0.0], "J_a": [[np.inf], [1.0]], "J_p": J_P}, "J_a"),
+        ({"x": [0.0, 0.0], "J_a": J_A, "J_p": [[1.0], [np.nan]]}, "J_p"),
+        ({"x": [0.0, 0.0], "J_a": J_A, "J_p": np.zeros((2, 2))}, "J_p"),
+        ({"x": [0.0, 0.0, 0.0], "J_a": J_A, "J_p": J_P}, "J_a"),
+        ({"x": [0.0, 0.0], "J_a": np.zeros((2, 0)), "J_p": np.eye(2)}, "J_a"),
+        ({"x": [0.0, 0.0], "J_a": J_A, "J_p": J_P, "qdot_a": [1.0, 2.0]}, "qdot_a"),
+        ({"x": [0.0, 0.0], "J_a": J_A, "J_p": J_P, "qdot_a": [np.nan]}, "qdot_a"),
+        ({"x": [0.0, 0.0], "J_a": J_A, "J_p": J_P, "dt": 0.0}, "dt"),
+        ({"x": [[0.0, 0.0]], "J_a": J_A, "J_p": J_P}, "x"),
+        ({"x": ["a", 0.0], "J_a": J_A, "J_p": J_P}, "x"),
+    ],
+)
+def test_render_state_names_the_bad_argument(kwargs: dict, argument: str) -> None:
+    with pytest.raises(qr.InvalidStateError) as err:
+        qr.RenderState(**kwargs)
+    assert err.value.argument == argument
+    assert str(err.value).startswith(argument + ":")
+    assert isinstance(err.value, ValueError)
 
-    from qprender.kernels import compiled
 
-    m = data.draw(st.integers(1, n))
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 15), decades=st.integers(0, 12))
+def test_rcond_estimate_and_rendered_torque(seed: int, n: int, decades: int) -> None:
+    """The LU-based state: rcond (LAPACK gecon, 1-norm) brackets the 2-norm σ_min/σ_max
+    (κ₁ is within a factor n of κ₂, and gecon never underestimates rcond₁), and γ_r solves
+    Jᵀγ_r = [τ_a; 0] to round-off."""
     rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3, (1, n)) + 0.1 * np.eye(n)
-    lu, piv, info = lapack.dgetrf(A)
-    assert info == 0
-    tau = rng.normal(size=m)
-    rhs = np.zeros(n)
-    rhs[:m] = tau
-    want = lapack.dgetrs(lu, piv, rhs, trans=1)[0]
-    got = compiled.lu_solve_transposed(lu, piv, tau)
-    scale = float(np.abs(np.linalg.solve(A.T, rhs)).max())
-    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15 * np.linalg.cond(A) * scale)
-    np.testing.assert_allclose(A.T @ got, rhs, atol=1e-9 * (1 + np.abs(A).max() * scale))
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    J = U @ np.diag(np.logspace(0, -decades, n)) @ V.T
+    m = max(1, n // 3)
+    state = qr.RenderState(rng.normal(size=n), J[:, :m], J[:, m:])
+    s = np.linalg.svd(J, compute_uv=False)
+    rcond2 = s[-1] / s[0]
+    assert rcond2 / n * (1 - 1e-9) <= state.rcond <= 10 * n * rcond2
+    if not state.degenerate:
+        tau = rng.normal(size=m)
+        gamma = state.rendered_torque(tau)
+        rhs = np.concatenate((tau, np.zeros(n - m)))
+        assert np.allclose(J.T @ gamma, rhs, atol=1e-9 * np.abs(J).sum() * np.abs(gamma).max())

@@ -257,7 +257,7 @@ def test_a_solver_backend_plugin_is_available_by_name_and_still_guarded() -> Non
     from qprender.solvers.registry import NATIVE
 
     NATIVE.register("exact", "qprender.solvers.closed_form:ClosedFormBackend")
-    NATIVE.register("liar", "tests.test_plugins:LyingBackend")
+    NATIVE.register("liar", "tests.test_registry:LyingBackend")
     NATIVE.register("absent", "qprender_no_such_solver:Backend")
     try:
         assert {"exact", "liar"} <= set(available_solvers())

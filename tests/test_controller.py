@@ -3,7 +3,12 @@ nothing escapes :meth:`Controller.step`, and device status bits are obeyed."""
 
 from __future__ import annotations
 
+import gc
+import math
+import weakref
+from collections import deque
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import replace
 from typing import Any
 
@@ -11,13 +16,14 @@ import numpy as np
 import pytest
 
 import qprender as qr
-from qprender.control import Controller, Fault, SafetyFilter, SafetyLimits, SafetyMode
+from qprender.control import Controller, Fault, SafetyFilter, SafetyLimits, SafetyMode, StepRecord
+from qprender.control.controller import RECENT_RECORDS
 from qprender.device import Command, CommandMode, Device, DeviceStatus, Measurement
 from qprender.kinematics import Kinematics
 from qprender.scenarios import VirtualGrasp
 from qprender.sim import Simulator
 
-from .helpers import ROOT
+from .helpers import ROOT, delivered_energy, grasp_controller
 
 DEVICE = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
 HAND = qr.load_device(ROOT / "devices" / "hand" / "device.yaml")
@@ -327,3 +333,59 @@ def test_a_listener_that_raises_never_breaks_the_step_and_trips_the_safe_state()
     assert "No space left on device" in second.detail and "broken" in second.detail
     controller.step()
     assert len(calls) == 1  # dropped
+
+
+def test_listeners_get_every_record_in_order_and_none_are_kept() -> None:
+    with ExitStack() as stack:
+        ctrl = grasp_controller(stack)
+        ctrl.records = None
+        seen: list[StepRecord] = []
+        ctrl.add_listener(seen.append)
+        ctrl.start()
+        returned = [ctrl.step() for _ in range(50)]
+    assert seen == returned  # the very objects, in order
+
+
+def test_a_controller_without_records_retains_no_step() -> None:
+    with ExitStack() as stack:
+        ctrl = grasp_controller(stack)
+        ctrl.records = None
+        ctrl.start()
+        refs = [weakref.ref(ctrl.step()) for _ in range(20)]
+        for _ in range(5):
+            ctrl.step()
+        gc.collect()
+    assert all(r() is None for r in refs)
+
+
+def test_the_default_records_are_a_bounded_ring() -> None:
+    with ExitStack() as stack:
+        ctrl = grasp_controller(stack)
+        assert isinstance(ctrl.records, deque) and ctrl.records.maxlen == RECENT_RECORDS
+        ctrl.records = deque(maxlen=7)
+        ctrl.start()
+        last = [ctrl.step() for _ in range(30)][-7:]
+    assert list(ctrl.records) == last
+
+
+def test_delivered_works_are_per_actuator_force_times_stroke_increment() -> None:
+    """A hand-computed sequence: work_k = Σ force_k · (q_a,k+1 − q_a,k), steps with a
+    non-finite stroke left out; delivered_energy is their sum."""
+    from qprender.control.controller import delivered_works
+    from qprender.control.safety import SafetyMode
+    from qprender.device import Command, CommandMode
+
+    def record(force: list[float], q_a: list[float]) -> StepRecord:
+        z = np.zeros(2)
+        return StepRecord(t=0.0, x=z, x_d=z, proxy=None, force=np.array(force),
+                          command=Command(CommandMode.FORCE, np.array(force)),
+                          faults=frozenset(), mode=SafetyMode.ARMED, tau_sensed=np.array(force),
+                          q_a=np.array(q_a))
+
+    trial = [record([1.0, 2.0], [0.0, 0.0]), record([3.0, -1.0], [0.1, 0.2]),
+             record([0.5, 0.5], [float("nan"), 0.3]), record([0.0, 0.0], [0.4, 0.1])]
+    works = delivered_works(trial)
+    # step 0→1: (1·0.1, 2·0.2); 1→2 and 2→3 touch the NaN stroke and are left out
+    np.testing.assert_allclose(works, [0.1, 0.4], rtol=1e-15)
+    assert math.isclose(delivered_energy(trial), 0.5, rel_tol=1e-15)
+    assert delivered_works([]).shape == (0,)

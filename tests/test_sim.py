@@ -9,7 +9,7 @@ import pytest
 
 import qprender as qr
 from qprender.control import ForceLoop
-from qprender.device import Command, CommandMode, DeviceError, DeviceStatus
+from qprender.device import Command, CommandMode, DeviceStatus
 from qprender.device_description import LinearSensorFile, Range
 from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
 from qprender.sim import FingerModel, Simulator
@@ -125,20 +125,6 @@ def test_pad_readings_give_back_the_device_torque() -> None:
     pads = FINGER.kinematics.pad_forces(truth.gamma_dev, truth.q, truth.x)
     back = FINGER.kinematics.pad_torques(pads, truth.q, truth.x)  # type: ignore[attr-defined]
     np.testing.assert_allclose(back, truth.gamma_dev, rtol=1e-10)
-
-
-def test_device_interface_contract() -> None:
-    sim = Simulator(FINGER)
-    with sim:
-        assert isinstance(sim.read().t, float)
-        with pytest.raises(qr.ConfigurationError, match="force commands"):
-            sim.write(command("pwm", [0.1]))
-        with pytest.raises(qr.ConfigurationError, match="needs 1 values"):
-            sim.write(command("force", [0.1, 0.2]))
-    assert sim.closed
-    sim.close()  # idempotent
-    with pytest.raises(DeviceError, match="closed"):
-        sim.read()
 
 
 def test_non_finite_commands_never_move_the_actuator() -> None:

@@ -1,0 +1,306 @@
+"""The qprender command line (qprender.app.cli): every shipped config runs and logs, the
+embedded default, plot and export, exit codes, signals, the CAN commands, its conventions
+(version, help, units, 80 columns) and its advice."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import tomllib
+from typer.testing import CliRunner
+
+import qprender as qr
+from qprender.app.cli import app
+from qprender.app.log import read_log
+from qprender.resources import default_config
+
+from .helpers import ROOT, RUN_CONFIGS
+
+runner = CliRunner()
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs write their default logs into the current folder: keep them out of the repo."""
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.mark.parametrize("config", RUN_CONFIGS, ids=lambda p: f"{p.parent.parent.name}/{p.stem}")
+def test_every_shipped_config_runs_and_logs_every_step(config: Path, tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    result = runner.invoke(app, ["run", str(config), "--duration", "0.25", "--log", str(log)])
+    assert result.exit_code == 0, result.output
+    assert "run summary" in result.output and str(log) in result.output.replace("\n", "")
+    data = read_log(log)
+    assert data.steps == 250  # duration × rate
+    assert data.version == qr.__version__
+    if "can" in config.stem:  # the handshake and the final frame are in the log
+        what = [e["what"] for e in data.device]
+        assert what[0].startswith("armed") and what[-1].startswith("final disable frame sent")
+    assert data.config["sha256"] and "strategy" in data.config["resolved_json"]
+
+
+def test_run_without_argument_runs_the_embedded_default(tmp_path: Path) -> None:
+    assert default_config().is_file()
+    result = runner.invoke(app, ["run", "--duration", "0.2"])
+    assert result.exit_code == 0, result.output
+    assert "force_space" in result.output and "virtual_grasp" in result.output
+    assert len(list((tmp_path / "qprender-logs").glob("*.mcap"))) == 1
+
+
+def test_plot_and_export(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    assert runner.invoke(app, ["run", "--duration", "0.3", "--log", str(log)]).exit_code == 0
+    result = runner.invoke(app, ["plot", str(log), "--out", str(tmp_path / "fig")])
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
+    assert names == ["actuator.png", "angles.png", "energy.png", "step_times.png",
+                     "torques.png"]
+    assert all((tmp_path / "fig" / n).stat().st_size > 5000 for n in names)
+    csv_path = tmp_path / "run.csv"
+    result = runner.invoke(app, ["export", str(log), "--csv", str(csv_path)])
+    assert result.exit_code == 0, result.output
+    lines = csv_path.read_text().splitlines()
+    assert len(lines) == 301 and lines[0].startswith("t,x[0],x[1]")
+    pq_path = tmp_path / "run.parquet"
+    result = runner.invoke(app, ["export", str(log), "--parquet", str(pq_path)])
+    assert result.exit_code == 0, result.output
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(pq_path)
+    assert table.num_rows == 300 and "gamma_r[1]" in table.column_names
+    assert runner.invoke(app, ["export", str(log)]).exit_code == 2
+    assert runner.invoke(app, ["plot", str(tmp_path / "none.mcap")]).exit_code == 2
+
+
+def test_validate_and_info() -> None:
+    assert runner.invoke(app, ["validate", str(RUN_CONFIGS[0])]).exit_code == 0
+    result = runner.invoke(app, ["info"])
+    assert result.exit_code == 0 and "daqp" in result.output and "sim" in result.output
+
+
+def test_bad_duration_option_exits_2() -> None:
+    result = runner.invoke(app, ["run", "--duration", "-1"])
+    assert result.exit_code == 2 and "--duration" in result.output
+
+
+def test_a_latched_safe_state_exits_1(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The simulated sensors start returning NaN after 20 steps: the filter holds for
+    hold_periods, latches the safe state, and the run exits 1 naming the fault."""
+    import numpy as np
+
+    from qprender.app.schemas.devices import SimulationSchema
+    from qprender.device import Measurement
+
+    build = SimulationSchema.simulator
+
+    def broken(self: SimulationSchema, run: object, seed: int | None = None,
+               relaxed_user: bool = False) -> object:
+        sim = build(self, run, seed, relaxed_user)  # type: ignore[arg-type]
+        read = sim._read
+
+        def bad_read() -> Measurement:
+            m = read()
+            if sim.t > 0.02:
+                return Measurement(m.t, m.q_a * np.nan, m.q_p, m.tau_a, m.pad_forces)
+            return m
+
+        sim._read = bad_read  # type: ignore[method-assign]
+        return sim
+
+    monkeypatch.setattr(SimulationSchema, "simulator", broken)
+    result = runner.invoke(app, ["run", "--duration", "0.1"])
+    assert result.exit_code == 1, result.output
+    assert "safe state" in result.output and "non_finite_measurement" in result.output
+
+
+def test_the_package_list_holds_every_package() -> None:
+    declared = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                   ["packages"])
+    found = {".".join(p.relative_to(ROOT).parts[:-1])
+             for p in (ROOT / "qprender").rglob("__init__.py")}
+    assert found <= declared
+    assert "qprender.devices" in declared
+
+
+def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGTERM in the middle of a CAN run: the device sends its final disable frame, the
+    run exits 1 and says so."""
+    import os
+    import signal
+
+    import can
+
+    from qprender.app.cli import run as cli
+    from qprender.can import Protocol
+    from qprender.can.device import open_bus
+
+    protocol = Protocol(ROOT / "devices" / "index_finger" / "can.dbc")
+    sniffer = open_bus("virtual", "qprender-demo", 1_000_000)
+    real = cli.run_simulated
+
+    def interrupted(controller, steps, progress=None, stop=None):  # type: ignore[no-untyped-def]
+        def tick(i: int) -> None:
+            if progress is not None:
+                progress(i)
+            if i == 20:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        return real(controller, steps, tick, stop)
+
+    monkeypatch.setattr(cli, "run_simulated", interrupted)
+    config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    from qprender.control.signals import STOP_SIGNALS
+
+    # after a stop signal, `run` leaves the stop signals ignored (its process is ending);
+    # in-process here, so they are given back to pytest afterwards
+    saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    try:
+        result = runner.invoke(app, ["run", str(config), "--no-log"])
+        assert result.exit_code == 1, result.output
+        assert "interrupted by SIGTERM: the device was sent zero force" in result.output
+        frames: list[can.Message] = []
+        while (msg := sniffer.recv(timeout=0.0)) is not None:
+            frames.append(msg)
+        commands = [protocol.decode(f.arbitration_id, bytes(f.data)) for f in frames
+                    if f.arbitration_id == 0x100]
+        assert len(commands) > 20
+        assert commands[-1].values["enable"] == 0 and commands[-1].values["mode"] == 0
+        assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        sniffer.shutdown()
+
+
+def test_emulate_runs_the_firmware_and_reports_a_silent_host() -> None:
+    config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    result = runner.invoke(app, ["emulate", str(config), "--duration", "0.08"])
+    assert result.exit_code == 0, result.output
+    # at most 80 periods in 0.08 s at 1 kHz: a period the process was too late for is
+    # skipped, as a firmware timer would (never caught up in a burst)
+    periods = int(re.search(r"(\d+) periods", result.output).group(1))  # type: ignore[union-attr]
+    assert 0 < periods <= 80 and "never_armed" in result.output
+    result = runner.invoke(app, ["emulate", str(RUN_CONFIGS[0])])
+    assert result.exit_code == 2 and "emulate needs device.kind: can" in result.output
+
+
+def test_cli_conventions_version_help_units_and_choices() -> None:
+    from qprender import __version__
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"qprender {__version__}"
+    bare = runner.invoke(app, [])
+    assert "Usage" in bare.output and "run" in bare.output and "Missing command" not in \
+        bare.output
+    assert "run length [s]" in runner.invoke(app, ["run", "--help"]).output
+    assert "<config>-<time>" in runner.invoke(app, ["run", "--help"]).output
+    quick = str(ROOT / "devices" / "index_finger" / "configs" / "study-quick.yaml")
+    bogus = runner.invoke(app, ["study", quick, "--backend", "bogus"])
+    assert bogus.exit_code == 2 and "joblib" in bogus.output
+    lone = runner.invoke(app, ["study", quick, "--scheduler", "tcp://127.0.0.1:1"])
+    assert lone.exit_code == 2 and "--scheduler" in lone.output
+
+
+def test_shipped_configs_are_listed_and_copied_to_work_anywhere(tmp_path: Path) -> None:
+    listed = runner.invoke(app, ["configs"])
+    assert listed.exit_code == 0
+    for name in ("index_finger/grasp-force-space.yaml", "hand/grasp-force-space-can.yaml",
+                 "index_finger/study-quick.yaml"):
+        assert name in listed.output
+    for name in ("index_finger/grasp-force-space-can", "index_finger/study-quick.yaml"):
+        copied = runner.invoke(app, ["configs", "--copy", name, "--to", str(tmp_path)])
+        assert copied.exit_code == 0, copied.output
+    for copy in ("grasp-force-space-can.yaml", "study-quick.yaml"):
+        # the copy's relative paths were made absolute: it validates where it landed
+        result = runner.invoke(app, ["validate", str(tmp_path / copy)])
+        assert result.exit_code == 0, result.output
+    again = runner.invoke(app, ["configs", "--copy", "index_finger/study-quick.yaml", "--to",
+                                str(tmp_path)])
+    assert again.exit_code == 2 and "--force" in again.output
+    unknown = runner.invoke(app, ["configs", "--copy", "nothing.yaml"])
+    assert unknown.exit_code == 2 and "qprender configs" in unknown.output
+
+
+def test_info_folds_long_paths_instead_of_cutting_them() -> None:
+    result = CliRunner().invoke(app, ["info"], terminal_width=80)
+    assert result.exit_code == 0 and "…" not in result.output
+
+
+def test_a_safe_state_from_deadline_misses_comes_with_advice() -> None:
+    """What was measured against the period, and what to try (no timing in the test: the
+    statistics are given)."""
+    from qprender.app.cli.run import _advice
+    from qprender.control import Fault, RunStats
+
+    stats = RunStats(steps=100, deadline_misses=17)
+    for _ in range(100):
+        stats.compute.add(1.5e-3)
+        stats.lateness.add(4e-6)
+    text = _advice(Fault.DEADLINE_MISSES, stats, 1e-3)
+    assert "missed 17 deadlines of 1000 µs" in text and "Try a lower control.rate_hz" in text
+    assert "step p99 15" in text  # 1.5 ms, to within one bin
+    assert _advice(Fault.DEVICE_FAULT, stats, 1e-3) == ""
+
+
+def test_bench_and_study_tables_fit_80_columns(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from qprender.app.cli.bench import _control_table, _pacing_table, _render_tables
+    from qprender.app.cli.study import _study_digest
+
+    cell = SimpleNamespace(problem="index-finger-surrogate (n=2, m=1)",
+                           strategy="operational_space", constraints="saturation",
+                           solver="qpsolvers:clarabel", median_us=875.0, p99_us=1348.3,
+                           build_median_us=1.0, solve_median_us=1.0, iterations=3.0,
+                           max_deviation=1e-9, success_rate=1.0, ratio_to_floor=3.0,
+                           ratio_to_peer=1.0)
+    step = SimpleNamespace(setup="five fingers, CAN (virtual)", solver="daqp", median_us=750,
+                           p99_us=1459, max_us=2118, within_1ms=0.853, within_200us=0.0,
+                           wall_per_step_us=1950)
+    pace = SimpleNamespace(loop="controller (one finger, simulator)", seconds=1, steps=1000,
+                           deadline_misses=109, lateness_median_us=1.7,
+                           lateness_p99_us=946.8, lateness_max_us=999, compute_p99_us=1773)
+    metrics = [  # one row per trial, as metrics.csv
+        {"experiment": "grasp", "condition": "operational_space_rls_tank", "subject": 0,
+         "torque_error": 1.0, "delivered_energy": 0.016},
+        {"experiment": "grasp", "condition": "operational_space_rls_tank", "subject": 1,
+         "torque_error": 0.5, "delivered_energy": 0.010},
+        {"experiment": "tracking", "condition": "force_space", "subject": 0,
+         "torque_error": 0.861, "pose_error": 0.213}]
+    console = Console(width=80, record=True)
+    for table in (*_render_tables([cell], 80), _control_table([step]),
+                  _pacing_table([pace], None), _study_digest(metrics)):
+        console.print(table)
+    text = console.export_text()
+    assert "…" not in text and max(len(line) for line in text.splitlines()) <= 80
+    assert "qpsolvers:clarabel" in text and "operational_space_rls_tank" in text
+    assert "0.75" in text and "13" in text  # the grasp means: torque error, energy in mJ
+    wide = Console(width=160, record=True)
+    wide.print(*_render_tables([cell], 160))
+    assert "÷ floor" in wide.export_text()  # a wide terminal gets every column
+
+
+def test_a_log_that_cannot_be_written_stops_the_run_with_one_line(tmp_path: Path) -> None:
+    """`run --log /dev/full`: a fault at once (the safe state, the final frame), exit 1, the
+    log named as not kept, no "log:" line, no traceback (failed first: a traceback from
+    the log writer, after the final frame). A log path that cannot be opened is refused
+    before the first period (exit 2)."""
+    # a run that flushes (every 0.25 s of wall time) fails inside the loop, the safe state
+    # at once (listener_error); one whose writes all sat in the buffer fails at the close
+    for duration in ("3", "0.05"):
+        result = runner.invoke(app, ["run", "--duration", duration, "--log", "/dev/full"])
+        assert result.exit_code == 1, result.output
+        text = " ".join(result.output.split())
+        assert "could not be written" in text and "nothing was kept" in text, text
+        assert "listener_error" in text or "the run ended, but the log /dev/full" in text, text
+        assert "log: /dev/full" not in text and "Traceback" not in text
+        assert result.exception is None or isinstance(result.exception, SystemExit)
+    (tmp_path / "file").write_text("")  # a file where the folder should be
+    result = runner.invoke(app, ["run", "--duration", "0.3", "--log",
+                                 str(tmp_path / "file" / "x.mcap")])
+    assert result.exit_code == 2 and "--log: cannot write" in result.output, result.output
