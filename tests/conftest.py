@@ -8,12 +8,30 @@ from collections import defaultdict
 import pytest
 from hypothesis import HealthCheck, settings
 
+from qprender.solvers import available_solvers
+
 settings.register_profile(
     "default", deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
 )
 settings.register_profile("thorough", deadline=None, suppress_health_check=[HealthCheck.too_slow],
                           max_examples=2000)
 settings.load_profile(os.environ.get("QPRENDER_HYPOTHESIS", "default"))
+
+
+@pytest.fixture(scope="session", params=available_solvers())
+def solver(request: pytest.FixtureRequest) -> str:
+    """Every installed solver by name, the closed form included: a test that takes
+    ``solver`` runs once per solver (an optional one that is not installed is not listed).
+    Session-scoped, so that hypothesis may draw examples under it."""
+    name: str = request.param
+    return name
+
+
+@pytest.fixture(scope="session", params=[s for s in available_solvers() if s != "closed-form"])
+def qp_solver(request: pytest.FixtureRequest) -> str:
+    """Every installed QP solver (the closed form left out), one test each."""
+    name: str = request.param
+    return name
 
 #: Tests that take seconds each (measured with ``--durations``; about 4 of the suite's 6–8
 #: minutes): marked ``slow``, so ``pytest -m "not slow"`` is the quick subset. Whole files

@@ -182,6 +182,7 @@ def test_a_real_device_needs_saturation(tmp_path: Path) -> None:
 
 
 def test_an_unbounded_solver_is_refused_for_the_loop(tmp_path: Path) -> None:
+    pytest.importorskip("quadprog", reason="quadprog is in the optional extra [solvers]")
     path = write_run(tmp_path, GOOD.replace("name: daqp", "name: quadprog"))
     assert "quadprog" in path.read_text()
     result = runner.invoke(app, ["validate", str(path)])

@@ -18,8 +18,6 @@ import qprender as qr
 from .conftest import record_deviation
 from .generators import STRATEGIES, Case, closed_form_torque, hand_case, make_case, strategy_for
 
-SOLVERS = qr.available_solvers()
-
 #: Within this relative band of |τ_cf| = limit the saturation row is weakly active (zero
 #: multiplier, no strict complementarity): interior-point solvers then lose accuracy, the
 #: guard rejects their answer and the renderer falls back to the exact clipped closed form.
@@ -55,7 +53,6 @@ def smooth_sequence(seed: int, steps: int) -> list[Case]:
     return cases
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("strategy_name", STRATEGIES)
 def test_saturation_one_finger_matches_exact_clip_along_a_trajectory(strategy_name: str,
                                                                      solver: str) -> None:
@@ -83,7 +80,6 @@ def test_saturation_one_finger_matches_exact_clip_along_a_trajectory(strategy_na
     assert 0.3 * len(cases) < saturated < 0.7 * len(cases)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @settings(max_examples=100)
 @given(seed=st.integers(0, 2**32 - 1),
        fraction=st.floats(0.2, 1.8).filter(lambda f: abs(f - 1.0) > WEAKLY_ACTIVE_BAND))
@@ -99,7 +95,6 @@ def test_saturation_random_states_fresh_renderer(solver: str, seed: int, fractio
     assert_saturation_holds(proxy.tau_a, np.array([limit]))
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("seed", range(20))
 def test_weakly_active_saturation_still_gives_the_exact_clip(solver: str, seed: int) -> None:
     """limit = |τ_cf| exactly: the solver's answer or the fallback, the command is exact."""
@@ -117,24 +112,27 @@ def test_weakly_active_saturation_still_gives_the_exact_clip(solver: str, seed: 
 #: Interior-point solvers end within ~1e-7 relative of the optimum on badly scaled
 #: multi-actuator problems: at the guard's 1e-7 verify tolerance a few of their answers are
 #: rejected (then the exact fallback is sent). Active-set solvers must never be rejected.
-INTERIOR_POINT = {"clarabel", "qpsolvers:clarabel", "piqp", "proxqp"}
+#: Solvers whose "solved" answer the guard may reject now and then on a badly scaled hand
+#: state (interior point, and OSQP's ADMM: 1 of 400 native answers here, seed 73913 of the
+#: test below): the command is then the exact fallback. Their rejections are counted
+#: below; the active-set solvers and the closed form must answer every state.
+APPROXIMATE = {"clarabel", "qpsolvers:clarabel", "piqp", "proxqp", "osqp", "qpsolvers:osqp"}
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("strategy_name", STRATEGIES)
 @settings(max_examples=50)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_hand_saturation_separates_per_finger(strategy_name: str, solver: str, seed: int) -> None:
     """Five one-actuator fingers, block-diagonal: per-finger clipping is exact, and the
-    command always equals it (solver answer, or the fallback for an interior-point answer
-    the guard rejected)."""
+    command always equals it (solver answer, or the fallback for an approximate solver's
+    answer the guard rejected)."""
     case = hand_case(seed, fingers=5)
     strategy = strategy_for(strategy_name, case)
     tau_cf = closed_form_torque(strategy, case)[0]
     limit = 0.6 * np.abs(tau_cf) + 1e-9
     proxy = qr.render(case.state, case.x_d, strategy, [qr.ActuatorSaturation(limit)],
                       solver=solver, verify=True)
-    if solver in INTERIOR_POINT:
+    if solver in APPROXIMATE:
         assert proxy.status in (qr.Status.OK, qr.Status.FALLBACK), proxy.message
     else:
         assert proxy.status is qr.Status.OK, proxy.message
@@ -144,10 +142,11 @@ def test_hand_saturation_separates_per_finger(strategy_name: str, solver: str, s
     assert_saturation_holds(proxy.tau_a, limit)
 
 
-@pytest.mark.parametrize("solver", sorted(INTERIOR_POINT & set(SOLVERS)))
-def test_interior_point_rejections_are_rare(solver: str) -> None:
-    """Over 100 hand states × 4 strategies, at most 2 % of interior-point answers are
-    rejected by the guard, and every emitted command is the exact clip."""
+@pytest.mark.parametrize("solver", sorted(APPROXIMATE & set(qr.available_solvers())))
+def test_rejections_of_approximate_solvers_are_rare(solver: str) -> None:
+    """Over 100 hand states × 4 strategies, at most 2 % of an interior-point or ADMM
+    solver's answers are rejected by the guard, and every emitted command is the exact
+    clip."""
     rejected = total = 0
     for seed in range(100):
         case = hand_case(10_000 + seed, fingers=5)
@@ -173,7 +172,6 @@ def test_closed_form_refuses_coupled_rows_and_names_solvers() -> None:
         renderer.step(case.state, case.x_d)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_the_energy_rows_are_a_box_that_the_closed_form_clips(solver: str) -> None:
     """The tank's rows bound each τ_i alone: on a five-finger hand every solver, the
     closed form's exact clip included, gives the same command, within the rows."""
@@ -212,7 +210,6 @@ def test_coupled_saturation_on_a_generic_device(solver: str, seed: int, m: int) 
                                atol=1e-7 * np.abs(tau_cf).max())
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_rate_limit_holds_and_ramps_from_zero(solver: str) -> None:
     cases = smooth_sequence(11, 60)
     step = 0.05
@@ -229,7 +226,7 @@ def test_rate_limit_holds_and_ramps_from_zero(solver: str) -> None:
 
 
 @pytest.mark.parametrize("solver", [s for s in ("closed-form", "daqp", "osqp", "clarabel",
-                                                 "quadprog") if s in SOLVERS])
+                                                 "quadprog") if s in qr.available_solvers()])
 @settings(max_examples=100)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_proxy_joint_limits_hold_on_the_proxy_pose(solver: str, seed: int) -> None:

@@ -15,13 +15,11 @@ import qprender as qr
 from qprender import guard
 from qprender.app.config import build_strategy
 from qprender.problem import QP, AffineMap, ClosedForm, RenderProblem
-from qprender.solvers import available_solvers
 from qprender.solvers.base import Backend, SolverResult
 
 from .generators import Case, cases, hand_case, make_case
 
 #: Every backend that qprender can run here, native and generic.
-SOLVERS = [s for s in available_solvers() if s != "closed-form"]
 
 
 class Flipped(Backend):
@@ -43,10 +41,10 @@ class Flipped(Backend):
         raise NotImplementedError
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("problem", ["finger", "hand", "finger+tank"])
 def test_a_feasible_answer_of_the_wrong_sign_is_rejected_on_the_hot_path(
-        solver: str, problem: str) -> None:
+        qp_solver: str, problem: str) -> None:
+    solver = qp_solver
     case = make_case(3, 2, 1) if problem != "hand" else hand_case(3, 5)
     constraints: list[qr.Constraint] = [qr.ActuatorSaturation(1e3)]
     if problem == "finger+tank":  # a second box on the one actuator

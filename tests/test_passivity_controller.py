@@ -17,8 +17,6 @@ from qprender.resources import devices_dir
 
 from .test_observer import state
 
-SOLVERS = qr.available_solvers()
-
 
 def controller(initial: float = 0.0) -> qr.PassivityController:
     return qr.PassivityController(2e-5, 25.0, 500.0, trend_margin=1e-6, initial=initial,
@@ -58,7 +56,6 @@ def test_with_no_trusted_motion_a_deficit_gives_no_force() -> None:
     assert pc.energy < 0 and lo[0] == hi[0] == 0.0
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_the_rows_hold_on_every_solver(solver: str) -> None:
     renderer = qr.Renderer(qr.Naive(2.0), [controller(), qr.ActuatorSaturation(25.0)],
                            solver=solver, verify=True)

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import ClassVar
@@ -56,12 +57,16 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
-def installed(site: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """The plugin visible to this process (sys.path), the registries re-read."""
-    monkeypatch.syspath_prepend(str(site))
-    for registry in (STRATEGIES, SCENARIOS, DEVICES):
-        registry.refresh()
-    yield site
+def installed(site: Path) -> Iterator[Path]:
+    """The plugin visible to this process (sys.path), the registries re-read; afterwards
+    the plugin is off the path *before* they are re-read again (a test's own monkeypatch
+    is undone only after this teardown: the registries then still saw the plugin, and a
+    later test of the built-ins found it)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(str(site))
+        for registry in (STRATEGIES, SCENARIOS, DEVICES):
+            registry.refresh()
+        yield site
     for registry in (STRATEGIES, SCENARIOS, DEVICES):
         registry.refresh()
     run_config_model()  # back to the built-ins for the other tests
@@ -135,9 +140,8 @@ def test_a_plugin_scenario_pose_is_checked_against_the_joint_range(installed: Pa
         load_config(bad)
 
 
-@pytest.mark.parametrize("solver", [s for s in available_solvers() if s != "closed-form"])
 def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
-                                                             solver: str) -> None:
+                                                             qp_solver: str) -> None:
     """The plugin's weighted projection against each QP solver on random states (the rule
     for every strategy, plugins included): commands within 1e-6 relative."""
     from qprender_plugin_example import WeightedForceSpace
@@ -146,7 +150,7 @@ def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
         case = make_case(seed, 3, 1)
         strategy = WeightedForceSpace(case.k, [1.0, 4.0, 0.5])
         exact = qr.render(case.state, case.x_d, strategy, solver="closed-form")
-        got = qr.render(case.state, case.x_d, strategy, solver=solver)
+        got = qr.render(case.state, case.x_d, strategy, solver=qp_solver)
         assert got.status is qr.Status.OK, got.message
         scale = max(float(np.abs(exact.tau_a).max()), 1e-9)
         np.testing.assert_allclose(got.tau_a, exact.tau_a, atol=1e-6 * scale, rtol=0)

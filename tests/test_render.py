@@ -128,9 +128,6 @@ def test_applied_ignores_what_cannot_have_acted_and_reset_forgets() -> None:
     assert tank.energy == pytest.approx(0.5)
 
 
-SOLVERS = qr.available_solvers()
-
-
 SAFE = (qr.Status.OK, qr.Status.DEGENERATE, qr.Status.FALLBACK, qr.Status.ZERO_FORCE)
 
 
@@ -152,7 +149,6 @@ def assert_safe(proxy: qr.Proxy, limit: float | None = None) -> None:
         assert np.all(np.abs(proxy.tau_a) <= limit * (1 + 1e-7) + 1e-9)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_zero_passive_column(solver: str) -> None:
     """J_p = 0: the passive joint imposes nothing; J is singular."""
     state = qr.RenderState([0.1, 0.2], J_A, np.zeros((2, 1)))
@@ -163,7 +159,6 @@ def test_zero_passive_column(solver: str) -> None:
         assert_safe(proxy, 30.0)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_collinear_passive_columns(solver: str) -> None:
     J_a = np.array([[50.0], [-20.0], [10.0]])
     J_p = np.array([[1.0, 2.0], [-3.0, -6.0], [0.5, 1.0]])  # second column = 2 × first
@@ -174,7 +169,6 @@ def test_collinear_passive_columns(solver: str) -> None:
         assert_safe(proxy)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_tiny_user_stiffness_is_scale_invariant(solver: str) -> None:
     """K_st ≈ 0: x* depends only on the direction of K_stᵀJ_p, so 1e-30·K equals K."""
     state = qr.RenderState([0.1, 0.2], J_A, J_P)
@@ -186,7 +180,6 @@ def test_tiny_user_stiffness_is_scale_invariant(solver: str) -> None:
     np.testing.assert_allclose(proxy.tau_a, ref.tau_a, rtol=1e-6)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 def test_zero_user_stiffness_is_degenerate(solver: str) -> None:
     state = qr.RenderState([0.1, 0.2], J_A, J_P)
     proxy = qr.render(state, [0.4, 0.5], qr.OperationalSpace(1.0, np.zeros((2, 2))),
@@ -195,7 +188,6 @@ def test_zero_user_stiffness_is_degenerate(solver: str) -> None:
     assert_safe(proxy, 30.0)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("cond_power", [8, 13])
 def test_nearly_singular_jacobian(solver: str, cond_power: int) -> None:
     """cond(J) = 1e8 still renders; 1e13 is flagged DEGENERATE (or falls back); always
@@ -212,7 +204,6 @@ def test_nearly_singular_jacobian(solver: str, cond_power: int) -> None:
         assert_safe(proxy, 30.0)
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1e300])
 def test_non_finite_target_gives_zero_force(solver: str, bad: float) -> None:
     state = qr.RenderState([0.1, 0.2], J_A, J_P)

@@ -66,5 +66,3 @@ def test_the_grasp_cycle_closes_and_walls_each_joint() -> None:
     assert scenario.contact_time == 1.0
     np.testing.assert_allclose(scenario.target(5.0, np.radians([20.0, 20.0])),
                                np.radians([20.0, 20.0]))  # released: no pull back
-
-

@@ -153,6 +153,7 @@ HANG_H = [19311.342391243183, 181786.16554049277, -92578.3077069566, 120941.6806
 
 
 def test_the_fuzzed_qp_that_hung_proxqp_ends_within_its_bound() -> None:
+    pytest.importorskip("proxsuite", reason="proxqp is in the optional extra [solvers]")
     from qprender.solvers.generic import BOUNDS
 
     qp = qr.QP(np.array(HANG_P), np.array(HANG_Q), np.zeros((0, 2)), np.zeros(0),

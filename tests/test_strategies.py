@@ -16,10 +16,7 @@ import qprender as qr
 from .conftest import record_deviation
 from .generators import STRATEGIES, Case, cases, closed_form_torque, strategy_for
 
-SOLVERS = qr.available_solvers()
 
-
-@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("strategy_name", STRATEGIES)
 @settings(max_examples=300)
 @given(case=cases(max_n=15))
@@ -89,16 +86,15 @@ def test_rendered_torque_is_what_the_device_produces(strategy_name: str, case: C
     assert np.abs(tau[case.m:]).max(initial=0.0) <= 1e-9 * max(1.0, np.abs(proxy.tau_a).max())
 
 
-def test_fully_actuated_force_space_renders_the_desired_torque() -> None:
+def test_fully_actuated_force_space_renders_the_desired_torque(solver: str) -> None:
     """m = n: the constraint vanishes and every strategy's proxy is the desired torque."""
     rng = np.random.default_rng(3)
     J = rng.standard_normal((3, 3)) + 3 * np.eye(3)
     state = qr.RenderState(np.zeros(3), J)
     x_d = np.array([0.1, -0.2, 0.3])
-    for solver in SOLVERS:
-        proxy = qr.render(state, x_d, qr.ForceSpace(2.0), solver=solver, verify=True)
-        assert proxy.status is qr.Status.OK
-        np.testing.assert_allclose(proxy.gamma_r, 2.0 * x_d, rtol=1e-7)
+    proxy = qr.render(state, x_d, qr.ForceSpace(2.0), solver=solver, verify=True)
+    assert proxy.status is qr.Status.OK
+    np.testing.assert_allclose(proxy.gamma_r, 2.0 * x_d, rtol=1e-7)
     proxy = qr.render(state, x_d, qr.OperationalSpace(2.0, np.eye(3)), solver="daqp")
     np.testing.assert_allclose(proxy.x, x_d, rtol=1e-9)
 
