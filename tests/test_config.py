@@ -5,9 +5,12 @@ hand-specific rows, scheduling fields."""
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -355,3 +358,126 @@ def test_a_field_with_a_union_type_gets_one_line(tmp_path: Path) -> None:
     assert result.exit_code == 2
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1 and "strategy.stiffness: must be > 0 (got -0.5)" in lines[0], lines
+
+
+# --- docs/configuration.md's defaults are the schemas' ------------------------------------
+def _doc_sections() -> dict[str, str]:
+    text = (ROOT / "docs" / "configuration.md").read_text(encoding="utf-8")
+    parts = re.split(r"^## `(\w+)`\n", text, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2], strict=True))
+
+
+def _tables(section: str) -> list[list[list[str]]]:
+    """Each markdown table of a section: its rows (header first), each a list of cells."""
+    tables, rows = [], []
+    for line in [*section.splitlines(), ""]:
+        if line.startswith("|"):
+            if not set(line) <= set("|- "):
+                cells = re.split(r"(?<!\\)\|", line.strip().strip("|"))  # not at a \|
+                rows.append([c.strip() for c in cells])
+        elif rows:
+            tables.append(rows)
+            rows = []
+    return tables
+
+
+#: a number, alone or before a comma, colon or semicolon ("0.5, before and after")
+_NUMBER = re.compile(r"^(-?\d+(?:\.\d+)?(?:e-?\d+)?)(?:$|[,:;])")
+_UNSET = object()
+
+
+def _documented(cell: str) -> Any:
+    """A documented default as a value: required, a number, a list, a literal in
+    backticks, none; ``_UNSET`` when the text describes a computed default."""
+    cell = cell.replace("*", "").strip()
+    if cell.startswith("required"):
+        return "required"
+    if cell.startswith("none"):
+        return None
+    if cell.startswith("["):
+        return [float(v) for v in cell[1:cell.index("]")].split(",")]
+    literal = re.fullmatch(r"`([^`]*)`", cell)
+    if literal:
+        return {"false": False, "true": True, "{}": {}}.get(literal[1], literal[1])
+    number = _NUMBER.match(cell)
+    return float(number[1]) if number else _UNSET
+
+
+def _default(model: type[Any], dotted: str) -> Any:
+    name, _, rest = dotted.partition(".")
+    info = model.model_fields[name]
+    if rest:
+        return getattr(info.default, rest)
+    if info.is_required():
+        return "required"
+    return info.get_default(call_default_factory=True)
+
+
+def _same(documented: Any, actual: Any) -> bool:
+    if documented == "required" or actual == "required":
+        return documented == actual
+    if isinstance(documented, float):
+        return isinstance(actual, (int, float)) and not isinstance(actual, bool) \
+            and math.isclose(documented, actual, rel_tol=1e-12)
+    if isinstance(documented, list):
+        return np.allclose(documented, actual, rtol=1e-12)
+    if documented is None:
+        return actual in (None, {}, [])
+    return bool(documented == actual)
+
+
+def _documented_defaults() -> list[tuple[str, type[Any], str, Any]]:
+    """(where, schema, field, documented default) of every default the page states: the
+    tables with a default column, and the ``field (default)`` lists of the components."""
+    from qprender.app.config import ControlConfig, SafetyConfig, SolverConfig
+    from qprender.app.schemas import CONSTRAINTS, ESTIMATORS, SCENARIOS
+    from qprender.app.schemas.devices import CanDeviceSchema, SimulatorSchema
+    from qprender.app.schemas.estimators import StiffnessLimitsSchema
+
+    sections = _doc_sections()
+    found: list[tuple[str, type[Any], str, Any]] = []
+    columns = {("device", 0): SimulatorSchema, ("device", 1): CanDeviceSchema,
+               ("solver", 0): SolverConfig, ("control", 0): ControlConfig,
+               ("safety", 0): SafetyConfig}
+    for (section, index), model in columns.items():
+        header, *rows = _tables(sections[section])[index]
+        at = header.index("default")
+        for row in rows:
+            for name in re.findall(r"`([\w.]+)`", row[0]):
+                found.append((f"{section} table {index}", model, name, _documented(row[at])))
+    registries = {"constraints": CONSTRAINTS, "scenario": SCENARIOS, "strategy": ESTIMATORS}
+    for section, registry in registries.items():
+        for table in _tables(sections[section]):
+            for row in table[1:]:
+                component = re.fullmatch(r"`(\w+)`", row[0])
+                if component is None or component[1] not in registry:
+                    continue
+                model = registry.load(component[1])
+                for name, seg in re.findall(r"`(\w+)`([^`]*)", row[1]):
+                    value = next((v for g in re.findall(r"\(([^()]*)\)", seg)
+                                  if (v := _documented(g)) is not _UNSET), _UNSET)
+                    if value is not _UNSET and name in model.model_fields:
+                        found.append((f"{section}: {component[1]}", model, name, value))
+    limits = sections["strategy"].split("`limits` are the regularisation rows", 1)[1]
+    for name, seg in re.findall(r"`(\w+)` \(([^)]*)\)", limits.split("\n\n", 1)[0]):
+        found.append(("strategy: limits", StiffnessLimitsSchema, name, _documented(seg)))
+    return found
+
+
+def test_the_documented_defaults_are_the_schemas() -> None:
+    """Every default docs/configuration.md states is the schema's own (which takes it from
+    the class it builds where there is one: default_of)."""
+    found = _documented_defaults()
+    assert len(found) >= 60, len(found)  # the page's tables were read
+    wrong = [f"{where}: {name} documented {doc!r}, schema {_default(model, name)!r}"
+             for where, model, name, doc in found
+             if doc is not _UNSET and not _same(doc, _default(model, name))]
+    assert wrong == []
+
+
+def test_a_changed_default_is_found() -> None:
+    from qprender.app.config import SafetyConfig
+
+    assert not _same(6.0, _default(SafetyConfig, "hold_periods"))
+    assert _same(5.0, _default(SafetyConfig, "hold_periods"))
+    assert not _same("required", _default(SafetyConfig, "engage_time"))

@@ -29,6 +29,7 @@ from ..control.safety import SafetyLimits
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import ConfigurationError, QPRenderError
 from ..registry import PluginError, Registry
+from ..render import Renderer
 from ..scenarios import Scenario
 from ..solvers import available_solvers, loop_solvers
 from ..solvers.registry import check_settings
@@ -63,7 +64,7 @@ _SAFETY_DEFAULTS = SafetyLimits(max_force=1.0)  # every default but the force, w
 
 # --- solver, scenario, control, safety ---------------------------------------------------
 class SolverConfig(StrictModel):
-    name: str = "daqp"
+    name: str = default_of(Renderer, "solver")
     settings: dict[str, float | int | bool] = Field(default_factory=dict)
 
     @field_validator("name")

@@ -12,7 +12,7 @@ from ... import constraints as cons
 from ...constraints.observer import rated_margin, sensor_margin
 from ...errors import ConfigurationError
 from ...registry import Registry
-from .base import BuildContext, ConstraintSchema, NonNegative, Positive
+from .base import BuildContext, ConstraintSchema, NonNegative, Positive, default_of
 
 
 class ActuatorSaturationSchema(ConstraintSchema):
@@ -62,10 +62,10 @@ class EnergyTankSchema(ConstraintSchema):
     name: Literal["energy_tank"]
     capacity: Positive
     initial: NonNegative | None = None
-    minimum: NonNegative = 0.0
+    minimum: NonNegative = default_of(cons.EnergyTank, "minimum")
     #: δ [m per period]; default: the rated stroke per period (window 0), else the sensor's
     margin: Positive | None = None
-    window: Annotated[int, Field(ge=0, le=10_000)] = 0
+    window: Annotated[int, Field(ge=0, le=10_000)] = default_of(cons.EnergyTank, "window")
 
     def build(self, ctx: BuildContext) -> cons.EnergyTank:
         margin = self.margin if self.margin is not None else _energy_margin(ctx, self.window)
@@ -80,13 +80,14 @@ class PassivityControllerSchema(ConstraintSchema):
     limit: Positive | None = None
     #: the largest damping [N·s/m]; default: the limit reached at 2 % of the rated speed
     damping: Positive | None = None
-    initial: NonNegative = 0.0
+    initial: NonNegative = default_of(cons.PassivityController, "initial")
     #: δ, the largest stroke per period [m]; default: the rated stroke per period
     margin: Positive | None = None
     #: δ_t [m per period]; default: 3σ of the trend's sensor noise plus the rated stroke
     #: per period over the window's lag (N/2 periods at 1 % of the rated speed)
     trend_margin: Positive | None = None
-    window: Annotated[int, Field(ge=1, le=10_000)] = 20
+    window: Annotated[int, Field(ge=1, le=10_000)] = default_of(cons.PassivityController,
+                                                                 "window")
 
     def build(self, ctx: BuildContext) -> cons.PassivityController:
         act = ctx.description.actuator

@@ -44,9 +44,9 @@ class FingerModelSchema(StrictModel):
 class SimulationSchema(StrictModel):
     """The simulated device and finger (used by ``kind: sim`` and by the emulator)."""
 
-    actuator: Literal["force_source", "geared"] = "force_source"
+    actuator: Literal["force_source", "geared"] = default_of(Simulator, "actuator")
     substeps: Annotated[int, Field(ge=1, le=100)] = default_of(Simulator, "substeps")
-    seed: int = 0
+    seed: int = default_of(Simulator, "seed")
     finger: FingerModelSchema = FingerModelSchema()
     initial_pose_deg: list[float] | None = None
     #: what :meth:`simulator` builds (a device plugin may give a subclass)
@@ -96,7 +96,8 @@ class EmulatorSchema(SimulationSchema):
     """The device emulator: in-process on ``interface: virtual`` (tests and demos), or the
     device side of a two-process bench (``qprender emulate``)."""
 
-    heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = 0.05
+    heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = default_of(Emulator,
+                                                                          "heartbeat_timeout")
     sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
         default_factory=dict)
 
@@ -125,8 +126,9 @@ class CanDeviceSchema(DeviceSchema):
     channel: str
     bitrate: Annotated[int, Field(gt=0)]
     options: dict[str, str | int | float | bool] = Field(default_factory=dict)
-    timeout: Annotated[float, Field(gt=0, le=0.05)] = 0.005
-    heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = 0.01
+    timeout: Annotated[float, Field(gt=0, le=0.05)] = default_of(CanDevice, "timeout")
+    heartbeat_period: Annotated[float, Field(gt=0, le=0.025)] = default_of(CanDevice,
+                                                                           "heartbeat_period")
     #: the calibration file (relative to this config); default: beside the description
     calibration: str | None = None
     emulator: EmulatorSchema | None = None

@@ -12,7 +12,7 @@ from ...device_description import StrictModel
 from ...errors import ConfigurationError
 from ...registry import Registry
 from ...stiffness import DifferenceQuotient, RecursiveLeastSquares, Regularizer, StiffnessLimits
-from .base import BuildContext, EstimatorSchema, Positive
+from .base import BuildContext, EstimatorSchema, Positive, default_of
 
 #: the runtime class whose defaults the schemas below take (written once, there)
 _LIMITS = StiffnessLimits()
@@ -73,7 +73,8 @@ class DifferenceQuotientSchema(EstimatorSchema):
 class RecursiveLeastSquaresSchema(EstimatorSchema):
     kind: Literal["rls"]
     initial: list[list[float]]
-    forgetting: Annotated[float, Field(gt=0, le=1)] = 0.999
+    forgetting: Annotated[float, Field(gt=0, le=1)] = default_of(RecursiveLeastSquares,
+                                                                 "forgetting")
     min_excitation_deg2: Positive = 1.0
     limits: StiffnessLimitsSchema = StiffnessLimitsSchema()
 
