@@ -429,7 +429,7 @@ def _same(documented: Any, actual: Any) -> bool:
 def _documented_defaults() -> list[tuple[str, type[Any], str, Any]]:
     """(where, schema, field, documented default) of every default the page states: the
     tables with a default column, and the ``field (default)`` lists of the components."""
-    from qprender.app.config import ControlConfig, SafetyConfig, SolverConfig
+    from qprender.app.config import ControlConfig, SafetyLimitsSchema, SolverConfig
     from qprender.app.schemas import CONSTRAINTS, ESTIMATORS, SCENARIOS
     from qprender.app.schemas.devices import CanDeviceSchema, SimulatorSchema
     from qprender.app.schemas.estimators import StiffnessLimitsSchema
@@ -438,7 +438,7 @@ def _documented_defaults() -> list[tuple[str, type[Any], str, Any]]:
     found: list[tuple[str, type[Any], str, Any]] = []
     columns = {("device", 0): SimulatorSchema, ("device", 1): CanDeviceSchema,
                ("solver", 0): SolverConfig, ("control", 0): ControlConfig,
-               ("safety", 0): SafetyConfig}
+               ("safety", 0): SafetyLimitsSchema}
     for (section, index), model in columns.items():
         header, *rows = _tables(sections[section])[index]
         at = header.index("default")
@@ -476,8 +476,8 @@ def test_the_documented_defaults_are_the_schemas() -> None:
 
 
 def test_a_changed_default_is_found() -> None:
-    from qprender.app.config import SafetyConfig
+    from qprender.app.config import SafetyLimitsSchema
 
-    assert not _same(6.0, _default(SafetyConfig, "hold_periods"))
-    assert _same(5.0, _default(SafetyConfig, "hold_periods"))
-    assert not _same("required", _default(SafetyConfig, "engage_time"))
+    assert not _same(6.0, _default(SafetyLimitsSchema, "hold_periods"))
+    assert _same(5.0, _default(SafetyLimitsSchema, "hold_periods"))
+    assert not _same("required", _default(SafetyLimitsSchema, "engage_time"))

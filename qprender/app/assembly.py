@@ -7,7 +7,7 @@ from __future__ import annotations
 from contextlib import ExitStack
 from typing import Any
 
-from ..control import Controller, ForceLoop, SafetyFilter, SafetyLimits
+from ..control import Controller, SafetyFilter
 from ..device import CommandMode, Device
 from ..render import Renderer
 from ..sim import Simulator
@@ -27,15 +27,11 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
 
 def build_controller(run: Run, device: Device, sim: Simulator | None) -> Controller:
     """The controller of a configuration on an opened device."""
-    s = run.spec.safety
-    limits = SafetyLimits(s.max_force_N, s.max_slew_N_per_s, s.engage_time, s.hold_periods,
-                          s.max_deadline_misses, s.stale_after, s.fault_window,
-                          s.max_window_faults, s.max_window_misses)
+    limits = run.spec.safety.build()
     settings: dict[str, Any] = dict(run.spec.solver.settings)
     renderer = Renderer(run.strategy, run.constraints, solver=run.solver, **settings)
-    fl = run.spec.control.force_loop
     max_speed = sim.max_speed if sim is not None else run.device.actuator.max_speed_m_s
-    force_loop = ForceLoop(fl.kp, fl.ki, max_speed, device.m) \
+    force_loop = run.spec.control.force_loop.build(max_speed, device.m) \
         if device.command_mode is CommandMode.PWM else None
     return Controller(device, renderer, run.scenario, run.dt,
                       SafetyFilter(limits, device.m, run.dt), force_loop)

@@ -25,6 +25,7 @@ from pydantic import Field, ValidationError, create_model, field_validator
 from .. import constraints as cons
 from .. import strategies as strat
 from ..can.calibration import calibration_path
+from ..control.force_loop import ForceLoop
 from ..control.safety import SafetyLimits
 from ..device_description import DeviceDescription, StrictModel, load_device
 from ..errors import ConfigurationError, QPRenderError
@@ -82,25 +83,29 @@ class SolverConfig(StrictModel):
         return name
 
 
-class ForceLoopConfig(StrictModel):
+class ForceLoopSchema(StrictModel):
     """The host PI force loop for PWM devices [m/s per N, m/s² per N]."""
 
     kp: NonNegative = 0.006
     ki: NonNegative = 10.0
+
+    def build(self, max_speed: float, m: int) -> ForceLoop:
+        """The loop for ``m`` actuators whose top stroke speed is ``max_speed`` [m/s]."""
+        return ForceLoop(self.kp, self.ki, max_speed, m)
 
 
 class ControlConfig(StrictModel):
     rate_hz: Annotated[float, Field(gt=0, le=20000)] = 1000.0
     duration: Positive | None = None
     realtime: bool = False
-    force_loop: ForceLoopConfig = ForceLoopConfig()
+    force_loop: ForceLoopSchema = ForceLoopSchema()
     #: pin the paced loop to this CPU (off by default; docs/control-loop.md)
     cpu: Annotated[int, Field(ge=0, le=1023)] | None = None
     #: run the paced loop under SCHED_FIFO at this priority (off by default)
     realtime_priority: Annotated[int, Field(ge=1, le=99)] | None = None
 
 
-class SafetyConfig(StrictModel):
+class SafetyLimitsSchema(StrictModel):
     """Limits of the safety filter (see docs/safety.md). The watchdog fields are bounded
     to ranges that keep each reaction within a fraction of a second; ``max_force_N`` may
     not exceed the actuator's rating (checked against the device description)."""
@@ -116,6 +121,12 @@ class SafetyConfig(StrictModel):
     max_window_faults: Annotated[int, Field(ge=1)] = _SAFETY_DEFAULTS.max_window_faults
     max_window_misses: Annotated[int, Field(ge=1)] = _SAFETY_DEFAULTS.max_window_misses
 
+    def build(self) -> SafetyLimits:
+        """The :class:`~qprender.control.SafetyLimits` this section gives."""
+        return SafetyLimits(self.max_force_N, self.max_slew_N_per_s, self.engage_time,
+                            self.hold_periods, self.max_deadline_misses, self.stale_after,
+                            self.fault_window, self.max_window_faults, self.max_window_misses)
+
 
 class RunConfig(StrictModel):
     """The shape of a run configuration file. Validate with :func:`run_config_model`,
@@ -129,7 +140,7 @@ class RunConfig(StrictModel):
     solver: SolverConfig = SolverConfig()
     scenario: ScenarioSchema
     control: ControlConfig = ControlConfig()
-    safety: SafetyConfig
+    safety: SafetyLimitsSchema
 
 
 def _choice(registry: Registry, base: type[StrictModel], key: str,
