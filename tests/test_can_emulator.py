@@ -4,13 +4,18 @@ second source of commands), and its latched faults reaching the host."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import can
+import pytest
 
-from qprender.can import FaultCode
-from qprender.can.device import open_bus
-from qprender.device import Command, CommandMode, DeviceStatus
+from qprender.can import FaultCode, Protocol
+from qprender.can.device import CanDevice, open_bus
+from qprender.can.emulator import Emulator
+from qprender.device import Command, CommandMode, DeviceError, DeviceStatus
+from qprender.sim import Simulator
 
-from .can_pairs import DT, PROTOCOL, close, pair
+from .can_pairs import DEVICE, DT, PROTOCOL, close, pair
 from .helpers import command
 
 
@@ -89,3 +94,52 @@ def test_a_second_source_of_commands_latches_the_counter_fault() -> None:
         rogue.shutdown()
     finally:
         close(host, emulator)
+
+
+def test_a_host_on_another_database_is_refused_by_both_sides(tmp_path: Path) -> None:
+    """The firmware's database has a 10× force scale: the host refuses to arm, naming both
+    databases, the firmware latches DATABASE_MISMATCH, and no enabled command is applied
+    (failed first: the two armed, and the finger got 10× the commanded force)."""
+    text = PROTOCOL.path.read_text().replace(
+        "force_setpoint : 0|16@1- (0.01,0) [-300|300]",
+        "force_setpoint : 0|16@1- (0.1,0) [-3000|3000]")
+    (tmp_path / "tenfold.dbc").write_text(text)
+    firmware = Protocol(tmp_path / "tenfold.dbc", nodes=5)
+    sim = Simulator(DEVICE, seed=0)
+    emulator = Emulator(open_bus("virtual", "tenfold", 1_000_000), firmware, sim)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, open_bus("virtual", "tenfold", 1_000_000),
+                     CommandMode.FORCE, clock=lambda: sim.t, timeout=0.0025,
+                     after_write=emulator.step)
+    try:
+        with pytest.raises(DeviceError, match="message database is not the host's") as err:
+            host.arm()
+        assert f"layout {firmware.identity.layout_hash:08x}" in str(err.value)
+        assert PROTOCOL.identity.describe() in str(err.value)
+        assert (1, FaultCode.DATABASE_MISMATCH) in emulator.faults_sent
+        for _ in range(20):
+            host.write(command("force", [2.0]))
+        assert sim.truth().tau_a[0] == 0.0 and not emulator.trace.enabled
+    finally:
+        close(host, emulator)
+
+
+def test_a_sender_that_never_showed_its_database_is_not_obeyed() -> None:
+    """Heartbeats and enabled commands in sequence, but no HOST_IDENTITY: the firmware
+    latches DATABASE_MISMATCH and applies nothing (failed first: obeyed at once)."""
+    sim = Simulator(DEVICE, seed=0)
+    emulator = Emulator(open_bus("virtual", "anonymous", 1_000_000), PROTOCOL, sim)
+    sender = open_bus("virtual", "anonymous", 1_000_000)
+    try:
+        for k in range(30):
+            for name, values, node in (
+                    ("HOST_HEARTBEAT", {"counter": k % 256}, 0),
+                    ("COMMAND", {"mode": 1, "enable": 1, "force_setpoint": 5.0,
+                                 "counter": k % 16}, 1)):
+                fid, data, _ = PROTOCOL.encode(name, values, node)
+                sender.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            emulator.step()
+        assert emulator.faults_sent == [(1, FaultCode.DATABASE_MISMATCH)]
+        assert sim.truth().tau_a[0] == 0.0 and not emulator.trace.enabled
+    finally:
+        sender.shutdown()
+        emulator.bus.shutdown()

@@ -4,6 +4,7 @@ safe; bad frames are faults, not crashes; rolling counters; node ids."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -95,3 +96,54 @@ def test_node_ids_are_checked() -> None:
     assert len({PROTO.frame_id(n, k) for n in NAMES[1:] for k in range(1, 6)}) == 25
     with pytest.raises(ValueError, match="nodes"):
         Protocol(DBC, nodes=0)
+
+
+def _variant(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    text = DBC.read_text()
+    assert old in text, old
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_the_database_identity_is_its_version_and_its_layout(tmp_path: Path) -> None:
+    """CRC-32 of VERSION and of the layout (comments aside), and the file's SHA-256: a 10×
+    force scale changes the layout's CRC, a new VERSION only the version's, a comment
+    neither (failed first: the database had no identity, and two databases 10× apart ran
+    together unnoticed)."""
+    import hashlib
+    import zlib
+
+    own = PROTO.identity
+    assert own.version == "qprender finger module 1"
+    assert own.version_hash == zlib.crc32(own.version.encode())
+    assert own.sha256 == hashlib.sha256(DBC.read_bytes()).hexdigest()
+    tenfold = Protocol(_variant(tmp_path, "tenfold.dbc",
+                                'force_setpoint : 0|16@1- (0.01,0) [-300|300]',
+                                'force_setpoint : 0|16@1- (0.1,0) [-3000|3000]')).identity
+    renamed = Protocol(_variant(tmp_path, "v2.dbc", 'VERSION "qprender finger module 1"',
+                                'VERSION "qprender finger module 2"')).identity
+    commented = Protocol(_variant(tmp_path, "comment.dbc", "Finger to host, 100 Hz.",
+                                  "Finger to host, every 10 ms.")).identity
+    assert tenfold.version_hash == own.version_hash and tenfold.layout_hash != own.layout_hash
+    assert renamed.version_hash != own.version_hash and renamed.layout_hash == own.layout_hash
+    assert (commented.version_hash, commented.layout_hash) == (own.version_hash,
+                                                               own.layout_hash)
+    assert len({own.sha256, tenfold.sha256, renamed.sha256, commented.sha256}) == 4
+    assert own.matches(own.version_hash, own.layout_hash)
+    assert not own.matches(own.version_hash, tenfold.layout_hash)
+    assert own.describe() == (f"'qprender finger module 1' (version {own.version_hash:08x}, "
+                              f"layout {own.layout_hash:08x})")
+
+
+@pytest.mark.parametrize("old,new", [
+    ("BO_ 2016 HOST_IDENTITY: 8 HOST", "BO_ 2017 HOST_IDENTITY: 8 HOST"),
+    ("BO_ 2032 DEVICE_IDENTITY: 8 FINGER\n SG_ version_hash : 0|32@1+ (1,0)",
+     "BO_ 2032 DEVICE_IDENTITY: 8 FINGER\n SG_ version_hash : 0|32@1+ (2,0)"),
+])
+def test_identity_messages_of_another_layout_are_refused_at_load(tmp_path: Path, old: str,
+                                                                new: str) -> None:
+    """Host and firmware compare databases with these two messages, so their layout may
+    not change with the version."""
+    with pytest.raises(ValueError, match=r"_IDENTITY must be id 0x7[ef]0, 8 bytes"):
+        Protocol(_variant(tmp_path, "bad.dbc", old, new))

@@ -14,9 +14,10 @@ from typer.testing import CliRunner
 import qprender as qr
 from qprender.app.cli import app
 from qprender.app.log import read_log
+from qprender.can import Protocol
 from qprender.resources import default_config
 
-from .helpers import ROOT, RUN_CONFIGS
+from .helpers import ROOT, RUN_CONFIGS, write_run
 
 runner = CliRunner()
 
@@ -304,3 +305,30 @@ def test_a_log_that_cannot_be_written_stops_the_run_with_one_line(tmp_path: Path
     result = runner.invoke(app, ["run", "--duration", "0.3", "--log",
                                  str(tmp_path / "file" / "x.mcap")])
     assert result.exit_code == 2 and "--log: cannot write" in result.output, result.output
+
+
+def test_the_message_database_is_in_the_config_hash_and_the_log(tmp_path: Path) -> None:
+    """The same config on a DBC that differs (a comment here: any byte) gets another config
+    hash, and the log names the database: path, SHA-256, VERSION and the two CRC-32s the
+    handshake compares (failed first: a 10× wrong scale ran with the same hash)."""
+    config = write_run(tmp_path, (ROOT / "devices" / "index_finger" / "configs" /
+                                  "grasp-force-space-can.yaml").read_text())
+    shipped = (ROOT / "devices" / "index_finger" / "can.dbc").read_text()
+    hashes, databases = [], []
+    for k, text in enumerate((shipped, shipped.replace("100 Hz.", "every 10 ms."))):
+        (tmp_path / "can.dbc").write_text(text)
+        log = tmp_path / f"run{k}.mcap"
+        result = runner.invoke(app, ["run", str(config), "--log", str(log),
+                                     "--duration", "0.05"])
+        assert result.exit_code == 0, result.output
+        data = read_log(log)
+        hashes.append(data.config["sha256"])
+        databases.append(data.dbc)
+    assert hashes[0] != hashes[1]
+    identity = Protocol(tmp_path / "can.dbc").identity
+    assert databases[1] == {"path": str((tmp_path / "can.dbc").resolve()),
+                            "sha256": identity.sha256, "version": identity.version,
+                            "version_crc32": f"{identity.version_hash:08x}",
+                            "layout_crc32": f"{identity.layout_hash:08x}"}
+    assert databases[0]["layout_crc32"] == databases[1]["layout_crc32"]  # the same layout
+    assert databases[0]["sha256"] != databases[1]["sha256"]

@@ -481,3 +481,23 @@ def test_a_changed_default_is_found() -> None:
     assert not _same(6.0, _default(SafetyLimitsSchema, "hold_periods"))
     assert _same(5.0, _default(SafetyLimitsSchema, "hold_periods"))
     assert not _same("required", _default(SafetyLimitsSchema, "engage_time"))
+
+
+@pytest.mark.parametrize("edit,words", [
+    (lambda t: t.replace("BO_ 2016 HOST_IDENTITY", "BO_ 2017 HOST_IDENTITY"),
+     "HOST_IDENTITY must be id 0x7e0"),
+    (lambda t: t.replace("BO_ 144 FAULT: 2 FINGER", "BO_ 144 FAULTS: 2 FINGER"),
+     "message FAULT is missing"),
+    (lambda t: "not a database\n", "not a readable message database"),
+])
+def test_a_message_database_the_protocol_cannot_use_is_refused_at_load(
+        tmp_path: Path, edit: Any, words: str) -> None:
+    """`validate` reads the DBC: a database the host could not speak is a config error
+    naming device.dbc (failed first: validate said ok, run ended in a traceback)."""
+    path = write_run(tmp_path, CAN)
+    (tmp_path / "can.dbc").write_text(edit((ROOT / "devices" / "index_finger" / "can.dbc")
+                                           .read_text()))
+    result = runner.invoke(app, ["validate", str(path)])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "device.dbc" in text and words in text, result.output
+    assert "Traceback" not in result.output

@@ -159,3 +159,24 @@ def test_the_snippet_of_docs_control_loop_runs() -> None:
         exec(compile(block.split("```")[0], "docs/control-loop.md", "exec"), namespace)
         summary = namespace["summary"]
         assert isinstance(summary, RunSummary) and summary.steps == 2000
+
+
+#: ``test_x.py::test_name`` in a page, and ``::test_name`` after it (the same file)
+TEST_REFERENCE = re.compile(r"(test_\w+\.py)?::(test_\w+)")
+
+
+def test_every_test_a_page_names_exists() -> None:
+    """A page that cites a test as its evidence names one that exists (the tests moved
+    when they came to mirror the code; two citations went stale unnoticed)."""
+    defined: dict[str, set[str]] = {}
+    for path in (ROOT / "tests").glob("test_*.py"):
+        defined[path.name] = set(re.findall(r"^\s*def (test_\w+)", path.read_text(), re.M))
+    missing, seen = [], 0
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        current = ""
+        for file, name in TEST_REFERENCE.findall(page.read_text(encoding="utf-8")):
+            current = file or current
+            seen += 1
+            if name not in defined.get(current, set()):
+                missing.append(f"{page.relative_to(ROOT)}: {current}::{name}")
+    assert seen >= 20 and missing == []

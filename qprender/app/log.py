@@ -41,6 +41,7 @@ from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
 from .. import __version__
+from ..can.protocol import DatabaseIdentity
 from ..control.controller import StepRecord
 from ..control.listener import Listener, LoopEvent
 from ..control.safety import SafetyEvent
@@ -124,11 +125,15 @@ class RunLog(Listener):
         config: the resolved configuration (stored as JSON metadata with its SHA-256).
         flush_interval: largest wall time between flushes [s].
         device_description: the device description file, stored whole as metadata.
+        message_database: the CAN message database's path and identity (metadata ``dbc``:
+            its SHA-256, VERSION and the two CRC-32 the handshake compares).
     """
 
     def __init__(self, path: str | Path, config: dict[str, Any],
                  flush_interval: float = 0.25,
-                 device_description: str | Path | None = None) -> None:
+                 device_description: str | Path | None = None,
+                 message_database: tuple[Path, DatabaseIdentity | None] | None = None
+                 ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
@@ -148,6 +153,12 @@ class RunLog(Listener):
             self._writer.add_metadata("device", {
                 "path": str(device_description), "sha256": hashlib.sha256(raw).hexdigest(),
                 "description": raw.decode("utf-8", errors="replace")})
+        dbc, identity = message_database or (None, None)
+        if identity is not None:
+            self._writer.add_metadata("dbc", {
+                "path": str(dbc), "sha256": identity.sha256, "version": identity.version,
+                "version_crc32": f"{identity.version_hash:08x}",
+                "layout_crc32": f"{identity.layout_hash:08x}"})
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self._seq = 0
@@ -282,6 +293,8 @@ class LogData:
     truncated: bool = False
     #: the device description the run used: path, sha256 and its full text
     description: dict[str, str] = field(default_factory=dict)
+    #: the CAN message database the run spoke: path, sha256, version and its CRC-32s
+    dbc: dict[str, str] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -334,6 +347,7 @@ def read_log(path: str | Path) -> LogData:
     rows: dict[str, list[dict[str, Any]]] = {topic: [] for topic in SCHEMAS}
     config: dict[str, str] = {}
     device: dict[str, str] = {}
+    dbc: dict[str, str] = {}
     version = ""
     truncated = False
     with Path(path).open("rb") as f:
@@ -348,6 +362,8 @@ def read_log(path: str | Path) -> LogData:
                         config.setdefault("resolved_json", config.pop("yaml_resolved"))
                 elif record.name == "device":
                     device = dict(record.metadata)
+                elif record.name == "dbc":
+                    dbc = dict(record.metadata)
                 elif record.name == "qprender":
                     version = record.metadata.get("version", "")
         except _CUT:
@@ -361,7 +377,7 @@ def read_log(path: str | Path) -> LogData:
             truncated = True  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
     return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"],
-                   rows["/device"], version, truncated, device)
+                   rows["/device"], version, truncated, device, dbc)
 
 
 def recover(source: str | Path, target: str | Path) -> int:

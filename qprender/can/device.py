@@ -14,9 +14,11 @@
   safety filter reacts (docs/safety.md). Safety never relies on python-can's
   ``send_periodic``: the host heartbeat is sent by :meth:`write` itself.
 - :meth:`arm` is the connect handshake, run right before the first control period: it
-  forgets what came before, sends disabled commands with the heartbeat until every node
-  answers with a fresh ``STATE`` without the fault bit (the firmware clears its latch on a
-  disabled command after a fresh heartbeat), and fails with a message otherwise.
+  forgets what came before, shows the host's message database (``HOST_IDENTITY``, also sent
+  when the device is made), sends disabled commands with the heartbeat until every node
+  has answered with its own database, the same as the host's, and with a fresh ``STATE``
+  without the fault bit (the firmware clears its latch on a disabled command after a fresh
+  heartbeat), and fails with a message otherwise; another database is refused at once.
 - :meth:`close` sends a final zero-force, disabled command to every node before the bus is
   shut down, and never raises for a failed send (``final_frame_sent`` says whether it went
   out).
@@ -151,6 +153,8 @@ class CanDevice(Device):
         self._ix_command = tuple(command.index(n) for n in ("force_setpoint", "pwm_duty",
                                                             "mode", "enable", "counter"))
         self._heartbeat_size = len(protocol.layout("HOST_HEARTBEAT").names)
+        identity = protocol.layout("DEVICE_IDENTITY")
+        self._ix_identity = (identity.index("version_hash"), identity.index("layout_hash"))
         self._ix_host_counter = protocol.layout("HOST_HEARTBEAT").index("counter")
         m = kinematics.m
         self._state = [np.zeros(3) for _ in range(m)]  # stroke, force, q_passive
@@ -170,6 +174,9 @@ class CanDevice(Device):
         self.final_frame_sent = False
         #: why the STATE stream is not trusted since the handshake ("" while it is)
         self.stream_fault = ""
+        #: each node's message database as it answered (version CRC, layout CRC)
+        self.device_databases: list[tuple[int, int] | None] = [None] * m
+        self._identify()  # the firmware may check it before the first handshake
 
     def now(self) -> float:
         """The host's clock [s], the time base of every measurement."""
@@ -203,6 +210,7 @@ class CanDevice(Device):
         self.stream_fault = ""
         self._received_at = [None] * self.m
         self._counters = [RollingCounter(16) for _ in range(self.m)]
+        self.device_databases = [None] * self.m
         disabled = Command.zero(self.command_mode, self.m, enable=False)
         start = self.clock()
         next_command = -np.inf
@@ -211,12 +219,15 @@ class CanDevice(Device):
             # only a command moves the clock); the queue read in slices in between, a
             # heartbeat between slices
             if self.after_write is not None or self.clock() >= next_command:
+                if None in self.device_databases:
+                    self._identify()  # until every node has answered with its own
                 self._write(disabled)
                 next_command = self.clock() + 0.5 * self.heartbeat_period
             # only the newest state counts: the queue read to its end, a frame still in it
             # may say the firmware latched since
             emptied = self._drain(self._slice())
             self._beat()
+            self._check_databases()
             waiting = [i + 1 for i in range(self.m) if not self._ready(i, start)]
             if emptied and not waiting and not self.send_failed:
                 lapses = [n for n, c in self.device_faults
@@ -268,14 +279,38 @@ class CanDevice(Device):
                                   "than this host reads them)")
         self._beat()
 
+    def _identify(self) -> None:
+        """Show the host's message database to every node (``HOST_IDENTITY``)."""
+        own = self.protocol.identity
+        values = [0.0, 0.0]
+        layout = self.protocol.layout("HOST_IDENTITY")
+        values[layout.index("version_hash")] = own.version_hash
+        values[layout.index("layout_hash")] = own.layout_hash
+        self._send("HOST_IDENTITY", values, 0)
+
+    def _check_databases(self) -> None:
+        """Refuse to arm a node that answered with another message database."""
+        own = self.protocol.identity
+        for i, answer in enumerate(self.device_databases):
+            if answer is not None and not own.matches(*answer):
+                raise DeviceError(
+                    f"the device's message database is not the host's: node {i + 1} has "
+                    f"version {answer[0]:08x}, layout {answer[1]:08x}; the host has "
+                    f"{own.describe()} from {self.protocol.path}. Load the same can.dbc on "
+                    "both sides (the firmware latched database_mismatch and will not arm)")
+
     def _ready(self, i: int, since: float) -> bool:
         t = self._received_at[i]
         return (t is not None and t >= since and not self._status[i] & int(DeviceStatus.FAULT)
-                and self._heartbeat[i] not in (DeviceState.FAULT, DeviceState.SAFE))
+                and self._heartbeat[i] not in (DeviceState.FAULT, DeviceState.SAFE)
+                and self.device_databases[i] is not None)
 
     def _node_text(self, i: int) -> str:
         if self._received_at[i] is None:
             return f"node {i + 1} sent no STATE"
+        if self.device_databases[i] is None:
+            return (f"node {i + 1} did not answer HOST_IDENTITY with its message database "
+                    "(a firmware that does not check it cannot be armed)")
         faults = [str(c.name if isinstance(c, FaultCode) else c).lower()
                   for n, c in self.device_faults if n == i + 1]
         return (f"node {i + 1} reports status {self._status[i]} (heartbeat "
@@ -431,6 +466,9 @@ class CanDevice(Device):
             self._pads[i] = np.array([v[proximal], v[middle]])
         elif name == "DEVICE_HEARTBEAT":
             self._heartbeat[i] = DeviceState(int(v[self._ix_heartbeat]))
+        elif name == "DEVICE_IDENTITY":
+            version, layout = self._ix_identity
+            self.device_databases[i] = (int(v[version]), int(v[layout]))
         elif name == "FAULT":
             code = int(v[self._ix_fault])
             self.device_faults.append((node, FaultCode(code) if code in

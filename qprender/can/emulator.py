@@ -6,6 +6,9 @@ and its rolling counter checked (a repeat, a step back or a gap of more than
 no host heartbeat for longer than ``heartbeat_timeout`` (also before the first heartbeat
 ever arrives) means zero force, actuator disabled, and a ``FAULT`` frame that says why; the
 safe state is latched until the host re-arms (``enable`` 0 then 1 after a fresh heartbeat).
+The host shows its message database in ``HOST_IDENTITY``; the firmware answers with its own
+(``DEVICE_IDENTITY``), latches ``DATABASE_MISMATCH`` when the two differ, and neither arms
+nor applies an enabled command until a host has shown the firmware's own database.
 
 :meth:`Emulator.step` is one period of the firmware: take the frames that arrived, apply
 the command, advance the simulator by one period, send ``STATE`` and ``PADS`` (and the
@@ -110,6 +113,8 @@ class Emulator:
         self.heartbeat_timeout, self.heartbeat_period = heartbeat_timeout, heartbeat_period
         self.nodes = [_Node() for _ in range(simulator.m)]
         self.last_heartbeat: float | None = None
+        #: whether the host showed this firmware's message database (None: not yet)
+        self.host_database: bool | None = None
         self.faults_sent: list[tuple[int, FaultCode]] = []
         self.frames_rejected = 0
         self.trace = CommandTrace()
@@ -153,6 +158,9 @@ class Emulator:
         if decoded.name == "HOST_HEARTBEAT":
             self.last_heartbeat = now
             return
+        if decoded.name == "HOST_IDENTITY":
+            self._identify(decoded.values)
+            return
         if decoded.name != "COMMAND":
             return
         i = decoded.node - 1
@@ -172,11 +180,14 @@ class Emulator:
         if mode not in (FrameMode.DISABLED, expected):
             self._latch(i, FaultCode.COMMAND_OUT_OF_RANGE)
             return
+        if enable and node.latched is None and self.host_database is not True:
+            self._latch(i, FaultCode.DATABASE_MISMATCH)  # a host that never showed it
         if node.latched is not None:
-            # re-arm: a disable after a fresh heartbeat clears the latch
+            # re-arm: a disable after a fresh heartbeat clears the latch, once the host has
+            # shown this firmware's database
             fresh = self.last_heartbeat is not None and now - self.last_heartbeat <= \
                 self.heartbeat_timeout
-            if not enable and fresh:
+            if not enable and fresh and self.host_database:
                 node.latched = None
             node.enable = False
             self.trace.command(now, i + 1, False, 0.0)  # what was applied: nothing
@@ -187,6 +198,17 @@ class Emulator:
         limit = self.sim.force_limit if mode is FrameMode.FORCE else 1.0
         if abs(node.command) > limit:
             self._latch(i, FaultCode.COMMAND_OUT_OF_RANGE)
+
+    def _identify(self, values: dict[str, float]) -> None:
+        """A host showed its database: compare, answer with this firmware's on every node,
+        and latch every node on a mismatch."""
+        own = self.protocol.identity
+        self.host_database = own.matches(values["version_hash"], values["layout_hash"])
+        for i in range(len(self.nodes)):
+            if not self.host_database:
+                self._latch(i, FaultCode.DATABASE_MISMATCH)
+            self._send("DEVICE_IDENTITY", {"version_hash": own.version_hash,
+                                           "layout_hash": own.layout_hash}, i + 1)
 
     def _latch(self, i: int, code: FaultCode) -> None:
         node = self.nodes[i]

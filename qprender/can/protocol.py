@@ -4,7 +4,13 @@ The DBC is the single source of frame layout: ids, lengths, signals, scales and 
 come from it, through cantools, compiled at load into :mod:`~qprender.can.codec` layouts
 (no cantools call and no dict per frame on the hot path: :meth:`Protocol.pack` and
 :meth:`Protocol.unpack`). A frame of node n (one node per finger, 1..``nodes``) has the
-DBC's id + (n − 1); ``HOST_HEARTBEAT`` is one frame for all nodes.
+DBC's id + (n − 1); ``HOST_HEARTBEAT`` and ``HOST_IDENTITY`` are one frame for all nodes.
+
+The database is traced: :attr:`Protocol.identity` holds its ``VERSION``, a CRC-32 of that
+string and of its layout (every message's id, length and signals with their bits, scales
+and ranges; comments aside), and the SHA-256 of the file. Host and firmware exchange the two
+CRCs in the handshake (``HOST_IDENTITY``, ``DEVICE_IDENTITY``, whose own layout is fixed so
+that any two databases can be compared) and refuse to arm on a mismatch.
 
 Encoding never sends an unsafe number: a value that is NaN or inf is replaced by 0, every
 value is clamped to its signal's range and snapped to its grid, so nothing out of range is
@@ -15,6 +21,8 @@ that fails is a :class:`ProtocolError` (a fault for the caller), never a crash.
 from __future__ import annotations
 
 import enum
+import hashlib
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +34,14 @@ from ..errors import ProtocolError as ProtocolError  # defined in the one hierar
 from .codec import MessageLayout
 
 #: The messages the protocol needs, by name.
-MESSAGES = ("HOST_HEARTBEAT", "COMMAND", "STATE", "PADS", "FAULT", "DEVICE_HEARTBEAT")
+MESSAGES = ("HOST_HEARTBEAT", "COMMAND", "STATE", "PADS", "FAULT", "DEVICE_HEARTBEAT",
+            "HOST_IDENTITY", "DEVICE_IDENTITY")
 #: Messages sent once for all nodes (no node offset).
-BROADCAST = frozenset({"HOST_HEARTBEAT"})
+BROADCAST = frozenset({"HOST_HEARTBEAT", "HOST_IDENTITY"})
+#: The identity messages, fixed whatever the database's version: their id, and their
+#: signals as (name, start bit, bits), unsigned, scale 1, offset 0, in 8 bytes.
+IDENTITY_IDS = {"HOST_IDENTITY": 0x7E0, "DEVICE_IDENTITY": 0x7F0}
+IDENTITY_SIGNALS = (("version_hash", 0, 32), ("layout_hash", 32, 32))
 
 
 class FrameMode(enum.IntEnum):
@@ -47,6 +60,7 @@ class FaultCode(enum.IntEnum):
     COMMAND_COUNTER = 3
     SENSOR_FAULT = 4
     NEVER_ARMED = 5
+    DATABASE_MISMATCH = 6
 
 
 class DeviceState(enum.IntEnum):
@@ -59,6 +73,55 @@ class DeviceState(enum.IntEnum):
     SAFE = 4
 
 
+
+
+@dataclass(frozen=True)
+class DatabaseIdentity:
+    """What identifies a message database.
+
+    Attributes:
+        version: its ``VERSION`` string.
+        version_hash: CRC-32 of ``version`` (UTF-8).
+        layout_hash: CRC-32 of its layout: every message's id, name, length and signals
+            (start, bits, byte order, sign, scale, offset, range, unit), comments aside.
+        sha256: of the file's bytes.
+    """
+
+    version: str
+    version_hash: int
+    layout_hash: int
+    sha256: str
+
+    def matches(self, version_hash: float, layout_hash: float) -> bool:
+        """True when another side's two CRCs are this database's."""
+        return int(version_hash) == self.version_hash and int(layout_hash) == self.layout_hash
+
+    def describe(self) -> str:
+        """``'<VERSION>' (version <crc>, layout <crc>)``."""
+        return f"{self.version!r} (version {self.version_hash:08x}, layout {self.layout_hash:08x})"
+
+
+def layout_text(db: Database) -> str:
+    """The layout of ``db`` as canonical text (what :attr:`DatabaseIdentity.layout_hash`
+    hashes): messages by id, signals by start bit."""
+    lines = []
+    for msg in sorted(db.messages, key=lambda m: m.frame_id):
+        lines.append(f"{msg.frame_id:x} {msg.name} {msg.length}")
+        for s in sorted(msg.signals, key=lambda s: s.start):
+            lines.append(f" {s.name} {s.start} {s.length} {s.byte_order} {s.is_signed} "
+                         f"{s.scale!r} {s.offset!r} {s.minimum!r} {s.maximum!r} {s.unit}")
+    return "\n".join(lines)
+
+
+def _check_identity_message(path: Path, name: str, msg: Message) -> None:
+    signals = sorted((str(s.name), int(s.start), int(s.length)) for s in msg.signals)
+    plain = all(not s.is_signed and s.scale == 1 and s.offset == 0 for s in msg.signals)
+    if (msg.frame_id != IDENTITY_IDS[name] or msg.length != 8 or not plain
+            or signals != sorted(IDENTITY_SIGNALS)):
+        fields = ", ".join(f"{n} {a}|{b}" for n, a, b in IDENTITY_SIGNALS)
+        raise ValueError(f"{path}: {name} must be id 0x{IDENTITY_IDS[name]:03x}, 8 bytes, "
+                         f"{fields} (unsigned, scale 1): host and firmware compare their "
+                         "databases with it, so its layout is the same in every version")
 
 
 @dataclass(frozen=True)
@@ -95,6 +158,13 @@ class Protocol:
                 self._layouts[name] = MessageLayout(self._messages[name])
             except ValueError as exc:
                 raise ValueError(f"{self.path}: {exc}") from None
+        for name in IDENTITY_IDS:
+            _check_identity_message(self.path, name, self._messages[name])
+        version = str(self.db.version or "")
+        #: what identifies this database (compared with the firmware's when arming)
+        self.identity = DatabaseIdentity(
+            version, zlib.crc32(version.encode()), zlib.crc32(layout_text(self.db).encode()),
+            hashlib.sha256(self.path.read_bytes()).hexdigest())
         self._by_id: dict[int, tuple[str, int, MessageLayout]] = {}
         for name, msg in self._messages.items():
             for node in ([0] if name in BROADCAST else range(1, nodes + 1)):

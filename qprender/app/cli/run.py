@@ -18,6 +18,7 @@ from rich.table import Table
 from ... import __version__
 from ...can.calibration import CalibrationError, description_hash
 from ...can.device import CanDevice
+from ...can.protocol import DatabaseIdentity, Protocol
 from ...control import Controller, Fault, MonotonicClock, SafetyMode
 from ...control.runner import RunStats, run_realtime, run_simulated
 from ...control.scheduling import SchedulingError, scheduled
@@ -37,14 +38,27 @@ from ..schemas import REGISTRIES
 from .common import app, console, fail, load_run
 
 
+def message_database(cfg: Run, device: Any) -> DatabaseIdentity | None:
+    """The identity of the CAN message database the run speaks (``None`` off CAN)."""
+    protocol = getattr(device, "protocol", None)
+    if isinstance(protocol, Protocol):
+        return protocol.identity
+    return None if cfg.dbc is None else Protocol(cfg.dbc).identity
+
+
 def provenance(cfg: Run, device: Any) -> dict[str, Any]:
-    """What else decides a run besides its config: the device description and the
-    calibration applied (their SHA-256 enter the log's config hash) and the version."""
+    """What else decides a run besides its config: the device description, the CAN message
+    database and the calibration applied (their SHA-256 enter the log's config hash) and
+    the version."""
     calibration = getattr(device, "calibration", None)
     cal_file = cfg.calibration_file
+    database = message_database(cfg, device)
     return {
         "device_description": str(cfg.device.path),
         "device_sha256": description_hash(cfg.device),
+        "dbc": None if cfg.dbc is None else str(cfg.dbc),
+        "dbc_sha256": None if database is None else database.sha256,
+        "dbc_version": None if database is None else database.describe(),
         "calibration_sha256": (hashlib.sha256(cal_file.read_bytes()).hexdigest()
                                if calibration is not None and cal_file.is_file() else None),
         "qprender": __version__,
@@ -149,7 +163,9 @@ def run(
         run_log = None if log_path is None else RunLog(log_path, {
             "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
             "duration": cfg.duration, "seed": None if sim is None else sim.seed,
-            **provenance(cfg, device)}, device_description=cfg.device.path)
+            **provenance(cfg, device)}, device_description=cfg.device.path,
+            message_database=(None if cfg.dbc is None else
+                              (cfg.dbc, message_database(cfg, device))))
     except OSError as exc:  # before the first period: nothing was commanded
         stack.close()
         raise fail(2, f"--log: cannot write {log_path}: {exc.strerror or exc}") from None
@@ -261,6 +277,10 @@ def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAM
     console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
                   f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
                   f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
+    database = message_database(cfg, None)
+    if database is not None:  # what the handshake will compare with the firmware's
+        console.print(f"message database {database.describe()} from {cfg.dbc}",
+                      highlight=False)
 
 
 @app.command()

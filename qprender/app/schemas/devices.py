@@ -142,12 +142,21 @@ class CanDeviceSchema(DeviceSchema):
         """``dbc`` relative to the config, else the ``can.dbc`` beside the description.
 
         Raises:
-            ConfigurationError: the file is not there.
+            ConfigurationError: the file is not there, or the protocol cannot use it (a
+                message missing, a layout the codec cannot compile, identity messages of
+                another layout).
         """
         dbc = (config.parent / self.dbc).resolve() if self.dbc else \
             device.path.parent / "can.dbc"
         if not dbc.is_file():
             raise ConfigurationError("device.dbc", f"message database not found: {dbc}")
+        try:  # read now: a database the protocol cannot use is a config error, at load
+            Protocol(dbc, nodes=device.kinematics.m)
+        except (ValueError, OSError) as exc:
+            raise ConfigurationError("device.dbc", str(exc)) from None
+        except Exception as exc:  # cantools' own parse errors
+            raise ConfigurationError("device.dbc", f"{dbc}: not a readable message database "
+                                     f"({type(exc).__name__}: {exc})") from None
         return dbc
 
     def calibration_file(self, config: Path) -> Path | None:
