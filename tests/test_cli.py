@@ -332,3 +332,56 @@ def test_the_message_database_is_in_the_config_hash_and_the_log(tmp_path: Path) 
                             "layout_crc32": f"{identity.layout_hash:08x}"}
     assert databases[0]["layout_crc32"] == databases[1]["layout_crc32"]  # the same layout
     assert databases[0]["sha256"] != databases[1]["sha256"]
+
+
+LATE_SIGNAL = """
+import os, signal
+import numpy as np
+import qprender.app.cli.run as run
+from qprender.app.cli import app
+from qprender.app.schemas.devices import SimulationSchema
+from qprender.device import Measurement
+
+def late(report):  # the signal comes while the run, its loop ended, reports
+    def reporting(*args, **kwargs):
+        os.kill(os.getpid(), signal.{signal})
+        return report(*args, **kwargs)
+    return reporting
+
+run._summary, run._advice = late(run._summary), late(run._advice)
+if {broken}:  # NaN sensors after 20 ms: the loop ends by itself in the safe state
+    build = SimulationSchema.simulator
+    def broken(self, cfg, seed=None, relaxed_user=False):
+        sim = build(self, cfg, seed, relaxed_user)
+        read = sim._read
+        def bad_read():
+            m = read()
+            return Measurement(m.t, m.q_a * np.nan, m.q_p, m.tau_a, m.pad_forces) \\
+                if sim.t > 0.02 else m
+        sim._read = bad_read
+        return sim
+    SimulationSchema.simulator = broken
+app(["run", "--duration", "0.1", "--no-log"], prog_name="qprender")
+"""
+
+
+@pytest.mark.parametrize("signal_name,broken,status", [("SIGHUP", True, 1),
+                                                        ("SIGINT", True, 1),
+                                                        ("SIGTERM", False, 0)])
+def test_a_late_stop_signal_changes_no_exit_status(signal_name: str, broken: bool,
+                                                    status: int) -> None:
+    """A stop signal that comes after the loop has ended by itself (here: while the run
+    prints its report) neither kills the process nor turns its end into an interruption.
+    Failed first: the handlers had been given back, and SIGHUP's default action ended a
+    run that had latched the safe state with −1 instead of 1 (seen in a double-signal
+    trial); SIGINT raised KeyboardInterrupt into the report."""
+    import subprocess
+    import sys
+
+    code = LATE_SIGNAL.format(signal=signal_name, broken=broken)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == status, (done.returncode, done.stdout, done.stderr)
+    assert "interrupted" not in done.stdout + done.stderr and "Traceback" not in done.stderr
+    if broken:
+        assert "non_finite_measurement" in done.stdout + done.stderr

@@ -65,6 +65,17 @@ def test_a_quiet_run_restores_the_handlers() -> None:
     assert {sig: signal.getsignal(sig) for sig in STOP_SIGNALS} == before
 
 
+def test_a_command_ignores_stop_signals_after_its_block() -> None:
+    """late="ignore": after a quiet block only the command's report is left, and a stop
+    signal then is ignored at the OS level (tests/test_cli.py sends one to a run)."""
+    with StopSignals(hard_deadline=None, late="ignore") as stops:
+        pass
+    assert stops.received is None
+    assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
+    with pytest.raises(ValueError, match="late"):
+        StopSignals(late="forget")  # type: ignore[arg-type]
+
+
 def test_a_signal_inside_a_virtual_bus_read_interrupts_nothing() -> None:
     """The main thread waits in python-can's virtual bus (queue.get) when the signal comes:
     the read returns as it would, the bus still works (failed first: KeyboardInterrupt was

@@ -23,7 +23,7 @@ import signal
 import threading
 import time
 from types import FrameType, TracebackType
-from typing import Any
+from typing import Any, Literal
 
 #: The signals that stop a run (SIGHUP: a closed terminal or a dropped SSH connection).
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
@@ -48,6 +48,12 @@ class StopSignals:
     Args:
         hard_deadline: seconds from the first signal to the forced exit (``None``: none;
             tests in a process that must survive pass ``None``).
+        late: what a stop signal does after the guarded block has ended with none received:
+            ``"restore"`` gives the previous handlers back (their default: end the
+            process); ``"ignore"`` ignores it, for a command whose work after the block is
+            only its report, so that a signal arriving then cannot change its exit status
+            (seen: a run that had latched the safe state by itself, killed by a late SIGHUP
+            while printing why, exited −1 instead of 1).
 
     Attributes:
         received: the first stop signal received (``None`` when none came).
@@ -55,7 +61,11 @@ class StopSignals:
         deadline: the forced exit's time on ``time.monotonic()`` (``None``: none running).
     """
 
-    def __init__(self, hard_deadline: float | None = HARD_DEADLINE) -> None:
+    def __init__(self, hard_deadline: float | None = HARD_DEADLINE,
+                 late: Literal["restore", "ignore"] = "restore") -> None:
+        if late not in ("restore", "ignore"):
+            raise ValueError(f"late: 'restore' or 'ignore' (got {late!r})")
+        self.late = late
         self.received: signal.Signals | None = None
         self.ignored = 0
         self.hard_deadline = hard_deadline
@@ -106,7 +116,7 @@ class StopSignals:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self._done.set()  # the block this guarded has ended: no forced exit
-        if self.received is not None:
+        if self.received is not None or self.late == "ignore":
             # the process is on its way out: a late signal must neither interrupt nor kill
             # it (changing its exit code); ignored at the OS level, which also lasts
             # through the interpreter's shutdown

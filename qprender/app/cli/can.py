@@ -75,7 +75,7 @@ def emulate(
     control = cfg.spec.control
     try:
         # the firmware's loop is placed as the host's is (control.cpu, realtime_priority)
-        with stack, StopSignals() as signals, \
+        with stack, StopSignals(late="ignore") as signals, \
                 scheduled(control.cpu, control.realtime_priority, True) as placed:
             if placed:
                 console.print(", ".join(placed), highlight=False)

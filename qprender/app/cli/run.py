@@ -172,7 +172,7 @@ def run(
     if run_log is not None:
         controller.add_listener(run_log)  # every step and event, as it happens
     start = time.perf_counter()
-    signals = StopSignals()
+    signals = StopSignals(late="ignore")  # after the loop: only the report is left
     try:
         with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
                                       BarColumn(),
@@ -197,6 +197,9 @@ def run(
                                          tick, stop)
                 else:
                     stats = run_simulated(controller, steps, tick, stop)
+            # a signal from here on (the close, the report) came after the loop had ended:
+            # it changes neither the message nor the exit status
+            interrupted = signals.received
     except SchedulingError as exc:  # before the first period: nothing was commanded
         raise fail(2, f"{cfg.path}: {exc}") from None
     except QPRenderError as exc:
@@ -204,11 +207,11 @@ def run(
     finally:
         controller.stop_listeners()  # after the device's close: its final frame is logged
     where = _log_note(run_log)
-    if signals.received is not None:
+    if interrupted is not None:
         closing = ("the device was sent zero force and closed" if device.final_frame_sent
                    else "the final zero-force frame could not be sent: the device's "
                    "watchdog must stop it")
-        raise fail(1, f"interrupted by {signals.received.name}: {closing}{where}")
+        raise fail(1, f"interrupted by {interrupted.name}: {closing}{where}")
     wall = time.perf_counter() - start
     console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
     ident = identification(controller.estimator)
