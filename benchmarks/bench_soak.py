@@ -12,7 +12,14 @@ random schedule (``fault_rate`` per period, lasting 1–8 periods):
 - ``stale_bit``: STATE frames whose status says the sample is stale;
 - ``disabled``: STATE frames whose status says the driver is disabled;
 - ``device_fault``: the firmware latches SENSOR_FAULT (a FAULT frame, zero force, until the
-  host re-arms).
+  host re-arms);
+- ``spoof``: a third node on the bus sends COMMAND frames of its own, enabled, with
+  :data:`SPOOF_FORCE` and the counter the firmware expects next (it sniffs the host's), each
+  after the host's frame of the period: the firmware may apply one until the host's next
+  frame, which repeats that counter, and must then latch COMMAND_COUNTER (a FAULT frame);
+- ``replay``: a node replays the device's STATE frames 50–300 ms late, beside the fresh
+  ones: the host must take the counter that steps back (or repeats) as a device fault,
+  never use the old sample as a fresh one.
 
 Every ``segment`` seconds the simulated user's passive stiffness is drawn anew. The
 injections are written with their start (when the first spoiled frame went out on the
@@ -47,6 +54,7 @@ import json
 import subprocess
 import sys
 import time
+from collections import deque
 from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, replace
@@ -60,7 +68,13 @@ from qprender.app.assembly import build_controller, build_device
 from qprender.app.config import Run, load_config
 from qprender.app.schemas.devices import CanDeviceSchema
 from qprender.can.emulator import Emulator, serve
-from qprender.can.protocol import FaultCode, Protocol
+from qprender.can.protocol import (
+    CounterCheck,
+    FaultCode,
+    Protocol,
+    ProtocolError,
+    RollingCounter,
+)
 from qprender.can.slcan_peer import PseudoTerminal, SlcanPeer
 from qprender.control import Controller, MonotonicClock, SafetyMode
 from qprender.control.controller import DISABLED_GRACE, StepRecord
@@ -72,7 +86,12 @@ from qprender.resources import devices_dir
 from .soak import RandomTargets, _rss_mb
 
 #: What the wire can do wrong, in the order of the module docstring.
-KINDS = ("silence", "garbage", "stale_bit", "disabled", "device_fault")
+KINDS = ("silence", "garbage", "stale_bit", "disabled", "device_fault", "spoof", "replay")
+#: The rogue node's set-point [N]: within the rated force (so no range check catches it),
+#: and off the host's 0.01 N grid of its own commands' usual values.
+SPOOF_FORCE = 19.37
+#: How far back a replayed STATE frame may come from [periods].
+REPLAY_LAG = (10, 60)
 #: How long a frame may take from the emulator to the host's read [s].
 DELIVERY = 0.002
 #: The device process ends by itself this long after the soak's length [s], should the
@@ -97,6 +116,22 @@ class FaultyWire(can.BusABC):
         self.inner, self.database = inner, protocol
         self.kind = ""
         self.injection: dict[str, Any] | None = None
+        #: what the third node sends next, (node, set-point): delivered to the emulator
+        #: after the host's frames of the period, with the counter the firmware expects
+        #: then (the worst case: the rogue's frame comes last, in sequence)
+        self.rogue: list[tuple[int, float]] = []
+        #: per node: the counter of the host's last COMMAND, and who sent the last COMMAND
+        #: the emulator was given ("host" or "rogue")
+        self.host_counter: dict[int, int] = {}
+        self.last_source: dict[int, str] = {}
+        #: per node: the STATE frames sent, newest last (for the replay)
+        self.sent_states: dict[int, deque[can.Message]] = {}
+        self.replay_lag = REPLAY_LAG[0]
+        self.host_view: dict[int, RollingCounter] = {}  # the STATE counters as the host sees
+        #: the last spoof injection, until the firmware's COMMAND_COUNTER FAULT frame after
+        #: it times it (that may come after the rogue node has stopped)
+        self.spoof: dict[str, Any] | None = None
+        self.period = 0.005  # the control period [s] (the injector sets it)
         self.channel_info = f"faults on {inner.channel_info}"
         super().__init__(channel="faulty-wire", **kwargs)
 
@@ -108,12 +143,23 @@ class FaultyWire(can.BusABC):
         if self.injection is not None and not self.injection.get("sent"):
             self.injection["t0"], self.injection["sent"] = time.monotonic(), True
 
+    def command_frame(self, node: int, value: float, counter: int) -> can.Message:
+        """A COMMAND frame as the rogue node sends it: enabled, force mode."""
+        frame_id, data, _ = self.database.encode("COMMAND", {
+            "force_setpoint": value, "mode": 1, "enable": 1, "counter": counter}, node)
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         name, node = self.database.message_of(msg.arbitration_id)
         kind = self.kind
         if kind == "silence" and name in ("STATE", "PADS"):
             self._mark()
             return
+        if name == "FAULT" and self.spoof is not None and not self.spoof["sent"]:
+            code = self.database.decode(msg.arbitration_id, bytes(msg.data)).values["code"]
+            if int(code) == FaultCode.COMMAND_COUNTER:  # the second source refused: the
+                t0 = time.monotonic()  # host must be safe within 3 periods of its FAULT
+                self.spoof.update(t0=t0, sent=True, t1=t0 + 3 * self.period)
         if kind == "device_fault" and name == "FAULT":
             self.inner.send(msg, timeout)
             self._mark()
@@ -128,11 +174,48 @@ class FaultyWire(can.BusABC):
             frame_id, data, _ = self.database.encode("STATE", values, node)
             msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
         self.inner.send(msg, timeout)
-        if kind and name == "STATE":
+        if name != "STATE":
+            return
+        history = self.sent_states.setdefault(node, deque(maxlen=REPLAY_LAG[1] + 1))
+        if kind == "garbage":
             self._mark()
+            return  # the host drops it unread: neither replayed nor counted
+        history.append(msg)
+        broken = self._sequence(node, msg)
+        if kind == "replay" and len(history) > self.replay_lag:
+            old = history[-1 - self.replay_lag]
+            self.inner.send(old, timeout)  # the old one, after the fresh one
+            broken = self._sequence(node, old) or broken
+        if kind in ("stale_bit", "disabled") or (kind == "replay" and broken):
+            self._mark()  # a replay: once the host's counter check can see it
+
+    def _sequence(self, node: int, msg: can.Message) -> bool:
+        """Whether ``msg`` breaks the STATE counter's sequence as the host reads it (the
+        wire keeps the host's check: a replayed frame may read as a gap, and the next
+        fresh one then as a step back)."""
+        counter = self.host_view.setdefault(node, RollingCounter(16))
+        value = self.database.decode(msg.arbitration_id, bytes(msg.data)).values["counter"]
+        return counter.check(int(value)) in (CounterCheck.REPEATED, CounterCheck.BACKWARD)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.inner.recv(timeout), False
+        msg: can.Message | None = self.inner.recv(0.0 if self.rogue else timeout)
+        source = "host"
+        if msg is None and self.rogue:
+            node, value = self.rogue.pop(0)
+            counter = (self.host_counter.get(node, 0) + 1) % 16
+            msg, source = self.command_frame(node, value, counter), "rogue"
+        if msg is not None:
+            try:
+                name, node = self.database.message_of(msg.arbitration_id)
+            except ProtocolError:
+                return msg, False
+            if name == "COMMAND":
+                self.last_source[node] = source
+                if source == "host":
+                    with contextlib.suppress(ProtocolError):
+                        values = self.database.decode(msg.arbitration_id, bytes(msg.data))
+                        self.host_counter[node] = int(values.values["counter"])
+        return msg, False
 
     def shutdown(self) -> None:
         self.inner.shutdown()
@@ -148,15 +231,38 @@ class Injector:
         self.fault_rate, self.per_segment, self.rng = fault_rate, max(1, round(segment / dt)), rng
         self.injections: list[dict[str, Any]] = []
         self._left = 0
+        wire.period = dt
+        #: periods in which the firmware applied the rogue node's set-point, and the
+        #: longest run of them (until the host's next frame: longer when it comes late)
+        self.spoofed_periods = self.spoofed_run = 0
+        self._run = 0
+
+    def _count_spoofed(self) -> None:
+        """Whether the previous period applied a rogue set-point on any node."""
+        applied = any(self.wire.last_source.get(i + 1) == "rogue" and n.latched is None
+                      and n.enable for i, n in enumerate(self.emulator.nodes))
+        self._run = self._run + 1 if applied else 0
+        self.spoofed_periods += applied
+        self.spoofed_run = max(self.spoofed_run, self._run)
+        if applied and self.wire.spoof is not None:
+            self.wire.spoof["applied"] += 1
+
+    def _spoof(self) -> None:
+        """One rogue COMMAND per node this period."""
+        for node in range(1, len(self.emulator.nodes) + 1):
+            self.wire.rogue.append((node, SPOOF_FORCE))
 
     def __call__(self, k: int) -> None:
         now = time.monotonic()
         sim = self.emulator.sim
+        self._count_spoofed()
         if k % self.per_segment == 0:  # a new user
             sim.finger = replace(sim.finger, stiffness=self.rng.uniform(
                 0.02, 0.6, sim.finger.stiffness.shape))
         if self._left > 0:
             self._left -= 1
+            if self.wire.kind == "spoof" and self._left > 0:
+                self._spoof()
             if self._left == 0:
                 self.wire.spoil("", None)
                 self.injections[-1]["t1"] = now
@@ -164,10 +270,15 @@ class Injector:
         if self.rng.random() >= self.fault_rate:
             return
         kind = str(self.rng.choice(KINDS))
-        periods = 1 if kind == "device_fault" else int(self.rng.integers(1, 9))
+        self.inject(kind, 1 if kind == "device_fault" else int(self.rng.integers(1, 9)), now)
+
+    def inject(self, kind: str, periods: int, now: float | None = None) -> None:
+        """Start an injection of ``kind`` lasting ``periods`` periods (from the next)."""
+        now = time.monotonic() if now is None else now
         latched = self.emulator.nodes[0].latched is not None
-        injection = {"kind": kind, "periods": periods, "t0": now, "sent": False,
-                     "t1": now + periods * self.dt, "while_latched": latched}
+        injection: dict[str, Any] = {"kind": kind, "periods": periods, "t0": now,
+                                     "sent": False, "t1": now + periods * self.dt,
+                                     "while_latched": latched}
         self.injections.append(injection)
         if kind == "device_fault":
             self.wire.spoil(kind, injection)
@@ -175,7 +286,14 @@ class Injector:
             self.wire.spoil("", None)
             injection["t1"] = injection["t0"] + 3 * self.dt  # the host must be safe by then
             return
+        if kind == "replay":
+            self.wire.replay_lag = int(self.rng.integers(REPLAY_LAG[0], REPLAY_LAG[1] + 1))
+            injection["lag"] = self.wire.replay_lag
         self.wire.spoil(kind, injection)
+        if kind == "spoof":
+            injection["applied"] = 0
+            self.wire.spoof = injection
+            self._spoof()
         self._left = periods
 
 
@@ -206,6 +324,8 @@ def run_device(config: Path, seconds: float, seed: int, fault_rate: float, segme
                 "max_abs_command": trace.max_abs, "enabled": trace.enabled,
                 "faults": [{"t": t, "node": n, "code": c} for t, n, c in trace.fault_times],
                 "frames_rejected": emulator.frames_rejected,
+                "spoofed_periods": injector.spoofed_periods,
+                "spoofed_run": injector.spoofed_run,
             }), encoding="utf-8")
 
 
@@ -218,10 +338,14 @@ class BenchSoakReport:
     injected: dict[str, int]
     due_steps: int
     unreacted_steps: int
+    unreacted_by_kind: dict[str, int]
     commands_out_of_limits: int
     firmware_max_command: float
     firmware_out_of_range: int
     firmware_faults: dict[str, int]
+    spoofed_periods: int
+    spoofed_run: int
+    spoofs_unrefused: int
     safe_states: int
     rearms: int
     arm_failures: int
@@ -234,7 +358,7 @@ class BenchSoakReport:
 
     def ok(self) -> bool:
         return (self.unreacted_steps == 0 and self.commands_out_of_limits == 0
-                and self.firmware_out_of_range == 0)
+                and self.firmware_out_of_range == 0 and self.spoofs_unrefused == 0)
 
     def rows(self) -> dict[str, Any]:
         return asdict(self)
@@ -317,6 +441,13 @@ def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
     return due, unreacted
 
 
+def _unrefused(injections: Sequence[dict[str, Any]]) -> int:
+    """Spoofs whose rogue set-point the firmware applied without latching COMMAND_COUNTER
+    (no FAULT frame went out while they lasted)."""
+    return sum(1 for inj in injections if inj["kind"] == "spoof" and inj.get("applied", 0)
+               and not inj["sent"])
+
+
 #: The device process loads this module the way this process did (a checkout's
 #: ``benchmarks/`` or the wheel's ``qprender.benchmarks``), never by a module path that a
 #: checkout's ``qprender/`` folder could shadow.
@@ -382,10 +513,14 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
     return BenchSoakReport(
         seconds=seconds, steps=body.k, deadline_misses=stats.deadline_misses,
         injected=injected, due_steps=due, unreacted_steps=unreacted,
+        unreacted_by_kind={kind: n for kind in KINDS if (n := _unreacted(
+            body, [i for i in injections if i["kind"] == kind], run.dt, spec.timeout)[1])},
         commands_out_of_limits=body.out_of_limits,
         firmware_max_command=float(device["max_abs_command"]),
         firmware_out_of_range=firmware_faults.get("command_out_of_range", 0),
-        firmware_faults=firmware_faults, safe_states=body.safe_states, rearms=body.rearms,
+        firmware_faults=firmware_faults, spoofed_periods=device["spoofed_periods"],
+        spoofed_run=device["spoofed_run"], spoofs_unrefused=_unrefused(injections),
+        safe_states=body.safe_states, rearms=body.rearms,
         arm_failures=body.arm_failures, rss_start_mb=body.warm_rss, rss_end_mb=rss_end,
         step_median_us=float(np.median(compute)), step_p99_us=float(np.percentile(compute, 99)),
         step_max_us=float(compute.max()),

@@ -62,6 +62,108 @@ def test_the_faulty_wire_spoils_state_frames(kind: str) -> None:
     assert status == expected
 
 
+def test_the_faulty_wire_replays_old_state_frames_beside_the_fresh_ones() -> None:
+    protocol = Protocol(DBC, nodes=1)
+    device_end = can.Bus(interface="virtual", channel="replay", receive_own_messages=False)
+    host_end = can.Bus(interface="virtual", channel="replay", receive_own_messages=False)
+    wire = bench_soak.FaultyWire(device_end, protocol)
+    injection: dict[str, Any] = {"t0": -1.0, "sent": False}
+    try:
+        for c in range(3):
+            wire.send(counted_state(protocol, c))
+        wire.replay_lag = 2
+        wire.spoil("replay", injection)
+        for c in range(3, 5):
+            wire.send(counted_state(protocol, c))
+        got = [int(protocol.decode(m.arbitration_id, bytes(m.data)).values["counter"])
+               for m in iter(lambda: host_end.recv(timeout=0.05), None)]
+    finally:
+        wire.shutdown()
+        host_end.shutdown()
+    assert got == [0, 1, 2, 3, 1, 4, 2]  # each fresh frame, then the one 2 periods older
+    assert injection["sent"] and injection["t0"] > 0
+
+
+def counted_state(protocol: Protocol, counter: int) -> can.Message:
+    frame_id, data, _ = protocol.encode("STATE", {"stroke": 0.01, "counter": counter}, 1)
+    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+
+
+def wired_pair(name: str) -> tuple[Any, Any, Any]:
+    """A host and the firmware in lockstep (tests/can_pairs.py), the faulty wire between
+    the firmware and the bus, and its injector (no random faults)."""
+    from qprender.can.device import CanDevice, open_bus
+    from qprender.can.emulator import Emulator
+    from qprender.device import CommandMode
+    from qprender.sim import Simulator
+
+    from .can_pairs import DEVICE, DT, PROTOCOL
+
+    sim = Simulator(DEVICE, seed=0)
+    wire = bench_soak.FaultyWire(open_bus("virtual", name, 1_000_000), PROTOCOL)
+    emulator = Emulator(wire, PROTOCOL, sim)
+    host = CanDevice(DEVICE.kinematics, PROTOCOL, open_bus("virtual", name, 1_000_000),
+                     CommandMode.FORCE, clock=lambda: sim.t, timeout=0.0025,
+                     after_write=emulator.step)
+    injector = bench_soak.Injector(emulator, wire, DT, 0.0, 1e9, np.random.default_rng(0))
+    return host, emulator, injector
+
+
+def spoof_for(name: str, periods: int) -> Any:
+    """Arm, command 1 N for 20 periods, spoof for ``periods``, command 20 more: the
+    injector."""
+    from .helpers import command
+
+    host, emulator, injector = wired_pair(name)
+    try:
+        host.arm()
+        for k in range(40 + periods):
+            if k == 20:
+                injector.inject("spoof", periods)  # as the injector's call would
+            else:
+                injector(k)
+            host.write(command("force", [1.0]))
+            host.read()
+    finally:
+        host.close()
+        emulator.bus.shutdown()
+    return injector
+
+
+def test_a_spoofing_node_is_refused_within_one_period() -> None:
+    """The rogue node sends the counter the firmware expects next, so its first frame may
+    be applied; the host's next frame repeats that counter and the firmware latches
+    COMMAND_COUNTER (its FAULT frame times the injection), which the host sees."""
+    injector = spoof_for("spoof", 5)
+    (injection,) = injector.injections
+    assert injector.spoofed_run == 1 and injection["applied"] == 1  # the first, only
+    assert injection["sent"]  # the FAULT frame went out while it lasted
+    assert bench_soak._unrefused(injector.injections) == 0
+
+
+def test_the_soak_sees_a_firmware_that_obeys_a_second_source(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the firmware's counter check gone (every frame in sequence), the rogue's
+    set-point is applied period after period and no FAULT frame goes out: the soak's
+    measures say so."""
+    import qprender.can.emulator as emulator_module
+    from qprender.can.protocol import CounterCheck
+
+    class Blind:
+        lost = 0
+
+        def __init__(self, modulo: int) -> None:
+            pass
+
+        def check(self, value: int) -> CounterCheck:
+            return CounterCheck.OK
+
+    monkeypatch.setattr(emulator_module, "RollingCounter", Blind)
+    injector = spoof_for("blind", 5)
+    assert injector.spoofed_run >= 2
+    assert bench_soak._unrefused(injector.injections) == 1
+
+
 def test_the_reaction_check_counts_due_steps_without_a_fault() -> None:
     dt, timeout = 0.005, 0.015
     host_t = np.arange(100) * dt
@@ -131,6 +233,7 @@ def test_a_short_bench_soak_reacts_to_every_injected_fault(tmp_path: Path) -> No
     assert report.firmware_out_of_range == 0
     assert report.firmware_max_command <= 25.0
     assert report.rearms >= 1  # an injected device fault, then the handshake again
+    assert report.spoofed_run <= 1 and report.spoofs_unrefused == 0
     assert report.ok()
 
 

@@ -96,6 +96,37 @@ def test_a_second_source_of_commands_latches_the_counter_fault() -> None:
         close(host, emulator)
 
 
+def test_a_latch_outlasts_the_safe_hosts_disabled_frames_until_it_re_arms() -> None:
+    """A rogue node that sniffs the host's counter sends the one the firmware expects next,
+    enabled, after each of the host's frames, while the host, latched safe, commands zero.
+    The firmware latches COMMAND_COUNTER and stays latched: the safe host's disabled frames
+    do not clear it (only a re-arm, a HOST_IDENTITY since the latch, does), so the rogue's
+    set-point is applied at most once (failed first: each disabled frame of the host cleared
+    the latch and the next rogue frame was obeyed, in 100 of 200 periods)."""
+    host, emulator, sim = pair("sniffing-rogue")
+    rogue = open_bus("virtual", "sniffing-rogue", 1_000_000)
+    try:
+        host.arm()
+        applied = 0
+        for _ in range(200):
+            host.write(command("force", [0.0], enable=False))  # the host, latched safe
+            counter = (host._tx - 1) % 16 + 1  # the host's last, plus one
+            fid, data, _ = PROTOCOL.encode("COMMAND", {"mode": 1, "enable": 1,
+                                                       "force_setpoint": 20.0,
+                                                       "counter": counter % 16}, 1)
+            rogue.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            emulator.step()
+            applied += int(sim._enabled and sim._command[0] == 20.0)
+        assert applied <= 1, applied
+        assert emulator.nodes[0].latched is FaultCode.COMMAND_COUNTER
+        rogue.shutdown()
+        host.arm()  # the host's handshake clears it
+        assert emulator.nodes[0].latched is None
+    finally:
+        rogue.shutdown()
+        close(host, emulator)
+
+
 def test_a_host_on_another_database_is_refused_by_both_sides(tmp_path: Path) -> None:
     """The firmware's database has a 10× force scale: the host refuses to arm, naming both
     databases, the firmware latches DATABASE_MISMATCH, and no enabled command is applied

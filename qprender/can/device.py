@@ -219,8 +219,10 @@ class CanDevice(Device):
             # only a command moves the clock); the queue read in slices in between, a
             # heartbeat between slices
             if self.after_write is not None or self.clock() >= next_command:
-                if None in self.device_databases:
-                    self._identify()  # until every node has answered with its own
+                # the database shown with every handshake command: a node latches no
+                # fault the handshake cannot clear (the firmware clears a latch only
+                # after a HOST_IDENTITY since it)
+                self._identify()
                 self._write(disabled)
                 next_command = self.clock() + 0.5 * self.heartbeat_period
             # only the newest state counts: the queue read to its end, a frame still in it

@@ -5,7 +5,10 @@ and its rolling counter checked (a repeat, a step back or a gap of more than
 :data:`MAX_GAP` frames latches ``COMMAND_COUNTER``: a second source or a replay);
 no host heartbeat for longer than ``heartbeat_timeout`` (also before the first heartbeat
 ever arrives) means zero force, actuator disabled, and a ``FAULT`` frame that says why; the
-safe state is latched until the host re-arms (``enable`` 0 then 1 after a fresh heartbeat).
+safe state is latched until the host re-arms: its handshake shows the database again
+(``HOST_IDENTITY`` since the latch), then a disabled command after a fresh heartbeat clears
+it (the disabled frames of a host that stays safe do not: a second source's next enabled
+frame would then be obeyed).
 The host shows its message database in ``HOST_IDENTITY``; the firmware answers with its own
 (``DEVICE_IDENTITY``), latches ``DATABASE_MISMATCH`` when the two differ, and neither arms
 nor applies an enabled command until a host has shown the firmware's own database.
@@ -90,6 +93,7 @@ class _Node:
     latched: FaultCode | None = None
     tx: int = 0
     lost_before: int = 0  # the counter's lost frames up to the last accepted command
+    rearming: bool = False  # a matching HOST_IDENTITY came since the latch
 
 
 class Emulator:
@@ -183,12 +187,12 @@ class Emulator:
         if enable and node.latched is None and self.host_database is not True:
             self._latch(i, FaultCode.DATABASE_MISMATCH)  # a host that never showed it
         if node.latched is not None:
-            # re-arm: a disable after a fresh heartbeat clears the latch, once the host has
-            # shown this firmware's database
+            # re-arm: a disable after a fresh heartbeat clears the latch, once the host's
+            # handshake has shown this firmware's database since the latch
             fresh = self.last_heartbeat is not None and now - self.last_heartbeat <= \
                 self.heartbeat_timeout
-            if not enable and fresh and self.host_database:
-                node.latched = None
+            if not enable and fresh and self.host_database and node.rearming:
+                node.latched, node.rearming = None, False
             node.enable = False
             self.trace.command(now, i + 1, False, 0.0)  # what was applied: nothing
             return
@@ -204,9 +208,10 @@ class Emulator:
         and latch every node on a mismatch."""
         own = self.protocol.identity
         self.host_database = own.matches(values["version_hash"], values["layout_hash"])
-        for i in range(len(self.nodes)):
+        for i, node in enumerate(self.nodes):
             if not self.host_database:
                 self._latch(i, FaultCode.DATABASE_MISMATCH)
+            node.rearming = self.host_database and node.latched is not None
             self._send("DEVICE_IDENTITY", {"version_hash": own.version_hash,
                                            "layout_hash": own.layout_hash}, i + 1)
 
@@ -214,6 +219,7 @@ class Emulator:
         node = self.nodes[i]
         if node.latched is None:
             node.latched, node.enable, node.command = code, False, 0.0
+            node.rearming = False
             self.faults_sent.append((i + 1, code))
             self.trace.fault_times.append((self.clock(), i + 1, code.name.lower()))
             self._send("FAULT", {"code": int(code), "detail": 0}, i + 1)
