@@ -479,3 +479,29 @@ def test_replayed_state_frames_are_a_fault_not_fresh_samples() -> None:
         rogue.shutdown()
     finally:
         close(host, emulator)
+
+
+def test_a_second_host_cannot_open_the_same_slcan_port(tmp_path: Path) -> None:
+    """The first host holds the adapter's port: a second one (another process, or another
+    bus in this one) is refused, naming the port, and gets it once the first has closed it
+    (failed first: both opened it, and both would have commanded the device)."""
+    import subprocess
+    import sys
+
+    from qprender.can.slcan_peer import PseudoTerminal
+    from qprender.device import DeviceError
+
+    with PseudoTerminal(tmp_path / "slcan") as pty:
+        first = open_bus("slcan", str(pty.link), 1_000_000, sleep_after_open=0)
+        try:
+            with pytest.raises(DeviceError, match="already open in another process"):
+                open_bus("slcan", str(pty.link), 1_000_000, sleep_after_open=0)
+            code = ("from qprender.can.device import open_bus\n"
+                    f"open_bus('slcan', {str(pty.link)!r}, 1_000_000, sleep_after_open=0)")
+            other = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                   text=True, timeout=60)
+            assert other.returncode != 0 and "already open" in other.stderr, other.stderr
+        finally:
+            first.shutdown()
+        again = open_bus("slcan", str(pty.link), 1_000_000, sleep_after_open=0)
+        again.shutdown()

@@ -100,7 +100,31 @@ def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.
     except (can.CanError, OSError, ValueError, TypeError) as exc:  # no adapter, a bad option
         raise DeviceError(f"cannot open CAN interface {interface!r} on {channel!r}: "
                           f"{exc}") from None
+    if isinstance(bus, SlcanBus):
+        _lock_port(bus, channel)
     return bus
+
+
+def _lock_port(bus: SlcanBus, channel: str) -> None:
+    """Hold an exclusive lock on an SLCAN adapter's serial port for as long as the bus is
+    open, so that a second host cannot open it too (two hosts commanding one device would
+    break the firmware's counter check at best). python-can opens the port without
+    pyserial's ``exclusive``; the lock is the same ``flock``, taken here.
+
+    Raises:
+        DeviceError: another process (or bus) holds the port; the bus is closed.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: the operating system's own port sharing rules
+        return
+    try:
+        fcntl.flock(bus.serialPortOrig.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        bus.shutdown()
+        raise DeviceError(f"the SLCAN adapter at {channel!r} is already open in another "
+                          f"process (a second host?): {exc.strerror or exc}. One host per "
+                          "device: stop the other one first") from None
 
 
 class CanDevice(Device):
