@@ -98,6 +98,62 @@ def test_same_seed_same_trace_different_seed_different_noise() -> None:
     np.testing.assert_allclose(a[:, 0], c[:, 0])  # same time base
 
 
+def per_call_reading(sim: Simulator, rng: np.random.Generator) -> list[np.ndarray]:
+    """The oracle of the block-drawn noise: what the sensors read with each one's noise
+    drawn by its own call per period (the simulator's way before SensorNoise), in the order
+    stroke, potentiometers, force, pads."""
+    truth, kin = sim.truth(), sim._physics
+    m = kin.m
+    values = {"stroke": truth.q[:m], "pot": truth.q[m:], "force": truth.tau_a,
+              "fsr": kin.pad_forces(truth.gamma_dev, truth.q, truth.x)}
+    out = []
+    for name in ("stroke", "pot", "force", "fsr"):
+        model, value = sim._sensors[name], values[name]
+        noisy = value + (rng.normal(0.0, model.noise_std, value.shape)
+                         if model.noise_std else 0.0)
+        out.append(np.clip(model.resolution * np.rint(noisy / model.resolution),
+                           model.lower, model.upper))
+    return out
+
+
+@pytest.mark.parametrize("device", ["finger", "hand", "finger without force noise"])
+def test_block_drawn_noise_reads_as_one_call_per_sensor_per_period(device: str) -> None:
+    """Bit for bit, over more than one block (1024 periods), with a noiseless sensor
+    drawing nothing."""
+    desc = HAND if device == "hand" else FINGER
+    if device == "finger without force noise":
+        quiet = FINGER.sensors.force_N.model_copy(update={"noise_std": 0.0})
+        desc = dataclasses.replace(FINGER, sensors=FINGER.sensors.model_copy(
+            update={"force_N": quiet}))
+    sim = Simulator(desc, seed=11)
+    rng = np.random.default_rng(11)
+    for k in range(1100):
+        meas = sim.read()
+        expected = per_call_reading(sim, rng)
+        for got, want in zip((meas.q_a, meas.q_p, meas.tau_a, meas.pad_forces), expected,
+                             strict=True):
+            np.testing.assert_array_equal(got, want)
+        sim.write(command("force", [3.0 * np.sin(0.01 * k)] * desc.kinematics.m))
+
+
+def test_a_trials_noise_is_its_own_whatever_its_batch() -> None:
+    """A trial's rows depend on its seed only: not on the other trials of its batch, their
+    order, or the block size."""
+    from qprender.sim.noise import SensorNoise
+
+    alone = SensorNoise([5], 3, block=7)
+    batch = SensorNoise([9, 5, 2], 3, block=4)
+    other = SensorNoise([5, 9], 3)
+    for _ in range(20):
+        a, b, c = alone.next(), batch.next(), other.next()
+        assert a.shape == (1, 3) and b.shape == (3, 3)
+        np.testing.assert_array_equal(a[0], b[1])
+        np.testing.assert_array_equal(a[0], c[0])
+    assert SensorNoise([1], 0).next().shape == (1, 0)
+    with pytest.raises(ValueError, match="width"):
+        SensorNoise([1], -1)
+
+
 def test_sensors_quantise_and_flag_saturation() -> None:
     sim = Simulator(FINGER, seed=1)
     meas = sim.read()

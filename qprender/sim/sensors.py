@@ -1,4 +1,4 @@
-"""Sensor models: Gaussian noise (seeded), quantisation, range."""
+"""Sensor models: Gaussian noise (from :mod:`qprender.sim.noise`), quantisation, range."""
 
 from __future__ import annotations
 
@@ -36,12 +36,19 @@ class SensorModel:
         return SensorModel(spec.resolution_rad, float(np.radians(spec.noise_std_deg)),
                            -span / 2, span / 2)
 
-    def measure(self, value: FloatArray, rng: np.random.Generator,
+    @property
+    def noisy(self) -> bool:
+        """Whether a reading takes noise (one standard normal per value)."""
+        return bool(self.noise_std)
+
+    def measure(self, value: FloatArray, noise: FloatArray | None,
                 offset: FloatArray | float = 0.0) -> tuple[FloatArray, bool]:
-        """The reading and whether it was clipped to the range. ``offset`` is a sensor bias
-        (what calibration removes)."""
-        noisy = value + offset + (rng.normal(0.0, self.noise_std, value.shape)
-                                  if self.noise_std else 0.0)
+        """The reading and whether it was clipped to the range. ``noise``: standard normals
+        of ``value``'s shape (:class:`~qprender.sim.noise.SensorNoise`), ``None`` when the
+        sensor is not :attr:`noisy`; ``offset`` is a sensor bias (what calibration
+        removes)."""
+        noisy = value + offset + (0.0 + self.noise_std * noise if noise is not None
+                                  else 0.0)
         quantised = self.resolution * np.rint(noisy / self.resolution)  # np.round's ufunc
         clipped = clip(quantised, self.lower, self.upper)
         return clipped, bool(np.logical_or.reduce(clipped != quantised, None))

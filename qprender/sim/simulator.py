@@ -33,6 +33,7 @@ from ..device_description import DeviceDescription, load_device
 from ..errors import ConfigurationError, KinematicsError
 from ..linalg import clip
 from .finger import FingerModel, UserTorque, relaxed
+from .noise import SensorNoise
 from .sensors import SensorModel
 
 ActuatorKind = Literal["force_source", "geared"]
@@ -115,7 +116,6 @@ class Simulator(Device):
         self.user = user
         self.dt, self.substeps, self.force_lag = float(dt), substeps, float(force_lag)
         self.seed = seed
-        self._rng = np.random.default_rng(seed)
         unknown = set(sensor_offsets or {}) - {"stroke", "force", "pot", "fsr"}
         if unknown:
             raise ConfigurationError("sensor_offsets", f"unknown sensors {sorted(unknown)}")
@@ -126,6 +126,15 @@ class Simulator(Device):
             "stroke": SensorModel.linear(s.stroke_m), "force": SensorModel.linear(s.force_N),
             "pot": SensorModel.potentiometer(s.potentiometer), "fsr": SensorModel.linear(s.fsr_N),
         }
+        # the noise of one period, in the order the sensors are read: (name, slice)
+        sizes = {"stroke": kin.m, "pot": kin.n - kin.m, "force": kin.m, "fsr": kin.pads}
+        self._noise_slices: dict[str, slice | None] = {}
+        width = 0
+        for name in ("stroke", "pot", "force", "fsr"):
+            noisy = self._sensors[name].noisy
+            self._noise_slices[name] = slice(width, width + sizes[name]) if noisy else None
+            width += sizes[name] if noisy else 0
+        self._noise = SensorNoise([seed], width)
         a = desc.actuator
         self.max_speed = a.max_speed_m_s
         self._stroke_range = (a.stroke_m.min, a.stroke_m.max)
@@ -150,12 +159,19 @@ class Simulator(Device):
     def _read(self) -> Measurement:
         kin, m = self._physics, self._physics.m
         status = DeviceStatus.OK if self._enabled else DeviceStatus.DISABLED
-        off = self.sensor_offsets
-        q_a, sat1 = self._sensors["stroke"].measure(self._q[:m], self._rng, off.get("stroke", 0.0))
-        q_p, sat2 = self._sensors["pot"].measure(self._q[m:], self._rng, off.get("pot", 0.0))
-        tau, sat3 = self._sensors["force"].measure(self._tau, self._rng, off.get("force", 0.0))
+        off, sensors = self.sensor_offsets, self._sensors
+        row = self._noise.next()[0]
+
+        def noise(name: str) -> FloatArray | None:
+            where = self._noise_slices[name]
+            return None if where is None else row[where]
+
+        q_a, sat1 = sensors["stroke"].measure(self._q[:m], noise("stroke"),
+                                              off.get("stroke", 0.0))
+        q_p, sat2 = sensors["pot"].measure(self._q[m:], noise("pot"), off.get("pot", 0.0))
+        tau, sat3 = sensors["force"].measure(self._tau, noise("force"), off.get("force", 0.0))
         pads_true = kin.pad_forces(self._gamma_dev, self._q, self._x)
-        pads, sat4 = self._sensors["fsr"].measure(pads_true, self._rng, off.get("fsr", 0.0))
+        pads, sat4 = sensors["fsr"].measure(pads_true, noise("fsr"), off.get("fsr", 0.0))
         if sat1 or sat2 or sat3 or sat4:
             status |= DeviceStatus.SENSOR_SATURATED
         return Measurement(self._t, q_a, q_p, tau, pads, status)
