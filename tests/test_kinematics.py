@@ -13,8 +13,11 @@ from qprender.errors import KinematicsError
 from qprender.kinematics import Hand, Kinematics, SurrogateFinger
 
 from .constant_kinematics import ConstantJacobian
+from .finger_oracle import OracleFinger
 
 FINGER = SurrogateFinger()
+#: the Python form the compiled closure replaced: the solver's own steps are counted on it
+ORACLE = OracleFinger()
 SAMPLES = FINGER.workspace_samples(240, seed=1)
 #: central-difference steps: 1 µm of stroke, 1 µrad of rocker angle
 STEPS = np.array([1e-6, 1e-6])
@@ -51,7 +54,7 @@ def test_inverse_of_forward_is_identity() -> None:
 
 def test_reference_pose() -> None:
     """x = 0, q = 0 at θ = 15°, c1 = 28 mm, c2 = 18 mm (to the rounding of the parameters)."""
-    assert np.degrees(FINGER._theta(0.0)[0])  # θ(l_x = 0) == pytest.approx(15.0, abs=1e-3)
+    assert np.degrees(ORACLE._theta(0.0)[0])  # θ(l_x = 0) == pytest.approx(15.0, abs=1e-3)
     x = FINGER.forward([0.0, 0.0])
     assert np.all(np.abs(np.degrees(x)) < 0.05)
     c = FINGER.slider_travel([0.0, 0.0], [0.0, 0.0]) * 1e3
@@ -101,7 +104,7 @@ def test_jacobian_varies_across_the_workspace() -> None:
     assert np.all(spread > 0.05)
 
 
-def newton_iterations(kin: SurrogateFinger, q: np.ndarray, x_guess: np.ndarray) -> int:
+def newton_iterations(kin: OracleFinger, q: np.ndarray, x_guess: np.ndarray) -> int:
     """Newton iterations the forward solve needs from ``x_guess`` (its own steps, counted)."""
     q_mm = kin._to_mm(q)
     x = np.asarray(x_guess, dtype=np.float64).copy()
@@ -119,7 +122,7 @@ def test_newton_converges_in_four_iterations_from_two_degrees() -> None:
     for q in SAMPLES[:100]:
         x = FINGER.forward(q)
         for offset in ([2.0, 2.0], [-2.0, 2.0], [2.0, -2.0], [-2.0, -2.0]):
-            assert newton_iterations(FINGER, q, x + np.radians(offset)) <= 4
+            assert newton_iterations(ORACLE, q, x + np.radians(offset)) <= 4
 
 
 def test_forward_recovers_from_a_bad_warm_start() -> None:
@@ -134,7 +137,7 @@ def _trajectory(q0: np.ndarray, steps: int = 2000) -> list[np.ndarray]:
     return [q0 + np.array([1e-3 * np.sin(a), 0.017 * np.sin(2 * a)]) for a in t]
 
 
-def _evaluations(kin: SurrogateFinger) -> dict[str, int]:
+def _evaluations(kin: OracleFinger) -> dict[str, int]:
     calls = {"n": 0}
     inner = kin._evaluate
 
@@ -150,8 +153,8 @@ def test_the_predicted_warm_start_gives_the_cold_solution_in_fewer_evaluations()
     """Along a trajectory, each forward solve starts from x + ∂x/∂q·Δq: the same pose as a
     solve from a guess 2° away (to 1e-11 rad, the closure tolerance in angle), in about two
     closure evaluations (a Newton step and its check) where a start from the last solution
-    takes three."""
-    kin, cold, plain = SurrogateFinger(), SurrogateFinger(), SurrogateFinger()
+    takes three (counted on the Python form, which the compiled one equals bit for bit)."""
+    kin, cold, plain = OracleFinger(), OracleFinger(), OracleFinger()
     plain._predicted = lambda q_mm, start: start  # type: ignore[method-assign]
     q0 = kin.inverse(np.radians([25.0, 35.0]))
     path = _trajectory(q0)
@@ -173,7 +176,7 @@ def test_the_jacobian_kept_by_forward_equals_the_one_computed_afresh() -> None:
     for q in SAMPLES[:50]:
         x = kin.forward(q)
         kept = kin.jacobian(q, x)
-        kin._cache.solved = None  # force the evaluation at (q, x)
+        kin._row_cache[0, 0] = 0.0  # no solution kept: the evaluation at (q, x)
         np.testing.assert_array_equal(kept, kin.jacobian(q, x))
 
 
@@ -196,7 +199,7 @@ def test_pad_forces_to_joint_torques() -> None:
         gamma = FINGER.pad_torques(F, q, x)
         np.testing.assert_allclose(gamma, [F[0] * c1 + F[1] * (c2 + L1 * np.cos(x[1])),
                                            F[1] * c2], rtol=1e-12)
-        _, Phi_x = FINGER._closure_jacobians(np.array([q[0] * 1e3, q[1]]), x)
+        _, Phi_x = ORACLE._closure_jacobians(np.array([q[0] * 1e3, q[1]]), x)
         np.testing.assert_allclose(gamma, Phi_x.T @ F * 1e-3, rtol=1e-12)
 
 
@@ -278,3 +281,64 @@ def test_a_hands_pad_torques_invert_its_pad_forces() -> None:
     np.testing.assert_allclose(hand.pad_torques(forces, q, x), gamma, rtol=1e-12, atol=1e-15)
     with pytest.raises(qr.ConfigurationError, match="forces"):
         hand.pad_torques(forces[:-1], q, x)
+
+
+def assert_same(compiled: SurrogateFinger, oracle: OracleFinger, call: str, *args: object
+                ) -> object:
+    """The compiled finger and the Python form give the same bits, or the same error; the
+    value (each is called once: their warm starts move alike)."""
+    try:
+        want = getattr(oracle, call)(*args)
+    except KinematicsError as err:
+        with pytest.raises(KinematicsError) as got:
+            getattr(compiled, call)(*args)
+        assert str(got.value) == str(err), call
+        return None
+    got = getattr(compiled, call)(*args)
+    for a, b in zip(got if isinstance(got, tuple) else (got,),
+                    want if isinstance(want, tuple) else (want,), strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=call)
+    return want
+
+
+def test_the_compiled_closure_is_the_python_form_bit_for_bit() -> None:
+    """Along a trajectory (the first-order warm start), over independent samples (every
+    step a jump: the fallbacks), from bad and from no warm starts, at the workspace's edge
+    and beyond the stroke: forward, Jacobian (kept and afresh), pad forces, slider travel,
+    inverse and the drawing's points, bit for bit, and the same errors."""
+    compiled, oracle = SurrogateFinger(), OracleFinger()
+    q0 = oracle.inverse(np.radians([25.0, 35.0]))
+    np.testing.assert_array_equal(compiled.inverse(np.radians([25.0, 35.0])), q0)
+    x = None
+    for q in _trajectory(q0, 400):
+        x = assert_same(compiled, oracle, "forward", q, x)
+        assert_same(compiled, oracle, "jacobian", q, x)
+        assert_same(compiled, oracle, "pad_forces", np.array([0.1, -0.05]), q, x)
+    for k, q in enumerate(SAMPLES[:120]):
+        guess = None if k % 3 == 0 else oracle.forward(q) + np.radians([1.5 * (k % 5), -2.0])
+        assert_same(compiled, oracle, "forward", q, guess)
+        assert_same(compiled, oracle, "jacobian", q)
+        x = assert_same(compiled, oracle, "forward", q, None)
+        assert_same(compiled, oracle, "slider_travel", q, x)
+        assert_same(compiled, oracle, "inverse", x)
+        assert_same(compiled, oracle, "inverse", x, q + np.array([2e-4, 0.01]))
+        assert_same(compiled, oracle, "hinge_points", q)
+    for q in ([0.2, 0.0], [0.0165, -0.2], [0.0, 0.6], [-0.01, 0.0]):
+        assert_same(compiled, oracle, "forward", np.array(q), None)
+    for x_deg in ([-10.0, 20.0], [30.0, 75.0], [49.9, 64.9], [0.0, 0.0]):
+        assert_same(compiled, oracle, "inverse", np.radians(x_deg))
+
+
+def test_compiled_fingers_copy_and_pickle_with_their_warm_start() -> None:
+    """A study's worker gets its finger by pickle, the simulator its physics by deepcopy."""
+    import copy
+    import pickle
+
+    kin = SurrogateFinger()
+    x = kin.forward(SAMPLES[5])
+    copies = [copy.deepcopy(kin), pickle.loads(pickle.dumps(kin))]
+    for other in copies:
+        np.testing.assert_array_equal(other._row_cache, kin._row_cache)
+    after = kin.forward(SAMPLES[6], x)
+    for other in copies:
+        np.testing.assert_array_equal(other.forward(SAMPLES[6], x), after)
