@@ -158,8 +158,10 @@ class FaultyWire(can.BusABC):
         if name == "FAULT" and self.spoof is not None and not self.spoof["sent"]:
             code = self.database.decode(msg.arbitration_id, bytes(msg.data)).values["code"]
             if int(code) == FaultCode.COMMAND_COUNTER:  # the second source refused: the
-                t0 = time.monotonic()  # host must be safe within 3 periods of its FAULT
+                self.inner.send(msg, timeout)  # host must be safe within 3 periods of the
+                t0 = time.monotonic()  # FAULT frame, timed once it is on the wire
                 self.spoof.update(t0=t0, sent=True, t1=t0 + 3 * self.period)
+                return
         if kind == "device_fault" and name == "FAULT":
             self.inner.send(msg, timeout)
             self._mark()
@@ -339,6 +341,7 @@ class BenchSoakReport:
     due_steps: int
     unreacted_steps: int
     unreacted_by_kind: dict[str, int]
+    unreacted_details: list[dict[str, Any]]
     commands_out_of_limits: int
     firmware_max_command: float
     firmware_out_of_range: int
@@ -423,8 +426,11 @@ class SoakBody:
 
 
 def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
-               timeout: float) -> tuple[int, int]:
-    """(due steps, unreacted steps) over every injection's window (module docstring)."""
+               timeout: float, details: list[dict[str, Any]] | None = None
+               ) -> tuple[int, int]:
+    """(due steps, unreacted steps) over every injection's window (module docstring); each
+    injection with an unreacted step is appended to ``details`` (its kind, and when each
+    such step came after the injection's start [ms])."""
     n = body.k
     host_t, flagged, streak = body.host_t[:n], body.flagged[:n], body.streak[:n]
     due = unreacted = 0
@@ -437,7 +443,12 @@ def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
         if kind == "disabled":
             window &= streak > DISABLED_GRACE
         due += int(window.sum())
-        unreacted += int((window & ~flagged).sum())
+        missed = window & ~flagged
+        unreacted += int(missed.sum())
+        if details is not None and missed.any():
+            details.append({"kind": kind, "periods": inj.get("periods"),
+                            "steps_after_ms": [round(1e3 * (t - t0), 3)
+                                               for t in host_t[missed]]})
     return due, unreacted
 
 
@@ -501,7 +512,8 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
             device_proc.wait()
     device = json.loads(report_path.read_text(encoding="utf-8"))
     injections = device["injections"]
-    due, unreacted = _unreacted(body, injections, run.dt, spec.timeout)
+    details: list[dict[str, Any]] = []
+    due, unreacted = _unreacted(body, injections, run.dt, spec.timeout, details)
     injected: dict[str, int] = dict.fromkeys(KINDS, 0)
     for inj in injections:
         injected[inj["kind"]] += 1
@@ -513,6 +525,7 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
     return BenchSoakReport(
         seconds=seconds, steps=body.k, deadline_misses=stats.deadline_misses,
         injected=injected, due_steps=due, unreacted_steps=unreacted,
+        unreacted_details=details[:20],
         unreacted_by_kind={kind: n for kind in KINDS if (n := _unreacted(
             body, [i for i in injections if i["kind"] == kind], run.dt, spec.timeout)[1])},
         commands_out_of_limits=body.out_of_limits,
