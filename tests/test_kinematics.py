@@ -176,7 +176,7 @@ def test_the_jacobian_kept_by_forward_equals_the_one_computed_afresh() -> None:
     for q in SAMPLES[:50]:
         x = kin.forward(q)
         kept = kin.jacobian(q, x)
-        kin._row_cache[0, 0] = 0.0  # no solution kept: the evaluation at (q, x)
+        kin.rows.cache[0, 0] = 0.0  # no solution kept: the evaluation at (q, x)
         np.testing.assert_array_equal(kept, kin.jacobian(q, x))
 
 
@@ -338,7 +338,41 @@ def test_compiled_fingers_copy_and_pickle_with_their_warm_start() -> None:
     x = kin.forward(SAMPLES[5])
     copies = [copy.deepcopy(kin), pickle.loads(pickle.dumps(kin))]
     for other in copies:
-        np.testing.assert_array_equal(other._row_cache, kin._row_cache)
+        np.testing.assert_array_equal(other.rows.cache, kin.rows.cache)
     after = kin.forward(SAMPLES[6], x)
     for other in copies:
         np.testing.assert_array_equal(other.forward(SAMPLES[6], x), after)
+
+
+def test_a_hand_of_surrogate_fingers_is_one_call_that_equals_each_finger() -> None:
+    """Forward along a trajectory (the hand's own warm starts), the Jacobian and the pad
+    forces of a hand of five fingers, in one call over its fingers' rows, equal each finger
+    solved on its own, bit for bit; a finger beyond its stroke fails as it does alone; a
+    hand with a finger of another model takes one call per finger."""
+    fingers = [SurrogateFinger() for _ in range(5)]
+    hand, alone = Hand(fingers), [SurrogateFinger() for _ in range(5)]
+    assert hand._rows is not None
+    q0 = hand.inverse(np.tile(np.radians([25.0, 35.0]), 5))
+    x_alone: list[np.ndarray | None] = [None] * 5
+    gamma = np.tile([0.1, -0.05], 5)
+    for dq in _trajectory(np.zeros(2), 60):  # each finger a stroke of its own
+        q = q0 + np.concatenate([dq[0] * (1 + 0.1 * np.arange(5)), np.full(5, dq[1])])
+        x = hand.forward(q)
+        J, F = hand.jacobian(q, x), hand.pad_forces(gamma, q, x)
+        for i, f in enumerate(alone):
+            qi = q[hand._q_idx[i]]
+            x_alone[i] = f.forward(qi)
+            np.testing.assert_array_equal(x[hand._x_idx[i]], x_alone[i])
+            np.testing.assert_array_equal(J[hand._blocks[i]], f.jacobian(qi, x_alone[i]))
+            np.testing.assert_array_equal(F[2 * i:2 * i + 2],
+                                          f.pad_forces(gamma[2 * i:2 * i + 2], qi, x_alone[i]))
+        np.testing.assert_array_equal(J[~np.isin(np.arange(100), hand._J_flat).reshape(10, 10)],
+                                      0.0)
+    far = q0.copy()
+    far[3] = 0.2  # finger 3's stroke, beyond its slider-crank
+    with pytest.raises(KinematicsError, match=r"l_x=0\.2 m is beyond"):
+        hand.forward(far)
+    with pytest.raises(KinematicsError, match="finite"):
+        hand.forward(np.where(np.arange(10) == 2, np.nan, q0))
+    mixed = Hand([SurrogateFinger(), ConstantJacobian(np.eye(2), 1)])
+    assert mixed._rows is None and mixed.forward(np.zeros(4)).shape == (4,)

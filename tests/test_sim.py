@@ -278,9 +278,9 @@ def test_the_physics_and_the_host_keep_their_own_kinematics() -> None:
     lo, hi = desc.kinematics.x_range
     far = desc.kinematics.inverse(lo + 0.9 * (hi - lo))
     for _ in range(20):
-        warm = a._physics._row_cache.copy()  # type: ignore[attr-defined]
+        warm = a._physics.rows.cache.copy()  # type: ignore[attr-defined]
         desc.kinematics.forward(far)  # the host solving somewhere else entirely
-        np.testing.assert_array_equal(a._physics._row_cache, warm)  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(a._physics.rows.cache, warm)  # type: ignore[attr-defined]
         a.write(command)
         b.write(command)
     np.testing.assert_array_equal(a.truth().x, b.truth().x)

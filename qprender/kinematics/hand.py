@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike
 from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from .base import Kinematics
+from .surrogate_finger import FingerRows, SurrogateFinger
 
 
 class Hand(Kinematics):
@@ -41,6 +42,17 @@ class Hand(Kinematics):
         # finger's own Jacobian)
         self._blocks = [np.ix_(xi, qi) for xi, qi in zip(self._x_idx, self._q_idx,
                                                             strict=True)]
+        # a hand of surrogate fingers is one call of the compiled closure over its fingers
+        # (one row each, the hand's own warm starts); any other finger model, one call each
+        self._rows: FingerRows | None = None
+        if all(isinstance(f, SurrogateFinger) for f in self.fingers):
+            self._rows = FingerRows(np.vstack([f.rows.P for f in self.fingers]))  # type: ignore[attr-defined]
+            self._q_rows = np.vstack(self._q_idx)  # (fingers, 2): each finger's q in the hand's
+            self._x_rows = np.vstack(self._x_idx)
+            # where each finger's J block goes in the hand's J, flat
+            self._J_flat = np.concatenate([(xi[:, None] * self._n + qi[None, :]).ravel()
+                                           for xi, qi in zip(self._x_idx, self._q_idx,
+                                                             strict=True)])
 
     @property
     def n(self) -> int:
@@ -70,9 +82,34 @@ class Hand(Kinematics):
             raise ConfigurationError(name, f"must have {self._n} entries, got {arr.shape[0]}", v)
         return arr
 
+    def _rows_in(self, qv: FloatArray) -> FingerRows | None:
+        """The rows with q written in, or ``None`` (not a hand of surrogate fingers, or a
+        non-finite q: the fingers' own calls name it)."""
+        rows = self._rows
+        if rows is None or not np.isfinite(qv).all():
+            return None
+        np.take(qv, self._q_rows, out=rows.q)
+        return rows
+
+    def _raise(self, rows: FingerRows, qv: FloatArray) -> None:
+        """The first failed finger's error, as that finger raises it."""
+        for i in np.flatnonzero(rows.status):
+            f = self.fingers[i]
+            f._raise(qv[self._q_idx[i]], int(rows.status[i]), rows.x_out[i])  # type: ignore[attr-defined]
+
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
         qv = self._split(q, "q")
         xg = None if x_guess is None else self._split(x_guess, "x_guess")
+        rows = self._rows_in(qv)
+        if rows is not None:
+            if xg is not None:
+                np.take(xg, self._x_rows, out=rows.x)
+            rows.forward(xg is None)
+            if rows.status.any():
+                self._raise(rows, qv)
+            out: FloatArray = np.empty(self._n)
+            out[self._x_rows] = rows.x_out
+            return out
         x = np.empty(self._n)
         for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx, strict=True):
             x[xi] = f.forward(qv[qi], None if xg is None else xg[xi])
@@ -81,6 +118,18 @@ class Hand(Kinematics):
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
         qv = self._split(q, "q")
         xv = None if x is None else self._split(x, "x")
+        rows = self._rows_in(qv)
+        if rows is not None:
+            if xv is None:
+                xv = self.forward(qv)
+                np.take(qv, self._q_rows, out=rows.q)
+            np.take(xv, self._x_rows, out=rows.x)
+            rows.jacobian()
+            if rows.status.any():
+                self._raise(rows, qv)
+            out = np.zeros((self._n, self._n))
+            out.ravel()[self._J_flat] = rows.J.ravel()
+            return out
         J = np.zeros((self._n, self._n))
         for f, xi, qi, block in zip(self.fingers, self._x_idx, self._q_idx, self._blocks,
                                     strict=True):
@@ -101,6 +150,15 @@ class Hand(Kinematics):
 
     def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
         g, qv, xv = (self._split(v, name) for v, name in ((gamma, "gamma"), (q, "q"), (x, "x")))
+        rows = self._rows_in(qv)
+        if rows is not None:
+            np.take(xv, self._x_rows, out=rows.x)
+            np.take(g, self._x_rows, out=rows.gamma)
+            rows.pad_forces()
+            if rows.status.any():
+                self._raise(rows, qv)
+            forces: FloatArray = rows.F.ravel().copy()
+            return forces
         return np.concatenate([f.pad_forces(g[xi], qv[qi], xv[xi])
                                for f, xi, qi in zip(self.fingers, self._x_idx, self._q_idx,
                                                     strict=True)])

@@ -132,6 +132,52 @@ def _kernels() -> Any:
     return _KERNELS
 
 
+class FingerRows:
+    """Surrogate fingers as rows of the compiled closure (:mod:`qprender.kernels.finger`):
+    their parameters, their warm-start caches and every buffer the kernels read and write,
+    one row per finger. A :class:`SurrogateFinger` is one row; a
+    :class:`~qprender.kinematics.Hand` of them is one call over all of its fingers.
+
+    The inputs go into :attr:`q` (l_x [m], q_B) and :attr:`x`, the kernels write
+    :attr:`x_out`, :attr:`J`, :attr:`F` and :attr:`status` (one per row).
+    """
+
+    def __init__(self, parameters: FloatArray) -> None:
+        k = _kernels()
+        self.P = np.array(parameters, dtype=np.float64, ndmin=2)
+        self.P.flags.writeable = False
+        rows = self.P.shape[0]
+        self.cache = k.empty_cache(rows)
+        self.H = np.empty((rows, k.NHINGE))
+        self.q, self.x, self.gamma = (np.empty((rows, 2)) for _ in range(3))
+        self.x_out, self.F = np.empty((rows, 2)), np.empty((rows, 2))
+        self.J, self.values = np.empty((rows, 2, 2)), np.empty((rows, 8))
+        self.status = np.zeros(rows, dtype=np.int64)
+
+    def forward(self, use_last: bool) -> None:
+        """x_out from q, starting from x (or, with ``use_last``, each row's last pose)."""
+        _kernels().forward_rows(self.P, self.q, self.x, use_last, self.cache, self.H,
+                                self.x_out, self.status)
+
+    def jacobian(self) -> None:
+        """J at (q, x)."""
+        _kernels().jacobian_rows(self.P, self.q, self.x, self.cache, self.H, self.J,
+                                 self.status)
+
+    def pad_forces(self) -> None:
+        """F from gamma at (q, x)."""
+        _kernels().pad_forces_rows(self.P, self.q, self.x, self.gamma, self.H, self.F,
+                                   self.status)
+
+    def closure(self) -> None:
+        """values (Φ, c1, c2, Φ_q) at (q, x), q in mm here."""
+        _kernels().closure_rows(self.P, self.q, self.x, self.H, self.values, self.status)
+
+    def closed_form(self) -> None:
+        """x_out: the closure's closed form at q, in mm here."""
+        _kernels().closed_form_rows(self.P, self.q, self.H, self.x_out, self.status)
+
+
 class SurrogateFinger(Kinematics):
     """One finger, n = 2 joints (MCP, PIP), m = 1 actuator (stroke l_x [m]) and the passive
     rocker joint q_B [rad]. See the module docstring for the model.
@@ -172,18 +218,11 @@ class SurrogateFinger(Kinematics):
         cands = [psi - alpha + sgn * np.arccos(s0) for sgn in (1.0, -1.0)]
         wrapped = [abs((c - ref + np.pi) % (2 * np.pi) - np.pi) for c in cands]
         branch = 1.0 if wrapped[0] <= wrapped[1] else -1.0
-        self._P = kernel.parameters(
+        #: this finger as one row of the compiled closure
+        self.rows = FingerRows(kernel.parameters(
             self._L1, g.crank / _MM, lever, offset, A, np.array(g.rho) / _MM,
             np.array(g.beta), np.array(g.h) / _MM, alpha, d2, R, psi, branch, self._bounds,
-            tol, max_iter, self._L1_m)[None, :]
-        self._P.flags.writeable = False
-        # one row of every buffer the kernels write into
-        self._row_cache = kernel.empty_cache(1)
-        self._hinge_row = np.empty((1, kernel.NHINGE))
-        self._q_in, self._x_in, self._g_in = np.empty((1, 2)), np.empty((1, 2)), np.empty((1, 2))
-        self._x_out, self._F_out = np.empty((1, 2)), np.empty((1, 2))
-        self._J_out, self._values = np.empty((1, 2, 2)), np.empty((1, 8))
-        self._status = np.zeros(1, dtype=np.int64)
+            tol, max_iter, self._L1_m))
         self._q_guess = np.zeros(2)  # the inverse's warm start [mm, rad]
         self._q_lo, self._q_hi = self._input_range()
 
@@ -206,22 +245,21 @@ class SurrogateFinger(Kinematics):
         prediction x + ∂x/∂q·Δq instead (a step of a trajectory: one iteration fewer or
         two), and from the last solution itself if that fails."""
         self._q_row(q)
+        rows = self.rows
         if x_guess is not None:
-            self._x_in[0] = np.asarray(x_guess, dtype=np.float64).reshape(-1)
-        _kernels().forward_rows(self._P, self._q_in, self._x_in, x_guess is None,
-                                  self._row_cache, self._hinge_row, self._x_out, self._status)
-        self._raise(q=q)
-        out: FloatArray = self._x_out[0].copy()
+            rows.x[0] = np.asarray(x_guess, dtype=np.float64).reshape(-1)
+        rows.forward(x_guess is None)
+        self._raise(q)
+        out: FloatArray = rows.x_out[0].copy()
         return out
 
     def jacobian(self, q: ArrayLike, x: ArrayLike | None = None) -> FloatArray:
         xv = self.forward(q) if x is None else np.asarray(x, dtype=np.float64)
         self._q_row(q)
-        self._x_in[0] = xv.reshape(-1)
-        _kernels().jacobian_rows(self._P, self._q_in, self._x_in, self._row_cache,
-                                   self._hinge_row, self._J_out, self._status)
-        self._raise(q=q)
-        out: FloatArray = self._J_out[0].copy()
+        self.rows.x[0] = xv.reshape(-1)
+        self.rows.jacobian()
+        self._raise(q)
+        out: FloatArray = self.rows.J[0].copy()
         return out
 
     def inverse(self, x: ArrayLike, q_guess: ArrayLike | None = None) -> FloatArray:
@@ -270,10 +308,9 @@ class SurrogateFinger(Kinematics):
 
     def _closed_form_x(self, q_mm: FloatArray) -> FloatArray | None:
         """The closure's closed form at q [mm, rad] (the forward solve's fallback)."""
-        self._q_in[0] = q_mm
-        _kernels().closed_form_rows(self._P, self._q_in, self._hinge_row, self._x_out,
-                                      self._status)
-        return self._x_out[0].copy() if self._status[0] == _kernels().OK else None
+        self.rows.q[0] = q_mm
+        self.rows.closed_form()
+        return self.rows.x_out[0].copy() if self.rows.status[0] == _kernels().OK else None
 
     # --- model quantities --------------------------------------------------------------
     def slider_travel(self, q: ArrayLike, x: ArrayLike) -> FloatArray:
@@ -300,19 +337,19 @@ class SurrogateFinger(Kinematics):
         """The normal slider forces (F1, F2) [N] that transmit ``gamma`` [N·m]: the inverse
         of :meth:`pad_torques`."""
         self._q_row(q)
-        self._x_in[0] = np.asarray(x, dtype=np.float64).reshape(-1)
-        self._g_in[0] = np.asarray(gamma, dtype=np.float64).reshape(-1)
-        _kernels().pad_forces_rows(self._P, self._q_in, self._x_in, self._g_in,
-                                     self._hinge_row, self._F_out, self._status)
-        self._raise(q=q)
-        out: FloatArray = self._F_out[0].copy()
+        rows = self.rows
+        rows.x[0] = np.asarray(x, dtype=np.float64).reshape(-1)
+        rows.gamma[0] = np.asarray(gamma, dtype=np.float64).reshape(-1)
+        rows.pad_forces()
+        self._raise(q)
+        out: FloatArray = rows.F[0].copy()
         return out
 
     def hinge_points(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(B, R1, R2) in the model frame [mm], for drawing."""
         if self._evaluate(self._to_mm(q), np.zeros(2)) is None:
             self._raise(q)
-        H = self._hinge_row[0]
+        H = self.rows.H[0]
         return H[12:14].copy(), H[0:2].copy(), H[2:4].copy()
 
     # --- internals (mm, rad) -------------------------------------------------------------
@@ -321,7 +358,7 @@ class SurrogateFinger(Kinematics):
         qv = np.asarray(q, dtype=np.float64).reshape(-1)
         if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
             raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
-        self._q_in[0] = qv
+        self.rows.q[0] = qv
 
     @staticmethod
     def _to_mm(q: ArrayLike) -> FloatArray:
@@ -330,9 +367,13 @@ class SurrogateFinger(Kinematics):
             raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
         return np.array([qv[0] / _MM, qv[1]])
 
-    def _raise(self, q: ArrayLike) -> None:
-        """The error of the kernel's status, if any."""
-        k, status = _kernels(), int(self._status[0])
+    def _raise(self, q: ArrayLike, status: int | None = None,
+               x: FloatArray | None = None) -> None:
+        """The error of a kernel's status for this finger (its own row's by default; a hand
+        passes the finger's row of its call), if any."""
+        k = _kernels()
+        status = int(self.rows.status[0]) if status is None else status
+        x = self.rows.x_out[0] if x is None else x
         if status == k.OK:
             return
         if status == k.BEYOND_STROKE:
@@ -341,19 +382,18 @@ class SurrogateFinger(Kinematics):
         if status == k.SINGULAR:
             raise KinematicsError(f"the closure is singular at q={q!r} (a slider at 0)", q=q)
         if status == k.OUTSIDE:
-            self._check_workspace(self._x_out[0], q=q)
+            self._check_workspace(x, q=q)
         raise KinematicsError(f"forward kinematics has no solution at q={q!r}", q=q)
 
     def _evaluate(self, q_mm: FloatArray, x: FloatArray) -> tuple[float, ...] | None:
         """Φ1, Φ2, c1, c2 [mm] and Φ_q row-major at (q, x), or ``None`` beyond the
         slider-crank (the kernel's closure, one row)."""
-        self._q_in[0] = q_mm
-        self._x_in[0] = x
-        _kernels().closure_rows(self._P, self._q_in, self._x_in, self._hinge_row,
-                                  self._values, self._status)
-        if self._status[0] != _kernels().OK:
+        rows = self.rows
+        rows.q[0], rows.x[0] = q_mm, x
+        rows.closure()
+        if rows.status[0] != _kernels().OK:
             return None
-        return tuple(float(v) for v in self._values[0])
+        return tuple(float(v) for v in rows.values[0])
 
     def _physical(self, q_mm: FloatArray, x: FloatArray) -> bool:
         values = self._evaluate(q_mm, x)
@@ -383,7 +423,7 @@ class SurrogateFinger(Kinematics):
             for q2 in np.linspace(self._x_lo[1], self._x_hi[1], 13):
                 guess = self.inverse([q1, q2], guess)
                 qs.append(guess)
-        self._row_cache[:] = 0.0  # a fresh warm start, as a new model has
+        self.rows.cache[:] = 0.0  # a fresh warm start, as a new model has
         self._q_guess = np.zeros(2)
         arr = np.array(qs)
         return arr.min(axis=0), arr.max(axis=0)
