@@ -322,3 +322,32 @@ def test_the_actuator_work_is_kept_per_actuator() -> None:
     assert works.shape == (5,)
     assert works[0] > works[2] > works[4] > 0.0 and works[1] == works[3] == 0.0
     assert sim.actuator_work == float(works.sum())
+
+
+@pytest.mark.parametrize("device", ["finger", "hand"])
+def test_the_compiled_finger_substep_is_the_general_one_bit_for_bit(device: str) -> None:
+    """A force-source device of surrogate fingers steps them in one compiled call; the
+    general path (one LU of the whole J, the kinematics object's calls) is its oracle:
+    the same truth after every period (pose, inputs, forces, torques, J, work), through a
+    user torque, commands that reverse, and the joint stops."""
+    desc = HAND if device == "hand" else FINGER
+    m = desc.kinematics.m
+
+    def user(t: float, x: np.ndarray) -> np.ndarray:
+        return 0.02 * np.sin(7.0 * t + np.arange(x.size))
+
+    fast, general = (Simulator(desc, seed=4, user=user) for _ in range(2))
+    assert fast._fingers is not None
+    general._fingers = None  # the general path
+    for k in range(1500):
+        force = 25.0 * np.sin(0.004 * k + np.arange(m)) * (1 if k < 1000 else -1)
+        cmd = command("force", list(force))
+        fast.write(cmd)
+        general.write(cmd)
+        a, b = fast.truth(), general.truth()
+        for field in dataclasses.fields(a):
+            np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name),
+                                          err_msg=f"{field.name} at period {k}")
+        np.testing.assert_array_equal(fast.actuator_works, general.actuator_works)
+    assert fast.kinematic_faults == general.kinematic_faults
+    np.testing.assert_array_equal(fast.read().q_a, general.read().q_a)

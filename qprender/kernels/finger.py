@@ -211,6 +211,25 @@ def _forward_row(p: Any, q: Any, start: Any, use_last: bool, cache: Any, H: Any,
     return OK
 
 
+@numba.njit(cache=True, nogil=True)
+def _jacobian_row(p: Any, q0: float, q1: float, x0: float, x1: float, c: Any, H: Any,
+                  J: Any) -> int:
+    """J of one row at (l_x [mm], q_B), (x0, x1) into ``J`` (2×2), as :func:`jacobian_rows`."""
+    if c[SOLVED] != 0.0 and c[CQ0] == q0 and c[CQ1] == q1 and c[CX0] == x0 and c[CX1] == x1:
+        j00, j01, j10, j11 = c[J00], c[J01], c[J10], c[J11]
+    else:
+        if not _hinges(p, q0, q1, H):
+            return BEYOND_STROKE
+        _, _, c1, c2, a, b, cc, d = _evaluate(p, H, x0, x1)
+        if c1 == 0.0 or c2 == 0.0:
+            return SINGULAR
+        coupling = c2 + p[L1] * math.cos(x1)
+        j00, j01 = -a / c1, -b / c1
+        j10, j11 = (-cc - coupling * j00) / c2, (-d - coupling * j01) / c2
+    J[0, 0], J[0, 1], J[1, 0], J[1, 1] = j00 / _MM, j01, j10 / _MM, j11
+    return OK
+
+
 @numba.njit((_M, _M, _M, types.boolean, _WM, _WM, _WM, _S), cache=True, nogil=True)
 def forward_rows(P: Any, q: Any, start: Any, use_last: bool, cache: Any, H: Any, x: Any,
                  status: Any) -> None:
@@ -225,24 +244,8 @@ def jacobian_rows(P: Any, q: Any, x: Any, cache: Any, H: Any, J: Any, status: An
     """J = ∂x/∂q [rad/m, rad/rad] of every row at (q, x): the forward solve's own ∂x/∂q
     when (q, x) is its solution, else from the closure there."""
     for r in range(q.shape[0]):
-        p, c = P[r], cache[r]
-        q0, q1, x0, x1 = q[r, 0] / _MM, q[r, 1], x[r, 0], x[r, 1]
-        if c[SOLVED] != 0.0 and c[CQ0] == q0 and c[CQ1] == q1 and c[CX0] == x0 \
-                and c[CX1] == x1:
-            j00, j01, j10, j11 = c[J00], c[J01], c[J10], c[J11]
-        else:
-            if not _hinges(p, q0, q1, H[r]):
-                status[r] = BEYOND_STROKE
-                continue
-            _, _, c1, c2, a, b, cc, d = _evaluate(p, H[r], x0, x1)
-            if c1 == 0.0 or c2 == 0.0:
-                status[r] = SINGULAR
-                continue
-            coupling = c2 + p[L1] * math.cos(x1)
-            j00, j01 = -a / c1, -b / c1
-            j10, j11 = (-cc - coupling * j00) / c2, (-d - coupling * j01) / c2
-        J[r, 0, 0], J[r, 0, 1], J[r, 1, 0], J[r, 1, 1] = j00 / _MM, j01, j10 / _MM, j11
-        status[r] = OK
+        status[r] = _jacobian_row(P[r], q[r, 0] / _MM, q[r, 1], x[r, 0], x[r, 1], cache[r],
+                                  H[r], J[r])
 
 
 @numba.njit((_M, _M, _M, _WM, _WM, _S), cache=True, nogil=True)
@@ -289,6 +292,54 @@ def pad_forces_rows(P: Any, q: Any, x: Any, gamma: Any, H: Any, F: Any,
         status[r] = OK
 
 
+@numba.njit((_M, _M, _M, _M, _V, _M, types.float64, _WM, _WM, _W3, _WM, _WM, _WM, _WM,
+             _S, _S), cache=True, nogil=True)
+def force_source_substep_rows(P: Any, q: Any, x: Any, f: Any, tau: Any, D: Any, h: float,
+                              cache: Any, H: Any, J: Any, gamma: Any, qdot: Any,
+                              q_new: Any, x_new: Any, status: Any, solve: Any) -> None:
+    """One explicit substep of each finger under a force-source actuator
+    (:meth:`qprender.sim.Simulator._substep`): J at (q, x); the device torque γ = J⁻ᵀ[τ; 0]
+    and q̇ = J⁻¹ ẋ with ẋ = (f + γ)/D, both through one LU of J with partial pivoting
+    (LAPACK's dgetrf/dgetrs, operation for operation: the pivot's reciprocal scales the
+    column); q_new = q + h·q̇ and x_new its forward kinematics from x. ``solve`` says how
+    far each row got: 0 all of it (``status``: the forward solve's), 1 J is singular, 2
+    the Jacobian failed (``status``: why); nothing after that is written."""
+    for r in range(q.shape[0]):
+        p, c, Hr, Jr = P[r], cache[r], H[r], J[r]
+        solve[r] = 0
+        st = _jacobian_row(p, q[r, 0] / _MM, q[r, 1], x[r, 0], x[r, 1], c, Hr, Jr)
+        if st != OK:
+            solve[r], status[r] = 2, st
+            continue
+        swap = abs(Jr[1, 0]) > abs(Jr[0, 0])
+        a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
+        if swap:
+            a00, a01, a10, a11 = a10, a11, a00, a01
+        if a00 == 0.0:
+            solve[r], status[r] = 1, OK
+            continue
+        l10 = a10 * (1.0 / a00)
+        u11 = a11 - l10 * a01
+        if u11 == 0.0:
+            solve[r], status[r] = 1, OK
+            continue
+        # γ: Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
+        z0 = tau[r] / a00
+        z1 = (0.0 - a01 * z0) / u11
+        w0, w1 = z0 - l10 * z1, z1
+        g0, g1 = (w1, w0) if swap else (w0, w1)
+        gamma[r, 0], gamma[r, 1] = g0, g1
+        xd0, xd1 = (f[r, 0] + g0) / D[r, 0], (f[r, 1] + g1) / D[r, 1]
+        # q̇: P J = L U
+        b0, b1 = (xd1, xd0) if swap else (xd0, xd1)
+        c1_ = b1 - l10 * b0
+        qd1 = c1_ / u11
+        qd0 = (b0 - a01 * qd1) / a00
+        qdot[r, 0], qdot[r, 1] = qd0, qd1
+        q_new[r, 0], q_new[r, 1] = q[r, 0] + h * qd0, q[r, 1] + h * qd1
+        status[r] = _forward_row(p, q_new[r], x[r], False, c, Hr, x_new[r])
+
+
 for _kernel in (forward_rows, jacobian_rows, closure_rows, closed_form_rows,
-                pad_forces_rows):
+                pad_forces_rows, force_source_substep_rows):
     _kernel.disable_compile()  # another argument type is an error, never a compilation

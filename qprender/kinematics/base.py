@@ -9,12 +9,16 @@ input joints, actuated first (a linear stroke [m] or an angle [rad]), then passi
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..arrays import FloatArray
 from ..state import RenderState
+
+if TYPE_CHECKING:
+    from .surrogate_finger import FingerLayout
 
 
 class Kinematics(ABC):
@@ -36,6 +40,12 @@ class Kinematics(ABC):
     @abstractmethod
     def m(self) -> int:
         """Number of actuated input joints."""
+
+    def finger_rows(self) -> FingerLayout | None:
+        """The model as rows of the compiled surrogate-finger closure, when it is made of
+        surrogate fingers (the simulator then steps them in one compiled call), else
+        ``None``."""
+        return None
 
     @property
     def x_range(self) -> tuple[FloatArray, FloatArray]:

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from .base import Kinematics
-from .surrogate_finger import FingerRows, SurrogateFinger
+from .surrogate_finger import FingerLayout, FingerRows, SurrogateFinger
 
 
 class Hand(Kinematics):
@@ -81,6 +81,12 @@ class Hand(Kinematics):
         if arr.shape != (self._n,):
             raise ConfigurationError(name, f"must have {self._n} entries, got {arr.shape[0]}", v)
         return arr
+
+    def finger_rows(self) -> FingerLayout | None:
+        """The hand's surrogate fingers as rows, when every finger is one."""
+        if self._rows is None:
+            return None
+        return FingerLayout(self._rows, self._q_rows, self._x_rows, self._J_flat)
 
     def _rows_in(self, qv: FloatArray) -> FingerRows | None:
         """The rows with q written in, or ``None`` (not a hand of surrogate fingers, or a

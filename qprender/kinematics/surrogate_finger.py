@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..arrays import FloatArray
 from ..errors import KinematicsError
@@ -178,6 +178,18 @@ class FingerRows:
         _kernels().closed_form_rows(self.P, self.q, self.H, self.x_out, self.status)
 
 
+@dataclass(frozen=True)
+class FingerLayout:
+    """Where a device's surrogate fingers sit in its vectors: their :class:`FingerRows`,
+    each row's (actuated, passive) indices in q and its two joints' indices in x (both
+    (fingers, 2)), and each row's J entries in the device's J, flat (fingers·4)."""
+
+    rows: FingerRows
+    q_rows: NDArray[np.intp]
+    x_rows: NDArray[np.intp]
+    J_flat: NDArray[np.intp]
+
+
 class SurrogateFinger(Kinematics):
     """One finger, n = 2 joints (MCP, PIP), m = 1 actuator (stroke l_x [m]) and the passive
     rocker joint q_B [rad]. See the module docstring for the model.
@@ -230,6 +242,11 @@ class SurrogateFinger(Kinematics):
     @property
     def n(self) -> int:
         return 2
+
+    def finger_rows(self) -> FingerLayout:
+        """This finger as one row (q = (l_x, q_B), x = (q1, q2))."""
+        one = np.array([[0, 1]])
+        return FingerLayout(self.rows, one, one, np.arange(4))
 
     @property
     def m(self) -> int:

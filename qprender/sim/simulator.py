@@ -150,6 +150,19 @@ class Simulator(Device):
         self._gamma_user = np.zeros(kin.n)
         self._ldot: FloatArray = np.zeros(m)
         self._J = kin.jacobian(self._q, self._x)
+        self._J_in_rows = False
+        #: a force-source device of surrogate fingers steps them in one compiled call
+        self._fingers = kin.finger_rows() if actuator == "force_source" else None
+        if self._fingers is not None:
+            from ..kernels.finger import force_source_substep_rows
+
+            self._substep_rows = force_source_substep_rows
+            k = self._fingers.rows.P.shape[0]
+            self._f_rows, self._D_rows = np.empty((k, 2)), np.empty((k, 2))
+            self._tau_rows = np.empty(k)
+            self._gamma_rows, self._qdot_rows = np.empty((k, 2)), np.empty((k, 2))
+            self._q_new_rows, self._x_new_rows = np.empty((k, 2)), np.empty((k, 2))
+            self._J_rows, self._solve = np.empty((k, 2, 2)), np.zeros(k, dtype=np.int64)
         self.kinematic_faults = 0
         #: the work each actuator did on the finger so far, force × stroke increment of
         #: every substep [J]: the ground truth that energy measured from sensors estimates
@@ -206,6 +219,10 @@ class Simulator(Device):
 
     def truth(self) -> SimTruth:
         """The simulated state, for tests, logs and studies."""
+        if self._J_in_rows and self._fingers is not None:
+            J = np.zeros((self._physics.n, self._physics.n))
+            J.ravel()[self._fingers.J_flat] = self._J_rows.ravel()
+            self._J, self._J_in_rows = J, False
         return SimTruth(self._t, self._x.copy(), self._q.copy(), self._tau.copy(),
                         self._gamma_dev.copy(), self._gamma_user.copy(), self._ldot.copy(),
                         self._J.copy())
@@ -221,6 +238,9 @@ class Simulator(Device):
 
     # --- physics -----------------------------------------------------------------------
     def _substep(self, h: float) -> None:
+        if self._fingers is not None:
+            self._finger_substep(h)
+            return
         kin, m = self._physics, self._physics.m
         J = kin.jacobian(self._q, self._x)
         J_a, J_p = J[:, :m], J[:, m:]
@@ -273,6 +293,47 @@ class Simulator(Device):
             x_new, q_new = self._x, self._q
         self._q, self._x = q_new, x_new
         self._gamma_dev, self._gamma_user, self._J = gamma_dev, gamma_u, J
+        self._t += h
+
+    def _finger_substep(self, h: float) -> None:
+        """:meth:`_substep` of a force-source device of surrogate fingers: the Jacobian, the
+        LU solves, the integration and the forward kinematics of every finger in one
+        compiled call (:func:`qprender.kernels.finger.force_source_substep_rows`), the
+        same numbers as the general path (tests/test_sim.py)."""
+        layout, m = self._fingers, self._physics.m
+        assert layout is not None
+        rows, qr, xr = layout.rows, layout.q_rows, layout.x_rows
+        np.take(self._q, qr, out=rows.q)
+        np.take(self._x, xr, out=rows.x)
+        gamma_u = np.asarray(self.user(self._t, self._x), dtype=np.float64)
+        f = gamma_u + self.finger.passive_torque(self._x)
+        alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
+        self._tau = np.asarray(self._tau + alpha * (self._command - self._tau),
+                               dtype=np.float64)
+        np.take(f, xr, out=self._f_rows)
+        np.take(self.finger.damping, xr, out=self._D_rows)
+        np.take(self._tau, qr[:, 0], out=self._tau_rows)
+        self._substep_rows(rows.P, rows.q, rows.x, self._f_rows, self._tau_rows,
+                           self._D_rows, h, rows.cache, rows.H, self._J_rows,
+                           self._gamma_rows, self._qdot_rows, self._q_new_rows,
+                           self._x_new_rows, rows.status, self._solve)
+        if self._solve.any():
+            i = int(np.flatnonzero(self._solve)[0])
+            if self._solve[i] == 1:
+                raise np.linalg.LinAlgError("the Jacobian is singular")
+            self._physics.jacobian(self._q, self._x)  # raises the Jacobian's own error
+        qdot, gamma_dev = np.empty(self._physics.n), np.empty(self._physics.n)
+        qdot[qr], gamma_dev[xr] = self._qdot_rows, self._gamma_rows
+        self._ldot = qdot[:m]
+        self.actuator_works += self._tau * qdot[:m] * h
+        if rows.status.any():
+            self.kinematic_faults += 1  # keep the last valid state; the stops push back
+        else:
+            q_new, x_new = np.empty(self._physics.n), np.empty(self._physics.n)
+            q_new[qr], x_new[xr] = self._q_new_rows, self._x_new_rows
+            self._q, self._x = q_new, x_new
+        self._gamma_dev, self._gamma_user = gamma_dev, gamma_u
+        self._J_in_rows = True  # J is the rows' (assembled when the truth is asked for)
         self._t += h
 
     @staticmethod
