@@ -66,3 +66,28 @@ def test_the_grasp_cycle_closes_and_walls_each_joint() -> None:
     assert scenario.contact_time == 1.0
     np.testing.assert_allclose(scenario.target(5.0, np.radians([20.0, 20.0])),
                                np.radians([20.0, 20.0]))  # released: no pull back
+
+
+def test_a_scenarios_user_is_a_spring_where_its_torque_is_one() -> None:
+    """The simulator steps whole periods compiled for a spring-like user: the scenarios
+    whose user steers to a referent say so, with the same torque as user_torque; a
+    subclass that overrides user_torque gets its method back."""
+    import numpy as np
+
+    from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
+    from qprender.sim import RELAXED, UserSpring
+
+    x = np.radians([12.0, 20.0])
+    for scenario in (VirtualGrasp(), FreeMotion([0.3, 0.4], [0.1, 0.1])):
+        user = scenario.user()
+        assert isinstance(user, UserSpring)
+        for t in (0.0, 0.7, 2.5):
+            np.testing.assert_array_equal(user(t, x), scenario.user_torque(t, x))
+    assert TrajectoryTracking([0.3, 0.4], [0.1, 0.1]).user() is RELAXED
+
+    class Pushing(VirtualGrasp):
+        def user_torque(self, t: float, x: np.ndarray) -> np.ndarray:
+            return np.full_like(x, 0.01)
+
+    pushing = Pushing()
+    assert pushing.user() == pushing.user_torque

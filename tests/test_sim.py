@@ -324,20 +324,24 @@ def test_the_actuator_work_is_kept_per_actuator() -> None:
     assert sim.actuator_work == float(works.sum())
 
 
-@pytest.mark.parametrize("device", ["finger", "hand"])
-def test_the_compiled_finger_substep_is_the_general_one_bit_for_bit(device: str) -> None:
-    """A force-source device of surrogate fingers steps them in one compiled call; the
-    general path (one LU of the whole J, the kinematics object's calls) is its oracle:
-    the same truth after every period (pose, inputs, forces, torques, J, work), through a
-    user torque, commands that reverse, and the joint stops."""
+@pytest.mark.parametrize("device,user", [("finger", "spring"), ("hand", "spring"),
+                                         ("finger", "relaxed"), ("hand", "relaxed")])
+def test_the_compiled_period_is_the_general_substeps_bit_for_bit(device: str,
+                                                                   user: str) -> None:
+    """A force-source device of surrogate fingers under a spring-like user steps a whole
+    period in one compiled call; the general path (a substep at a time, one LU of the whole
+    J, the kinematics object's calls) is its oracle: the same truth after every period
+    (pose, inputs, forces, torques, J, work), through commands that reverse, the joint
+    stops and, on the hand, kinematic faults."""
+    from qprender.sim import UserSpring, relaxed
+
     desc = HAND if device == "hand" else FINGER
-    m = desc.kinematics.m
-
-    def user(t: float, x: np.ndarray) -> np.ndarray:
-        return 0.02 * np.sin(7.0 * t + np.arange(x.size))
-
-    fast, general = (Simulator(desc, seed=4, user=user) for _ in range(2))
-    assert fast._fingers is not None
+    m, n = desc.kinematics.m, desc.kinematics.n
+    lo, hi = desc.kinematics.x_range
+    spring = UserSpring(np.linspace(0.1, 0.3, n),
+                        lambda t: lo + (hi - lo) * (0.5 + 0.6 * np.sin(3.0 * t)))
+    chosen = spring if user == "spring" else relaxed
+    fast, general = (Simulator(desc, seed=4, user=chosen) for _ in range(2))
     general._fingers = None  # the general path
     for k in range(1500):
         force = 25.0 * np.sin(0.004 * k + np.arange(m)) * (1 if k < 1000 else -1)
@@ -351,3 +355,19 @@ def test_the_compiled_finger_substep_is_the_general_one_bit_for_bit(device: str)
         np.testing.assert_array_equal(fast.actuator_works, general.actuator_works)
     assert fast.kinematic_faults == general.kinematic_faults
     np.testing.assert_array_equal(fast.read().q_a, general.read().q_a)
+
+
+def test_other_users_and_coupled_fingers_take_the_general_path() -> None:
+    """A user torque that is not a spring, or a finger stiffness matrix, is stepped a
+    substep at a time (the compiled period is for what it can hold)."""
+    from qprender.sim import UserSpring
+
+    def pushing(t: float, x: np.ndarray) -> np.ndarray:
+        return np.full_like(x, 0.01)
+
+    assert Simulator(FINGER, user=UserSpring())._compiled_period(1e-4) is True
+    assert Simulator(FINGER, user=pushing)._compiled_period(1e-4) is False
+    lo, hi = FINGER.kinematics.x_range
+    coupled = FingerModel(np.array([[0.04, 0.01], [0.01, 0.04]]), np.full(2, 0.005),
+                          lo + 0.3 * (hi - lo), lo, hi)
+    assert Simulator(FINGER, finger=coupled)._compiled_period(1e-4) is False

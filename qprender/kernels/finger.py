@@ -292,54 +292,106 @@ def pad_forces_rows(P: Any, q: Any, x: Any, gamma: Any, H: Any, F: Any,
         status[r] = OK
 
 
-@numba.njit((_M, _M, _M, _M, _V, _M, types.float64, _WM, _WM, _W3, _WM, _WM, _WM, _WM,
-             _S, _S), cache=True, nogil=True)
-def force_source_substep_rows(P: Any, q: Any, x: Any, f: Any, tau: Any, D: Any, h: float,
-                              cache: Any, H: Any, J: Any, gamma: Any, qdot: Any,
-                              q_new: Any, x_new: Any, status: Any, solve: Any) -> None:
-    """One explicit substep of each finger under a force-source actuator
-    (:meth:`qprender.sim.Simulator._substep`): J at (q, x); the device torque γ = J⁻ᵀ[τ; 0]
-    and q̇ = J⁻¹ ẋ with ẋ = (f + γ)/D, both through one LU of J with partial pivoting
-    (LAPACK's dgetrf/dgetrs, operation for operation: the pivot's reciprocal scales the
-    column); q_new = q + h·q̇ and x_new its forward kinematics from x. ``solve`` says how
-    far each row got: 0 all of it (``status``: the forward solve's), 1 J is singular, 2
-    the Jacobian failed (``status``: why); nothing after that is written."""
-    for r in range(q.shape[0]):
-        p, c, Hr, Jr = P[r], cache[r], H[r], J[r]
-        solve[r] = 0
-        st = _jacobian_row(p, q[r, 0] / _MM, q[r, 1], x[r, 0], x[r, 1], c, Hr, Jr)
-        if st != OK:
-            solve[r], status[r] = 2, st
-            continue
-        swap = abs(Jr[1, 0]) > abs(Jr[0, 0])
-        a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
-        if swap:
-            a00, a01, a10, a11 = a10, a11, a00, a01
-        if a00 == 0.0:
-            solve[r], status[r] = 1, OK
-            continue
-        l10 = a10 * (1.0 / a00)
-        u11 = a11 - l10 * a01
-        if u11 == 0.0:
-            solve[r], status[r] = 1, OK
-            continue
-        # γ: Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
-        z0 = tau[r] / a00
-        z1 = (0.0 - a01 * z0) / u11
-        w0, w1 = z0 - l10 * z1, z1
-        g0, g1 = (w1, w0) if swap else (w0, w1)
-        gamma[r, 0], gamma[r, 1] = g0, g1
-        xd0, xd1 = (f[r, 0] + g0) / D[r, 0], (f[r, 1] + g1) / D[r, 1]
-        # q̇: P J = L U
-        b0, b1 = (xd1, xd0) if swap else (xd0, xd1)
-        c1_ = b1 - l10 * b0
-        qd1 = c1_ / u11
-        qd0 = (b0 - a01 * qd1) / a00
-        qdot[r, 0], qdot[r, 1] = qd0, qd1
-        q_new[r, 0], q_new[r, 1] = q[r, 0] + h * qd0, q[r, 1] + h * qd1
-        status[r] = _forward_row(p, q_new[r], x[r], False, c, Hr, x_new[r])
+_I2 = types.Array(types.int64, 2, "A", readonly=True)
+_W = types.Array(types.float64, 1, "A")
+
+
+@numba.njit(cache=True, nogil=True)
+def _np_max0(a: float) -> float:
+    """numpy.maximum(a, 0.0): a unless 0.0 is larger (a NaN or a −0.0 stays)."""
+    return a if (a >= 0.0 or a != a) else 0.0
+
+
+@numba.njit((_M, _WM, _I2, _I2, _W, _W, _W, _V, types.float64, types.float64,
+             _V, _V, _V, _V, types.float64, _V, types.boolean, _V, _M, _W, _W, _W, _W,
+             _W3, _WM, _S, _S), cache=True, nogil=True)
+def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
+                             q: Any, x: Any, tau: Any, command: Any, alpha: float, h: float,
+                             K: Any, rest: Any, lower: Any, upper: Any, stop_k: float,
+                             D: Any, relaxed: bool, user_k: Any, referents: Any,
+                             works: Any, gamma_dev: Any, gamma_u: Any, ldot: Any, J: Any,
+                             H: Any, status: Any, result: Any) -> None:
+    """One control period (``referents.shape[0]`` explicit substeps) of a force-source
+    device of surrogate fingers under a user who is a spring to a referent
+    (:class:`~qprender.sim.finger.UserSpring`), as :meth:`qprender.sim.Simulator._substep`
+    takes each: J of every finger at (q, x) and its LU with LAPACK's partial pivoting and
+    reciprocal scaling; the user's torque k (x_r − x), the finger's −K (x − x₀) + γ_stop;
+    the actuator force's lag; the device torque γ = J⁻ᵀ[τ; 0], ẋ = (f + γ)/D, q̇ = J⁻¹ẋ;
+    the actuator work; q + h·q̇ and its forward kinematics from x (a finger that fails it
+    keeps the whole device's last state: a kinematic fault). ``q``, ``x``, ``tau`` and
+    ``works`` are updated in place; ``result`` = (substeps done, 0 / 1 a singular J / 2 a
+    failed Jacobian (``status`` of its row says why), kinematic faults)."""
+    k, n, m = q_rows.shape[0], x.shape[0], tau.shape[0]
+    lu = np.empty((k, 4))  # a00, a01, l10, u11 after the pivoting
+    swap = np.empty(k, dtype=np.bool_)
+    f = np.empty(n)
+    qdot = np.empty(n)
+    q_new, x_new = np.empty(n), np.empty(n)
+    start, out = np.empty(2), np.empty(2)
+    qr = np.empty(2)
+    result[0], result[1], result[2] = 0, 0, 0
+    for step in range(referents.shape[0]):
+        for r in range(k):
+            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+            st = _jacobian_row(P[r], q[ia] / _MM, q[ip], x[i0], x[i1], cache[r], H[r], J[r])
+            if st != OK:
+                status[r], result[1] = st, 2
+                return
+            Jr = J[r]
+            a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
+            swap[r] = abs(a10) > abs(a00)
+            if swap[r]:
+                a00, a01, a10, a11 = a10, a11, a00, a01
+            if a00 == 0.0:
+                result[1] = 1
+                return
+            l10 = a10 * (1.0 / a00)
+            u11 = a11 - l10 * a01
+            if u11 == 0.0:
+                result[1] = 1
+                return
+            lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3] = a00, a01, l10, u11
+        for j in range(n):
+            gamma_u[j] = 0.0 if relaxed else user_k[j] * (referents[step, j] - x[j])
+            stop = stop_k * (_np_max0(lower[j] - x[j]) - _np_max0(x[j] - upper[j]))
+            f[j] = gamma_u[j] + (-K[j] * (x[j] - rest[j]) + stop)
+        for j in range(m):
+            tau[j] = tau[j] + alpha * (command[j] - tau[j])
+        for r in range(k):
+            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+            a00, a01, l10, u11 = lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3]
+            z0 = tau[ia] / a00  # Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
+            z1 = (0.0 - a01 * z0) / u11
+            w0, w1 = z0 - l10 * z1, z1
+            g0, g1 = (w1, w0) if swap[r] else (w0, w1)
+            gamma_dev[i0], gamma_dev[i1] = g0, g1
+            xd0, xd1 = (f[i0] + g0) / D[i0], (f[i1] + g1) / D[i1]
+            b0, b1 = (xd1, xd0) if swap[r] else (xd0, xd1)  # P J = L U
+            qd1 = (b1 - l10 * b0) / u11
+            qd0 = (b0 - a01 * qd1) / a00
+            qdot[ia], qdot[ip] = qd0, qd1
+        for j in range(m):
+            ldot[j] = qdot[j]
+            works[j] = works[j] + tau[j] * qdot[j] * h
+        for j in range(n):
+            q_new[j] = q[j] + h * qdot[j]
+        fault = False
+        for r in range(k):
+            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+            qr[0], qr[1] = q_new[ia], q_new[ip]
+            start[0], start[1] = x[i0], x[i1]
+            status[r] = _forward_row(P[r], qr, start, False, cache[r], H[r], out)
+            if status[r] != OK:
+                fault = True
+            x_new[i0], x_new[i1] = out[0], out[1]
+        if fault:
+            result[2] += 1  # the last valid state kept; the stops push back
+        else:
+            for j in range(n):
+                q[j], x[j] = q_new[j], x_new[j]
+        result[0] = step + 1
 
 
 for _kernel in (forward_rows, jacobian_rows, closure_rows, closed_form_rows,
-                pad_forces_rows, force_source_substep_rows):
+                pad_forces_rows, force_source_period_rows):
     _kernel.disable_compile()  # another argument type is an error, never a compilation

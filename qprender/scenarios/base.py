@@ -7,6 +7,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..arrays import FloatArray
+from ..sim.finger import RELAXED, UserTorque
 
 
 class Scenario(ABC):
@@ -27,6 +28,15 @@ class Scenario(ABC):
     def user_torque(self, t: float, x: FloatArray) -> FloatArray:
         """The simulated user's own torque [N·m] (default: a relaxed user, 0)."""
         return np.zeros_like(x)
+
+    def user(self) -> UserTorque:
+        """The simulated user as the simulator takes it: a :class:`~qprender.sim.UserSpring`
+        where :meth:`user_torque` is one (the simulator then steps whole periods
+        compiled), else :meth:`user_torque` itself. A subclass that overrides
+        :meth:`user_torque` gets the method back."""
+        if type(self).user_torque is Scenario.user_torque:
+            return RELAXED
+        return self.user_torque
 
     def reset(self) -> None:  # noqa: B027
         """Forget any state (e.g. a latched contact) before a new run."""

@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..arrays import FloatArray
+from ..sim.finger import UserSpring, UserTorque
 from .base import Scenario
 
 
@@ -40,3 +41,9 @@ class FreeMotion(Scenario):
     def user_torque(self, t: float, x: FloatArray) -> FloatArray:
         torque: FloatArray = self.active_stiffness * (self.referent(t) - x)
         return torque
+
+    def user(self) -> UserTorque:
+        """A spring to :meth:`referent` (unless a subclass overrides :meth:`user_torque`)."""
+        if type(self).user_torque is FreeMotion.user_torque:
+            return UserSpring(self.active_stiffness, self.referent)
+        return self.user_torque

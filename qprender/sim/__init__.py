@@ -1,7 +1,8 @@
 """The pure-kinematic simulator (device kind ``sim``)."""
 
-from .finger import FingerModel, UserTorque, relaxed
+from .finger import RELAXED, FingerModel, UserSpring, UserTorque, relaxed
 from .sensors import SensorModel
 from .simulator import SimTruth, Simulator
 
-__all__ = ["FingerModel", "SensorModel", "SimTruth", "Simulator", "UserTorque", "relaxed"]
+__all__ = ["RELAXED", "FingerModel", "SensorModel", "SimTruth", "Simulator", "UserSpring",
+           "UserTorque", "relaxed"]

@@ -28,6 +28,32 @@ def relaxed(t: float, x: FloatArray) -> FloatArray:
 
 
 @dataclass(frozen=True)
+class UserSpring:
+    """A user who steers toward a referent pose x_r(t) with an active stiffness k:
+    γ_u = k (x_r(t) − x); with no referent, a relaxed user (γ_u = 0). A
+    :class:`UserTorque` like any other, and one the simulator can step in its compiled
+    period (any other callable is called every substep).
+
+    Attributes:
+        stiffness: k [N·m/rad], one value or one per joint.
+        referent: x_r(t [s]) [rad], or ``None`` for a relaxed user.
+    """
+
+    stiffness: float | FloatArray = 0.0
+    referent: Callable[[float], FloatArray] | None = None
+
+    def __call__(self, t: float, x: FloatArray) -> FloatArray:
+        if self.referent is None:
+            return np.zeros_like(x)
+        torque: FloatArray = self.stiffness * (self.referent(t) - x)
+        return torque
+
+
+#: The relaxed user as a spring.
+RELAXED = UserSpring()
+
+
+@dataclass(frozen=True)
 class FingerModel:
     """Passive properties of one or more fingers (per joint, SI).
 

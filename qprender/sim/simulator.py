@@ -32,7 +32,7 @@ from ..device import Command, CommandMode, Device, DeviceStatus, Measurement
 from ..device_description import DeviceDescription, load_device
 from ..errors import ConfigurationError, KinematicsError
 from ..linalg import clip
-from .finger import FingerModel, UserTorque, relaxed
+from .finger import RELAXED, FingerModel, UserSpring, UserTorque, relaxed
 from .noise import SensorNoise
 from .sensors import SensorModel
 
@@ -151,18 +151,17 @@ class Simulator(Device):
         self._ldot: FloatArray = np.zeros(m)
         self._J = kin.jacobian(self._q, self._x)
         self._J_in_rows = False
-        #: a force-source device of surrogate fingers steps them in one compiled call
+        #: a force-source device of surrogate fingers under a spring-like user steps a
+        #: whole period in one compiled call (:meth:`_compiled_period`)
         self._fingers = kin.finger_rows() if actuator == "force_source" else None
         if self._fingers is not None:
-            from ..kernels.finger import force_source_substep_rows
+            from ..kernels.finger import force_source_period_rows
 
-            self._substep_rows = force_source_substep_rows
+            self._period_rows = force_source_period_rows
             k = self._fingers.rows.P.shape[0]
-            self._f_rows, self._D_rows = np.empty((k, 2)), np.empty((k, 2))
-            self._tau_rows = np.empty(k)
-            self._gamma_rows, self._qdot_rows = np.empty((k, 2)), np.empty((k, 2))
-            self._q_new_rows, self._x_new_rows = np.empty((k, 2)), np.empty((k, 2))
-            self._J_rows, self._solve = np.empty((k, 2, 2)), np.zeros(k, dtype=np.int64)
+            self._J_rows = np.empty((k, 2, 2))
+            self._referents = np.empty((substeps, kin.n))
+            self._result = np.zeros(3, dtype=np.int64)
         self.kinematic_faults = 0
         #: the work each actuator did on the finger so far, force × stroke increment of
         #: every substep [J]: the ground truth that energy measured from sensors estimates
@@ -199,6 +198,8 @@ class Simulator(Device):
         if not self._enabled:
             self._command = np.zeros_like(self._command)
         h = self.dt / self.substeps
+        if self._compiled_period(h):
+            return
         for _ in range(self.substeps):
             self._substep(h)
 
@@ -237,10 +238,56 @@ class Simulator(Device):
         return self.finger.stored_energy(self._x)
 
     # --- physics -----------------------------------------------------------------------
+    def _spring(self) -> UserSpring | None:
+        """The user as a spring to a referent, when it is one (``relaxed`` is one)."""
+        if isinstance(self.user, UserSpring):
+            return self.user
+        return RELAXED if self.user is relaxed else None
+
+    def _compiled_period(self, h: float) -> bool:
+        """The period's substeps in one compiled call
+        (:func:`qprender.kernels.finger.force_source_period_rows`), when the device is
+        force-source surrogate fingers, the user a :class:`UserSpring` and the finger's
+        stiffness per joint; False (nothing done) otherwise. The same numbers as
+        :meth:`_substep` taken ``substeps`` times (tests/test_sim.py)."""
+        layout, spring, finger = self._fingers, self._spring(), self.finger
+        if layout is None or spring is None or finger.stiffness.ndim != 1:
+            return False
+        n, rows = self._physics.n, layout.rows
+        times, t = [], self._t
+        for _ in range(self.substeps):  # the substeps' times, accumulated as they are
+            times.append(t)
+            t += h
+        relaxed_user = spring.referent is None
+        if not relaxed_user:
+            assert spring.referent is not None
+            for i, ti in enumerate(times):
+                self._referents[i] = spring.referent(ti)
+        user_k = np.broadcast_to(np.asarray(spring.stiffness, dtype=np.float64), (n,))
+        alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
+        q, x, tau = self._q.copy(), self._x.copy(), self._tau.copy()
+        gamma_dev, gamma_u, ldot = np.empty(n), np.empty(n), np.empty(self._physics.m)
+        result = self._result
+        self._period_rows(rows.P, rows.cache, layout.q_rows, layout.x_rows, q, x, tau,
+                          self._command, alpha, h, finger.stiffness, finger.rest,
+                          finger.lower, finger.upper, float(finger.stop_stiffness),
+                          finger.damping, relaxed_user, user_k, self._referents,
+                          self.actuator_works, gamma_dev, gamma_u, ldot, self._J_rows,
+                          rows.H, rows.status, result)
+        done = int(result[0])
+        self._q, self._x, self._tau = q, x, tau
+        self.kinematic_faults += int(result[2])
+        if done:
+            self._gamma_dev, self._gamma_user, self._ldot = gamma_dev, gamma_u, ldot
+            self._J_in_rows = True  # J is the rows' (assembled when the truth is asked for)
+            self._t = times[done - 1] + h
+        if result[1] == 1:
+            raise np.linalg.LinAlgError("the Jacobian is singular")
+        if result[1] == 2:
+            self._physics.jacobian(self._q, self._x)  # raises the Jacobian's own error
+        return True
+
     def _substep(self, h: float) -> None:
-        if self._fingers is not None:
-            self._finger_substep(h)
-            return
         kin, m = self._physics, self._physics.m
         J = kin.jacobian(self._q, self._x)
         J_a, J_p = J[:, :m], J[:, m:]
@@ -293,47 +340,6 @@ class Simulator(Device):
             x_new, q_new = self._x, self._q
         self._q, self._x = q_new, x_new
         self._gamma_dev, self._gamma_user, self._J = gamma_dev, gamma_u, J
-        self._t += h
-
-    def _finger_substep(self, h: float) -> None:
-        """:meth:`_substep` of a force-source device of surrogate fingers: the Jacobian, the
-        LU solves, the integration and the forward kinematics of every finger in one
-        compiled call (:func:`qprender.kernels.finger.force_source_substep_rows`), the
-        same numbers as the general path (tests/test_sim.py)."""
-        layout, m = self._fingers, self._physics.m
-        assert layout is not None
-        rows, qr, xr = layout.rows, layout.q_rows, layout.x_rows
-        np.take(self._q, qr, out=rows.q)
-        np.take(self._x, xr, out=rows.x)
-        gamma_u = np.asarray(self.user(self._t, self._x), dtype=np.float64)
-        f = gamma_u + self.finger.passive_torque(self._x)
-        alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
-        self._tau = np.asarray(self._tau + alpha * (self._command - self._tau),
-                               dtype=np.float64)
-        np.take(f, xr, out=self._f_rows)
-        np.take(self.finger.damping, xr, out=self._D_rows)
-        np.take(self._tau, qr[:, 0], out=self._tau_rows)
-        self._substep_rows(rows.P, rows.q, rows.x, self._f_rows, self._tau_rows,
-                           self._D_rows, h, rows.cache, rows.H, self._J_rows,
-                           self._gamma_rows, self._qdot_rows, self._q_new_rows,
-                           self._x_new_rows, rows.status, self._solve)
-        if self._solve.any():
-            i = int(np.flatnonzero(self._solve)[0])
-            if self._solve[i] == 1:
-                raise np.linalg.LinAlgError("the Jacobian is singular")
-            self._physics.jacobian(self._q, self._x)  # raises the Jacobian's own error
-        qdot, gamma_dev = np.empty(self._physics.n), np.empty(self._physics.n)
-        qdot[qr], gamma_dev[xr] = self._qdot_rows, self._gamma_rows
-        self._ldot = qdot[:m]
-        self.actuator_works += self._tau * qdot[:m] * h
-        if rows.status.any():
-            self.kinematic_faults += 1  # keep the last valid state; the stops push back
-        else:
-            q_new, x_new = np.empty(self._physics.n), np.empty(self._physics.n)
-            q_new[qr], x_new[xr] = self._q_new_rows, self._x_new_rows
-            self._q, self._x = q_new, x_new
-        self._gamma_dev, self._gamma_user = gamma_dev, gamma_u
-        self._J_in_rows = True  # J is the rows' (assembled when the truth is asked for)
         self._t += h
 
     @staticmethod

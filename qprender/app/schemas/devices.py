@@ -70,7 +70,7 @@ class SimulationSchema(StrictModel):
             np.resize(self.initial_pose_deg, n))
         return self.simulator_class(
             run.device, actuator=self.actuator, finger=finger,
-            user=relaxed if relaxed_user else run.scenario.user_torque, dt=run.dt,
+            user=relaxed if relaxed_user else run.scenario.user(), dt=run.dt,
             substeps=self.substeps, seed=self.seed if seed is None else seed, x_init=x_init,
             sensor_offsets=self.offsets())
 

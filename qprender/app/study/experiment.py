@@ -126,7 +126,7 @@ def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: st
     strategy, constraints = make_condition(condition, section, device, settings,
                                            user_stiffness)
     renderer = ObservedRenderer(strategy, constraints, settings)
-    sim = Simulator(device, "force_source", finger, user=scenario.user_torque, dt=settings.dt,
+    sim = Simulator(device, "force_source", finger, user=scenario.user(), dt=settings.dt,
                     seed=subjects[0].seed)
     trial: list[StepRecord] = []  # a trial is short and its metrics need every step
     controller = Controller(sim, renderer, scenario, settings.dt,
