@@ -267,7 +267,8 @@ class Injector:
                 self._spoof()
             if self._left == 0:
                 self.wire.spoil("", None)
-                self.injections[-1]["t1"] = now
+                if self.injections[-1]["kind"] != "spoof":  # a spoof's window is its FAULT's
+                    self.injections[-1]["t1"] = now
             return
         if self.rng.random() >= self.fault_rate:
             return
@@ -342,6 +343,8 @@ class BenchSoakReport:
     unreacted_steps: int
     unreacted_by_kind: dict[str, int]
     unreacted_details: list[dict[str, Any]]
+    #: injections whose every due step went without a fault (never seen, not only late)
+    never_reacted: int
     commands_out_of_limits: int
     firmware_max_command: float
     firmware_out_of_range: int
@@ -446,9 +449,13 @@ def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
         missed = window & ~flagged
         unreacted += int(missed.sum())
         if details is not None and missed.any():
+            reacted = window & flagged
             details.append({"kind": kind, "periods": inj.get("periods"),
-                            "steps_after_ms": [round(1e3 * (t - t0), 3)
-                                               for t in host_t[missed]]})
+                            "due": int(window.sum()),
+                            "steps_after_ms": [round(float(1e3 * (t - t0)), 3)
+                                               for t in host_t[missed]],
+                            "reacted_after_ms": (round(float(1e3 * (host_t[reacted][0] - t0)), 3)
+                                                 if reacted.any() else None)})
     return due, unreacted
 
 
@@ -526,6 +533,7 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
         seconds=seconds, steps=body.k, deadline_misses=stats.deadline_misses,
         injected=injected, due_steps=due, unreacted_steps=unreacted,
         unreacted_details=details[:20],
+        never_reacted=sum(1 for d in details if d["reacted_after_ms"] is None),
         unreacted_by_kind={kind: n for kind in KINDS if (n := _unreacted(
             body, [i for i in injections if i["kind"] == kind], run.dt, spec.timeout)[1])},
         commands_out_of_limits=body.out_of_limits,

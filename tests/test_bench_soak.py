@@ -174,7 +174,13 @@ def test_the_reaction_check_counts_due_steps_without_a_fault() -> None:
     stale = {"kind": "stale_bit", "t0": 0.1 - 1e-4, "t1": 0.15 - 1e-4}
     assert bench_soak._unreacted(body, [stale], dt, timeout) == (9, 0)  # from 0.105 s
     late = {"kind": "stale_bit", "t0": 0.1 - 1e-4, "t1": 0.2 - 1e-4}  # 10 steps unseen
-    assert bench_soak._unreacted(body, [late], dt, timeout) == (19, 10)
+    details: list[dict[str, Any]] = []
+    assert bench_soak._unreacted(body, [late], dt, timeout, details) == (19, 10)
+    assert details[0]["reacted_after_ms"] == pytest.approx(5.1)  # seen, then lost again
+    unseen = {"kind": "stale_bit", "t0": 0.3, "t1": 0.35}
+    details.clear()
+    bench_soak._unreacted(body, [unseen], dt, timeout, details)
+    assert details[0]["reacted_after_ms"] is None and details[0]["due"] == 9
     # silence is due only once the last frame is surely older than the device timeout
     silence = {"kind": "silence", "t0": 0.1 - 1e-4, "t1": 0.15 - 1e-4}
     assert bench_soak._unreacted(body, [silence], dt, timeout) == (5, 0)  # from 0.125 s
