@@ -385,3 +385,15 @@ def test_a_late_stop_signal_changes_no_exit_status(signal_name: str, broken: boo
     assert "interrupted" not in done.stdout + done.stderr and "Traceback" not in done.stderr
     if broken:
         assert "non_finite_measurement" in done.stdout + done.stderr
+
+
+def test_validate_names_the_message_database_with_its_path_whole() -> None:
+    """What the handshake will compare with the firmware's, and from where: the path on a
+    line of its own, never broken (a long install path wrapped mid-name at 80 columns)."""
+    config = ROOT / "devices" / "index_finger" / "configs" / "grasp-force-space-can.yaml"
+    result = runner.invoke(app, ["validate", str(config)], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    identity = Protocol(ROOT / "devices" / "index_finger" / "can.dbc").identity
+    assert f"message database {identity.describe()}" in result.output
+    dbc = str((ROOT / "devices" / "index_finger" / "can.dbc").resolve())
+    assert f"  from {dbc}\n" in result.output

@@ -282,8 +282,8 @@ def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAM
                   f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
     database = message_database(cfg, None)
     if database is not None:  # what the handshake will compare with the firmware's
-        console.print(f"message database {database.describe()} from {cfg.dbc}",
-                      highlight=False)
+        console.print(f"message database {database.describe()}", highlight=False)
+        console.print(f"  from {cfg.dbc}", highlight=False, soft_wrap=True)  # a path, whole
 
 
 @app.command()
