@@ -54,10 +54,13 @@ class CommandTrace:
     report). Times are on the emulator's clock [s].
 
     Attributes:
-        commands: COMMAND frames applied. enabled: those with ``enable`` set.
-        first_enabled_at: when the first enabled command came. max_abs: the largest
-        enabled set-point. last: (t, node, enable, value) of the last command. early:
-        (t − first_enabled_at, node, value) of the first EARLY_COMMANDS enabled commands.
+        commands: COMMAND frames applied.
+        enabled: those with ``enable`` set.
+        first_enabled_at: when the first enabled command came.
+        max_abs: the largest enabled set-point.
+        last: (t, node, enable, value) of the last command.
+        early: (t − first_enabled_at, node, value) of the first EARLY_COMMANDS enabled
+            commands.
         fault_times: (t, node, code) of every latched fault.
     """
 

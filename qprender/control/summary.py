@@ -19,11 +19,13 @@ class RunSummary(Listener):
     """Per-joint RMS torque and pose errors, the actuators' delivered energy, device time.
 
     Attributes:
-        steps: records seen. rendered: those with a renderer result (the errors are
-        over these). energy: Σ force_k · (q_a,k+1 − q_a,k) over consecutive records whose
-        strokes are finite [J], as the sum of
-        :func:`~qprender.control.controller.delivered_works`.
-        first_t, last_t: the first and last measurement times [s].
+        steps: records seen.
+        rendered: those with a renderer result (the errors are over these).
+        energy: Σ force_k · (q_a,k+1 − q_a,k) over consecutive records whose strokes
+            are finite [J], as the sum of
+            :func:`~qprender.control.controller.delivered_works`.
+        first_t: the first measurement time [s].
+        last_t: the last measurement time [s].
     """
 
     def __init__(self) -> None:
