@@ -6,13 +6,16 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import qprender as qr
 from qprender.control import ForceLoop
 from qprender.device import Command, CommandMode, DeviceStatus
 from qprender.device_description import LinearSensorFile, Range
+from qprender.errors import ConfigurationError
 from qprender.scenarios import FreeMotion, TrajectoryTracking, VirtualGrasp
-from qprender.sim import FingerModel, Simulator
+from qprender.sim import FingerModel, SensorModel, Simulator
 
 from .helpers import DEVICES, command, run
 
@@ -169,6 +172,87 @@ def test_sensors_quantise_and_flag_saturation() -> None:
     meas = sim.read()
     assert meas.status & DeviceStatus.SENSOR_SATURATED
     assert np.abs(meas.pad_forces).max() == 0.5
+
+
+def numpy_reading(model: SensorModel, value: np.ndarray, noise: np.ndarray | None,
+                  offset: np.ndarray | float = 0.0) -> tuple[np.ndarray, bool]:
+    """The oracle of the compiled sensors: the numpy form they replaced (a sensor's reading
+    of its values and whether the range clipped one)."""
+    noisy = value + offset + (0.0 + model.noise_std * noise if noise is not None else 0.0)
+    quantised = model.resolution * np.rint(noisy / model.resolution)
+    clipped = np.clip(quantised, model.lower, model.upper)
+    return clipped, bool(np.logical_or.reduce(clipped != quantised, None))
+
+
+SPECIAL = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e300, -1e300, 5e-324])
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), trials=st.integers(1, 4), m=st.integers(1, 3),
+       passive=st.integers(0, 3), pads=st.integers(0, 4),
+       noisy=st.tuples(*[st.booleans()] * 4))
+def test_compiled_sensors_read_as_their_numpy_form(seed: int, trials: int, m: int,
+                                                   passive: int, pads: int,
+                                                   noisy: tuple[bool, bool, bool, bool]
+                                                   ) -> None:
+    """Bit for bit, every trial of a batch: values inside, on and beyond the range (a bound
+    itself, -0.0 on a zero bound), NaN and inf, biases, noiseless sensors; and the
+    saturation flag per trial."""
+    from qprender.kernels import sensors as kernel
+
+    rng = np.random.default_rng(seed)
+    n = m + passive
+    models = [SensorModel(float(rng.choice([1e-5, 0.01, 0.3])),
+                          float(rng.uniform(0.01, 2.0)) if noise else 0.0,
+                          float(rng.choice([0.0, -1.0, -50.0])),
+                          float(rng.choice([0.0, 0.02, 1.0, 50.0])))
+                  for noise in noisy]
+    table = np.array([[s.resolution, s.noise_std, s.lower, s.upper] for s in models])
+    sensor_of, noise_at, width = kernel.layout(m, n, pads, noisy)
+    size = n + m + pads
+
+    def draw(shape: tuple[int, ...]) -> np.ndarray:
+        values = rng.uniform(-60.0, 60.0, shape)
+        hit = rng.random(shape) < 0.3
+        values[hit] = rng.choice(np.concatenate([SPECIAL, table[:, 2:].ravel()]),
+                                 int(hit.sum()))
+        return values
+
+    q, tau, pad = draw((trials, n)), draw((trials, m)), draw((trials, pads))
+    offsets = np.where(rng.random((trials, size)) < 0.5, 0.0,
+                       rng.normal(0.0, 0.5, (trials, size)))
+    noise = rng.standard_normal((trials, width))
+    out, saturated = np.empty((trials, size)), np.zeros(trials, dtype=np.int64)
+    kernel.read_rows(table, sensor_of, noise_at, q, tau, pad, offsets, noise, out, saturated)
+    for b in range(trials):
+        values = (q[b, :m], q[b, m:], tau[b], pad[b])
+        start, column, flag = 0, 0, False
+        for model, value in zip(models, values, strict=True):
+            k = value.shape[0]
+            normals = None
+            if model.noisy:
+                normals, column = noise[b, column:column + k], column + k
+            want, clipped = numpy_reading(model, value, normals, offsets[b, start:start + k])
+            np.testing.assert_array_equal(out[b, start:start + k], want)
+            assert np.array_equal(np.signbit(out[b, start:start + k]), np.signbit(want))
+            flag |= clipped
+            start += k
+        assert bool(saturated[b]) is flag
+
+
+def test_a_sensor_bias_of_the_wrong_length_is_refused_when_the_simulator_is_made() -> None:
+    """Failed first: the simulator was made and its first read raised a broadcast error,
+    which the control loop takes for a lost link."""
+    with pytest.raises(ConfigurationError, match=r"sensor_offsets\.stroke.*one value or 1 "
+                       r"\(one per actuator\), got 2"):
+        Simulator(FINGER, sensor_offsets={"stroke": [1e-3, 2e-3]})
+    with pytest.raises(ConfigurationError, match=r"sensor_offsets\.fsr.*one value or 2 "
+                       r"\(one per pad\), got 3"):
+        Simulator(FINGER, sensor_offsets={"fsr": [0.1, 0.2, 0.3]})
+    sim = Simulator(FINGER, seed=3, sensor_offsets={"fsr": [0.5]})  # one value for both
+    biased = sim.read().pad_forces
+    plain = Simulator(FINGER, seed=3).read().pad_forces
+    np.testing.assert_allclose(biased - plain, 0.5, atol=1e-12)
 
 
 def test_pad_readings_give_back_the_device_torque() -> None:

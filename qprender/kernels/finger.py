@@ -293,6 +293,9 @@ def pad_forces_rows(P: Any, q: Any, x: Any, gamma: Any, H: Any, F: Any,
 
 
 _I2 = types.Array(types.int64, 2, "A", readonly=True)
+#: Rows of :func:`force_source_period_rows`'s scratch: f, q̇, q_new, x_new (n each), and
+#: three 2-vectors (a row's start pose, its solution, its input joints).
+PERIOD_SCRATCH = 7
 _W = types.Array(types.float64, 1, "A")
 
 
@@ -304,13 +307,14 @@ def _np_max0(a: float) -> float:
 
 @numba.njit((_M, _WM, _I2, _I2, _W, _W, _W, _V, types.float64, types.float64,
              _V, _V, _V, _V, types.float64, _V, types.boolean, _V, _M, _W, _W, _W, _W,
-             _W3, _WM, _S, _S), cache=True, nogil=True)
+             _W3, _WM, _S, _S, _WM, _S, _WM), cache=True, nogil=True)
 def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
                              q: Any, x: Any, tau: Any, command: Any, alpha: float, h: float,
                              K: Any, rest: Any, lower: Any, upper: Any, stop_k: float,
                              D: Any, relaxed: bool, user_k: Any, referents: Any,
                              works: Any, gamma_dev: Any, gamma_u: Any, ldot: Any, J: Any,
-                             H: Any, status: Any, result: Any) -> None:
+                             H: Any, status: Any, result: Any, lu: Any, swap: Any,
+                             scratch: Any) -> None:
     """One control period (``referents.shape[0]`` explicit substeps) of a force-source
     device of surrogate fingers under a user who is a spring to a referent
     (:class:`~qprender.sim.finger.UserSpring`), as :meth:`qprender.sim.Simulator._substep`
@@ -320,15 +324,13 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
     the actuator work; q + h·q̇ and its forward kinematics from x (a finger that fails it
     keeps the whole device's last state: a kinematic fault). ``q``, ``x``, ``tau`` and
     ``works`` are updated in place; ``result`` = (substeps done, 0 / 1 a singular J / 2 a
-    failed Jacobian (``status`` of its row says why), kinematic faults)."""
+    failed Jacobian (``status`` of its row says why), kinematic faults). ``lu`` (k, 4),
+    ``swap`` (k,) and ``scratch`` (:data:`PERIOD_SCRATCH`, ≥ max(n, 2)) are the call's
+    working memory, kept by the caller (the call allocates nothing)."""
     k, n, m = q_rows.shape[0], x.shape[0], tau.shape[0]
-    lu = np.empty((k, 4))  # a00, a01, l10, u11 after the pivoting
-    swap = np.empty(k, dtype=np.bool_)
-    f = np.empty(n)
-    qdot = np.empty(n)
-    q_new, x_new = np.empty(n), np.empty(n)
-    start, out = np.empty(2), np.empty(2)
-    qr = np.empty(2)
+    # lu: a00, a01, l10, u11 after the pivoting; swap: the rows were exchanged
+    f, qdot, q_new, x_new = scratch[0], scratch[1], scratch[2], scratch[3]
+    start, out, qr = scratch[4], scratch[5], scratch[6]
     result[0], result[1], result[2] = 0, 0, 0
     for step in range(referents.shape[0]):
         for r in range(k):
@@ -340,7 +342,7 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
             Jr = J[r]
             a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
             swap[r] = abs(a10) > abs(a00)
-            if swap[r]:
+            if swap[r] != 0:
                 a00, a01, a10, a11 = a10, a11, a00, a01
             if a00 == 0.0:
                 result[1] = 1
@@ -363,10 +365,10 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
             z0 = tau[ia] / a00  # Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
             z1 = (0.0 - a01 * z0) / u11
             w0, w1 = z0 - l10 * z1, z1
-            g0, g1 = (w1, w0) if swap[r] else (w0, w1)
+            g0, g1 = (w1, w0) if swap[r] != 0 else (w0, w1)
             gamma_dev[i0], gamma_dev[i1] = g0, g1
             xd0, xd1 = (f[i0] + g0) / D[i0], (f[i1] + g1) / D[i1]
-            b0, b1 = (xd1, xd0) if swap[r] else (xd0, xd1)  # P J = L U
+            b0, b1 = (xd1, xd0) if swap[r] != 0 else (xd0, xd1)  # P J = L U
             qd1 = (b1 - l10 * b0) / u11
             qd0 = (b0 - a01 * qd1) / a00
             qdot[ia], qdot[ip] = qd0, qd1

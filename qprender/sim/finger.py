@@ -41,6 +41,18 @@ class UserSpring:
 
     stiffness: float | FloatArray = 0.0
     referent: Callable[[float], FloatArray] | None = None
+    _rows: dict[int, FloatArray] = field(default_factory=dict, init=False, repr=False,
+                                         compare=False)
+
+    def stiffness_row(self, n: int) -> FloatArray:
+        """k for each of n joints [N·m/rad] (read-only; made once per n)."""
+        cached = self._rows.get(n)
+        if cached is None:
+            cached = np.array(np.broadcast_to(np.asarray(self.stiffness, dtype=np.float64),
+                                              (n,)))
+            cached.setflags(write=False)
+            self._rows[n] = cached
+        return cached
 
     def __call__(self, t: float, x: FloatArray) -> FloatArray:
         if self.referent is None:

@@ -9,8 +9,8 @@ element by element from one stream), at one generator call per block instead of 
 sensor per period.
 
 The simulator is a batch of one (:class:`~qprender.sim.simulator.Simulator` holds a
-:class:`SensorNoise` of one trial); the sensors scale their slice of the row by their noise
-level (:meth:`~qprender.sim.sensors.SensorModel.measure`).
+:class:`SensorNoise` of one trial); the sensors scale their columns of the row by their noise
+level (:func:`qprender.kernels.sensors.read_rows`).
 """
 
 from __future__ import annotations

@@ -1,4 +1,9 @@
-"""Sensor models: Gaussian noise (from :mod:`qprender.sim.noise`), quantisation, range."""
+"""Sensor models: Gaussian noise (from :mod:`qprender.sim.noise`), quantisation, range.
+
+A :class:`SensorModel` holds a sensor's parameters; the simulator reads every sensor of a
+period in one compiled call (:func:`qprender.kernels.sensors.read_rows`), whose numpy form
+``tests/test_sim.py`` keeps as the oracle.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import FloatArray
 from ..device_description import LinearSensorFile, PotentiometerFile
-from ..linalg import clip
 
 
 @dataclass(frozen=True)
 class SensorModel:
-    """reading = clip(resolution · round((value + noise) / resolution), lower, upper).
+    """reading = clip(resolution · rint((value + offset + noise) / resolution), lower,
+    upper), flagged as saturated when the clip changed it.
 
     Attributes:
         resolution: quantisation step (SI units of the quantity).
@@ -40,15 +44,3 @@ class SensorModel:
     def noisy(self) -> bool:
         """Whether a reading takes noise (one standard normal per value)."""
         return bool(self.noise_std)
-
-    def measure(self, value: FloatArray, noise: FloatArray | None,
-                offset: FloatArray | float = 0.0) -> tuple[FloatArray, bool]:
-        """The reading and whether it was clipped to the range. ``noise``: standard normals
-        of ``value``'s shape (:class:`~qprender.sim.noise.SensorNoise`), ``None`` when the
-        sensor is not :attr:`noisy`; ``offset`` is a sensor bias (what calibration
-        removes)."""
-        noisy = value + offset + (0.0 + self.noise_std * noise if noise is not None
-                                  else 0.0)
-        quantised = self.resolution * np.rint(noisy / self.resolution)  # np.round's ufunc
-        clipped = clip(quantised, self.lower, self.upper)
-        return clipped, bool(np.logical_or.reduce(clipped != quantised, None))

@@ -38,6 +38,9 @@ from .sensors import SensorModel
 
 ActuatorKind = Literal["force_source", "geared"]
 
+#: What each sensor reads, one value per entry.
+_READS = {"stroke": "actuator", "pot": "passive joint", "force": "actuator", "fsr": "pad"}
+
 
 @dataclass(frozen=True)
 class SimTruth:
@@ -126,14 +129,30 @@ class Simulator(Device):
             "stroke": SensorModel.linear(s.stroke_m), "force": SensorModel.linear(s.force_N),
             "pot": SensorModel.potentiometer(s.potentiometer), "fsr": SensorModel.linear(s.fsr_N),
         }
-        # the noise of one period, in the order the sensors are read: (name, slice)
+        # every reading of a period in one compiled call (qprender.kernels.sensors): the
+        # sensor table, each value's sensor and noise column, the biases per value
+        from ..kernels import sensors as sensor_kernels
+
+        self._read_rows = sensor_kernels.read_rows
+        names = ("stroke", "pot", "force", "fsr")  # the order of a trial's values
+        self._sensor_table = np.array([[self._sensors[k].resolution, self._sensors[k].noise_std,
+                                        self._sensors[k].lower, self._sensors[k].upper]
+                                       for k in names])
+        self._sensor_of, self._noise_at, width = sensor_kernels.layout(
+            kin.m, kin.n, kin.pads, tuple(self._sensors[k].noisy for k in names))
         sizes = {"stroke": kin.m, "pot": kin.n - kin.m, "force": kin.m, "fsr": kin.pads}
-        self._noise_slices: dict[str, slice | None] = {}
-        width = 0
-        for name in ("stroke", "pot", "force", "fsr"):
-            noisy = self._sensors[name].noisy
-            self._noise_slices[name] = slice(width, width + sizes[name]) if noisy else None
-            width += sizes[name] if noisy else 0
+        offsets = []
+        for name in names:
+            try:
+                offsets.append(np.broadcast_to(self.sensor_offsets.get(name, 0.0),
+                                               (sizes[name],)))
+            except ValueError:
+                given = self.sensor_offsets[name]
+                raise ConfigurationError(
+                    f"sensor_offsets.{name}", f"needs one value or {sizes[name]} (one per "
+                    f"{_READS[name]}), got {given.size}", given.tolist()) from None
+        self._offsets = np.concatenate(offsets).reshape(1, -1)
+        self._saturated = np.zeros(1, dtype=np.int64)
         self._noise = SensorNoise([seed], width)
         a = desc.actuator
         self.max_speed = a.max_speed_m_s
@@ -155,13 +174,21 @@ class Simulator(Device):
         #: whole period in one compiled call (:meth:`_compiled_period`)
         self._fingers = kin.finger_rows() if actuator == "force_source" else None
         if self._fingers is not None:
-            from ..kernels.finger import force_source_period_rows
+            from ..kernels.finger import PERIOD_SCRATCH, force_source_period_rows
 
             self._period_rows = force_source_period_rows
             k = self._fingers.rows.P.shape[0]
             self._J_rows = np.empty((k, 2, 2))
             self._referents = np.empty((substeps, kin.n))
             self._result = np.zeros(3, dtype=np.int64)
+            # the call's working memory, and the substeps' times
+            self._lu, self._swap = np.empty((k, 4)), np.empty(k, dtype=np.int64)
+            self._scratch = np.empty((PERIOD_SCRATCH, max(kin.n, 2)))
+            self._times = np.empty(substeps)
+            # the state the call updates in place: q, x, τ, γ_dev, γ_u, l̇ (its own arrays,
+            # which the other path's results are copied into when it took a period)
+            self._buffers = tuple(np.empty(size) for size in (kin.n, kin.n, m, kin.n,
+                                                              kin.n, m))
         self.kinematic_faults = 0
         #: the work each actuator did on the finger so far, force × stroke increment of
         #: every substep [J]: the ground truth that energy measured from sensors estimates
@@ -169,24 +196,17 @@ class Simulator(Device):
 
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
-        kin, m = self._physics, self._physics.m
+        kin, m, n = self._physics, self._physics.m, self._physics.n
         status = DeviceStatus.OK if self._enabled else DeviceStatus.DISABLED
-        off, sensors = self.sensor_offsets, self._sensors
-        row = self._noise.next()[0]
-
-        def noise(name: str) -> FloatArray | None:
-            where = self._noise_slices[name]
-            return None if where is None else row[where]
-
-        q_a, sat1 = sensors["stroke"].measure(self._q[:m], noise("stroke"),
-                                              off.get("stroke", 0.0))
-        q_p, sat2 = sensors["pot"].measure(self._q[m:], noise("pot"), off.get("pot", 0.0))
-        tau, sat3 = sensors["force"].measure(self._tau, noise("force"), off.get("force", 0.0))
-        pads_true = kin.pad_forces(self._gamma_dev, self._q, self._x)
-        pads, sat4 = sensors["fsr"].measure(pads_true, noise("fsr"), off.get("fsr", 0.0))
-        if sat1 or sat2 or sat3 or sat4:
+        pads = kin.pad_forces(self._gamma_dev, self._q, self._x)
+        out = np.empty((1, self._offsets.shape[1]))  # the measurement's vectors are its views
+        self._read_rows(self._sensor_table, self._sensor_of, self._noise_at,
+                        self._q.reshape(1, n), self._tau.reshape(1, m), pads.reshape(1, -1),
+                        self._offsets, self._noise.next(), out, self._saturated)
+        if self._saturated[0]:
             status |= DeviceStatus.SENSOR_SATURATED
-        return Measurement(self._t, q_a, q_p, tau, pads, status)
+        row = out[0]
+        return Measurement(self._t, row[:m], row[m:n], row[n:n + m], row[n + m:], status)
 
     def _write(self, command: Command) -> None:
         self._enabled = command.enable
@@ -254,33 +274,39 @@ class Simulator(Device):
         if layout is None or spring is None or finger.stiffness.ndim != 1:
             return False
         n, rows = self._physics.n, layout.rows
-        times, t = [], self._t
-        for _ in range(self.substeps):  # the substeps' times, accumulated as they are
-            times.append(t)
+        times, t = self._times, self._t
+        for i in range(self.substeps):  # the substeps' times, accumulated as they are
+            times[i] = t
             t += h
         relaxed_user = spring.referent is None
         if not relaxed_user:
             assert spring.referent is not None
-            for i, ti in enumerate(times):
-                self._referents[i] = spring.referent(ti)
-        user_k = np.broadcast_to(np.asarray(spring.stiffness, dtype=np.float64), (n,))
+            for i in range(self.substeps):
+                self._referents[i] = spring.referent(float(times[i]))
+        user_k = spring.stiffness_row(n)
         alpha = 1.0 - math.exp(-h / self.force_lag) if self.force_lag > 0 else 1.0
-        q, x, tau = self._q.copy(), self._x.copy(), self._tau.copy()
-        gamma_dev, gamma_u, ldot = np.empty(n), np.empty(n), np.empty(self._physics.m)
         result = self._result
+        # q, x, τ, the torques and l̇ are updated in place, in the simulator's own arrays (a
+        # failed period leaves them as its last complete substep did; readers copy them)
+        q, x, tau, gamma_dev, gamma_u, ldot = self._buffers
+        if self._q is not q:
+            for own, value in zip(self._buffers, (self._q, self._x, self._tau,
+                                                  self._gamma_dev, self._gamma_user,
+                                                  self._ldot), strict=True):
+                own[...] = value
+            self._q, self._x, self._tau = q, x, tau
+            self._gamma_dev, self._gamma_user, self._ldot = gamma_dev, gamma_u, ldot
         self._period_rows(rows.P, rows.cache, layout.q_rows, layout.x_rows, q, x, tau,
                           self._command, alpha, h, finger.stiffness, finger.rest,
                           finger.lower, finger.upper, float(finger.stop_stiffness),
                           finger.damping, relaxed_user, user_k, self._referents,
                           self.actuator_works, gamma_dev, gamma_u, ldot, self._J_rows,
-                          rows.H, rows.status, result)
+                          rows.H, rows.status, result, self._lu, self._swap, self._scratch)
         done = int(result[0])
-        self._q, self._x, self._tau = q, x, tau
         self.kinematic_faults += int(result[2])
         if done:
-            self._gamma_dev, self._gamma_user, self._ldot = gamma_dev, gamma_u, ldot
             self._J_in_rows = True  # J is the rows' (assembled when the truth is asked for)
-            self._t = times[done - 1] + h
+            self._t = float(times[done - 1]) + h
         if result[1] == 1:
             raise np.linalg.LinAlgError("the Jacobian is singular")
         if result[1] == 2:
