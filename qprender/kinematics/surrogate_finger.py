@@ -370,18 +370,21 @@ class SurrogateFinger(Kinematics):
         return H[12:14].copy(), H[0:2].copy(), H[2:4].copy()
 
     # --- internals (mm, rad) -------------------------------------------------------------
+    @staticmethod
+    def _checked_q(q: ArrayLike) -> FloatArray:
+        """q as a finite (l_x [m], q_B [rad]) pair, or a :class:`KinematicsError`."""
+        qv: FloatArray = np.asarray(q, dtype=np.float64).reshape(-1)
+        if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
+            raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
+        return qv
+
     def _q_row(self, q: ArrayLike) -> None:
         """Check q and write it into the input row (SI: the kernels convert to mm)."""
-        qv = np.asarray(q, dtype=np.float64).reshape(-1)
-        if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
-            raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
-        self.rows.q[0] = qv
+        self.rows.q[0] = self._checked_q(q)
 
-    @staticmethod
-    def _to_mm(q: ArrayLike) -> FloatArray:
-        qv = np.asarray(q, dtype=np.float64).reshape(-1)
-        if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
-            raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)
+    @classmethod
+    def _to_mm(cls, q: ArrayLike) -> FloatArray:
+        qv = cls._checked_q(q)
         return np.array([qv[0] / _MM, qv[1]])
 
     def _raise(self, q: ArrayLike, status: int | None = None,
