@@ -23,6 +23,7 @@ import qpsolvers
 import qprender as qr
 from qprender.app.config import build_strategy
 from qprender.control import Controller, SafetyFilter, SafetyLimits
+from qprender.outputs import save_figure
 from qprender.resources import devices_dir
 from qprender.scenarios import TrajectoryTracking
 from qprender.sim import Simulator
@@ -363,7 +364,7 @@ def plot(cells: list[Cell], path: Path, machine: dict[str, Any] | None = None,
                      f"{' (quick run: few states per cell)' if quick else ''}", fontsize=9)
     # leave the title its own 0.35 inch above the panels
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.35 / fig.get_figheight()))
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -161,3 +161,16 @@ class LogWriteError(QPRenderError, OSError):
 
 class LogFormatError(QPRenderError, ValueError):
     """A file that is not a qprender MCAP log."""
+
+
+class OutputPathError(QPRenderError, OSError):
+    """A command's output cannot be written where it was asked to (checked before the
+    work starts: :mod:`qprender.outputs`).
+
+    Attributes:
+        option: how the user named the destination (``"--out"``, ``"--log"``).
+    """
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(f"{option}: {message}")
+        self.option = option

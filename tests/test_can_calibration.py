@@ -149,3 +149,28 @@ def test_both_phases_are_announced(device_dir: Path) -> None:
     said: list[str] = []
     calibrate(sim, sim.description, samples=20, hold=said.append)
     assert len(said) == 2 and "tared" in said[0] and "reference pose" in said[1]
+
+
+def test_calibrate_keeps_a_calibration_unless_forced(device_dir: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Checked before the device is opened; failed first: a calibration there was
+    replaced silently."""
+    import qprender.app.cli.can as can_cli
+
+    def no_device(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the device was opened before the output was checked")
+
+    config = can_config(device_dir, emulator=True, offsets=True)
+    args = ["calibrate", str(config), "--yes", "--samples", "100"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    last = (device_dir / "calibration.yaml").read_text()
+    monkeypatch.setattr(can_cli, "build_device", no_device)
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "device.calibration: " in result.output and "exists (--force" in result.output
+    assert (device_dir / "calibration.yaml").read_text() == last
+    monkeypatch.undo()
+    result = CliRunner().invoke(app, [*args, "--force"])
+    assert result.exit_code == 0, result.output
+    assert "force_offset_N" in (device_dir / "calibration.yaml").read_text()
+    assert [p.name for p in device_dir.iterdir() if p.name.endswith(".partial")] == []

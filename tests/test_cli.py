@@ -304,7 +304,8 @@ def test_a_log_that_cannot_be_written_stops_the_run_with_one_line(tmp_path: Path
     (tmp_path / "file").write_text("")  # a file where the folder should be
     result = runner.invoke(app, ["run", "--duration", "0.3", "--log",
                                  str(tmp_path / "file" / "x.mcap")])
-    assert result.exit_code == 2 and "--log: cannot write" in result.output, result.output
+    assert result.exit_code == 2 and "file is a file, not a folder" in result.output, \
+        result.output
 
 
 def test_the_message_database_is_in_the_config_hash_and_the_log(tmp_path: Path) -> None:
@@ -397,3 +398,98 @@ def test_validate_names_the_message_database_with_its_path_whole() -> None:
     assert f"message database {identity.describe()}" in result.output
     dbc = str((ROOT / "devices" / "index_finger" / "can.dbc").resolve())
     assert f"  from {dbc}\n" in result.output
+
+
+class _WorkStarted(AssertionError):
+    """The command began its work before checking where it writes."""
+
+
+def _no_work(*args: object, **kwargs: object) -> None:
+    raise _WorkStarted
+
+
+@pytest.mark.parametrize("where", ["a file", "a folder under a file", "a finished study"])
+def test_study_checks_its_output_folder_before_any_trial(
+        where: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Failed first: every trial ran, then the write ended in a traceback (17 min lost on
+    the full study), or a finished study's files were silently replaced."""
+    import qprender.app.study as study_package
+
+    monkeypatch.setattr(study_package, "run_study", _no_work)
+    monkeypatch.setattr(study_package, "load_study", _no_work)
+    (tmp_path / "afile").write_text("")
+    finished = tmp_path / "done"
+    finished.mkdir()
+    (finished / "summary.md").write_text("the last study")
+    out = {"a file": "afile", "a folder under a file": "afile/study",
+           "a finished study": "done"}[where]
+    config = ROOT / "devices" / "index_finger" / "configs" / "study-quick.yaml"
+    result = runner.invoke(app, ["study", str(config), "--out", out])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: --out: ") and result.output.count("\n") == 1
+    assert (finished / "summary.md").read_text() == "the last study"
+    with pytest.raises(_WorkStarted):  # --force lets a finished study be overwritten
+        runner.invoke(app, ["study", str(config), "--out", "done", "--force"],
+                      catch_exceptions=False)
+
+
+def test_bench_checks_its_output_folder_before_benchmarking(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Failed first: the whole benchmark ran, then the write crashed."""
+    import qprender.resources as resources
+
+    monkeypatch.setattr(resources, "benchmark_module", _no_work)
+    (tmp_path / "afile").write_text("")
+    for args in (["--quick"], ["--soak", "10"], ["--bench-soak", "10"]):
+        result = runner.invoke(app, ["bench", *args, "--out", "afile"])
+        assert result.exit_code == 2, result.output
+        assert result.output == "error: --out: afile is a file, not a folder\n"
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "soak.json").write_text("{}")
+    result = runner.invoke(app, ["bench", "--soak", "10", "--out", "old"])
+    assert result.exit_code == 2 and "old already holds soak.json" in result.output
+
+
+def test_run_never_overwrites_a_log_unless_forced(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Failed first: ``run --log`` an existing file replaced it silently; two runs within a
+    second wrote the same default name, the second over the first."""
+    log = tmp_path / "run.mcap"
+    log.write_bytes(b"a log worth keeping")
+    result = runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log)])
+    assert result.exit_code == 2 and "exists (--force to overwrite it)" in result.output
+    assert log.read_bytes() == b"a log worth keeping"
+    result = runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log), "--force"])
+    assert result.exit_code == 0, result.output
+    assert read_log(log).steps == 50
+    result = runner.invoke(app, ["run", "--duration", "0.05", "--log", "run.mcap/x.mcap"])
+    assert result.exit_code == 2 and "is a file, not a folder" in result.output
+    import time
+
+    monkeypatch.setattr(time, "strftime", lambda fmt: "20261222-060000")  # the same second
+    for _ in range(2):
+        assert runner.invoke(app, ["run", "--duration", "0.05"]).exit_code == 0
+    names = sorted(p.name for p in (tmp_path / "qprender-logs").iterdir())
+    assert names == ["grasp-force-space-20261222-060000-2.mcap",
+                     "grasp-force-space-20261222-060000.mcap"]
+
+
+def test_export_recover_and_plot_check_their_outputs_first(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    assert runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log)]).exit_code == 0
+    (tmp_path / "kept.csv").write_text("kept")
+    for args in (["export", str(log), "--csv", "kept.csv"],
+                 ["export", str(log), "--parquet", "kept.csv"],
+                 ["recover", str(log), "--out", "kept.csv"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2 and "kept.csv exists (--force" in result.output, args
+    assert (tmp_path / "kept.csv").read_text() == "kept"
+    result = runner.invoke(app, ["export", str(log), "--csv", "kept.csv", "--force"])
+    assert result.exit_code == 0 and (tmp_path / "kept.csv").read_text().startswith("t,")
+    assert runner.invoke(app, ["plot", str(log), "--out", "figs"]).exit_code == 0
+    result = runner.invoke(app, ["plot", str(log), "--out", "figs"])
+    assert result.exit_code == 2 and "figs already holds angles.png" in result.output
+    assert runner.invoke(app, ["plot", str(log), "--out", "figs", "--force"]).exit_code == 0
+    result = runner.invoke(app, ["plot", "missing.mcap", "--out", "new"])
+    assert result.exit_code == 2 and not (tmp_path / "new").exists()  # nothing made for it
+    assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".partial")]

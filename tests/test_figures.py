@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from typer.testing import CliRunner
 
 from qprender.app.cli import app
+from qprender.outputs import PARTIAL
 from qprender.resources import benchmark_module, devices_dir
 
 CONFIGS = devices_dir() / "index_finger" / "configs"
@@ -31,7 +32,10 @@ def saved(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
     original = Figure.savefig
 
     def capture(self: Figure, fname: Any, *args: Any, **kwargs: Any) -> None:
-        figures[Path(str(fname)).name] = self
+        name = Path(str(fname)).name
+        if name.endswith(PARTIAL):  # written beside its final name, then renamed
+            name = name[1:].rsplit(".", 2)[0]
+        figures[name] = self
         original(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", capture)

@@ -146,9 +146,9 @@ def test_plot_and_export_refuse_what_is_not_a_log_and_survive_truncation(
     assert 0 < read_log(half).steps < 40
     result = runner.invoke(app, ["export", str(half), "--csv", str(tmp_path / "half.csv")])
     assert result.exit_code == 0 and "ends early" in result.output, result.output
-    # an output folder that cannot be created: one line, exit 1
+    # an output folder that cannot be created: one line, exit 2 (before the log is read)
     result = runner.invoke(app, ["plot", str(log), "--out", "/proc/qprender-cannot"])
-    assert result.exit_code == 1 and "cannot create" in result.output, result.output
+    assert result.exit_code == 2 and "cannot write into" in result.output, result.output
     assert "Traceback" not in result.output
 
 

@@ -48,6 +48,7 @@ from ..control.safety import SafetyEvent
 from ..device import DeviceEvent
 from ..errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
 from ..errors import LogWriteError
+from ..outputs import atomic_path
 
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
 
@@ -402,7 +403,7 @@ def recover(source: str | Path, target: str | Path) -> int:
         dst = Path(target)
         dst.parent.mkdir(parents=True, exist_ok=True)
         copied = 0
-        with dst.open("wb") as out:
+        with atomic_path(dst) as tmp, tmp.open("wb") as out:  # never half a copy
             writer = Writer(out)
             writer.start(profile="", library="qprender recover")
             schemas: dict[int, int] = {}

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..outputs import save_figure
 from .log import LogData
 
 
@@ -27,6 +28,10 @@ def _joints(ax_row: np.ndarray, t: np.ndarray, series: list[tuple[str, np.ndarra
         ax.legend(fontsize=8)
 
 
+#: The files :func:`plot_run` writes.
+FIGURES = ("angles.png", "torques.png", "actuator.png", "energy.png", "step_times.png")
+
+
 def plot_run(data: LogData, folder: str | Path) -> list[Path]:
     """Write the PNGs of a run into ``folder``; return their paths."""
     out = Path(folder)
@@ -39,7 +44,7 @@ def plot_run(data: LogData, folder: str | Path) -> list[Path]:
     def save(fig: Figure, name: str) -> None:
         fig.tight_layout()
         path = out / name
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
         plt.close(fig)
         paths.append(path)
 

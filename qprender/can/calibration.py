@@ -31,6 +31,7 @@ from ..device import Command, Device
 from ..device_description import DeviceDescription
 from ..errors import CalibrationError as CalibrationError  # defined in the one hierarchy, used here
 from ..errors import ConfigurationError
+from ..outputs import write_text
 
 FILE_NAME = "calibration.yaml"
 #: The largest potentiometer offset taken for a mounting offset [rad]; more means the finger
@@ -56,13 +57,15 @@ class Calibration:
         return q_p - self.passive_offset, tau_a - self.force_offset, pads - self.pad_offset
 
     def save(self, path: str | Path) -> Path:
+        """Write the calibration to ``path`` as YAML (atomically: a cut write leaves the
+        file that was there); returns the path."""
         p = Path(path)
-        p.write_text(yaml.safe_dump({
+        write_text(p, yaml.safe_dump({
             "description_sha256": self.description_sha256, "created": self.created,
             "force_offset_N": self.force_offset.tolist(),
             "passive_offset_rad": self.passive_offset.tolist(),
             "pad_offset_N": self.pad_offset.tolist(),
-        }, sort_keys=False), encoding="utf-8")
+        }, sort_keys=False))
         return p
 
 

@@ -10,7 +10,12 @@ from rich import box
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
-from .common import app, console, fail
+from ...outputs import write_csv, write_text
+from .common import Force, app, console, fail, output_folder
+
+#: The files ``qprender bench`` writes (without --soak or --bench-soak).
+BENCH_FILES = ("render.json", "render.csv", "control.csv", "pacing.csv", "render.png",
+               "summary.md")
 
 
 @app.command()
@@ -25,10 +30,10 @@ def bench(
     bench_soak: Annotated[float | None, typer.Option(
         help="instead: the bench soak, this many real seconds (600: ten minutes) on the "
              "two-process SLCAN bench, with faults injected on the wire")] = None,
+    force: Force = False,
 ) -> None:
     """Time Renderer.step for every strategy × solver × problem × constraints, check every
     answer against the exact reference, and compare with the numpy floor and qpsolvers."""
-    import csv as csv_module
     import json
     import warnings
 
@@ -42,21 +47,21 @@ def bench(
             continue
         if not seconds > 0:
             raise fail(2, f"{option}: must be > 0 s (got {seconds})")
-        out.mkdir(parents=True, exist_ok=True)
+        output_folder(out, "--out", (f"{module}.json",), force)
         runner = getattr(benchmark_module(module), module)  # soak.soak, bench_soak.bench_soak
         report = runner(seconds, workdir=out) if module == "bench_soak" else runner(seconds)
         table = Table(title=module.replace("_", " "), show_header=False)
         for key, value in report.rows().items():
             table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
         console.print(table)
-        (out / f"{module}.json").write_text(json.dumps(report.rows(), indent=1),
-                                            encoding="utf-8")
+        write_text(out / f"{module}.json", json.dumps(report.rows(), indent=1))
         console.print(f"wrote {out / f'{module}.json'}", highlight=False)
         if not report.ok():
             raise fail(1, f"the {module.replace('_', ' ')} found commands outside the "
                            "limits or faults without a reaction")
         return
 
+    output_folder(out, "--out", BENCH_FILES, force)  # before the benchmark, never after it
     bench_render: Any = benchmark_module("render")
     bench_control: Any = benchmark_module("control")
 
@@ -83,22 +88,17 @@ def bench(
                   highlight=False)
     console.print(_control_table(steps))
     console.print(_pacing_table(pacing, bench_control.miss_ratio(pacing)))
-    out.mkdir(parents=True, exist_ok=True)
     rows = bench_render.to_rows(cells)
     control = {"steps": bench_control.to_rows(steps), "pacing": bench_control.to_rows(pacing),
                "miss_ratio": bench_control.miss_ratio(pacing)}
     report = {"machine": facts, "quick": quick, "scalar_floor_us": scalar, "cells": rows,
               "control": control}
-    (out / "render.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    write_text(out / "render.json", json.dumps(report, indent=1))
     for name, table_rows in (("render", rows), ("control", control["steps"]),
                              ("pacing", control["pacing"])):
-        with (out / f"{name}.csv").open("w", newline="", encoding="utf-8") as fh:
-            writer = csv_module.DictWriter(fh, fieldnames=list(table_rows[0]))
-            writer.writeheader()
-            writer.writerows(table_rows)
+        write_csv(out / f"{name}.csv", table_rows)
     bench_render.plot(cells, out / "render.png", facts, quick)
-    (out / "summary.md").write_text(bench_render.to_markdown(report, all_rows=True),
-                                    encoding="utf-8")
+    write_text(out / "summary.md", bench_render.to_markdown(report, all_rows=True))
     console.print(f"wrote {out / 'render.json'}, render/control/pacing .csv, "
                   f"{out / 'render.png'} and {out / 'summary.md'}", highlight=False)
     failed = [c for c in cells if c.states == 0]

@@ -23,7 +23,7 @@ from ...errors import QPRenderError
 from ...resources import devices_dir
 from ..assembly import build_device
 from ..schemas.devices import CanDeviceSchema
-from .common import app, console, fail, load_run
+from .common import app, console, fail, load_run, output_file
 
 
 @app.command()
@@ -125,6 +125,8 @@ def calibrate(
     out: Annotated[Path | None, typer.Option(
         help="where to write it (default: the config's `device.calibration`, else beside "
              "the device description)")] = None,
+    force: Annotated[bool, typer.Option("--force", help="replace a calibration file "
+                                                         "already there")] = False,
 ) -> None:
     """Tare the force sensor and the pads (finger relaxed, actuator disabled), zero the
     potentiometer at the reference pose, check the stroke range; write calibration.yaml
@@ -141,6 +143,7 @@ def calibrate(
                        "calibration there would change every run of the shipped configs. "
                        "Write it elsewhere with --out PATH and set `device.calibration: PATH` "
                        "in your config (`qprender configs --copy` gives you one to edit)")
+    output_file(target, "--out" if out is not None else "device.calibration", force)
 
     def hold(message: str) -> None:
         console.print(message, highlight=False)

@@ -3,6 +3,7 @@ loading a run configuration."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated
 
@@ -10,7 +11,8 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from ... import __version__
+from ... import __version__, outputs
+from ...errors import OutputPathError
 from ...resources import default_config
 from ...yamlio import ConfigFileError
 from ..config import Run, load_config
@@ -58,10 +60,25 @@ def load_run(path: Path | None) -> Run:
         raise fail(2, str(exc)) from None
 
 
-def writable(path: Path) -> Path:
-    """``path`` with its folder created, or a one-line error (exit 1)."""
+def output_file(path: Path, option: str, force: bool = False) -> Path:
+    """``path`` checked as a file to write before any work (:func:`qprender.outputs.output_file`:
+    its folder made and writable, not a folder, not there unless ``force``), or a one-line
+    error (exit 2)."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise fail(1, f"cannot create {path.parent}: {exc.strerror}") from None
-    return path
+        return outputs.output_file(path, option, force)
+    except OutputPathError as exc:
+        raise fail(2, str(exc)) from None
+
+
+def output_folder(path: Path, option: str, writes: Iterable[str] = (),
+                  force: bool = False) -> Path:
+    """``path`` checked as the folder of a command's files before any work
+    (:func:`qprender.outputs.output_folder`), or a one-line error (exit 2)."""
+    try:
+        return outputs.output_folder(path, option, writes, force)
+    except OutputPathError as exc:
+        raise fail(2, str(exc)) from None
+
+
+#: ``--force``, as every command that writes takes it.
+Force = Annotated[bool, typer.Option("--force", help="overwrite files already there")]

@@ -8,9 +8,10 @@ from typing import Annotated, Any
 import typer
 from rich.markup import escape
 
+from ...outputs import atomic_path
 from ..log import LogData, LogFormatError, read_log
 from ..log import recover as recover_log
-from .common import app, console, errors, fail, writable
+from .common import Force, app, console, errors, fail, output_file, output_folder
 
 
 @app.command()
@@ -18,16 +19,14 @@ def plot(
     log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
     out: Annotated[Path | None, typer.Option(help="folder for the PNGs (default: next to the "
                                                   "log)")] = None,
+    force: Force = False,
 ) -> None:
     """Figures of a run: angles, torques, actuator force, energy, step times (PNG)."""
-    from ..plots import plot_run
+    from ..plots import FIGURES, plot_run
 
+    _exists(log)
+    folder = output_folder(out or log.with_suffix(""), "--out", FIGURES, force)
     data = _read(log)
-    folder = out or log.with_suffix("")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise fail(1, f"--out: cannot create {folder}: {exc.strerror}") from None
     for path in plot_run(data, folder):
         console.print(f"wrote {path}", highlight=False)
 
@@ -38,27 +37,34 @@ def export(
     csv: Annotated[Path | None, typer.Option(help="write the control steps as CSV")] = None,
     parquet: Annotated[Path | None, typer.Option(help="write them as Parquet (needs "
                                                       "pyarrow)")] = None,
+    force: Force = False,
 ) -> None:
     """Export the control steps of a log as CSV or Parquet (one column per entry)."""
     if csv is None and parquet is None:
         raise fail(2, "say where: --csv PATH or --parquet PATH")
-    data = _read(log)
-    header, table = _columns(data)
-    if csv is not None:
-        import csv as csv_module
-
-        with writable(csv).open("w", newline="", encoding="utf-8") as f:
-            writer = csv_module.writer(f)
-            writer.writerow(header)
-            writer.writerows(zip(*table, strict=True))
-        console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
     if parquet is not None:
         try:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
             raise fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
-        pq.write_table(pa.table(dict(zip(header, table, strict=True))), writable(parquet))
+    _exists(log)
+    for option, path in (("--csv", csv), ("--parquet", parquet)):
+        if path is not None:
+            output_file(path, option, force)
+    data = _read(log)
+    header, table = _columns(data)
+    if csv is not None:
+        import csv as csv_module
+
+        with atomic_path(csv) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
+            writer = csv_module.writer(f)
+            writer.writerow(header)
+            writer.writerows(zip(*table, strict=True))
+        console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
+    if parquet is not None:
+        with atomic_path(parquet) as tmp:
+            pq.write_table(pa.table(dict(zip(header, table, strict=True))), tmp)
         console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
 
 
@@ -67,6 +73,7 @@ def recover(
     log: Annotated[Path, typer.Argument(help="an MCAP log whose run was killed")],
     out: Annotated[Path | None, typer.Option(help="the complete log to write (default: "
                                                   "LOG with .recovered.mcap)")] = None,
+    force: Force = False,
 ) -> None:
     """Rewrite the readable part of a cut log as a complete MCAP file.
 
@@ -77,8 +84,10 @@ def recover(
     target = out or log.with_name(log.stem + ".recovered.mcap")
     if target.resolve() == log.resolve():
         raise fail(2, "--out: choose a file other than the log itself")
+    _exists(log)
+    output_file(target, "--out", force)
     try:
-        copied = recover_log(log, writable(target))
+        copied = recover_log(log, target)
     except FileNotFoundError:
         raise fail(2, f"{log}: file not found") from None
     except LogFormatError:
@@ -103,6 +112,13 @@ def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:
             header.append(key)
             table.append(values.tolist())
     return header, table
+
+
+def _exists(log: Path) -> None:
+    """A one-line error (exit 2) when there is no file ``log``: checked before anything is
+    made for its outputs."""
+    if not log.is_file():
+        raise fail(2, f"{log}: file not found")
 
 
 def _read(log: Path) -> LogData:

@@ -35,7 +35,7 @@ from ..assembly import build_controller, build_device
 from ..config import Run
 from ..log import RunLog
 from ..schemas import REGISTRIES
-from .common import app, console, fail, load_run
+from .common import app, console, fail, load_run, output_file
 
 
 def message_database(cfg: Run, device: Any) -> DatabaseIdentity | None:
@@ -123,6 +123,8 @@ def run(
     log: Annotated[Path | None, typer.Option(help="MCAP log file (default: "
                                                   "`qprender-logs/<config>-<time>.mcap`)")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="write no log")] = False,
+    force: Annotated[bool, typer.Option("--force", help="overwrite the --log file if it "
+                                                         "exists")] = False,
 ) -> None:
     """Run the control loop of a configuration, log it, and print a summary."""
     import time
@@ -132,6 +134,7 @@ def run(
         if not duration > 0:
             raise fail(2, f"--duration: must be > 0 s (got {duration})")
         cfg.duration = duration
+    log_path = None if no_log else output_file(log or _default_log(cfg), "--log", force)
     stack = ExitStack()
     try:
         device, sim = build_device(cfg, seed, stack)
@@ -157,8 +160,6 @@ def run(
                   f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
                   f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
     steps = cfg.steps
-    log_path = None if no_log else (log or Path("qprender-logs") / (
-        f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"))
     try:
         run_log = None if log_path is None else RunLog(log_path, {
             "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
@@ -235,6 +236,20 @@ def run(
                        f"{_advice(last.fault, stats, cfg.dt)}")
     if where.startswith(" (the log"):
         raise fail(1, f"the run ended, but {where.strip()[1:-1]}")
+
+
+def _default_log(cfg: Run) -> Path:
+    """``qprender-logs/<config>-<time>.mcap``, with ``-2``, ``-3``… added when a run of the
+    same second wrote that name (a default never replaces a log)."""
+    import time
+
+    stem = f"{cfg.path.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    folder = Path("qprender-logs")
+    path, k = folder / f"{stem}.mcap", 1
+    while path.exists():
+        k += 1
+        path = folder / f"{stem}-{k}.mcap"
+    return path
 
 
 def _log_note(run_log: RunLog | None) -> str:

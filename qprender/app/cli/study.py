@@ -13,7 +13,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from ...yamlio import ConfigFileError
-from .common import app, console, fail
+from .common import Force, app, console, fail, output_folder
+
+#: The files a study writes besides its figures (:func:`qprender.app.study.report.write`):
+#: a folder holding one of them holds a study already, which ``--out`` keeps without
+#: ``--force``.
+STUDY_FILES = ("summary.md", "metrics.csv", "metrics.parquet", "ttests.csv", "sweep.csv")
 
 
 class StudyBackend(str, enum.Enum):
@@ -39,9 +44,11 @@ def study(
                                                   "a local cluster)")] = None,
     out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
         "qprender-study"),
+    force: Force = False,
 ) -> None:
     """Reproduce the paper's experiments in simulation: virtual grasping and trajectory
     tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
+    output_folder(out, "--out", STUDY_FILES, force)  # before the trials, even the imports
     from ..study import load_study, run_study, tasks
 
     if scheduler is not None and backend is not StudyBackend.DASK:

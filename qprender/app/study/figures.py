@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ...outputs import save_figure
 from .results import PairedTest, ReachableSet, TaskResult, Trajectory
 
 JOINTS = ("MCP", "PIP")
@@ -59,7 +60,7 @@ def grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
     fig.suptitle(f"virtual grasp, subject {traced[0].subject.index if traced else ''}",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -98,7 +99,7 @@ def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
     axes[2].set_title("eigenvalues of (R + Rᵀ)/2: solid min, dotted max", fontsize=9)
     axes[2].legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -123,7 +124,7 @@ def fsr_check(results: Sequence[TaskResult], path: Path) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -152,7 +153,7 @@ def reachable(curve: ReachableSet, trajectories: dict[str, Trajectory],
         ax.set_title(f"trajectory '{name}'", fontsize=10)
         ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -176,7 +177,7 @@ def tracking_traces(results: Sequence[TaskResult], trajectory: str, path: Path) 
     axes[1].set_xlabel("t [s]")
     fig.suptitle(f"trajectory tracking '{trajectory}'", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -208,7 +209,7 @@ def error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[
         ax.set_ylabel(f"{metric} (RMS(e)/RMS(ref))")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -229,5 +230,5 @@ def sweep(rows: list[dict[str, Any]], path: Path) -> None:
         ax.set_ylabel(metric + (" [J]" if metric == "delivered_energy" else ""))
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)

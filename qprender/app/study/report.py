@@ -4,7 +4,6 @@ Nothing here computes a result (the runner did): this module formats and draws."
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ...outputs import atomic_path, write_csv, write_text
 from . import figures
 from .results import (
     CONFIDENCE,
@@ -25,15 +25,6 @@ from .results import (
     by_condition,
 )
 from .results import rows as rows  # the table of trials, re-exported where it was
-
-
-def _write_csv(path: Path, table: list[dict[str, Any]]) -> None:
-    if not table:
-        return
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
 
 
 def _identification_lines(table: list[dict[str, Any]], experiment: str,
@@ -112,21 +103,22 @@ def write(result: StudyResult, out: Path) -> dict[str, Any]:
     metric → values per subject)."""
     out.mkdir(parents=True, exist_ok=True)
     table = result.table
-    _write_csv(out / "metrics.csv", table)
+    write_csv(out / "metrics.csv", table)
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
-
-        pq.write_table(pa.Table.from_pylist(table), out / "metrics.parquet")
     except ImportError:
         pass
+    else:
+        with atomic_path(out / "metrics.parquet") as tmp:
+            pq.write_table(pa.Table.from_pylist(table), tmp)
     summary: dict[str, Any] = {"tests": {}, "rows": table}
     md = _heading(result)
     for section in (_grasp, _cycle, _tracking, _sweep, _tests):
         lines, numbers = section(result, out)
         md += lines
         summary.update(numbers)
-    (out / "summary.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    write_text(out / "summary.md", "\n".join(md) + "\n")
     return summary
 
 
@@ -242,7 +234,7 @@ def _sweep(result: StudyResult, out: Path) -> Section:
     if spec.sweep is None:
         return [], {}
     sweep_rows = [r for r in result.table if r["experiment"] == "sweep"]
-    _write_csv(out / "sweep.csv", sweep_rows)
+    write_csv(out / "sweep.csv", sweep_rows)
     figures.sweep(sweep_rows, out / "sweep.png")
     md = [f"## Stiffness sweep ('{spec.sweep.trajectory}', {spec.sweep.cycles} cycle(s))",
           "", "| k [N·m/rad] | lowest torque error | lowest pose error | "
@@ -268,7 +260,7 @@ def _tests(result: StudyResult, out: Path) -> Section:
                   "ci95_low": t.ci_low, "ci95_high": t.ci_high, "effect_size_dz": t.effect_size,
                   "t": t.t, "p": t.p, "p_adjusted": t.p_adjusted, "subjects": t.subjects,
                   "identical": t.identical, "significance": t.stars} for t in tests]
-    _write_csv(out / "ttests.csv", test_rows)
+    write_csv(out / "ttests.csv", test_rows)
     tested = sum(not t.identical for t in tests)
     md = ["## Paired t-tests", "",
           f"Every pair of conditions, per metric: {tested} tests, their p-values adjusted "
