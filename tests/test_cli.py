@@ -493,3 +493,37 @@ def test_export_recover_and_plot_check_their_outputs_first(tmp_path: Path) -> No
     result = runner.invoke(app, ["plot", "missing.mcap", "--out", "new"])
     assert result.exit_code == 2 and not (tmp_path / "new").exists()  # nothing made for it
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".partial")]
+
+
+def test_jobs_follow_joblibs_rule_and_never_exceed_the_cores(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Failed first: --jobs -1 (joblib's "every core") was refused, --jobs 100 started 100
+    workers on 2 cores (74 s against 9.9 s with one)."""
+    import qprender.app.cli.study as study_cli
+    import qprender.app.study as study_package
+
+    assert study_cli.worker_count(-1, 2) == (2, "")
+    assert study_cli.worker_count(-2, 8) == (7, "")
+    assert study_cli.worker_count(1, 2) == (1, "")
+    assert study_cli.worker_count(100, 2) == (2, "--jobs 100: this machine has 2 cores; "
+                                                 "running 2 processes")
+    asked: list[int] = []
+
+    def record(spec: object, out: object, jobs: int, *args: object, **kwargs: object) -> None:
+        asked.append(jobs)
+        raise _WorkStarted
+
+    monkeypatch.setattr(study_package, "run_study", record)
+    monkeypatch.setattr(study_cli, "cpu_count", lambda: 2)
+    config = ROOT / "devices" / "index_finger" / "configs" / "study-quick.yaml"
+    for jobs, expected in (("100", 2), ("-1", 2), ("1", 1)):
+        result = runner.invoke(app, ["study", str(config), "--jobs", jobs, "--out", "s"],
+                               terminal_width=80)
+        assert isinstance(result.exception, _WorkStarted), result.output
+        assert asked[-1] == expected
+        assert ("running 2 processes" in result.output) is (jobs == "100")
+    for jobs, message in (("0", "--jobs: 0 runs nothing"),
+                          ("-3", "--jobs: -3 leaves no worker on 2 cores")):
+        result = runner.invoke(app, ["study", str(config), "--jobs", jobs])
+        assert result.exit_code == 2 and result.output.startswith(f"error: {message}")
+    assert not (tmp_path / "qprender-study").exists()  # refused before the folder was made

@@ -36,8 +36,9 @@ def study(
                                                  "(default: the config's)")] = None,
     cycles: Annotated[int | None, typer.Option(min=1, help="tracking cycles (default: "
                                                "the config's)")] = None,
-    jobs: Annotated[int, typer.Option(min=1, help="parallel processes (workers with "
-                                      "--backend dask)")] = 1,
+    jobs: Annotated[int, typer.Option(help="parallel processes (workers with --backend "
+                                      "dask); -1: one per core, -2: all but one (joblib's "
+                                      "rule); more than the cores is clamped")] = 1,
     backend: Annotated[StudyBackend, typer.Option(
         help="joblib (local processes) or dask")] = StudyBackend.JOBLIB,
     scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
@@ -48,6 +49,10 @@ def study(
 ) -> None:
     """Reproduce the paper's experiments in simulation: virtual grasping and trajectory
     tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
+    if scheduler is None:  # local processes: at most one per core
+        jobs, note = worker_count(jobs, cpu_count())
+    else:  # a cluster's workers are its own
+        jobs, note = worker_count(jobs, max(jobs, 1))
     output_folder(out, "--out", STUDY_FILES, force)  # before the trials, even the imports
     from ..study import load_study, run_study, tasks
 
@@ -65,6 +70,8 @@ def study(
     total = len(tasks(spec))
     dask = backend is StudyBackend.DASK
     unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
+    if note:
+        console.print(note, highlight=False)
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
                   f"{jobs} {unit} ({backend_name})", highlight=False)
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
@@ -80,6 +87,29 @@ def study(
     console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
                   "sweep), metrics.csv (one row per trial), ttests.csv, figures",
                   highlight=False)
+
+
+def cpu_count() -> int:
+    """The cores this process may use (joblib's count: affinity and cgroup quotas)."""
+    from joblib import cpu_count as joblib_cpu_count
+
+    return max(int(joblib_cpu_count()), 1)
+
+
+def worker_count(jobs: int, cpus: int) -> tuple[int, str]:
+    """``--jobs`` as a number of workers, and a note when it was clamped: joblib's rule
+    (-1 is every core, -2 all but one, …), at most ``cpus``; 0 or fewer than one left is a
+    one-line error (exit 2)."""
+    if jobs == 0:
+        raise fail(2, "--jobs: 0 runs nothing; give 1 or more, or -1 for one per core")
+    count = cpus + 1 + jobs if jobs < 0 else jobs
+    if count < 1:
+        raise fail(2, f"--jobs: {jobs} leaves no worker on {cpus} core"
+                      f"{'s' if cpus != 1 else ''} (-1 is one per core)")
+    if count > cpus:
+        return cpus, (f"--jobs {jobs}: this machine has {cpus} core"
+                      f"{'s' if cpus != 1 else ''}; running {cpus} processes")
+    return count, ""
 
 
 def _study_digest(rows: list[dict[str, Any]]) -> Table:
