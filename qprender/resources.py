@@ -46,3 +46,32 @@ def benchmark_module(name: str = "render") -> ModuleType:
 def default_config() -> Path:
     """The embedded default run configuration."""
     return devices_dir() / DEFAULT_CONFIG
+
+
+def shipped_configs() -> list[Path]:
+    """The run and study configurations shipped with qprender (``<device>/configs/*.yaml``)."""
+    return sorted(devices_dir().glob("*/configs/*.yaml"))
+
+
+def config_name(path: Path) -> str:
+    """A shipped configuration's name as ``qprender configs`` lists it:
+    ``<device>/<file>.yaml``."""
+    return f"{path.parent.parent.name}/{path.name}"
+
+
+def resolve_config(given: str | Path) -> Path:
+    """The configuration file a command was given: the file itself when there is one, else
+    the shipped configuration of that name, written as ``qprender configs`` lists it
+    (``index_finger/grasp-force-space.yaml``), without ``.yaml``, or as its path in a
+    checkout (``devices/index_finger/configs/study.yaml``), from any folder. Returns
+    ``given`` unchanged when it names neither (the caller reports it missing)."""
+    path = Path(given)
+    if path.is_file():
+        return path
+    parts = [p for p in path.parts if p not in (".", "devices", "configs")]
+    if len(parts) != 2:
+        return path
+    device, name = parts
+    shipped = devices_dir() / device / "configs" / (name if name.endswith((".yaml", ".yml"))
+                                                    else f"{name}.yaml")
+    return shipped if shipped.is_file() else path

@@ -9,6 +9,7 @@ maps each path to its line through the node marks of ``yaml.compose``.
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -188,14 +189,25 @@ def _locate(error: dict[str, Any], marks: dict[tuple[Any, ...], int],
     if error["type"] == "union_tag_invalid":  # point at the tag field itself
         loc += (str((error.get("ctx") or {}).get("discriminator", "")).strip("'\""),)
     # drop pydantic's type tags ("constrained-float", "list[...]") and discriminator
-    # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields
-    clean = tuple(part for part in loc
-                  if not (isinstance(part, str) and re.search(r"[\[\]\-\s:]", part)))
+    # tags ("surrogate_finger" in kinematics.surrogate_finger.x): they are not fields. A
+    # key the file holds is always kept, whatever its characters ("max-force-N")
     keys = _path_keys(marks) if keys is None else keys
+    clean = tuple(part for part in loc
+                  if part in keys or not (isinstance(part, str)
+                                          and re.search(r"[\[\]\-\s:]", part)))
     clean = tuple(part for part in clean if part in keys or isinstance(part, int)
                   or part == clean[-1])
-    field = ".".join(str(part) for part in clean)
+    field = ".".join(_key(part) for part in clean)
     return _line_of(clean, marks), field, _describe(error)
+
+
+def _key(part: Any) -> str:
+    """A part of a dotted field name: a key that is not a plain name (``max-force-N``,
+    ``a.b``, ``max force``) in double quotes, so the name reads back unambiguously."""
+    text = str(part)
+    if isinstance(part, int) or re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", text):
+        return text
+    return json.dumps(text, ensure_ascii=False)
 
 
 def _path_keys(marks: dict[tuple[Any, ...], int]) -> set[Any]:

@@ -527,3 +527,25 @@ def test_jobs_follow_joblibs_rule_and_never_exceed_the_cores(
         result = runner.invoke(app, ["study", str(config), "--jobs", jobs])
         assert result.exit_code == 2 and result.output.startswith(f"error: {message}")
     assert not (tmp_path / "qprender-study").exists()  # refused before the folder was made
+
+
+@pytest.mark.parametrize("name", ["index_finger/grasp-force-space.yaml",
+                                  "index_finger/grasp-force-space",
+                                  "devices/index_finger/configs/grasp-force-space.yaml"])
+def test_a_shipped_config_is_taken_by_its_listed_name_from_any_folder(name: str) -> None:
+    """Failed first: `qprender configs` listed names that run, validate and study refused,
+    and README's `devices/...` paths worked only at a checkout's root (the tests run in
+    an empty folder)."""
+    assert not Path("devices").exists()
+    result = runner.invoke(app, ["validate", name])
+    text = " ".join(result.output.split())
+    assert result.exit_code == 0 and "force_space on index-finger-surrogate" in text, text
+    result = runner.invoke(app, ["run", name, "--duration", "0.02", "--no-log"])
+    assert result.exit_code == 0, result.output
+    listed = runner.invoke(app, ["configs"]).output
+    assert "index_finger/study-quick.yaml" in listed
+    result = runner.invoke(app, ["validate", "index_finger/study-quick"])
+    assert result.exit_code == 0 and "study on index-finger-surrogate" in " ".join(
+        result.output.split())
+    result = runner.invoke(app, ["validate", "index_finger/no-such-config"])
+    assert result.exit_code == 2 and "no-such-config: file not found" in result.output

@@ -4,6 +4,10 @@ an installed wheel (docs/installation.md)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import pytest
+
 import qprender as qr
 from qprender.resources import DEFAULT_CONFIG, benchmark_module, default_config, devices_dir
 
@@ -30,3 +34,23 @@ def test_a_benchmark_module_is_loaded_as_the_package_qprender_benchmarks() -> No
     assert module.__package__ == "qprender.benchmarks"
     assert benchmark_module("render") is module  # loaded once
     assert benchmark_module().__name__ == "qprender.benchmarks.render"
+
+
+def test_a_config_name_resolves_to_the_shipped_file_and_a_real_file_comes_first(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from qprender.resources import config_name, resolve_config, shipped_configs
+
+    monkeypatch.chdir(tmp_path)
+    shipped = devices_dir() / "index_finger" / "configs" / "study-quick.yaml"
+    assert shipped in shipped_configs()
+    assert config_name(shipped) == "index_finger/study-quick.yaml"
+    for name in ("index_finger/study-quick.yaml", "index_finger/study-quick",
+                 "devices/index_finger/configs/study-quick.yaml", "./index_finger/study-quick"):
+        assert resolve_config(name) == shipped, name
+    (tmp_path / "index_finger").mkdir()
+    mine = tmp_path / "index_finger" / "study-quick.yaml"
+    mine.write_text("mine")
+    assert resolve_config("index_finger/study-quick.yaml") == Path(
+        "index_finger/study-quick.yaml")  # the user's own file
+    for missing in ("index_finger/nothing", "a/b/c", "nothing.yaml"):
+        assert resolve_config(missing) == Path(missing)

@@ -93,3 +93,18 @@ def test_a_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(ConfigFileError, match="file not found") as err:
         read_yaml(tmp_path / "absent.yaml")
     assert err.value.line is None
+
+
+@pytest.mark.parametrize(("written", "named"), [
+    ("max-force-N", '"max-force-N"'), ("max force", '"max force"'),
+    ("'max:force'", '"max:force"'), ("'a.b'", '"a.b"'), ("Max_Force", "Max_Force")])
+def test_an_unknown_key_is_named_as_written_whatever_its_characters(
+        written: str, named: str, tmp_path: Path) -> None:
+    """Failed first: a key holding '-', a space or ':' was dropped from the name, so a
+    `max-force-N` typo read "safety: unknown field" (a dotted key could not be told from
+    two keys)."""
+    text = GOOD.replace("  max_force_N: 25.0", f"  max_force_N: 25.0\n  {written}: 1.0")
+    line = text.splitlines().index(f"  {written}: 1.0") + 1
+    result = runner.invoke(app, ["validate", str(write_run(tmp_path, text))])
+    assert result.exit_code == 2, result.output
+    assert f"run.yaml:{line}: safety.{named}: unknown field" in result.output, result.output

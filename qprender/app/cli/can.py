@@ -20,6 +20,7 @@ from ...control import MonotonicClock
 from ...control.scheduling import SchedulingError, scheduled
 from ...control.signals import StopSignals
 from ...errors import QPRenderError
+from ...outputs import write_text
 from ...resources import devices_dir
 from ..assembly import build_device
 from ..schemas.devices import CanDeviceSchema
@@ -29,7 +30,8 @@ from .common import app, console, fail, load_run, output_file
 @app.command()
 def emulate(
     config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can) "
-                                               "with an emulator section")],
+                                               "with an emulator section, or a shipped "
+                                               "one's name")],
     duration: Annotated[float | None, typer.Option(help="stop after this long [s] "
                                                          "(default: until Ctrl-C)")] = None,
     report: Annotated[Path | None, typer.Option(help="write what the firmware saw as JSON "
@@ -88,7 +90,7 @@ def emulate(
             return None if t is None else t - start
 
         final = trace.last
-        report.write_text(json.dumps({
+        write_text(report, json.dumps({  # whole or not at all: the host reads it
             "periods": k, "frames_rejected": emulator.frames_rejected,
             "dropped": int(getattr(bus, "dropped", 0)),
             "commands": trace.commands, "enabled": trace.enabled,
@@ -98,7 +100,7 @@ def emulate(
             "last_heartbeat": rel(emulator.last_heartbeat),
             "faults": [{"t": rel(t), "node": n, "code": c} for t, n, c in trace.fault_times],
             "early": trace.early, "wall": time.monotonic() - start,
-        }), encoding="utf-8")
+        }))
     last = trace.last
     after_final = last is not None and not last[2]  # the host's last command disabled it
 
@@ -119,7 +121,8 @@ def emulate(
 
 @app.command()
 def calibrate(
-    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can)")],
+    config: Annotated[Path, typer.Argument(help="a CAN run configuration (device.kind: can), "
+                                               "or a shipped one's name")],
     samples: Annotated[int, typer.Option(help="readings per phase")] = 200,
     yes: Annotated[bool, typer.Option("--yes", help="do not wait for the user")] = False,
     out: Annotated[Path | None, typer.Option(

@@ -13,7 +13,7 @@ from rich.markup import escape
 
 from ... import __version__, outputs
 from ...errors import OutputPathError
-from ...resources import default_config
+from ...resources import default_config, resolve_config
 from ...yamlio import ConfigFileError
 from ..config import Run, load_config
 
@@ -52,10 +52,11 @@ def fail(code: int, message: str) -> typer.Exit:
 
 
 def load_run(path: Path | None) -> Run:
-    """The run configuration at ``path`` (default: the shipped default run), or a one-line
-    error (exit 2)."""
+    """The run configuration at ``path`` or of that shipped name
+    (:func:`~qprender.resources.resolve_config`; default: the shipped default run), or a
+    one-line error (exit 2)."""
     try:
-        return load_config(path or default_config())
+        return load_config(resolve_config(path) if path is not None else default_config())
     except ConfigFileError as exc:
         raise fail(2, str(exc)) from None
 

@@ -27,7 +27,13 @@ from ...control.summary import RunSummary
 from ...device_description import shipped_devices
 from ...errors import QPRenderError
 from ...registry import BUILT_IN
-from ...resources import default_config, devices_dir
+from ...resources import (
+    config_name,
+    default_config,
+    devices_dir,
+    resolve_config,
+    shipped_configs,
+)
 from ...solvers import available_solvers
 from ...stiffness import identification
 from ...yamlio import ConfigFileError, is_study, read_yaml
@@ -113,7 +119,8 @@ def describe_identification(ident: dict[str, float]) -> str:
 
 @app.command()
 def run(
-    config: Annotated[Path | None, typer.Argument(help="run configuration (YAML); default: "
+    config: Annotated[Path | None, typer.Argument(help="run configuration (YAML) or a shipped "
+                                                      "one's name; default: "
                                                       "the simulated finger, virtual grasp, "
                                                       "ForceSpace")] = None,
     duration: Annotated[float | None, typer.Option(help="run length [s]")] = None,
@@ -275,8 +282,11 @@ def _advice(fault: Fault, stats: RunStats, dt: float) -> str:
 
 
 @app.command()
-def validate(config: Annotated[Path, typer.Argument(help="run configuration (YAML)")]) -> None:
+def validate(config: Annotated[Path, typer.Argument(
+        help="run or study configuration (YAML), or a shipped one's name as `qprender "
+             "configs` lists it")]) -> None:
     """Check a run or study configuration: every field, the device file, the solver."""
+    config = resolve_config(config)
     try:
         data, _ = read_yaml(config)
     except ConfigFileError as exc:
@@ -318,11 +328,6 @@ def info() -> None:
     console.print(table)
 
 
-def shipped_configs() -> list[Path]:
-    """The run and study configurations shipped with qprender (``<device>/configs/*.yaml``)."""
-    return sorted(devices_dir().glob("*/configs/*.yaml"))
-
-
 def copy_config(source: Path, folder: Path) -> Path:
     """Copy a configuration into ``folder``, its relative paths (the device description,
     the message database) made absolute so that the copy works where it lands."""
@@ -352,7 +357,7 @@ def configs(
 ) -> None:
     """List the shipped configurations, or copy one into a folder of yours."""
     folder = devices_dir()
-    names = {f"{p.parent.parent.name}/{p.name}": p for p in shipped_configs()}
+    names = {config_name(p): p for p in shipped_configs()}
     if copy is None:
         console.print(f"shipped configurations (in {folder}):", highlight=False, soft_wrap=True)
         for name in names:

@@ -12,6 +12,7 @@ from rich import box
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from ...resources import resolve_config
 from ...yamlio import ConfigFileError
 from .common import Force, app, console, fail, output_folder
 
@@ -30,8 +31,8 @@ class StudyBackend(str, enum.Enum):
 
 @app.command()
 def study(
-    config: Annotated[Path, typer.Argument(help="study configuration (YAML), e.g. "
-                                                "devices/index_finger/configs/study.yaml")],
+    config: Annotated[Path, typer.Argument(help="study configuration (YAML), or a shipped "
+                                                "one's name, e.g. index_finger/study")],
     subjects: Annotated[int | None, typer.Option(min=2, help="simulated subjects "
                                                  "(default: the config's)")] = None,
     cycles: Annotated[int | None, typer.Option(min=1, help="tracking cycles (default: "
@@ -60,7 +61,7 @@ def study(
         raise fail(2, "--scheduler: a Dask scheduler needs --backend dask")
     backend_name = backend.value
     try:
-        spec = load_study(config)
+        spec = load_study(resolve_config(config))
     except ConfigFileError as exc:
         raise fail(2, str(exc)) from None
     if subjects is not None:
