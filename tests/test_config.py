@@ -67,7 +67,7 @@ BAD = [
     ("unknown scenario", "  name: virtual_grasp", "  name: virtual_hug", "scenario.name",
      "virtual_hug", "must be one of"),
     ("zero rate", "  rate_hz: 1000", "  rate_hz: 0", "control.rate_hz", "rate_hz",
-     "must be > 0"),
+     "must be ≥ 1"),
     ("bad actuator", "  actuator: force_source", "  actuator: hydraulic", "device.actuator",
      "hydraulic", "force_source"),
     ("saturation below zero", "    limit: 25.0", "    limit: -2", "constraints.0.limit",
@@ -501,3 +501,94 @@ def test_a_message_database_the_protocol_cannot_use_is_refused_at_load(
     text = " ".join(result.output.split())
     assert result.exit_code == 2 and "device.dbc" in text and words in text, result.output
     assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--duration", "inf"], "--duration: must be > 0 s and ≤ 1e+06 s (got inf)"),
+    (["--duration", "1e308"], "--duration: must be > 0 s and ≤ 1e+06 s (got 1e+308)"),
+    (["--duration", "nan"], "--duration: must be > 0 s and ≤ 1e+06 s (got nan)"),
+    (["--duration", "1e-320"], "--duration: 1e-320 s is shorter than one period (0.001 s)"),
+])
+def test_extreme_durations_are_one_line(args: list[str], message: str) -> None:
+    """Failed first: inf and 1e308 ended in an OverflowError traceback, 1e-320 ran 0 steps
+    and exited 0."""
+    result = CliRunner().invoke(app, ["run", *args, "--no-log"])
+    assert result.exit_code == 2, result.output
+    assert result.output == f"error: {message}\n"
+
+
+def _numbers(data: Any, where: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """The paths of every number in a YAML mapping (lists included)."""
+    if isinstance(data, dict):
+        return [p for k, v in data.items() for p in _numbers(v, (*where, k))]
+    if isinstance(data, list):
+        return [p for i, v in enumerate(data) for p in _numbers(v, (*where, i))]
+    return [where] if isinstance(data, int | float) and not isinstance(data, bool) else []
+
+
+def _with(data: Any, path: tuple[Any, ...], value: float) -> Any:
+    import copy
+
+    out = copy.deepcopy(data)
+    node = out
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return out
+
+
+@pytest.mark.parametrize("config", ["grasp-force-space", "grasp-operational-space",
+                                    "tracking-actuator-space", "grasp-force-space-geared",
+                                    "free-naive"])
+def test_no_number_ends_in_a_traceback_or_a_nan_summary(config: str, tmp_path: Path) -> None:
+    """Every number of a shipped run configuration set to ±1e308, 1e-320 and 0: `validate`
+    refuses it in one line naming the field (exit 2), or it is within its bounds and `run`
+    ends cleanly (exit 0 with a finite summary, or 1 with the safe state's one line).
+    Failed first: `stiffness: 1e308` validated, then ran with numpy warnings, a NaN summary
+    and 359 solver fallbacks, exit 0; `control.duration: 1e308` ended in a traceback."""
+    import yaml
+
+    source = ROOT / "devices" / "index_finger" / "configs" / f"{config}.yaml"
+    data = yaml.safe_load(source.read_text())
+    data["device"]["description"] = str(source.parent.parent / "device.yaml")
+    runner = CliRunner()
+    for path in _numbers(data):
+        if path[-1] in ("seed", "rate_hz") or (path[0] == "device" and path[-1] == "seed"):
+            continue
+        for value in (1e308, -1e308, 1e-320, 0.0):
+            bad = tmp_path / "bad.yaml"
+            bad.write_text(yaml.safe_dump(_with(data, path, value)))
+            result = runner.invoke(app, ["validate", str(bad)])
+            where = ".".join(str(p) for p in path)
+            assert result.exception is None or isinstance(result.exception, SystemExit), \
+                (where, value, result.output)
+            if result.exit_code == 2:
+                assert result.output.startswith("error: ") and "Traceback" not in result.output
+                continue
+            assert result.exit_code == 0, (where, value, result.output)
+            ran = runner.invoke(app, ["run", str(bad), "--duration", "0.5", "--no-log"],
+                                terminal_width=200)
+            assert ran.exception is None or isinstance(ran.exception, SystemExit), \
+                (where, value, ran.output)
+            assert ran.exit_code in (0, 1), (where, value, ran.output)
+            assert "nan" not in ran.output.lower(), (where, value, ran.output)
+
+
+@pytest.mark.parametrize(("old", "new", "field"), [
+    ("  stiffness: 0.5", "  stiffness: 1.0e308", "strategy.stiffness: must be ≤ 1000"),
+    ("  rate_hz: 1000", "  rate_hz: 1.0e-320", "control.rate_hz: must be ≥ 1"),
+    ("  rate_hz: 1000", "  rate_hz: 1000\n  duration: 1.0e308",
+     "control.duration: must be ≤ 1e+06"),
+    ("  rate_hz: 1000", "  rate_hz: 1000\n  duration: 1.0e-5",
+     "control.duration: 1e-05 s is shorter than one period (0.001 s at 1000 Hz)"),
+])
+def test_what_run_cannot_run_does_not_validate(old: str, new: str, field: str,
+                                               tmp_path: Path) -> None:
+    """Failed first: `stiffness: 1e308` validated, then a 3 s run printed a NaN summary
+    with 1859 solver fallbacks and exited 0; `rate_hz: 1e-320` validated, then `run`
+    failed; `control.duration: 1e308` was an OverflowError traceback even in validate."""
+    assert old in GOOD
+    result = CliRunner().invoke(app, ["validate", str(write_run(tmp_path,
+                                                                GOOD.replace(old, new)))])
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert result.exit_code == 2 and field in result.output, result.output

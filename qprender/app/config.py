@@ -36,14 +36,18 @@ from ..solvers import available_solvers, loop_solvers
 from ..solvers.registry import check_settings
 from ..yamlio import ConfigFileError, first_error, is_study, read_yaml, validate_file
 from .schemas.base import (
+    MAX_FORCE,
     BuildContext,
     ConstraintSchema,
     DeviceSchema,
     EstimatorSchema,
+    Force,
+    Gain,
     NonNegative,
     PerJoint,
     Positive,
     ScenarioSchema,
+    Seconds,
     StrategySchema,
     default_of,
 )
@@ -86,8 +90,8 @@ class SolverConfig(StrictModel):
 class ForceLoopSchema(StrictModel):
     """The host PI force loop for PWM devices [m/s per N, m/s² per N]."""
 
-    kp: NonNegative = 0.006
-    ki: NonNegative = 10.0
+    kp: Gain = 0.006
+    ki: Gain = 10.0
 
     def build(self, max_speed: float, m: int) -> ForceLoop:
         """The loop for ``m`` actuators whose top stroke speed is ``max_speed`` [m/s]."""
@@ -95,8 +99,8 @@ class ForceLoopSchema(StrictModel):
 
 
 class ControlConfig(StrictModel):
-    rate_hz: Annotated[float, Field(gt=0, le=20000)] = 1000.0
-    duration: Positive | None = None
+    rate_hz: Annotated[float, Field(ge=1, le=20000)] = 1000.0
+    duration: Seconds | None = None
     realtime: bool = False
     force_loop: ForceLoopSchema = ForceLoopSchema()
     #: pin the paced loop to this CPU (off by default; docs/control-loop.md)
@@ -110,9 +114,10 @@ class SafetyLimitsSchema(StrictModel):
     to ranges that keep each reaction within a fraction of a second; ``max_force_N`` may
     not exceed the actuator's rating (checked against the device description)."""
 
-    max_force_N: Positive
+    max_force_N: Force
     # the defaults are written once, in control.SafetyLimits
-    max_slew_N_per_s: Positive = _SAFETY_DEFAULTS.max_slew
+    max_slew_N_per_s: Annotated[float, Field(gt=0, le=MAX_FORCE * 20000)] = \
+        _SAFETY_DEFAULTS.max_slew
     engage_time: Annotated[float, Field(ge=0, le=5.0)] = _SAFETY_DEFAULTS.engage_time
     hold_periods: Annotated[int, Field(ge=0, le=50)] = _SAFETY_DEFAULTS.hold_periods
     max_deadline_misses: Annotated[int, Field(ge=1, le=50)] = _SAFETY_DEFAULTS.max_deadline_misses
@@ -320,6 +325,9 @@ def _build(path: Path, spec: RunConfig) -> Run:
     _check_against_workspace(spec, device, n)
     check_settings(spec.solver.name, dict(spec.solver.settings))
     duration = spec.control.duration or scenario.duration
+    if round(duration / dt) < 1:
+        raise ConfigurationError("control.duration", f"{duration:g} s is shorter than one "
+                                 f"period ({dt:g} s at {spec.control.rate_hz:g} Hz)", duration)
     spec.device.check(spec, device, path)
     dbc = spec.device.message_database(path, device)
     return Run(path, spec, device, dbc, strategy, constraints, scenario, spec.solver.name,

@@ -41,6 +41,7 @@ from ..assembly import build_controller, build_device
 from ..config import Run
 from ..log import RunLog
 from ..schemas import REGISTRIES
+from ..schemas.base import MAX_SECONDS
 from .common import app, console, fail, load_run, output_file
 
 
@@ -138,8 +139,12 @@ def run(
 
     cfg = load_run(config)
     if duration is not None:
-        if not duration > 0:
-            raise fail(2, f"--duration: must be > 0 s (got {duration})")
+        if not 0 < duration <= MAX_SECONDS:  # the bound of control.duration (also NaN)
+            raise fail(2, f"--duration: must be > 0 s and ≤ {MAX_SECONDS:g} s (got "
+                          f"{duration!r})")
+        if round(duration / cfg.dt) < 1:
+            raise fail(2, f"--duration: {duration!r} s is shorter than one period "
+                          f"({cfg.dt:g} s)")
         cfg.duration = duration
     log_path = None if no_log else output_file(log or _default_log(cfg), "--log", force)
     stack = ExitStack()

@@ -30,8 +30,45 @@ if TYPE_CHECKING:
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
-#: per-joint values: one, one per joint, or one finger's pattern repeated over a hand
-PerJoint = Annotated[list[float], Field(min_length=1)]
+
+# The physical bounds of a configuration's quantities (docs/configuration.md states them):
+# wide enough for any hand exoskeleton, narrow enough that what `validate` accepts, `run`
+# can run (beyond them a period's arithmetic overflows or a run cannot end).
+#: a run's, a scenario's or a phase's time [s]: at most 11.6 days
+MAX_SECONDS = 1e6
+#: a joint stiffness [N·m/rad]: a human finger's is 0.01–1, a rendered wall 10–100
+MAX_JOINT_STIFFNESS = 1e3
+#: a joint damping [N·m·s/rad]
+MAX_JOINT_DAMPING = 1e2
+#: an actuator's stiffness [N/m, or N·m/rad for a rotary one]
+MAX_ACTUATOR_STIFFNESS = 1e7
+#: a force [N], a force step per period [N], a damping [N·s/m]
+MAX_FORCE = 1e5
+#: an energy [J]: a finger's actuators deliver well under one
+MAX_ENERGY = 1e3
+#: an angle [deg]
+MAX_ANGLE_DEG = 360.0
+#: a gain of the force loop [m/s per N, m/s² per N]
+MAX_GAIN = 1e4
+#: a stroke per period [m]
+MAX_STROKE = 1.0
+
+Seconds = Annotated[float, Field(gt=0, le=MAX_SECONDS)]
+NonNegativeSeconds = Annotated[float, Field(ge=0, le=MAX_SECONDS)]
+JointStiffness = Annotated[float, Field(gt=0, le=MAX_JOINT_STIFFNESS)]
+#: an entry of a stiffness matrix (K_st): off the diagonal it may be negative
+StiffnessEntry = Annotated[float, Field(ge=-MAX_JOINT_STIFFNESS, le=MAX_JOINT_STIFFNESS)]
+JointDamping = Annotated[float, Field(gt=0, le=MAX_JOINT_DAMPING)]
+ActuatorStiffness = Annotated[float, Field(gt=0, le=MAX_ACTUATOR_STIFFNESS)]
+Force = Annotated[float, Field(gt=0, le=MAX_FORCE)]
+Energy = Annotated[float, Field(gt=0, le=MAX_ENERGY)]
+NonNegativeEnergy = Annotated[float, Field(ge=0, le=MAX_ENERGY)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
+PositiveAngle = Annotated[float, Field(gt=0, le=MAX_ANGLE_DEG)]
+Gain = Annotated[float, Field(ge=0, le=MAX_GAIN)]
+Stroke = Annotated[float, Field(gt=0, le=MAX_STROKE)]
+#: per-joint angles [deg]: one, one per joint, or one finger's pattern repeated over a hand
+PerJoint = Annotated[list[Angle], Field(min_length=1)]
 
 def default_of(builder: Callable[..., Any], name: str) -> Any:
     """The default of argument ``name`` of ``builder`` (a class or a factory; a tuple as a
@@ -117,7 +154,7 @@ class StrategySchema(StrictModel):
 
     name: str
     #: K_i [N·m/rad]: one value, or one per joint
-    stiffness: Positive | list[Positive]
+    stiffness: JointStiffness | list[JointStiffness]
 
     def build(self, ctx: BuildContext) -> strat.Strategy:
         """The strategy this section describes."""

@@ -12,12 +12,21 @@ from ... import constraints as cons
 from ...constraints.observer import rated_margin, sensor_margin
 from ...errors import ConfigurationError
 from ...registry import Registry
-from .base import BuildContext, ConstraintSchema, NonNegative, Positive, default_of
+from .base import (
+    Angle,
+    BuildContext,
+    ConstraintSchema,
+    Energy,
+    Force,
+    NonNegativeEnergy,
+    Stroke,
+    default_of,
+)
 
 
 class ActuatorSaturationSchema(ConstraintSchema):
     name: Literal["actuator_saturation"]
-    limit: Positive | list[Positive]
+    limit: Force | list[Force]
 
     def build(self, ctx: BuildContext) -> cons.ActuatorSaturation:
         return cons.ActuatorSaturation(self.limit)
@@ -25,7 +34,7 @@ class ActuatorSaturationSchema(ConstraintSchema):
 
 class ActuatorRateLimitSchema(ConstraintSchema):
     name: Literal["actuator_rate_limit"]
-    max_step: Positive | list[Positive]
+    max_step: Force | list[Force]
 
     def build(self, ctx: BuildContext) -> cons.ActuatorRateLimit:
         return cons.ActuatorRateLimit(self.max_step)
@@ -33,8 +42,8 @@ class ActuatorRateLimitSchema(ConstraintSchema):
 
 class ProxyJointLimitsSchema(ConstraintSchema):
     name: Literal["proxy_joint_limits"]
-    lower_deg: list[float]
-    upper_deg: list[float]
+    lower_deg: list[Angle]
+    upper_deg: list[Angle]
     couples_actuators: ClassVar[bool] = True
 
     def build(self, ctx: BuildContext) -> cons.ProxyJointLimits:
@@ -60,11 +69,11 @@ def _energy_margin(ctx: BuildContext, window: int) -> float:
 
 class EnergyTankSchema(ConstraintSchema):
     name: Literal["energy_tank"]
-    capacity: Positive
-    initial: NonNegative | None = None
-    minimum: NonNegative = default_of(cons.EnergyTank, "minimum")
+    capacity: Energy
+    initial: NonNegativeEnergy | None = None
+    minimum: NonNegativeEnergy = default_of(cons.EnergyTank, "minimum")
     #: δ [m per period]; default: the rated stroke per period (window 0), else the sensor's
-    margin: Positive | None = None
+    margin: Stroke | None = None
     window: Annotated[int, Field(ge=0, le=10_000)] = default_of(cons.EnergyTank, "window")
 
     def build(self, ctx: BuildContext) -> cons.EnergyTank:
@@ -77,15 +86,15 @@ class PassivityControllerSchema(ConstraintSchema):
     name: Literal["passivity_controller"]
     #: the largest dissipating force [N]; default: the configuration's actuator_saturation
     #: limit, else the actuator's force_limit_N (never above it)
-    limit: Positive | None = None
+    limit: Force | None = None
     #: the largest damping [N·s/m]; default: the limit reached at 2 % of the rated speed
-    damping: Positive | None = None
-    initial: NonNegative = default_of(cons.PassivityController, "initial")
+    damping: Force | None = None
+    initial: NonNegativeEnergy = default_of(cons.PassivityController, "initial")
     #: δ, the largest stroke per period [m]; default: the rated stroke per period
-    margin: Positive | None = None
+    margin: Stroke | None = None
     #: δ_t [m per period]; default: 3σ of the trend's sensor noise plus the rated stroke
     #: per period over the window's lag (N/2 periods at 1 % of the rated speed)
-    trend_margin: Positive | None = None
+    trend_margin: Stroke | None = None
     window: Annotated[int, Field(ge=1, le=10_000)] = default_of(cons.PassivityController,
                                                                  "window")
 

@@ -27,7 +27,7 @@ from ...device_description import DeviceDescription, StrictModel
 from ...errors import ConfigurationError
 from ...registry import Registry
 from ...sim import FingerModel, Simulator, relaxed
-from .base import DeviceSchema, Positive, default_of
+from .base import MAX_FORCE, Angle, DeviceSchema, JointDamping, JointStiffness, default_of
 
 if TYPE_CHECKING:
     from ..config import Run, RunConfig
@@ -36,9 +36,10 @@ if TYPE_CHECKING:
 class FingerModelSchema(StrictModel):
     """The simulated finger (per joint; a single value applies to every joint)."""
 
-    stiffness: Positive | list[Positive] = default_of(FingerModel.default, "stiffness")
-    damping: Positive | list[Positive] = default_of(FingerModel.default, "damping")
-    rest_deg: list[float] | None = None
+    stiffness: JointStiffness | list[JointStiffness] = default_of(FingerModel.default,
+                                                                   "stiffness")
+    damping: JointDamping | list[JointDamping] = default_of(FingerModel.default, "damping")
+    rest_deg: list[Angle] | None = None
 
 
 class SimulationSchema(StrictModel):
@@ -48,7 +49,7 @@ class SimulationSchema(StrictModel):
     substeps: Annotated[int, Field(ge=1, le=100)] = default_of(Simulator, "substeps")
     seed: int = default_of(Simulator, "seed")
     finger: FingerModelSchema = FingerModelSchema()
-    initial_pose_deg: list[float] | None = None
+    initial_pose_deg: list[Angle] | None = None
     #: what :meth:`simulator` builds (a device plugin may give a subclass)
     simulator_class: ClassVar[type[Simulator]] = Simulator
 
@@ -98,7 +99,9 @@ class EmulatorSchema(SimulationSchema):
 
     heartbeat_timeout: Annotated[float, Field(gt=0, le=0.5)] = default_of(Emulator,
                                                                           "heartbeat_timeout")
-    sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"], list[float]] = Field(
+    #: biases [m, N, rad, N]
+    sensor_offsets: dict[Literal["stroke", "force", "pot", "fsr"],
+                         list[Annotated[float, Field(ge=-MAX_FORCE, le=MAX_FORCE)]]] = Field(
         default_factory=dict)
 
     def offsets(self) -> dict[str, Any] | None:

@@ -12,7 +12,15 @@ from ...device_description import StrictModel
 from ...errors import ConfigurationError
 from ...registry import Registry
 from ...stiffness import DifferenceQuotient, RecursiveLeastSquares, Regularizer, StiffnessLimits
-from .base import BuildContext, EstimatorSchema, Positive, default_of
+from .base import (
+    MAX_ANGLE_DEG,
+    BuildContext,
+    EstimatorSchema,
+    JointStiffness,
+    PositiveAngle,
+    StiffnessEntry,
+    default_of,
+)
 
 #: the runtime class whose defaults the schemas below take (written once, there)
 _LIMITS = StiffnessLimits()
@@ -22,10 +30,10 @@ class StiffnessLimitsSchema(StrictModel):
     """Regularisation rows of an estimated K_st [N·m/rad]."""
 
     # the defaults are written once, in stiffness.StiffnessLimits
-    margin: Positive = _LIMITS.margin
-    k_min: Positive = _LIMITS.k_min
-    k_max: Positive = _LIMITS.k_max
-    max_step: Positive | None = _LIMITS.max_step
+    margin: JointStiffness = _LIMITS.margin
+    k_min: JointStiffness = _LIMITS.k_min
+    k_max: JointStiffness = _LIMITS.k_max
+    max_step: JointStiffness | None = _LIMITS.max_step
     blend: Annotated[float, Field(ge=0, lt=1)] = _LIMITS.blend
 
     def build(self, ctx: BuildContext) -> Regularizer:
@@ -61,8 +69,8 @@ class SubjectStiffnessSchema(EstimatorSchema):
 
 class DifferenceQuotientSchema(EstimatorSchema):
     kind: Literal["difference_quotient"]
-    initial: list[list[float]]
-    min_dx_deg: Positive = 1.0
+    initial: list[list[StiffnessEntry]]
+    min_dx_deg: PositiveAngle = 1.0
     limits: StiffnessLimitsSchema = StiffnessLimitsSchema()
 
     def build(self, ctx: BuildContext) -> DifferenceQuotient:
@@ -72,10 +80,10 @@ class DifferenceQuotientSchema(EstimatorSchema):
 
 class RecursiveLeastSquaresSchema(EstimatorSchema):
     kind: Literal["rls"]
-    initial: list[list[float]]
+    initial: list[list[StiffnessEntry]]
     forgetting: Annotated[float, Field(gt=0, le=1)] = default_of(RecursiveLeastSquares,
                                                                  "forgetting")
-    min_excitation_deg2: Positive = 1.0
+    min_excitation_deg2: Annotated[float, Field(gt=0, le=MAX_ANGLE_DEG ** 2)] = 1.0
     limits: StiffnessLimitsSchema = StiffnessLimitsSchema()
 
     def build(self, ctx: BuildContext) -> RecursiveLeastSquares:

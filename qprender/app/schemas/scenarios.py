@@ -11,16 +11,24 @@ from ...device_description import StrictModel
 from ...registry import Registry
 from ...scenarios import FreeMotion, GraspAndRelease, TrajectoryTracking, VirtualGrasp
 from ...scenarios.virtual_grasp import LIMITS_DEG, SQUEEZE_DEG, START_DEG
-from .base import BuildContext, NonNegative, PerJoint, Positive, ScenarioSchema, default_of
+from .base import (
+    BuildContext,
+    JointStiffness,
+    NonNegativeSeconds,
+    PerJoint,
+    ScenarioSchema,
+    Seconds,
+    default_of,
+)
 
 
 class FreeMotionSchema(ScenarioSchema):
     name: Literal["free_motion"]
     center_deg: PerJoint = Field(default_factory=lambda: [20.0, 25.0])
     amplitude_deg: PerJoint = Field(default_factory=lambda: [10.0, 10.0])
-    period: Positive = default_of(FreeMotion, "period")
-    active_stiffness: Positive = default_of(FreeMotion, "active_stiffness")
-    duration: Positive = default_of(FreeMotion, "duration")
+    period: Seconds = default_of(FreeMotion, "period")
+    active_stiffness: JointStiffness = default_of(FreeMotion, "active_stiffness")
+    duration: Seconds = default_of(FreeMotion, "duration")
 
     def build(self, ctx: BuildContext) -> FreeMotion:
         return FreeMotion(ctx.radians(self.center_deg, "center_deg"),
@@ -34,8 +42,8 @@ class GraspObject(StrictModel):
     limits_deg: PerJoint = Field(default_factory=lambda: list(LIMITS_DEG))
     start_deg: PerJoint = Field(default_factory=lambda: list(START_DEG))
     squeeze_deg: PerJoint = Field(default_factory=lambda: list(SQUEEZE_DEG))
-    closing_time: Positive = default_of(VirtualGrasp, "closing_time")
-    active_stiffness: Positive = default_of(VirtualGrasp, "active_stiffness")
+    closing_time: Seconds = default_of(VirtualGrasp, "closing_time")
+    active_stiffness: JointStiffness = default_of(VirtualGrasp, "active_stiffness")
 
     def poses(self, ctx: BuildContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(limits, start, squeeze) for the device's joints [rad]: each field one value, one
@@ -53,7 +61,7 @@ class GraspSettings(GraspObject):
     """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
     (shared by run and study configurations)."""
 
-    duration: Positive = default_of(VirtualGrasp, "duration")
+    duration: Seconds = default_of(VirtualGrasp, "duration")
 
 
     def virtual_grasp(self, ctx: BuildContext) -> VirtualGrasp:
@@ -73,9 +81,9 @@ class GraspCycle(GraspObject):
     """The phases of :class:`~qprender.scenarios.GraspAndRelease` after the closing (shared
     by run and study configurations)."""
 
-    hold_time: NonNegative = default_of(GraspAndRelease, "hold_time")
-    opening_time: Positive = default_of(GraspAndRelease, "opening_time")
-    rest_time: NonNegative = default_of(GraspAndRelease, "rest_time")
+    hold_time: NonNegativeSeconds = default_of(GraspAndRelease, "hold_time")
+    opening_time: Seconds = default_of(GraspAndRelease, "opening_time")
+    rest_time: NonNegativeSeconds = default_of(GraspAndRelease, "rest_time")
 
     def grasp_and_release(self, ctx: BuildContext) -> GraspAndRelease:
         """The scenario these settings describe, on the device of ``ctx``."""
@@ -94,8 +102,9 @@ class TrajectoryTrackingSchema(ScenarioSchema):
     name: Literal["trajectory_tracking"]
     center_deg: PerJoint
     amplitude_deg: PerJoint
-    period: Positive = default_of(TrajectoryTracking, "period")
-    cycles: Annotated[int, Field(ge=1)] = default_of(TrajectoryTracking, "cycles")
+    period: Seconds = default_of(TrajectoryTracking, "period")
+    cycles: Annotated[int, Field(ge=1, le=1_000_000)] = default_of(TrajectoryTracking,
+                                                                  "cycles")
     phase_deg: PerJoint | None = None
 
     def build(self, ctx: BuildContext) -> TrajectoryTracking:

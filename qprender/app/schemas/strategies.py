@@ -12,7 +12,7 @@ from ...errors import ConfigurationError
 from ...kinematics.base import Kinematics
 from ...kinematics.hand import Hand
 from ...registry import Registry
-from .base import BuildContext, EstimatorSchema, Positive, StrategySchema
+from .base import ActuatorStiffness, BuildContext, EstimatorSchema, StrategySchema
 
 
 def workspace_average(kin: Kinematics, stiffness: float, grid: int = 9) -> float:
@@ -58,7 +58,8 @@ class ActuatorSpaceSchema(StrategySchema):
     name: Literal["actuator_space"]
     #: K_q per actuator; none: from the current J_a each step; ``workspace_average``: one
     #: constant averaged over the device's workspace (the paper's "avg")
-    actuator_stiffness: Positive | list[Positive] | Literal["workspace_average"] | None = None
+    actuator_stiffness: (ActuatorStiffness | list[ActuatorStiffness]
+                         | Literal["workspace_average"] | None) = None
 
     def build(self, ctx: BuildContext) -> strat.ActuatorSpace:
         k_q = self.actuator_stiffness

@@ -16,7 +16,17 @@ from ...resources import devices_dir
 from ...scenarios import TrajectoryTracking
 from ...yamlio import ConfigFileError, is_study, read_yaml, validate_file
 from ..config import condition_model
-from ..schemas.base import default_of
+from ..schemas.base import (
+    Angle,
+    Energy,
+    Force,
+    JointDamping,
+    JointStiffness,
+    NonNegativeEnergy,
+    PositiveAngle,
+    Seconds,
+    default_of,
+)
 from ..schemas.scenarios import GraspCycle, GraspSettings
 from .conditions import builtin_conditions, with_stiffness
 from .experiment import finger_modules
@@ -27,10 +37,12 @@ from .subjects import Population
 _SETTINGS = Settings()
 _POPULATION = Population()
 
-Positive = Annotated[float, Field(gt=0)]
+#: a positive quantity with no physical bound of its own (a ratio, a length in mm)
+Positive = Annotated[float, Field(gt=0, le=1e6)]
 #: [low, high] of positive values (a population range)
 Interval = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 Pair = Annotated[list[float], Field(min_length=2, max_length=2)]
+AnglePair = Annotated[list[Angle], Field(min_length=2, max_length=2)]
 #: a condition's name: built-in (:data:`~qprender.app.study.conditions.CONDITIONS`) or one the
 #: study's ``conditions:`` adds (checked in :func:`load_study`)
 Condition = Annotated[str, Field(min_length=1)]
@@ -46,10 +58,16 @@ class PopulationConfig(StrictModel):
     """Uniform ranges subjects are drawn from (docs/simulator.md)."""
 
     # the defaults are written once, in subjects.Population
-    stiffness: Interval = Field(default_factory=lambda: list(_POPULATION.stiffness))
-    damping: Interval = Field(default_factory=lambda: list(_POPULATION.damping))
-    L1_mm: Interval = Field(default_factory=lambda: list(_POPULATION.L1_mm))
-    L2_mm: Interval = Field(default_factory=lambda: list(_POPULATION.L2_mm))
+    stiffness: Annotated[list[JointStiffness], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: list(_POPULATION.stiffness))
+    damping: Annotated[list[JointDamping], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: list(_POPULATION.damping))
+    L1_mm: Annotated[list[Annotated[float, Field(gt=0, le=1000)]],
+                     Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: list(_POPULATION.L1_mm))
+    L2_mm: Annotated[list[Annotated[float, Field(gt=0, le=1000)]],
+                     Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: list(_POPULATION.L2_mm))
     #: the PIP's stiffness over the MCP's (a hypertonic finger); off: drawn like the MCP's
     pip_ratio: Interval | None = None if _POPULATION.pip_ratio is None else list(
         _POPULATION.pip_ratio)
@@ -102,15 +120,15 @@ class InsideTrajectory(StrictModel):
     """A sinusoid along the reachable curve: the MCP swing is given, the PIP follows the
     curve of the nominal subject (fitted over the swing)."""
 
-    mcp_center_deg: float = 22.5
-    mcp_amplitude_deg: Positive = 12.0
+    mcp_center_deg: Angle = 22.5
+    mcp_amplitude_deg: PositiveAngle = 12.0
 
 
 class ExplicitTrajectory(StrictModel):
     """A sinusoid given per joint."""
 
-    center_deg: Pair
-    amplitude_deg: Pair
+    center_deg: AnglePair
+    amplitude_deg: AnglePair
 
 
 class TrackingConfig(StrictModel):
@@ -119,8 +137,9 @@ class TrackingConfig(StrictModel):
     conditions: Annotated[list[Condition], Field(min_length=2)] = Field(
         default_factory=lambda: ["force_space", "operational_space", "operational_space_rls",
                                  "actuator_space", "actuator_space_avg", "naive"])
-    period: Positive = default_of(TrajectoryTracking, "period")
-    cycles: Annotated[int, Field(ge=1)] = default_of(TrajectoryTracking, "cycles")
+    period: Seconds = default_of(TrajectoryTracking, "period")
+    cycles: Annotated[int, Field(ge=1, le=1_000_000)] = default_of(TrajectoryTracking,
+                                                                  "cycles")
     inside: InsideTrajectory = InsideTrajectory()
     beyond: ExplicitTrajectory = ExplicitTrajectory(center_deg=[25.0, 30.0],
                                                     amplitude_deg=[15.0, 20.0])
@@ -129,13 +148,13 @@ class TrackingConfig(StrictModel):
 class SweepConfig(StrictModel):
     """Errors and delivered energy against the rendering stiffness k."""
 
-    stiffness: Annotated[list[Positive], Field(min_length=1)] = Field(
+    stiffness: Annotated[list[JointStiffness], Field(min_length=1)] = Field(
         default_factory=lambda: [0.1, 0.25, 0.5, 1.0, 2.0])
     conditions: Annotated[list[Condition], Field(min_length=1)] = Field(
         default_factory=lambda: ["force_space", "operational_space", "actuator_space",
                                  "naive"])
     trajectory: Literal["inside", "beyond"] = "inside"
-    cycles: Annotated[int, Field(ge=1)] = 1
+    cycles: Annotated[int, Field(ge=1, le=1_000_000)] = 1
 
 
 class StudyConfig(StrictModel):
@@ -144,13 +163,13 @@ class StudyConfig(StrictModel):
     #: the device description: a file relative to this one, or a shipped device by name
     device: str
     seed: Annotated[int, Field(ge=0)] = 0
-    subjects: Annotated[int, Field(ge=2)] = 8
+    subjects: Annotated[int, Field(ge=2, le=1_000_000)] = 8
     # the shared settings' defaults are written once, in experiment.Settings
-    rate_hz: Positive = 1.0 / _SETTINGS.dt
-    stiffness: Positive = _SETTINGS.stiffness
-    force_limit_N: Positive = _SETTINGS.force_limit
-    tank_capacity_J: Positive = _SETTINGS.tank_capacity
-    tank_initial_J: Annotated[float, Field(ge=0)] = _SETTINGS.tank_initial
+    rate_hz: Annotated[float, Field(ge=1, le=20000)] = 1.0 / _SETTINGS.dt
+    stiffness: JointStiffness = _SETTINGS.stiffness
+    force_limit_N: Force = _SETTINGS.force_limit
+    tank_capacity_J: Energy = _SETTINGS.tank_capacity
+    tank_initial_J: NonNegativeEnergy = _SETTINGS.tank_initial
     solver: str = _SETTINGS.solver
     population: PopulationConfig = PopulationConfig()
     grasp: GraspConfig | None = GraspConfig()
