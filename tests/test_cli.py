@@ -549,3 +549,19 @@ def test_a_shipped_config_is_taken_by_its_listed_name_from_any_folder(name: str)
         result.output.split())
     result = runner.invoke(app, ["validate", "index_finger/no-such-config"])
     assert result.exit_code == 2 and "no-such-config: file not found" in result.output
+
+
+def test_shell_completion_completes_commands_and_options() -> None:
+    """Failed first: the app was made with add_completion=False (no --install-completion,
+    nothing completed)."""
+    def complete(words: str) -> str:
+        env = {"_QPRENDER_COMPLETE": "complete_bash", "COMP_WORDS": words,
+               "COMP_CWORD": str(len(words.split()) - 1)}
+        return CliRunner().invoke(app, [], env=env, prog_name="qprender").output
+
+    assert complete("qprender st") == "study\n"
+    assert complete("qprender study --j") == "--jobs\n"
+    assert complete("qprender run --no") == "--no-realtime\n--no-log\n"
+    assert "--install-completion" in runner.invoke(app, ["--help"]).output
+    script = CliRunner().invoke(app, ["--show-completion", "bash"], prog_name="qprender")
+    assert script.exit_code == 0 and "_qprender_completion()" in script.output

@@ -19,7 +19,7 @@ from ..config import Run, load_config
 
 # Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
 # arguments prints the help instead of "Missing command."
-app = typer.Typer(add_completion=False,
+app = typer.Typer(add_completion=True,
                   help="The qprender command line: run a configuration, validate one, show "
                        "what is installed.",
                   pretty_exceptions_enable=False, rich_markup_mode="markdown",
