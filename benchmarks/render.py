@@ -28,6 +28,7 @@ from qprender.resources import devices_dir
 from qprender.scenarios import TrajectoryTracking
 from qprender.sim import Simulator
 from qprender.solvers.generic import TIGHT_SETTINGS
+from qprender.solvers.registry import distinct_solvers
 
 #: A command agrees with the reference when |τ − τ_ref|∞ ≤ TOLERANCE · max(‖τ_ref‖∞, 1e-9 N).
 TOLERANCE = 1e-6
@@ -241,7 +242,7 @@ def run_matrix(quick: bool = False, progress: Any = None) -> list[Cell]:
     hand = trajectory(DEVICES / "hand" / "device.yaml", steps)
     problems = [trajectory(DEVICES / "index_finger" / "device.yaml", steps), hand,
                 with_distal_joints(hand)]
-    solvers = qr.available_solvers()
+    solvers = distinct_solvers()
     cells: list[Cell] = []
     for problem in problems:
         for strat_name in ("force_space", "operational_space", "actuator_space"):

@@ -17,12 +17,15 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from . import kernels
 from .arrays import FloatArray
+
+if TYPE_CHECKING:
+    import qpsolvers
 
 
 @functools.lru_cache(maxsize=64)
@@ -141,6 +144,42 @@ class QP:
         """True when the QP has at least one inequality row."""
         return bool(self.G.shape[0] > 0)
 
+    def one_sided(self) -> tuple[FloatArray, FloatArray, tuple[bool, ...]]:
+        """The inequality rows as G' z ≤ h', keeping only finite bounds: [G_u; −G_l],
+        [u; −l]; and the finite-bound pattern (the upper mask, then the lower mask), which
+        changes the problem's structure when it changes."""
+        up = np.isfinite(self.upper)
+        lo = np.isfinite(self.lower)
+        G = np.vstack((self.G[up], -self.G[lo]))
+        h = np.concatenate((self.upper[up], -self.lower[lo]))
+        return G, h, tuple(up.tolist()) + tuple(lo.tolist())
+
+    def to_qpsolvers(self, copy: bool = True) -> qpsolvers.Problem:
+        """This QP as a ``qpsolvers.Problem`` (min ½zᵀPz + qᵀz s.t. G z ≤ h, A z = b; no
+        rows of a kind: ``None``) for ``qpsolvers.solve_problem`` with any solver qpsolvers
+        has (``pip install qprender[solvers]``). A QP with no rows at all gets the vacuous
+        row 0·z ≤ 1: qpsolvers answers an unconstrained QP with SciPy's LSQR at its default
+        tolerance instead of the solver it is asked for. ``copy=False`` shares P, q, A and
+        b (the generic backend's way, a step's buffers).
+
+        Raises:
+            ImportError: qpsolvers is not installed.
+        """
+        import qpsolvers
+
+        G, h, _ = self.one_sided()
+        has_eq = self.A.shape[0] > 0
+        if not has_eq and G.shape[0] == 0:
+            G, h = np.zeros((1, self.d)), np.ones(1)
+
+        def own(a: FloatArray) -> FloatArray:
+            return a.copy() if copy else a
+
+        return qpsolvers.Problem(
+            own(self.P), own(self.q),
+            G if G.shape[0] else None, h if G.shape[0] else None,
+            own(self.A) if has_eq else None, own(self.b) if has_eq else None)
+
     def is_finite(self) -> bool:
         """True when every entry of P, q, A, b, G is finite and no bound is NaN."""
         # a sum is finite only if every term is (barring overflow, which the exact check
@@ -230,3 +269,16 @@ class RenderProblem:
     def m(self) -> int:
         """Number of actuators."""
         return int(self.actuator_map.c.shape[0])
+
+    def to_qpsolvers(self) -> qpsolvers.Problem:
+        """The QP on z as a ``qpsolvers.Problem`` (:meth:`QP.to_qpsolvers`), as mink's
+        ``build_ik`` hands over its problem: solve it with ``qpsolvers.solve_problem`` and
+        any solver, then map its z to the command with :attr:`actuator_map`.
+
+        Example:
+            >>> import numpy as np, qpsolvers, qprender as qr  # doctest: +SKIP
+            >>> problem = qr.Renderer(qr.ForceSpace(0.5)).build(state, x_d)
+            >>> z = qpsolvers.solve_problem(problem.to_qpsolvers(), solver="daqp").x
+            >>> tau_a = problem.actuator_map(z)
+        """
+        return self.qp.to_qpsolvers()

@@ -8,7 +8,7 @@ from collections import defaultdict
 import pytest
 from hypothesis import HealthCheck, settings
 
-from qprender.solvers import available_solvers
+from qprender.solvers.registry import distinct_solvers
 
 settings.register_profile(
     "default", deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
@@ -18,16 +18,17 @@ settings.register_profile("thorough", deadline=None, suppress_health_check=[Heal
 settings.load_profile(os.environ.get("QPRENDER_HYPOTHESIS", "default"))
 
 
-@pytest.fixture(scope="session", params=available_solvers())
+@pytest.fixture(scope="session", params=distinct_solvers())
 def solver(request: pytest.FixtureRequest) -> str:
     """Every installed solver by name, the closed form included: a test that takes
-    ``solver`` runs once per solver (an optional one that is not installed is not listed).
+    ``solver`` runs once per backend (an optional one that is not installed is not listed;
+    ``qpsolvers:NAME`` of a solver without a native backend is ``NAME`` itself).
     Session-scoped, so that hypothesis may draw examples under it."""
     name: str = request.param
     return name
 
 
-@pytest.fixture(scope="session", params=[s for s in available_solvers() if s != "closed-form"])
+@pytest.fixture(scope="session", params=[s for s in distinct_solvers() if s != "closed-form"])
 def qp_solver(request: pytest.FixtureRequest) -> str:
     """Every installed QP solver (the closed form left out), one test each."""
     name: str = request.param

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-import qprender as qr
 from qprender.app.cli import app
+from qprender.solvers.registry import distinct_solvers
 
 #: Solvers that are exact by construction: every answer must agree.
 EXACT = {"closed-form", "daqp", "qpsolvers:daqp", "quadprog"}
@@ -20,7 +20,7 @@ def test_quick_bench_runs_every_cell_and_every_cell_agrees(tmp_path: Path) -> No
     assert result.exit_code == 0, result.output
     data = json.loads((tmp_path / "render.json").read_text())
     cells = data["cells"]
-    solvers = qr.available_solvers()
+    solvers = distinct_solvers()
     assert len(cells) == 3 * 3 * 2 * len(solvers)  # problems × strategies × constraints
     assert {c["problem"].split("(")[1] for c in cells} == {"n=2, m=1)", "n=10, m=5)",
                                                            "n=15, m=5)"}

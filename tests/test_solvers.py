@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 import qprender as qr
 from qprender.problem import RenderProblem
 from qprender.solvers import make_backend
 from qprender.solvers.base import Backend, SolverResult
+from qprender.solvers.generic import TIGHT_SETTINGS
 from qprender.solvers.osqp_native import OSQPBackend
 
-from .generators import make_case
+from .generators import Case, make_case
 
 J_A = np.array([[60.0], [-10.0]])
 J_P = np.array([[1.8], [-10.0]])
@@ -203,3 +206,60 @@ def test_native_osqp_solves_the_case_adaptive_rho_stalled_on() -> None:
     scale = float(np.max(np.abs(exact.gamma_d)))
     assert float(np.max(np.abs(proxy.gamma_r - exact.gamma_r))) <= 1e-6 * scale
     assert proxy.iterations is not None and proxy.iterations < 1000
+
+
+def _strategies(case: Case) -> dict[str, qr.Strategy]:
+    k, kst = case.k, case.K_st
+    return {"force_space": qr.ForceSpace(k), "operational_space": qr.OperationalSpace(k, kst),
+            "actuator_space": qr.ActuatorSpace(k), "naive": qr.Naive(k)}
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 6), data=st.data())
+@pytest.mark.parametrize("strategy", ["force_space", "operational_space", "actuator_space",
+                                      "naive"])
+@pytest.mark.parametrize("saturated", [False, True])
+def test_a_problem_handed_to_qpsolvers_solves_to_the_renderers_answer(
+        strategy: str, saturated: bool, seed: int, n: int, data: st.DataObject) -> None:
+    """RenderProblem.to_qpsolvers (mink's build_ik habit): qpsolvers.solve_problem gives
+    the renderer's own answer (DAQP's, through the guard) to 1e-6 of its size, on every
+    strategy with and without a binding saturation; the problem's arrays are copies.
+    Failed first: there was no way to hand the problem over."""
+    import qpsolvers
+
+    m = data.draw(st.integers(1, n - 1))
+    case = make_case(seed, n, m)
+    constraints = [qr.ActuatorSaturation(data.draw(st.floats(0.05, 2.0)))] if saturated else []
+    renderer = qr.Renderer(_strategies(case)[strategy], constraints, solver="daqp")
+    problem = renderer.build(case.state, case.x_d)
+    proxy = renderer.step(case.state, case.x_d)
+    assume(proxy.status is qr.Status.OK)
+    generic = problem.to_qpsolvers()
+    assert isinstance(generic, qpsolvers.Problem)
+    assert not np.shares_memory(generic.P, problem.qp.P)
+    # the active-set solvers qpsolvers has here, which end on the exact optimum; an
+    # interior-point one may stop short of "found" on an ill-conditioned P (clarabel on
+    # an ActuatorSpace JᵀJ): its own verdict, which a renderer's guard handles
+    exact = sorted({"daqp", "quadprog"} & set(qpsolvers.available_solvers))
+    assert exact
+    solver = data.draw(st.sampled_from(exact))
+    solution = qpsolvers.solve_problem(generic, solver=solver,
+                                       **TIGHT_SETTINGS.get(solver, {}))
+    assert solution.found, solver
+    tau = problem.actuator_map(solution.x)
+    size = max(1.0, float(np.abs(proxy.tau_a).max()))
+    np.testing.assert_allclose(tau, proxy.tau_a, atol=1e-6 * size, err_msg=solver)
+
+
+def test_every_qpsolvers_solver_is_listed_by_both_its_names() -> None:
+    """Failed first: `qpsolvers:quadprog` (and piqp, proxqp) worked but was not listed."""
+    import qpsolvers
+
+    from qprender.solvers.registry import distinct_solvers
+
+    names = qr.available_solvers()
+    for solver in qpsolvers.available_solvers:
+        assert solver in names and f"qpsolvers:{solver}" in names
+        assert isinstance(make_backend(f"qpsolvers:{solver}"), Backend)
+    assert "qpsolvers:quadprog" not in distinct_solvers()  # the same backend as quadprog
+    assert "qpsolvers:daqp" in distinct_solvers()  # the generic path of a native one

@@ -62,14 +62,4 @@ def stacked_constraints(qp: QP) -> tuple[FloatArray, FloatArray, FloatArray]:
     return C, np.concatenate((qp.b, qp.lower)), np.concatenate((qp.b, qp.upper))
 
 
-def one_sided(qp: QP) -> tuple[FloatArray, FloatArray, tuple[bool, ...]]:
-    """Inequality rows as G' z ≤ h' keeping only finite bounds: [G_u; −G_l], [u; −l].
 
-    Also returns the finite-bound pattern (upper mask then lower mask), which changes the
-    problem's structure when it changes.
-    """
-    up = np.isfinite(qp.upper)
-    lo = np.isfinite(qp.lower)
-    G = np.vstack((qp.G[up], -qp.G[lo]))
-    h = np.concatenate((qp.upper[up], -qp.lower[lo]))
-    return G, h, tuple(up.tolist()) + tuple(lo.tolist())

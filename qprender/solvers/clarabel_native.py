@@ -15,7 +15,7 @@ import clarabel
 import numpy as np
 
 from ..problem import QP
-from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, one_sided
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult
 from .sparse_pattern import DensePattern, UpperPattern
 
 #: Settings chosen so that answers agree with the closed form to 1e-7 (see docs/solvers.md).
@@ -57,7 +57,7 @@ class ClarabelBackend(Backend):
             qp = replace(qp, A=np.vstack((qp.A, qp.G[fixed])),
                          b=np.concatenate((qp.b, qp.lower[fixed])), G=qp.G[free],
                          lower=qp.lower[free], upper=qp.upper[free])
-        G, h, pattern = one_sided(qp)
+        G, h, pattern = qp.one_sided()
         p = qp.A.shape[0]
         C = np.vstack((qp.A, G))
         rhs = np.concatenate((qp.b, h))

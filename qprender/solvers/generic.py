@@ -19,7 +19,7 @@ import qpsolvers
 
 from ..arrays import FloatArray
 from ..problem import QP
-from .base import SOLVE_TIME_LIMIT, Backend, SolverResult, one_sided
+from .base import SOLVE_TIME_LIMIT, Backend, SolverResult
 
 #: Per-solver settings that make answers agree with the closed form to 1e-7.
 TIGHT_SETTINGS: dict[str, dict[str, Any]] = {
@@ -65,18 +65,7 @@ class GenericBackend(Backend):
         self._previous: FloatArray | None = None
 
     def solve_qp(self, qp: QP) -> SolverResult:
-        G, h, _ = one_sided(qp)
-        has_eq = qp.A.shape[0] > 0
-        if not has_eq and G.shape[0] == 0:
-            # qpsolvers answers unconstrained QPs for clarabel, scs, mosek, ... with SciPy's
-            # LSQR at default tolerance instead of the named solver; a vacuous row 0·z ≤ 1
-            # makes it call the solver that was asked for.
-            G, h = np.zeros((1, qp.d)), np.ones(1)
-        generic = qpsolvers.Problem(
-            qp.P, qp.q,
-            G if G.shape[0] else None, h if G.shape[0] else None,
-            qp.A if has_eq else None, qp.b if has_eq else None,
-        )
+        generic = qp.to_qpsolvers(copy=False)  # with a vacuous row when it has none
         initvals = self._previous if self._previous is not None and \
             self._previous.shape == (qp.d,) else None
         with warnings.catch_warnings():

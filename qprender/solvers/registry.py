@@ -70,13 +70,25 @@ def _qpsolvers_names() -> list[str]:
 
 
 def available_solvers() -> list[str]:
-    """Every solver name that works on this machine, closed form first."""
+    """Every solver name that works on this machine, closed form first: the native
+    backends, the other solvers qpsolvers has here by their own name, then
+    ``qpsolvers:NAME`` for every solver qpsolvers has (for one without a native backend,
+    the same backend as its plain name)."""
     generic = _qpsolvers_names()
     native = NATIVE.names()
     names = [CLOSED_FORM, *_native_names()]
     names += [n for n in generic if n not in native]
-    names += [GENERIC_PREFIX + n for n in generic if n in native]
+    names += [GENERIC_PREFIX + n for n in generic]
     return names
+
+
+def distinct_solvers() -> list[str]:
+    """:func:`available_solvers` with each backend once: ``qpsolvers:NAME`` left out where
+    ``NAME`` itself already takes the generic path (what the tests and the benchmark run
+    per solver)."""
+    native = NATIVE.names()
+    return [n for n in available_solvers()
+            if not (n.startswith(GENERIC_PREFIX) and n[len(GENERIC_PREFIX):] not in native)]
 
 
 def loop_solvers() -> list[str]:
