@@ -223,7 +223,8 @@ def test_a_cut_log_is_recovered_into_one_that_standard_readers_accept(tmp_path: 
         reader = make_reader(f)
         messages = list(reader.iter_messages())
         names = {m.name for m in reader.iter_metadata()}
-    assert copied == len(messages) >= 2 * partial.steps
+    # each step writes /control then /solver: a cut may fall between the two of its last
+    assert copied == len(messages) >= 2 * partial.steps - 1
     assert {"config", "qprender", "device"} <= names
     back = read_log(fixed)
     assert not back.truncated and back.steps == partial.steps
@@ -275,3 +276,62 @@ def test_a_log_whose_folder_was_removed_is_not_reported_as_written(tmp_path: Pat
     shutil.rmtree(folder)  # the writes go on into an unlinked file
     log.close()
     assert "removed" in log.lost()
+
+
+def _strict(text: str) -> object:
+    """JSON as the standard has it: NaN and Infinity are not JSON."""
+    import json
+
+    def refuse(name: str) -> object:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> None:
+    """Every message of every channel validates against the JSON schema the log itself
+    stores for that channel (jsonschema, draft 2020-12), and is strict JSON: ForceSpace
+    (no proxy pose), OperationalSpace, ActuatorSpace (no proxy torque), steps that did not
+    render (a NaN measurement time, a fault before the renderer), safety and device
+    events. Failed first: every /control message of a ForceSpace run failed its schema
+    (x_star null where the schema had only arrays); a NaN time was written as NaN."""
+    from dataclasses import replace
+
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from qprender.control import Fault
+    from qprender.control.safety import SafetyEvent
+    from qprender.device import DeviceEvent
+
+    strategies = {"force_space": qr.ForceSpace(0.5),
+                  "operational_space": qr.OperationalSpace(0.5, np.eye(2) * 0.04),
+                  "actuator_space": qr.ActuatorSpace(0.5)}
+    for name, strategy in strategies.items():
+        sim = Simulator(DEVICE, seed=3)
+        ctrl = Controller(sim, qr.Renderer(strategy, [qr.ActuatorSaturation(25.0)]),
+                          VirtualGrasp(closing_time=0.2), 1e-3,
+                          SafetyFilter(SafetyLimits(max_force=25.0), 1, 1e-3))
+        ctrl.start()
+        path = tmp_path / f"{name}.mcap"
+        with RunLog(path, {"strategy": name}, flush_interval=0.0) as log:
+            for k in range(300):
+                record = ctrl.step()
+                if k == 100:  # a step that did not render, with no device time
+                    record = replace(record, t=float("nan"), proxy=None,
+                                     faults=frozenset({Fault.NON_FINITE_MEASUREMENT}))
+                log.step(record)
+            log.event(SafetyEvent(float("nan"), Fault.LINK_LOST, "safe state",
+                                  float("nan"), "no frame"))
+            log.device_event(DeviceEvent(0.3, "final disable frame sent to every node"))
+        seen: dict[str, int] = {}
+        with path.open("rb") as f:
+            for schema, channel, message in make_reader(f).iter_messages():
+                assert schema is not None and schema.encoding == "jsonschema"
+                validator = jsonschema.Draft202012Validator(_strict(schema.data.decode()))
+                payload = _strict(message.data.decode())
+                errors = [e.message for e in validator.iter_errors(payload)]
+                assert not errors, (name, channel.topic, errors[:3])
+                seen[channel.topic] = seen.get(channel.topic, 0) + 1
+        assert seen["/control"] == 300 and seen["/safety"] >= 1 and seen["/device"] == 1
+        assert seen["/solver"] == 299  # one per rendered step

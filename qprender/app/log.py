@@ -50,23 +50,35 @@ from ..errors import LogFormatError as LogFormatError  # defined in the one hier
 from ..errors import LogWriteError
 from ..outputs import atomic_path
 
+#: a vector; a non-finite entry is null (JSON has no NaN or infinity)
 _VEC = {"type": "array", "items": {"type": ["number", "null"]}}
+#: a vector of the renderer's, null when the step did not render (a fault before it)
+_RENDERED = {"type": ["array", "null"], "items": {"type": ["number", "null"]}}
+#: the time base of the measurements, a device's own: the simulated time, or the host's
+#: monotonic clock for a CAN device; null when there was none (a lost link)
+_DEVICE_T = {"type": ["number", "null"],
+             "description": "the device's time base [s] (simulated time, or the host's "
+                            "monotonic clock on CAN)"}
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     "/control": {
         "title": "qprender.ControlStep",
         "type": "object",
         "properties": {
-            "t": {"type": "number", "description": "the measurement's time [s]"},
+            "t": {**_DEVICE_T, "description": "the measurement's time, on the device's time "
+                                              "base [s]"},
             "host_t": {"type": ["number", "null"], "description": "host monotonic clock [s]"},
             "x": {**_VEC, "description": "finger pose [rad]"},
             "x_d": {**_VEC, "description": "desired pose [rad]"},
-            "x_star": {**_VEC, "description": "proxy pose [rad] (OperationalSpace)"},
-            "gamma_d": {**_VEC, "description": "desired torque [N·m]"},
-            "z": {**_VEC, "description": "the strategy's decision variable (γ* for ForceSpace)"},
-            "gamma_r": {**_VEC, "description": "rendered torque J⁻ᵀ[τ_a; 0] [N·m]"},
-            "gamma_star": {**_VEC, "description": "the strategy's proxy torque γ* [N·m]"},
-            "tau_a_star": {**_VEC, "description": "renderer's actuator force [N]"},
+            "x_star": {**_RENDERED, "description": "proxy pose [rad] (OperationalSpace; "
+                                                   "null for the other strategies)"},
+            "gamma_d": {**_RENDERED, "description": "desired torque [N·m]"},
+            "z": {**_RENDERED,
+                  "description": "the strategy's decision variable (γ* for ForceSpace)"},
+            "gamma_r": {**_RENDERED, "description": "rendered torque J⁻ᵀ[τ_a; 0] [N·m]"},
+            "gamma_star": {**_RENDERED, "description": "the strategy's proxy torque γ* [N·m] "
+                                                       "(null for ActuatorSpace, Naive)"},
+            "tau_a_star": {**_RENDERED, "description": "renderer's actuator force [N]"},
             "tau_a_sensed": {**_VEC, "description": "actuator force sensor [N]"},
             "q_a": {**_VEC, "description": "actuator stroke sensor [m]"},
             "force": {**_VEC, "description": "force set-point after the safety filter [N]"},
@@ -82,7 +94,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "qprender.SolverStep",
         "type": "object",
         "properties": {
-            "t": {"type": "number"}, "solver": {"type": "string"},
+            "t": _DEVICE_T, "solver": {"type": "string"},
             "status": {"type": "string"}, "iterations": {"type": ["integer", "null"]},
             "build_time_us": {"type": "number"}, "solve_time_us": {"type": "number"},
             "compute_time_us": {"type": "number", "description": "the whole control step"},
@@ -91,14 +103,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "/safety": {
         "title": "qprender.SafetyEvent",
         "type": "object",
-        "properties": {"t": {"type": "number"}, "host_t": {"type": ["number", "null"]},
+        "properties": {"t": _DEVICE_T, "host_t": {"type": ["number", "null"]},
                        "fault": {"type": "string"}, "action": {"type": "string"},
                        "detail": {"type": "string"}},
     },
     "/device": {
         "title": "qprender.DeviceEvent",
         "type": "object",
-        "properties": {"t": {"type": "number", "description": "device clock [s]"},
+        "properties": {"t": _DEVICE_T,
                        "what": {"type": "string"},
                        "fault": {"type": "boolean",
                                  "description": "something went wrong (reported by run)"}},
@@ -211,7 +223,7 @@ class RunLog(Listener):
         """Log one control step (and its solver timing)."""
         p = r.proxy
         self._add("/control", r.t, {
-            "t": r.t, "x": _vec(r.x), "x_d": _vec(r.x_d),
+            "t": _num(r.t), "x": _vec(r.x), "x_d": _vec(r.x_d),
             "x_star": _vec(None if p is None else p.x), "gamma_d": _vec(None if p is None else
                                                                        p.gamma_d),
             "z": _vec(None if p is None else p.z),
@@ -226,7 +238,7 @@ class RunLog(Listener):
         })
         if p is not None:
             self._add("/solver", r.t, {
-                "t": r.t, "solver": p.solver, "status": p.status.value,
+                "t": _num(r.t), "solver": p.solver, "status": p.status.value,
                 "iterations": p.iterations, "build_time_us": p.build_time * 1e6,
                 "solve_time_us": p.solve_time * 1e6, "compute_time_us": r.compute_time * 1e6,
             })
@@ -248,12 +260,13 @@ class RunLog(Listener):
 
     def event(self, e: SafetyEvent) -> None:
         """Log one safety event."""
-        self._add("/safety", e.t, {"t": e.t, "host_t": _num(e.host_t), "fault": e.fault.value,
+        self._add("/safety", e.t, {"t": _num(e.t), "host_t": _num(e.host_t),
+                                   "fault": e.fault.value,
                                    "action": e.action, "detail": e.detail})
 
     def device_event(self, e: DeviceEvent) -> None:
         """Log what the device did outside the steps (the handshake, the final frame)."""
-        self._add("/device", e.t, {"t": e.t, "what": e.what, "fault": e.fault})
+        self._add("/device", e.t, {"t": _num(e.t), "what": e.what, "fault": e.fault})
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent, never raises: a failure is
@@ -309,8 +322,8 @@ def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     for key in rows[0]:
         values = [row[key] for row in rows]
         first = next((v for v in values if v is not None), None)
-        if first is None and SCHEMAS["/control"]["properties"].get(key, {}).get(
-                "type") == "array":
+        kind = SCHEMAS["/control"]["properties"].get(key, {}).get("type")
+        if first is None and "array" in (kind if isinstance(kind, list) else [kind]):
             out[key] = np.full((len(values), 0), np.nan)  # a vector that is never present
         elif isinstance(first, list) and any(isinstance(e, str) for v in values if v
                                              for e in v):
