@@ -335,3 +335,36 @@ def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> No
                 seen[channel.topic] = seen.get(channel.topic, 0) + 1
         assert seen["/control"] == 300 and seen["/safety"] >= 1 and seen["/device"] == 1
         assert seen["/solver"] == 299  # one per rendered step
+
+
+def test_the_header_names_the_version_the_metadata_the_device_and_export_the_units(
+        tmp_path: Path) -> None:
+    """Failed first: the MCAP header's library was "qprender" with no version, the device's
+    name was not in the metadata, and the exported Parquet had neither units nor
+    provenance."""
+    from mcap.reader import make_reader
+    from typer.testing import CliRunner
+
+    from qprender.app.cli import app
+
+    log = tmp_path / "run.mcap"
+    runner = CliRunner()
+    assert runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log)]).exit_code == 0
+    with log.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().library == f"qprender {qr.__version__}"
+        device = next(m for m in reader.iter_metadata() if m.name == "device")
+    assert device.metadata["name"] == DEVICE.name
+    out = tmp_path / "run.parquet"
+    assert runner.invoke(app, ["export", str(log), "--parquet", str(out)]).exit_code == 0
+    import pyarrow.parquet as pq
+
+    schema = pq.read_schema(out)
+    assert schema.field("x[1]").metadata[b"unit"] == b"rad"
+    assert schema.field("gamma_r[0]").metadata[b"unit"] == "N·m".encode()
+    assert schema.field("tau_a_sensed[0]").metadata[b"unit"] == b"N"
+    assert schema.field("t").metadata[b"description"].startswith(b"the measurement's time")
+    meta = schema.metadata
+    assert meta[b"qprender"] == qr.__version__.encode() and meta[b"source"] == str(log).encode()
+    assert meta[b"device"] == DEVICE.name.encode() and len(meta[b"config_sha256"]) == 64
+    assert pq.read_table(out).num_rows == 50

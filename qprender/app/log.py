@@ -28,6 +28,7 @@ import contextlib
 import hashlib
 import json
 import math
+import re
 import struct
 import time
 from dataclasses import dataclass, field
@@ -82,7 +83,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "tau_a_sensed": {**_VEC, "description": "actuator force sensor [N]"},
             "q_a": {**_VEC, "description": "actuator stroke sensor [m]"},
             "force": {**_VEC, "description": "force set-point after the safety filter [N]"},
-            "command": {**_VEC, "description": "value sent: force [N] or PWM duty"},
+            "command": {**_VEC, "description": "value sent: a force, or a geared actuator's PWM "
+                                               "duty [N or duty]"},
             "enable": {"type": "boolean"},
             "status": {"type": ["string", "null"], "description": "renderer status"},
             "mode": {"type": "string", "description": "safety filter mode"},
@@ -118,6 +120,18 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
+def control_fields() -> dict[str, tuple[str, str]]:
+    """Each ``/control`` field's (description, unit) from the log's schema: the unit is
+    the description's last bracket (``"finger pose [rad]"`` → ``"rad"``), "" when it has
+    none."""
+    out: dict[str, tuple[str, str]] = {}
+    for key, spec in SCHEMAS["/control"]["properties"].items():
+        text = str(spec.get("description", ""))
+        unit = re.findall(r"\[([^\]]*)\]", text)
+        out[key] = (text, unit[-1] if unit else "")
+    return out
+
+
 def _num(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
@@ -138,6 +152,7 @@ class RunLog(Listener):
         config: the resolved configuration (stored as JSON metadata with its SHA-256).
         flush_interval: largest wall time between flushes [s].
         device_description: the device description file, stored whole as metadata.
+        device_name: the device's name (its description's ``name``), in the same metadata.
         message_database: the CAN message database's path and identity (metadata ``dbc``:
             its SHA-256, VERSION and the two CRC-32 the handshake compares).
     """
@@ -145,13 +160,13 @@ class RunLog(Listener):
     def __init__(self, path: str | Path, config: dict[str, Any],
                  flush_interval: float = 0.25,
                  device_description: str | Path | None = None,
-                 message_database: tuple[Path, DatabaseIdentity | None] | None = None
-                 ) -> None:
+                 message_database: tuple[Path, DatabaseIdentity | None] | None = None,
+                 device_name: str | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
         self._writer = Writer(self._file)
-        self._writer.start(profile="", library="qprender")
+        self._writer.start(profile="", library=f"qprender {__version__}")
         self._channels: dict[str, int] = {}
         for topic, schema in SCHEMAS.items():
             sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
@@ -165,7 +180,8 @@ class RunLog(Listener):
             raw = Path(device_description).read_bytes()
             self._writer.add_metadata("device", {
                 "path": str(device_description), "sha256": hashlib.sha256(raw).hexdigest(),
-                "description": raw.decode("utf-8", errors="replace")})
+                "description": raw.decode("utf-8", errors="replace"),
+                **({} if device_name is None else {"name": device_name})})
         dbc, identity = message_database or (None, None)
         if identity is not None:
             self._writer.add_metadata("dbc", {

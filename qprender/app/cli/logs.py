@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 
 from ...outputs import atomic_path
-from ..log import LogData, LogFormatError, read_log
+from ..log import LogData, LogFormatError, control_fields, read_log
 from ..log import recover as recover_log
 from .common import Force, app, console, errors, fail, output_file, output_folder
 
@@ -64,7 +64,7 @@ def export(
         console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
     if parquet is not None:
         with atomic_path(parquet) as tmp:
-            pq.write_table(pa.table(dict(zip(header, table, strict=True))), tmp)
+            pq.write_table(_parquet_table(pa, log, data, header, table), tmp)
         console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
 
 
@@ -97,6 +97,25 @@ def recover(
         raise fail(1, f"{log}: no message before the cut (the file ends before its first "
                        "flushed chunk of messages); nothing written")
     console.print(f"wrote {target} ({copied} messages)", highlight=False)
+
+
+def _parquet_table(pa: Any, log: Path, data: LogData, header: list[str],
+                   table: list[list[Any]]) -> Any:
+    """The columns as an Arrow table whose fields carry their unit and description (from
+    the log's schema) and whose metadata say where they came from: the log, qprender's
+    version, the configuration's SHA-256 and the device's name."""
+    fields = control_fields()
+    columns = []
+    for name, values in zip(header, table, strict=True):
+        description, unit = fields.get(name.split("[")[0], ("", ""))
+        column = pa.array(values)
+        columns.append(pa.field(name, column.type, metadata={
+            "unit": unit, "description": description}))
+    metadata = {"source": str(log), "qprender": data.version,
+                "config_sha256": data.config.get("sha256", ""),
+                "device": data.description.get("name", ""), "channel": "/control"}
+    return pa.Table.from_arrays([pa.array(v) for v in table],
+                                schema=pa.schema(columns, metadata=metadata))
 
 
 def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:

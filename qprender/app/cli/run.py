@@ -177,6 +177,7 @@ def run(
             "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
             "duration": cfg.duration, "seed": None if sim is None else sim.seed,
             **provenance(cfg, device)}, device_description=cfg.device.path,
+            device_name=cfg.device.name,
             message_database=(None if cfg.dbc is None else
                               (cfg.dbc, message_database(cfg, device))))
     except OSError as exc:  # before the first period: nothing was commanded
