@@ -565,3 +565,21 @@ def test_shell_completion_completes_commands_and_options() -> None:
     assert "--install-completion" in runner.invoke(app, ["--help"]).output
     script = CliRunner().invoke(app, ["--show-completion", "bash"], prog_name="qprender")
     assert script.exit_code == 0 and "_qprender_completion()" in script.output
+
+
+def test_a_study_log_that_is_not_a_terminal_gets_a_line_per_tenth() -> None:
+    """Failed first: with no terminal the progress bar drew nothing, so a study's log showed
+    no progress for its whole run."""
+    from qprender.app.cli.study import ProgressLines
+
+    now = [0.0]
+    lines = ProgressLines(352, clock=lambda: now[0])
+    said = []
+    for done in range(1, 353):
+        now[0] = done * 2.0  # 2 s a trial
+        if line := lines.line(done):
+            said.append(line)
+    assert len(said) == 10
+    assert said[0] == "trials 36/352 (10 %), 1 min 12 s elapsed, about 10 min 32 s left"
+    assert said[-1] == "trials 352/352 (100 %), 11 min 44 s elapsed"
+    assert ProgressLines(3).line(0) == ""

@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import enum
 import math
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich import box
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from ...resources import resolve_config
@@ -75,12 +84,21 @@ def study(
         console.print(note, highlight=False)
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
                   f"{jobs} {unit} ({backend_name})", highlight=False)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
-                  console=console, transient=True) as progress:
+    every_tenth = ProgressLines(total)  # a log that is not a terminal: a line per 10 %
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console,
+                  transient=True) as progress:
         bar = progress.add_task("trials", total=total)
+
+        def advance(done: int, _n: int) -> None:
+            progress.update(bar, completed=done)
+            if not console.is_terminal:
+                line = every_tenth.line(done)
+                if line:
+                    console.print(line, highlight=False)
+
         try:
-            result = run_study(spec, out, jobs, backend_name, scheduler,
-                               progress=lambda done, _n: progress.update(bar, completed=done))
+            result = run_study(spec, out, jobs, backend_name, scheduler, progress=advance)
         except RuntimeError as exc:
             raise fail(2, str(exc)) from None
     console.print(_study_digest(result["rows"]))
@@ -88,6 +106,41 @@ def study(
     console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
                   "sweep), metrics.csv (one row per trial), ttests.csv, figures",
                   highlight=False)
+
+
+class ProgressLines:
+    """One line per tenth of the trials, for a log that is not a terminal (where the bar
+    is not drawn): ``trials 36/352 (10 %), 1 min 4 s elapsed, about 9 min 38 s left``."""
+
+    def __init__(self, total: int, steps: int = 10,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.total, self.steps, self.clock = total, steps, clock
+        self.start = clock()
+        self._said = 0
+
+    def line(self, done: int) -> str:
+        """The line to print after ``done`` trials, or "" (not a new tenth yet)."""
+        tenth = done * self.steps // max(self.total, 1)
+        if tenth <= self._said:
+            return ""
+        self._said = tenth
+        elapsed = self.clock() - self.start
+        left = elapsed * (self.total - done) / done if done else float("nan")
+        tail = f", about {_duration(left)} left" if done < self.total else ""
+        return (f"trials {done}/{self.total} ({100 * done // max(self.total, 1)} %), "
+                f"{_duration(elapsed)} elapsed{tail}")
+
+
+def _duration(seconds: float) -> str:
+    """``1 h 2 min``, ``3 min 4 s`` or ``5 s``."""
+    if not math.isfinite(seconds):
+        return "?"
+    s = round(seconds)
+    if s >= 3600:
+        return f"{s // 3600} h {s % 3600 // 60} min"
+    if s >= 60:
+        return f"{s // 60} min {s % 60} s"
+    return f"{s} s"
 
 
 def cpu_count() -> int:
