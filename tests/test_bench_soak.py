@@ -228,18 +228,48 @@ def bench_config(folder: Path) -> Path:
     return path
 
 
+#: What the reaction checks of a short bench soak need: the host kept its period, i.e. it
+#: stepped at least this share of its ticks (the re-arms' handshakes skip a few: 771 of
+#: 800 on an idle machine) and missed at most this share of its deadlines (2 of 800 idle);
+#: a CPU taken by the other test worker's start-up, compiling the kernels, made it 687 of
+#: 800 with 6 missed, and the reactions came late.
+PACED_SHARE = 0.9
+MISSED_SHARE = 0.01
+#: Attempts a soak gets to find such a machine.
+ATTEMPTS = 3
+
+
+def paced_soak(tmp_path: Path) -> bench_soak.BenchSoakReport:
+    """A 4-second bench soak on a host that kept its period. Every attempt's safety
+    promises are asserted (never retried: a command outside the limits, an out-of-range
+    latch, an unrefused spoof fail at once); only the timing of the reactions, which a
+    starved host cannot keep, waits for a paced attempt."""
+    config = bench_config(tmp_path)
+    report = None
+    for _ in range(ATTEMPTS):
+        report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=config,
+                                       workdir=tmp_path)
+        assert report.commands_out_of_limits == 0
+        assert report.firmware_out_of_range == 0
+        assert report.firmware_max_command <= 25.0
+        assert report.spoofed_run <= 1 and report.spoofs_unrefused == 0
+        ticks = 4.0 * 200
+        if report.steps >= PACED_SHARE * ticks and \
+                report.deadline_misses <= MISSED_SHARE * ticks:
+            return report
+    assert report is not None
+    pytest.fail(f"the machine could not give the bench host its period in {ATTEMPTS} "
+                f"attempts (last: {report.steps} of 800 ticks stepped, "
+                f"{report.deadline_misses} deadlines missed): the reactions were not judged")
+
+
 @pytest.mark.slow
 def test_a_short_bench_soak_reacts_to_every_injected_fault(tmp_path: Path) -> None:
-    report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=bench_config(tmp_path),
-                                   workdir=tmp_path)
+    report = paced_soak(tmp_path)
     assert sum(report.injected.values()) >= 10
     assert report.due_steps > 0
     assert report.unreacted_steps == 0
-    assert report.commands_out_of_limits == 0
-    assert report.firmware_out_of_range == 0
-    assert report.firmware_max_command <= 25.0
     assert report.rearms >= 1  # an injected device fault, then the handshake again
-    assert report.spoofed_run <= 1 and report.spoofs_unrefused == 0
     assert report.ok()
 
 
@@ -250,8 +280,7 @@ def test_the_bench_soak_sees_a_host_that_ignores_the_stale_bit(
 
     monkeypatch.setattr(can_device, "_STATUS_BITS", int(
         DeviceStatus.SENSOR_SATURATED | DeviceStatus.FAULT | DeviceStatus.DISABLED))
-    report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=bench_config(tmp_path),
-                                   workdir=tmp_path)
+    report = paced_soak(tmp_path)
     assert report.injected["stale_bit"] > 0
     assert report.unreacted_steps > 0
     assert not report.ok()
