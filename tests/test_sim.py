@@ -226,6 +226,8 @@ def test_compiled_sensors_read_as_their_numpy_form(seed: int, trials: int, m: in
     kernel.read_rows(table, sensor_of, noise_at, q, tau, pad, offsets, noise, out, saturated)
     for b in range(trials):
         values = (q[b, :m], q[b, m:], tau[b], pad[b])
+        counts = tuple(v.shape[0] for v in values)
+        assert kernel.sizes(m, n, pads) == dict(zip(kernel.NAMES, counts, strict=True))
         start, column, flag = 0, 0, False
         for model, value in zip(models, values, strict=True):
             k = value.shape[0]

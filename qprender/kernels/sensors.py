@@ -28,6 +28,8 @@ from ..arrays import FloatArray
 RESOLUTION, NOISE_STD, LOWER, UPPER = range(4)
 #: Rows of the sensor table, in the order of a trial's values.
 STROKE, POT, FORCE, FSR = range(4)
+#: The sensors' names, in that order.
+NAMES = ("stroke", "pot", "force", "fsr")
 #: A value without noise has this noise index.
 NO_NOISE = -1
 
@@ -89,6 +91,12 @@ def read_rows(sensors: FloatArray, sensor_of: Any, noise_at: Any, q: FloatArray,
     _read_rows(sensors, sensor_of, noise_at, q, tau, pads, offsets, noise, out, saturated)
 
 
+def sizes(m: int, n: int, pads: int) -> dict[str, int]:
+    """How many values each sensor (:data:`NAMES`, in order) reads in a trial of n input
+    joints, m actuators and ``pads`` pads."""
+    return dict(zip(NAMES, (m, n - m, m, pads), strict=True))
+
+
 def layout(m: int, n: int, pads: int, noisy: Sequence[bool]
            ) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
     """(sensor_of, noise_at, width) for a trial of n input joints, m actuators and ``pads``
@@ -96,12 +104,12 @@ def layout(m: int, n: int, pads: int, noisy: Sequence[bool]
     columns follow the values' order, a noiseless sensor taking none."""
     if len(noisy) != 4:
         raise ValueError(f"one flag per sensor (stroke, pot, force, fsr), got {len(noisy)}")
-    sizes = (m, n - m, m, pads)
+    counts = tuple(sizes(m, n, pads).values())
     sensor_of = np.concatenate([np.full(size, s, dtype=np.int64)
-                                for s, size in enumerate(sizes)])
+                                for s, size in enumerate(counts)])
     noise_at = np.full(sensor_of.shape[0], NO_NOISE, dtype=np.int64)
     where, width = 0, 0
-    for size, has_noise in zip(sizes, noisy, strict=True):
+    for size, has_noise in zip(counts, noisy, strict=True):
         if has_noise:
             noise_at[where:where + size] = np.arange(width, width + size)
             width += size

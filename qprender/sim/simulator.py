@@ -134,13 +134,13 @@ class Simulator(Device):
         from ..kernels import sensors as sensor_kernels
 
         self._read_rows = sensor_kernels.read_rows
-        names = ("stroke", "pot", "force", "fsr")  # the order of a trial's values
+        names = sensor_kernels.NAMES  # the order of a trial's values
         self._sensor_table = np.array([[self._sensors[k].resolution, self._sensors[k].noise_std,
                                         self._sensors[k].lower, self._sensors[k].upper]
                                        for k in names])
         self._sensor_of, self._noise_at, width = sensor_kernels.layout(
             kin.m, kin.n, kin.pads, tuple(self._sensors[k].noisy for k in names))
-        sizes = {"stroke": kin.m, "pot": kin.n - kin.m, "force": kin.m, "fsr": kin.pads}
+        sizes = sensor_kernels.sizes(kin.m, kin.n, kin.pads)
         offsets = []
         for name in names:
             try:

@@ -23,9 +23,8 @@ from ...errors import QPRenderError
 from ...outputs import write_text
 from ...resources import devices_dir
 from ..assembly import build_device
-from ..schemas.base import MAX_SECONDS
 from ..schemas.devices import CanDeviceSchema
-from .common import app, console, fail, load_run, output_file
+from .common import app, checked_duration, console, fail, load_run, output_file
 
 
 @app.command()
@@ -46,8 +45,7 @@ def emulate(
     import json
     import time
 
-    if duration is not None and not 0 < duration <= MAX_SECONDS:  # also NaN
-        raise fail(2, f"--duration: must be > 0 s and ≤ {MAX_SECONDS:g} s (got {duration!r})")
+    checked_duration(duration)
     cfg = load_run(config)
     spec = cfg.spec.device
     if not isinstance(spec, CanDeviceSchema) or spec.emulator is None or cfg.dbc is None:

@@ -16,6 +16,7 @@ from ...errors import OutputPathError
 from ...resources import default_config, resolve_config
 from ...yamlio import ConfigFileError
 from ..config import Run, load_config
+from ..schemas.base import MAX_SECONDS
 
 # Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
 # arguments prints the help instead of "Missing command."
@@ -49,6 +50,14 @@ def fail(code: int, message: str) -> typer.Exit:
     configuration; 1: a runtime fault)."""
     errors.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     return typer.Exit(code)
+
+
+def checked_duration(duration: float | None) -> float | None:
+    """``--duration`` held to the bound of ``control.duration`` (> 0 s, ≤ MAX_SECONDS; NaN
+    fails too), or a one-line error (exit 2)."""
+    if duration is not None and not 0 < duration <= MAX_SECONDS:
+        raise fail(2, f"--duration: must be > 0 s and ≤ {MAX_SECONDS:g} s (got {duration!r})")
+    return duration
 
 
 def load_run(path: Path | None) -> Run:

@@ -41,8 +41,7 @@ from ..assembly import build_controller, build_device
 from ..config import Run
 from ..log import RunLog
 from ..schemas import REGISTRIES
-from ..schemas.base import MAX_SECONDS
-from .common import app, console, fail, load_run, output_file
+from .common import app, checked_duration, console, fail, load_run, output_file
 
 
 def message_database(cfg: Run, device: Any) -> DatabaseIdentity | None:
@@ -138,10 +137,8 @@ def run(
     import time
 
     cfg = load_run(config)
+    duration = checked_duration(duration)
     if duration is not None:
-        if not 0 < duration <= MAX_SECONDS:  # the bound of control.duration (also NaN)
-            raise fail(2, f"--duration: must be > 0 s and ≤ {MAX_SECONDS:g} s (got "
-                          f"{duration!r})")
         if round(duration / cfg.dt) < 1:
             raise fail(2, f"--duration: {duration!r} s is shorter than one period "
                           f"({cfg.dt:g} s)")
