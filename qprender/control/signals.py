@@ -54,6 +54,7 @@ class StopSignals:
             only its report, so that a signal arriving then cannot change its exit status
             (seen: a run that had latched the safe state by itself, killed by a late SIGHUP
             while printing why, exited −1 instead of 1).
+        consequence: what the forced exit's line says follows from it.
 
     Attributes:
         received: the first stop signal received (``None`` when none came).
@@ -62,10 +63,12 @@ class StopSignals:
     """
 
     def __init__(self, hard_deadline: float | None = HARD_DEADLINE,
-                 late: Literal["restore", "ignore"] = "restore") -> None:
+                 late: Literal["restore", "ignore"] = "restore",
+                 consequence: str = "the device's watchdog stops the actuators") -> None:
         if late not in ("restore", "ignore"):
             raise ValueError(f"late: 'restore' or 'ignore' (got {late!r})")
         self.late = late
+        self.consequence = consequence
         self.received: signal.Signals | None = None
         self.ignored = 0
         self.hard_deadline = hard_deadline
@@ -100,8 +103,7 @@ class StopSignals:
             if deadline is not None and time.monotonic() >= deadline:
                 name = self.received.name if self.received is not None else "a stop signal"
                 os.write(2, f"error: the shutdown after {name} did not end within its "
-                            "deadline: exiting (the device's watchdog stops the actuators)\n"
-                         .encode())
+                            f"deadline: exiting ({self.consequence})\n".encode())
                 os._exit(EXIT_HARD_DEADLINE)
 
     def __enter__(self) -> StopSignals:

@@ -21,14 +21,18 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from ...control.signals import StopSignals
 from ...resources import resolve_config
 from ...yamlio import ConfigFileError
-from .common import Force, app, console, fail, output_folder
+from .common import Force, app, console, errors, fail, output_folder
 
 #: The files a study writes besides its figures (:func:`qprender.app.study.report.write`):
 #: a folder holding one of them holds a study already, which ``--out`` keeps without
 #: ``--force``.
 STUDY_FILES = ("summary.md", "metrics.csv", "metrics.parquet", "ttests.csv", "sweep.csv")
+#: Seconds from a stop signal to the forced exit (a second signal: 2 s). The trials in flight
+#: end first when they run in this process (``--jobs 1``); every finished trial is kept.
+STOP_DEADLINE = 120.0
 
 
 class StudyBackend(str, enum.Enum):
@@ -56,15 +60,27 @@ def study(
     out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
         "qprender-study"),
     force: Force = False,
+    fresh: Annotated[bool, typer.Option(
+        "--fresh", help="run every trial again: forget those OUT/trials/ keeps from an "
+                        "earlier run")] = False,
 ) -> None:
     """Reproduce the paper's experiments in simulation: virtual grasping and trajectory
-    tracking over simulated subjects, a stiffness sweep, paired t-tests and figures."""
+    tracking over simulated subjects, a stiffness sweep, paired t-tests and figures.
+
+    Every finished trial is kept in OUT/trials/ as it ends. Ctrl-C (or SIGTERM) stops the
+    study after the trials in flight, with a partial report (metrics.csv of the finished
+    trials, summary.md marked partial); running the same command again resumes, and a
+    changed configuration runs again only the trials it changes."""
     if scheduler is None:  # local processes: at most one per core
         jobs, note = worker_count(jobs, cpu_count())
     else:  # a cluster's workers are its own
         jobs, note = worker_count(jobs, max(jobs, 1))
-    output_folder(out, "--out", STUDY_FILES, force)  # before the trials, even the imports
-    from ..study import load_study, run_study, tasks
+    from ..study.store import TrialStore
+
+    store = TrialStore(out)
+    # before the trials, even the imports: a partial report is this command's to replace
+    output_folder(out, "--out", () if store.partial else STUDY_FILES, force)
+    from ..study import StudyStopped, load_study, run_study, tasks, trial_keys
 
     if scheduler is not None and backend is not StudyBackend.DASK:
         raise fail(2, "--scheduler: a Dask scheduler needs --backend dask")
@@ -77,18 +93,29 @@ def study(
         spec = spec.with_subjects(subjects)
     if cycles is not None:
         spec = spec.with_cycles(cycles)
-    total = len(tasks(spec))
+    todo = tasks(spec)
+    total = len(todo)
+    stored = 0 if fresh else store.count(trial_keys(spec, todo))
     dask = backend is StudyBackend.DASK
     unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
     if note:
         console.print(note, highlight=False)
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
                   f"{jobs} {unit} ({backend_name})", highlight=False)
-    every_tenth = ProgressLines(total)  # a log that is not a terminal: a line per 10 %
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=console,
-                  transient=True) as progress:
-        bar = progress.add_task("trials", total=total)
+    if stored == total:
+        console.print(f"all {total} trials already done (kept in {store.folder}/): "
+                      "writing the report", highlight=False)
+    elif stored:
+        console.print(f"resuming: {stored} of {total} trials already done (kept in "
+                      f"{store.folder}/); running the {total - stored} left", highlight=False)
+    # a log that is not a terminal: a line per 10 %
+    every_tenth = ProgressLines(total, already=stored)
+    signals = StopSignals(hard_deadline=STOP_DEADLINE, late="ignore",
+                          consequence="the finished trials are kept; rerun to resume")
+    with signals, Progress(TextColumn("{task.description}"), BarColumn(),
+                           MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                           console=console, transient=True) as progress:
+        bar = progress.add_task("trials", total=total, completed=stored)
 
         def advance(done: int, _n: int) -> None:
             progress.update(bar, completed=done)
@@ -98,9 +125,19 @@ def study(
                     console.print(line, highlight=False)
 
         try:
-            result = run_study(spec, out, jobs, backend_name, scheduler, progress=advance)
+            result = run_study(spec, out, jobs, backend_name, scheduler, progress=advance,
+                               stop=signals.requested, resume=not fresh)
         except RuntimeError as exc:
             raise fail(2, str(exc)) from None
+        except StudyStopped as stopped:
+            received = signals.received
+            assert received is not None
+            done = len(stopped.trials)
+            errors.print(f"stopped by {received.name}: {done} of {stopped.total} trials "
+                         f"done, kept in {store.folder}/; wrote a partial report to {out}/ "
+                         "(summary.md, metrics.csv). Run the same command again to resume.",
+                         highlight=False)
+            raise typer.Exit(128 + int(received)) from None
     console.print(_study_digest(result["rows"]))
     lines = len((out / "summary.md").read_text(encoding="utf-8").splitlines())
     console.print(f"wrote {out}/: summary.md ({lines} lines: every metric, the t-tests, the "
@@ -110,13 +147,16 @@ def study(
 
 class ProgressLines:
     """One line per tenth of the trials, for a log that is not a terminal (where the bar
-    is not drawn): ``trials 36/352 (10 %), 1 min 4 s elapsed, about 9 min 38 s left``."""
+    is not drawn): ``trials 36/352 (10 %), 1 min 4 s elapsed, about 9 min 38 s left``.
+    ``already`` trials were done before (a resumed study): the time left is estimated
+    from the pace of the others."""
 
     def __init__(self, total: int, steps: int = 10,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, already: int = 0) -> None:
         self.total, self.steps, self.clock = total, steps, clock
+        self.already = already
         self.start = clock()
-        self._said = 0
+        self._said = already * steps // max(total, 1)
 
     def line(self, done: int) -> str:
         """The line to print after ``done`` trials, or "" (not a new tenth yet)."""
@@ -125,7 +165,8 @@ class ProgressLines:
             return ""
         self._said = tenth
         elapsed = self.clock() - self.start
-        left = elapsed * (self.total - done) / done if done else float("nan")
+        ran = done - self.already
+        left = elapsed * (self.total - done) / ran if ran > 0 else float("nan")
         tail = f", about {_duration(left)} left" if done < self.total else ""
         return (f"trials {done}/{self.total} ({100 * done // max(self.total, 1)} %), "
                 f"{_duration(elapsed)} elapsed{tail}")

@@ -11,26 +11,63 @@ from .conditions import CONDITIONS
 from .config import Study, StudyConfig, load_study
 from .metrics import paired_t, rms_ratio
 from .reachable import reachable_set
-from .results import PairedTest, ReachableSet, StudyResult, Task, TaskResult, Trace, Trajectory
-from .runner import compute_study, run_tasks, tasks
+from .results import (
+    PairedTest,
+    ReachableSet,
+    StudyResult,
+    Task,
+    TaskResult,
+    Trace,
+    Trajectory,
+    rows,
+)
+from .runner import StudyStopped, compute_study, run_tasks, tasks, trial_keys
 from .settings import Settings
+from .store import TrialStore
 from .subjects import Population, Subject, sample_subjects
 
 
 def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
               scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[int, int], None] | None = None,
+              stop: Callable[[], bool] | None = None, resume: bool = True) -> dict[str, Any]:
     """Run every trial of ``study`` and compute its statistics
     (:func:`~qprender.app.study.runner.compute_study`), then write tables, figures and the
-    summary to ``out`` (:func:`~qprender.app.study.report.write`)."""
-    from .report import write
+    summary to ``out`` (:func:`~qprender.app.study.report.write`).
 
-    return write(compute_study(study, jobs, backend, scheduler, progress), out)
+    Each finished trial is stored in ``out/trials/`` as it ends
+    (:class:`~qprender.app.study.store.TrialStore`); trials stored there by an earlier run
+    of the same study (same trial, same inputs, same code) are taken, not run again.
+
+    Args:
+        stop: asked after each trial; once true, the study writes a partial report (the
+            finished trials' metrics.csv and a summary.md marked partial) and raises
+            :class:`~qprender.app.study.runner.StudyStopped`.
+        resume: ``False`` forgets the stored trials first and runs every trial.
+
+    Raises:
+        StudyStopped: ``stop()`` turned true before the last trial ended (the partial
+            report is written).
+    """
+    from .report import write, write_partial
+
+    store = TrialStore(out)
+    if not resume:
+        store.clear()
+    try:
+        result = compute_study(study, jobs, backend, scheduler, progress, store, stop)
+    except StudyStopped as stopped:
+        write_partial(study, rows(stopped.trials), stopped.total, out)
+        store.mark_partial(True)
+        raise
+    summary = write(result, out)
+    store.mark_partial(False)
+    return summary
 
 
 __all__ = [
     "CONDITIONS", "PairedTest", "Population", "ReachableSet", "Settings", "Study",
-    "StudyConfig", "StudyResult", "Subject", "Task", "TaskResult", "Trace", "Trajectory",
-    "compute_study", "load_study", "paired_t", "reachable_set", "rms_ratio", "run_study",
-    "run_tasks", "sample_subjects", "tasks",
+    "StudyConfig", "StudyResult", "StudyStopped", "Subject", "Task", "TaskResult", "Trace",
+    "Trajectory", "TrialStore", "compute_study", "load_study", "paired_t", "reachable_set",
+    "rms_ratio", "run_study", "run_tasks", "sample_subjects", "tasks", "trial_keys",
 ]

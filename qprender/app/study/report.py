@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from .results import (
     by_condition,
 )
 from .results import rows as rows  # the table of trials, re-exported where it was
+
+if TYPE_CHECKING:
+    from .config import Study
 
 
 def _identification_lines(table: list[dict[str, Any]], experiment: str,
@@ -90,6 +93,41 @@ def _fmt(values: list[float], scale: float = 1.0, digits: int = 3) -> str:
     v = np.asarray(values) * scale
     return f"{np.mean(v):.{digits}g} ± {np.std(v, ddof=1):.{digits}g}" if v.size > 1 else (
         f"{np.mean(v):.{digits}g}")
+
+
+#: The figures a complete report may draw (the tracking ones per trajectory): a partial
+#: report removes those of an earlier complete one, so the folder never mixes the two.
+FIGURES = ("grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachable.png",
+           *(f"tracking_{name}_{kind}.png" for name in ("inside", "beyond")
+             for kind in ("errors", "traces")), "sweep.png")
+#: The tables of a complete report besides metrics.csv and summary.md.
+TABLES = ("metrics.parquet", "ttests.csv", "sweep.csv")
+
+
+def write_partial(study: Study, table: list[dict[str, Any]], total: int,
+                  out: Path) -> None:
+    """The report of a stopped study: metrics.csv of the trials that finished, and a
+    summary.md that says it is partial and how to resume. The tables and figures of a
+    complete report (they need every trial) are not written, and those of an earlier
+    complete report in ``out`` are removed."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name in (*TABLES, *FIGURES):
+        (out / name).unlink(missing_ok=True)
+    (out / "metrics.csv").unlink(missing_ok=True)
+    write_csv(out / "metrics.csv", table)
+    done = len(table)
+    md = [f"# Study: {study.path.name} (PARTIAL: {done} of {total} trials)", "",
+          f"This study was stopped before all its trials had run. `metrics.csv` holds the "
+          f"{done} that finished; the statistics, the t-tests and the figures need them "
+          "all, and are not here. The finished trials are kept in `trials/`: running the "
+          f"same command again resumes, running only the {total - done} left.", "",
+          "| experiment | condition | trials finished |", "|---|---|---|"]
+    counts: dict[tuple[str, str], int] = {}
+    for row in table:
+        key = (row["experiment"], row["condition"])
+        counts[key] = counts.get(key, 0) + 1
+    md += [f"| {e} | {c} | {n} |" for (e, c), n in counts.items()]
+    write_text(out / "summary.md", "\n".join(md) + "\n")
 
 
 #: A section of the summary: its markdown lines, and what it adds to the returned summary.

@@ -8,7 +8,10 @@ a Dask cluster (a local one unless a scheduler address is given).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import os
+import signal
+import warnings
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import replace
 from functools import partial
 from typing import Any
@@ -16,14 +19,17 @@ from typing import Any
 import numpy as np
 
 from ...arrays import FloatArray
+from ...device_description import DeviceFile
 from ...scenarios import Scenario, TrajectoryTracking
 from ...sim import FingerModel
+from ...yamlio import validate_file
 from ..config import BuildContext
 from .analysis import study_tests
 from .config import Study
 from .experiment import finger_modules, simulate, trace_metrics
 from .reachable import reachable_set
 from .results import ReachableSet, StudyResult, Task, TaskResult, Trajectory, rows
+from .store import TrialStore, trial_key
 from .subjects import sample_hand
 
 
@@ -114,6 +120,41 @@ def _scenario(study: Study, task: Task,
     return track, period * cycles, 0.0
 
 
+def trial_inputs(study: Study, task: Task, centers: dict[str, tuple[FloatArray, FloatArray]],
+                 device: Any) -> dict[str, Any]:
+    """Everything the numbers of ``task`` depend on besides the code (the key of its stored
+    result, :func:`~qprender.app.study.store.trial_key`): the task, its subject's fingers,
+    its condition, its scenario, the shared settings and ``device`` (the device
+    description as validated)."""
+    s = study.spec
+    modules = finger_modules(study.device.kinematics)
+    scenario: Any
+    if task.experiment in ("grasp", "cycle"):
+        section = s.grasp if task.experiment == "grasp" else s.cycle
+        assert section is not None
+        scenario = section.model_dump(exclude={"conditions"})
+    else:
+        assert s.tracking is not None
+        cycles = s.tracking.cycles if task.experiment == "tracking" else (
+            s.sweep.cycles if s.sweep is not None else 1)
+        scenario = {"center": centers[task.trajectory][0],
+                    "amplitude": centers[task.trajectory][1], "period": s.tracking.period,
+                    "cycles": cycles}
+    return {"task": task, "keep_trace": task.keep_trace, "device": device,
+            "subjects": sample_hand(s.population.build(), s.seed, task.subject, len(modules),
+                                    modules[0].n),
+            "condition": study.conditions.get(task.condition), "scenario": scenario,
+            "settings": replace(study.settings, stiffness=task.stiffness)}
+
+
+def trial_keys(study: Study, todo: Sequence[Task],
+               centers: dict[str, tuple[FloatArray, FloatArray]] | None = None) -> list[str]:
+    """The store's key of each task (:func:`~qprender.app.study.store.trial_key`)."""
+    centers = trajectories(study) if centers is None else centers
+    device = validate_file(DeviceFile, study.device_path).model_dump(mode="json")
+    return [trial_key(trial_inputs(study, t, centers, device)) for t in todo]
+
+
 def run_task(study: Study, task: Task,
              centers: dict[str, tuple[FloatArray, FloatArray]]) -> TaskResult:
     """Run one trial and measure it (a top-level function: it is sent to workers)."""
@@ -128,13 +169,42 @@ def run_task(study: Study, task: Task,
                       trace if task.keep_trace else None)
 
 
+def _worker_task(study: Study, task: Task, centers: dict[str, tuple[FloatArray, FloatArray]],
+                 index: int, parent: int) -> tuple[int, TaskResult]:
+    """:func:`run_task` in a worker process, which leaves Ctrl-C to the study's own
+    process: a terminal's SIGINT reaches every process of its group, and a worker that
+    died of it would lose its trial instead of letting the parent stop in order."""
+    if os.getpid() != parent:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return index, run_task(study, task, centers)
+
+
+class StudyStopped(Exception):
+    """A stop was asked for before every trial had run.
+
+    Attributes:
+        trials: the trials that had finished (stored or run), in task order.
+        total: how many trials the study has.
+    """
+
+    def __init__(self, trials: list[TaskResult], total: int) -> None:
+        super().__init__(f"stopped after {len(trials)} of {total} trials")
+        self.trials, self.total = trials, total
+
+
 def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
                   scheduler: str | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> StudyResult:
+                  progress: Callable[[int, int], None] | None = None,
+                  store: TrialStore | None = None,
+                  stop: Callable[[], bool] | None = None) -> StudyResult:
     """Run every trial of ``study`` (as :func:`run_tasks`) and compute all that the report
     shows: the table of trials, the tracking trajectories with their distance from the
-    holdable curve, that curve, and every paired test (adjusted over the study)."""
-    trials = run_tasks(study, tasks(study), jobs, backend, scheduler, progress)
+    holdable curve, that curve, and every paired test (adjusted over the study).
+
+    Raises:
+        StudyStopped: ``stop()`` turned true before the last trial ended.
+    """
+    trials = run_tasks(study, tasks(study), jobs, backend, scheduler, progress, store, stop)
     table = rows(trials)
     curve = nominal_reachable(study) if study.spec.tracking is not None else None
     paths: dict[str, Trajectory] = {}
@@ -148,39 +218,89 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
 
 def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = "joblib",
               scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None) -> list[TaskResult]:
+              progress: Callable[[int, int], None] | None = None,
+              store: TrialStore | None = None,
+              stop: Callable[[], bool] | None = None) -> list[TaskResult]:
     """Run tasks with joblib (``jobs`` processes) or on a Dask cluster; results in task
-    order."""
+    order.
+
+    Args:
+        progress: called with (trials done, all trials) after each trial, and once before
+            the first with the trials taken from ``store``.
+        store: trials it holds are taken from it, not run; each trial run is stored in it
+            as it ends.
+        stop: asked after each trial; once true, no further trial is waited for (those
+            in flight are cancelled) and :class:`StudyStopped` is raised.
+
+    Raises:
+        StudyStopped: ``stop()`` turned true before the last trial ended.
+    """
     centers = trajectories(study)
+    keys = trial_keys(study, todo, centers) if store is not None else []
+    done: dict[int, TaskResult] = {}
+    if store is not None:
+        for i, key in enumerate(keys):
+            stored = store.load(key)
+            if stored is not None:
+                done[i] = stored
+    if progress is not None:
+        progress(len(done), len(todo))
+    left = [i for i in range(len(todo)) if i not in done]
     if backend == "joblib":
-        return _run_joblib(study, todo, jobs, centers, progress)
-    if backend == "dask":
-        return _run_dask(study, todo, jobs, scheduler, centers, progress)
-    raise ValueError(f"unknown backend {backend!r}: joblib or dask")
+        finished = _run_joblib(study, todo, left, jobs, centers)
+    elif backend == "dask":
+        finished = _run_dask(study, todo, left, jobs, scheduler, centers)
+    else:
+        raise ValueError(f"unknown backend {backend!r}: joblib or dask")
+    stopped = False
+    try:
+        for i, result in finished:
+            done[i] = result
+            if store is not None:
+                store.save(keys[i], result)
+            if progress is not None:
+                progress(len(done), len(todo))
+            if stop is not None and stop() and len(done) < len(todo):
+                stopped = True
+                break
+    finally:
+        with warnings.catch_warnings():  # joblib warns of the trials it cancels
+            warnings.simplefilter("ignore", UserWarning)
+            finished.close()
+    if stopped or (stop is not None and stop() and len(done) < len(todo)):
+        raise StudyStopped([done[i] for i in sorted(done)], len(todo))
+    return [done[i] for i in range(len(todo))]
 
 
-def _run_joblib(study: Study, todo: Sequence[Task], jobs: int,
-                centers: dict[str, Any],
-                progress: Callable[[int, int], None] | None) -> list[TaskResult]:
+def _run_joblib(study: Study, todo: Sequence[Task], left: Sequence[int], jobs: int,
+                centers: dict[str, Any]) -> Generator[tuple[int, TaskResult], None, None]:
+    """(index, result) of each task of ``left`` as it ends; closing the generator cancels
+    the rest."""
     from joblib import Parallel, delayed
 
-    out: list[TaskResult] = []
-    parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator")
-    for i, r in enumerate(parallel(delayed(run_task)(study, t, centers) for t in todo)):
-        out.append(r)
-        if progress is not None:
-            progress(i + 1, len(todo))
-    return out
+    if not left:
+        return
+    parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
+    results = parallel(delayed(_worker_task)(study, todo[i], centers, i, os.getpid())
+                       for i in left)
+    try:
+        yield from results
+    finally:
+        results.close()
 
 
-def _run_dask(study: Study, todo: Sequence[Task], jobs: int, scheduler: str | None,
-              centers: dict[str, Any],
-              progress: Callable[[int, int], None] | None) -> list[TaskResult]:
+def _run_dask(study: Study, todo: Sequence[Task], left: Sequence[int], jobs: int,
+              scheduler: str | None, centers: dict[str, Any]
+              ) -> Generator[tuple[int, TaskResult], None, None]:
+    """(index, result) of each task of ``left`` as it ends, on a Dask cluster (a local one
+    unless ``scheduler`` names one); closing the generator cancels the rest."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
         raise RuntimeError("the dask backend needs the optional extra: pip install "
                            "'qprender[dask]'") from exc
+    if not left:
+        return
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1,
@@ -189,16 +309,12 @@ def _run_dask(study: Study, todo: Sequence[Task], jobs: int, scheduler: str | No
     else:
         client = Client(scheduler)
     try:
-        futures = [client.submit(run_task, study, t, centers, pure=False) for t in todo]
-        index = {f.key: i for i, f in enumerate(futures)}
-        results: list[TaskResult | None] = [None] * len(futures)
-        for done, future in enumerate(as_completed(futures)):
-            results[index[future.key]] = future.result()
-            if progress is not None:
-                progress(done + 1, len(todo))
+        futures = [client.submit(run_task, study, todo[i], centers, pure=False) for i in left]
+        index = {f.key: i for f, i in zip(futures, left, strict=True)}
+        for future in as_completed(futures):
+            yield index[future.key], future.result()
     finally:
+        client.cancel(futures)
         client.close()
         if cluster is not None:
             cluster.close()
-    assert all(r is not None for r in results)
-    return [r for r in results if r is not None]
