@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from collections import defaultdict
 
 import pytest
@@ -91,6 +92,20 @@ def no_leaked_virtual_buses():  # type: ignore[no-untyped-def]
     yield
     leaked = set(virtual.channels) - before
     assert not leaked, f"virtual CAN buses left open: {sorted(leaked)}"
+
+
+@pytest.fixture(autouse=True)
+def stop_signals_taken():  # type: ignore[no-untyped-def]
+    """Every test starts with the stop signals taken, as in a terminal's process, so that
+    the children it starts and signals take them too: an ignored signal passes to a child
+    through ``exec``, and qprender keeps a signal ignored by whoever started it (``nohup``).
+    Left ignored here by a CLI test run in this process (a run leaves its stop signals
+    ignored as it ends), or by how the tests were started (a shell's ``&``)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is signal.SIG_IGN:
+            signal.signal(sig, signal.default_int_handler if sig is signal.SIGINT
+                          else signal.SIG_DFL)
+    yield
 
 
 def record_deviation(solver: str, value: float) -> None:

@@ -57,6 +57,40 @@ def test_a_signal_sets_the_flag_and_never_raises(first: signal.Signals,
     assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
 
 
+IGNORED_AT_START = """
+import os, signal
+from qprender.control.signals import StopSignals
+stops = StopSignals(hard_deadline=None, late="ignore")
+with stops:
+    os.kill(os.getpid(), signal.SIGHUP)
+    assert not stops.requested(), "SIGHUP, ignored by nohup, stopped the block"
+    os.kill(os.getpid(), signal.SIGTERM)
+    assert stops.received is signal.SIGTERM, "SIGTERM did not stop the block"
+again = StopSignals(hard_deadline=None)
+with again:
+    os.kill(os.getpid(), signal.SIGINT)
+    assert again.received is signal.SIGINT, "SIGINT, left ignored by the first, not taken"
+print("ok")
+"""
+
+
+def test_a_signal_ignored_by_whoever_started_the_process_stays_ignored() -> None:
+    """``nohup`` ignores SIGHUP: a run or a study under it goes on when its terminal
+    closes, and the other stop signals still stop it; a signal that an earlier block left
+    ignored as it ended is taken by the next (a second study from the same Python).
+    Failed first: the handler was installed over the inherited SIG_IGN, and the hang-up
+    stopped the block."""
+    import subprocess
+    import sys
+
+    def nohup() -> None:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    done = subprocess.run([sys.executable, "-c", IGNORED_AT_START], capture_output=True,
+                          text=True, timeout=60, preexec_fn=nohup)
+    assert done.returncode == 0 and done.stdout == "ok\n", done.stderr
+
+
 def test_a_quiet_run_restores_the_handlers() -> None:
     before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
     with StopSignals(hard_deadline=None) as stops:
@@ -74,6 +108,17 @@ def test_a_command_ignores_stop_signals_after_its_block() -> None:
     assert all(signal.getsignal(sig) is signal.SIG_IGN for sig in STOP_SIGNALS)
     with pytest.raises(ValueError, match="late"):
         StopSignals(late="forget")  # type: ignore[arg-type]
+
+
+def test_a_call_gives_the_handlers_back_even_after_a_stop_signal() -> None:
+    """late="return" (qprender.app.run): the caller's process goes on after the signal
+    that ended the loop, and its own Ctrl-C must work again. Failed first: the signals
+    stayed ignored, and a notebook could no longer be interrupted."""
+    before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    with StopSignals(hard_deadline=None, late="return") as stops:
+        os.kill(os.getpid(), signal.SIGINT)
+    assert stops.received is signal.SIGINT
+    assert {sig: signal.getsignal(sig) for sig in STOP_SIGNALS} == before
 
 
 def test_a_signal_inside_a_virtual_bus_read_interrupts_nothing() -> None:

@@ -36,14 +36,23 @@ SECOND_SIGNAL_DEADLINE = 2.0
 EXIT_HARD_DEADLINE = 3
 #: How often the forced exit's thread looks at the deadline [s].
 WATCH_PERIOD = 0.05
+#: The stop signals whoever started this process ignored (``nohup``: SIGHUP), as they were
+#: when this module was first imported: no block takes them. (One that a block left ignored
+#: as it ended is taken by the next.)
+INHERITED_IGNORED = frozenset(sig for sig in STOP_SIGNALS
+                              if signal.getsignal(sig) is signal.SIG_IGN)
 
 
 class StopSignals:
     """A context manager that installs the handlers and restores the previous ones on exit
-    (after a stop signal the stop signals stay ignored: the process is ending, and a late
-    signal must not change how).
+    (after a stop signal the stop signals stay ignored, unless ``late="return"``: the
+    process is ending, and a late signal must not change how).
 
-    Outside the main thread Python allows no handlers: nothing is installed there.
+    Outside the main thread Python allows no handlers: nothing is installed there. A
+    signal that whoever started the process ignored stays ignored (the Unix convention:
+    ``nohup`` ignores SIGHUP, a non-interactive shell's ``&`` SIGINT), so a study started
+    with ``nohup`` does not stop when its terminal closes; one that an earlier block of
+    this process left ignored is taken again.
 
     Args:
         hard_deadline: seconds from the first signal to the forced exit (``None``: none;
@@ -53,7 +62,9 @@ class StopSignals:
             process); ``"ignore"`` ignores it, for a command whose work after the block is
             only its report, so that a signal arriving then cannot change its exit status
             (seen: a run that had latched the safe state by itself, killed by a late SIGHUP
-            while printing why, exited −1 instead of 1).
+            while printing why, exited −1 instead of 1). ``"return"`` gives them back
+            even after a stop signal, for a call that returns to its caller
+            (:func:`qprender.app.run` in a notebook, whose Ctrl-C must work again).
         consequence: what the forced exit's line says follows from it.
 
     Attributes:
@@ -63,10 +74,10 @@ class StopSignals:
     """
 
     def __init__(self, hard_deadline: float | None = HARD_DEADLINE,
-                 late: Literal["restore", "ignore"] = "restore",
+                 late: Literal["restore", "ignore", "return"] = "restore",
                  consequence: str = "the device's watchdog stops the actuators") -> None:
-        if late not in ("restore", "ignore"):
-            raise ValueError(f"late: 'restore' or 'ignore' (got {late!r})")
+        if late not in ("restore", "ignore", "return"):
+            raise ValueError(f"late: 'restore', 'ignore' or 'return' (got {late!r})")
         self.late = late
         self.consequence = consequence
         self.received: signal.Signals | None = None
@@ -112,13 +123,15 @@ class StopSignals:
                 threading.Thread(target=self._watch, name="qprender-stop-deadline",
                                  daemon=True).start()
             for sig in STOP_SIGNALS:
+                if sig in INHERITED_IGNORED:
+                    continue  # ignored by whoever started us (nohup, a shell's `&`): kept
                 self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self._done.set()  # the block this guarded has ended: no forced exit
-        if self.received is not None or self.late == "ignore":
+        if self.late != "return" and (self.received is not None or self.late == "ignore"):
             # the process is on its way out: a late signal must neither interrupt nor kill
             # it (changing its exit code); ignored at the OS level, which also lasts
             # through the interpreter's shutdown
