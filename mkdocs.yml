@@ -60,5 +60,5 @@ nav:
       - Solvers: api/solvers.md
       - Devices and kinematics: api/devices.md
       - The control loop: api/control.md
-      - Configuration, registries, logs: api/application.md
+      - One call, configuration, registries, logs: api/application.md
   - Changelog: changelog.md

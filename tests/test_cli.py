@@ -134,7 +134,7 @@ def test_sigterm_sends_zero_force_before_the_bus_closes(monkeypatch: pytest.Monk
 
     import can
 
-    from qprender.app.cli import run as cli
+    from qprender.app import entry as cli
     from qprender.can import Protocol
     from qprender.can.device import open_bus
 

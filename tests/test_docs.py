@@ -150,15 +150,23 @@ def test_a_failing_block_fails_the_test(tmp_path: Path) -> None:
     assert "exit 2" in failures[3] and "strategy.name" in failures[3]
 
 
-def test_the_snippet_of_docs_control_loop_runs() -> None:
+def test_the_snippets_of_docs_control_loop_run(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one call (its result) and the loop of one's own (its summary of 2000 steps),
+    in a folder of their own (the one call writes a log)."""
+    from qprender.app import RunResult
+
+    monkeypatch.chdir(tmp_path)
     text = (ROOT / "docs" / "control-loop.md").read_text(encoding="utf-8")
     blocks = text.split("```python\n")[1:]
-    assert blocks, "docs/control-loop.md has no python snippet"
-    for block in blocks:
-        namespace: dict[str, object] = {}
-        exec(compile(block.split("```")[0], "docs/control-loop.md", "exec"), namespace)
-        summary = namespace["summary"]
-        assert isinstance(summary, RunSummary) and summary.steps == 2000
+    assert len(blocks) == 2, "docs/control-loop.md: the one call and the loop's parts"
+    one_call: dict[str, object] = {}
+    exec(compile(blocks[0].split("```")[0], "docs/control-loop.md", "exec"), one_call)
+    assert isinstance(one_call["result"], RunResult) and (tmp_path / "grasp.mcap").is_file()
+    parts: dict[str, object] = {}
+    exec(compile(blocks[1].split("```")[0], "docs/control-loop.md", "exec"), parts)
+    summary = parts["summary"]
+    assert isinstance(summary, RunSummary) and summary.steps == 2000
 
 
 #: ``test_x.py::test_name`` in a page, and ``::test_name`` after it (the same file)

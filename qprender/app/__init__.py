@@ -1,15 +1,20 @@
 """The application around the rendering core: run configurations and their schemas
 (:mod:`.config`), what a configuration assembles (:mod:`.assembly`), the ``qprender``
 command (:mod:`.cli`, one module per command group), the MCAP log (:mod:`.log`), its
-figures (:mod:`.plots`) and the simulated study (:mod:`.study`).
+figures (:mod:`.plots`), the simulated study (:mod:`.study`) and one call for each
+from Python (:mod:`.entry`).
 
 Importing :mod:`qprender` does not import this package (it needs pydantic, yaml, typer,
-rich and mcap). Its entry point for Python users is :func:`load_config`::
+rich and mcap). Its entry points for Python users are :func:`run` and :func:`run_study`,
+and :func:`load_config` to read a configuration and change it first::
 
-    from qprender.app import load_config
-    run = load_config("devices/index_finger/configs/grasp-force-space.yaml")
+    import qprender.app
+
+    result = qprender.app.run("index_finger/grasp-force-space", duration=2.0)
+    print(result.summary.torque_error_overall())
 """
 
 from .config import Run, load_config
+from .entry import RunResult, StudyReport, run, run_study
 
-__all__ = ["Run", "load_config"]
+__all__ = ["Run", "RunResult", "StudyReport", "load_config", "run", "run_study"]

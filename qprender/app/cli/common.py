@@ -16,7 +16,7 @@ from ...errors import OutputPathError
 from ...resources import default_config, resolve_config
 from ...yamlio import ConfigFileError
 from ..config import Run, load_config
-from ..schemas.base import MAX_SECONDS
+from ..entry import check_duration
 
 # Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
 # arguments prints the help instead of "Missing command."
@@ -52,11 +52,14 @@ def fail(code: int, message: str) -> typer.Exit:
     return typer.Exit(code)
 
 
-def checked_duration(duration: float | None) -> float | None:
-    """``--duration`` held to the bound of ``control.duration`` (> 0 s, ≤ MAX_SECONDS; NaN
-    fails too), or a one-line error (exit 2)."""
-    if duration is not None and not 0 < duration <= MAX_SECONDS:
-        raise fail(2, f"--duration: must be > 0 s and ≤ {MAX_SECONDS:g} s (got {duration!r})")
+def checked_duration(duration: float | None, dt: float | None = None) -> float | None:
+    """``--duration`` held to the bound of ``control.duration`` and, given the period
+    ``dt``, to one period at least (:func:`qprender.app.entry.check_duration`), or a
+    one-line error (exit 2)."""
+    try:
+        check_duration(duration, dt, "--duration")
+    except ValueError as exc:
+        raise fail(2, str(exc)) from None
     return duration
 
 

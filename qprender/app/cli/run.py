@@ -3,12 +3,10 @@ show what is installed, start from a shipped one."""
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
-from contextlib import ExitStack
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.markup import escape
@@ -16,14 +14,11 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from ... import __version__
-from ...can.calibration import CalibrationError, description_hash
-from ...can.device import CanDevice
-from ...can.protocol import DatabaseIdentity, Protocol
-from ...control import Controller, Fault, MonotonicClock, SafetyMode
-from ...control.runner import RunStats, run_realtime, run_simulated
-from ...control.scheduling import SchedulingError, scheduled
+from ...can.calibration import CalibrationError
+from ...control import Controller, Fault
+from ...control.runner import RunStats
+from ...control.scheduling import SchedulingError
 from ...control.signals import StopSignals
-from ...control.summary import RunSummary
 from ...device_description import shipped_devices
 from ...errors import QPRenderError
 from ...registry import BUILT_IN
@@ -35,44 +30,16 @@ from ...resources import (
     shipped_configs,
 )
 from ...solvers import available_solvers
-from ...stiffness import identification
 from ...yamlio import ConfigFileError, is_study, read_yaml
-from ..assembly import build_controller, build_device
+from .. import entry
 from ..config import Run
 from ..log import RunLog
 from ..schemas import REGISTRIES
 from .common import app, checked_duration, console, fail, load_run, output_file
 
 
-def message_database(cfg: Run, device: Any) -> DatabaseIdentity | None:
-    """The identity of the CAN message database the run speaks (``None`` off CAN)."""
-    protocol = getattr(device, "protocol", None)
-    if isinstance(protocol, Protocol):
-        return protocol.identity
-    return None if cfg.dbc is None else Protocol(cfg.dbc).identity
-
-
-def provenance(cfg: Run, device: Any) -> dict[str, Any]:
-    """What else decides a run besides its config: the device description, the CAN message
-    database and the calibration applied (their SHA-256 enter the log's config hash) and
-    the version."""
-    calibration = getattr(device, "calibration", None)
-    cal_file = cfg.calibration_file
-    database = message_database(cfg, device)
-    return {
-        "device_description": str(cfg.device.path),
-        "device_sha256": description_hash(cfg.device),
-        "dbc": None if cfg.dbc is None else str(cfg.dbc),
-        "dbc_sha256": None if database is None else database.sha256,
-        "dbc_version": None if database is None else database.describe(),
-        "calibration_sha256": (hashlib.sha256(cal_file.read_bytes()).hexdigest()
-                               if calibration is not None and cal_file.is_file() else None),
-        "qprender": __version__,
-    }
-
-
-def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall: float,
-             sim_time: float) -> Table:
+def _summary(controller: Controller, result: entry.RunResult) -> Table:
+    summary, stats = result.summary, result.stats
     table = Table(title="run summary", show_header=True, header_style="bold")
     table.add_column("quantity")
     table.add_column("value", justify="right")
@@ -94,16 +61,15 @@ def _summary(controller: Controller, summary: RunSummary, stats: RunStats, wall:
                   f"{s['lateness_median_us']:.0f} / {s['lateness_p99_us']:.0f}")
     table.add_row("deadline misses", f"{stats.deadline_misses}")
     faults: dict[str, int] = {}
-    for event in controller.safety.events:
+    for event in result.safety_events:
         faults[event.fault.value] = faults.get(event.fault.value, 0) + 1
     table.add_row("safety events", ", ".join(f"{k} ×{v}" for k, v in faults.items()) or "none")
     device_faults = [e.what for e in controller.device.events if e.fault]
     if device_faults:
         table.add_row("device faults", "; ".join(device_faults))
-    table.add_row("device / wall time", f"{sim_time:.2f} s / {wall:.2f} s")
-    ident = identification(controller.estimator)
-    if ident is not None:
-        table.add_row("K_st estimate", describe_identification(ident))
+    table.add_row("device / wall time", f"{result.device_time:.2f} s / {result.wall:.2f} s")
+    if result.identification is not None:
+        table.add_row("K_st estimate", describe_identification(result.identification))
     return table
 
 
@@ -134,116 +100,69 @@ def run(
                                                          "exists")] = False,
 ) -> None:
     """Run the control loop of a configuration, log it, and print a summary."""
-    import time
-
     cfg = load_run(config)
-    duration = checked_duration(duration)
-    if duration is not None:
-        if round(duration / cfg.dt) < 1:
-            raise fail(2, f"--duration: {duration!r} s is shorter than one period "
-                          f"({cfg.dt:g} s)")
-        cfg.duration = duration
+    duration = checked_duration(duration, cfg.dt)
     log_path = None if no_log else output_file(log or _default_log(cfg), "--log", force)
-    stack = ExitStack()
     try:
-        device, sim = build_device(cfg, seed, stack)
+        opened = entry.open_run(cfg, duration, seed, log_path, realtime=realtime,
+                                force=True)  # --log was checked with --force above
     except CalibrationError as exc:
-        stack.close()
         raise fail(2, str(exc)) from None
+    except ValueError as exc:  # realtime: the only one left after the checks above
+        raise fail(2, f"--{exc}") from None
     except QPRenderError as exc:
-        stack.close()
         raise fail(1, f"cannot open the device: {exc}") from None
-    controller = build_controller(cfg, device, sim)
-    controller.records = None  # pushed to the listeners, never kept: memory stays flat
-    summary = RunSummary()
-    controller.add_listener(summary)
-    pace = cfg.spec.control.realtime if realtime is None else realtime
-    if sim is None:
-        pace = True  # real hardware (or an emulator of its own) is always paced
-    elif isinstance(device, CanDevice) and pace:
-        stack.close()
-        raise fail(2, "--realtime: the in-process emulator runs in lockstep on the "
-                       "simulated clock")
+    except OSError as exc:  # before the first period: nothing was commanded
+        raise fail(2, f"--log: cannot write {log_path}: {exc.strerror or exc}") from None
+    pace, steps = opened.pace, cfg.steps
     console.print(f"[bold]qprender {__version__}[/] {cfg.path}: {cfg.spec.strategy.name} on "
                   f"{cfg.device.name}, {cfg.spec.scenario.name}, solver {cfg.solver}, "
                   f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
                   f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
-    steps = cfg.steps
-    try:
-        run_log = None if log_path is None else RunLog(log_path, {
-            "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
-            "duration": cfg.duration, "seed": None if sim is None else sim.seed,
-            **provenance(cfg, device)}, device_description=cfg.device.path,
-            device_name=cfg.device.name,
-            message_database=(None if cfg.dbc is None else
-                              (cfg.dbc, message_database(cfg, device))))
-    except OSError as exc:  # before the first period: nothing was commanded
-        stack.close()
-        raise fail(2, f"--log: cannot write {log_path}: {exc.strerror or exc}") from None
-    if run_log is not None:
-        controller.add_listener(run_log)  # every step and event, as it happens
-    start = time.perf_counter()
     signals = StopSignals(late="ignore")  # after the loop: only the report is left
     try:
-        with signals, stack, Progress(TextColumn("[progress.description]{task.description}"),
-                                      BarColumn(),
-                                      TextColumn("{task.completed}/{task.total} steps"),
-                                      TimeRemainingColumn(), console=console,
-                                      transient=True) as progress:
+        with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} steps"),
+                      TimeRemainingColumn(), console=console, transient=True) as progress:
             task = progress.add_task("running", total=steps)
 
             def tick(i: int) -> None:
                 if i % 50 == 49 or i == steps - 1:
                     progress.update(task, completed=i + 1)
 
-            def stop() -> bool:  # a stop signal, or the safe state latched: end, close
-                return signals.requested() or controller.safety.mode is SafetyMode.SAFE
-
-            control = cfg.spec.control
-            with scheduled(control.cpu, control.realtime_priority, pace) as placed:
-                if placed:
-                    progress.console.print(", ".join(placed), highlight=False)
-                if pace:
-                    stats = run_realtime(controller, steps, cfg.dt, MonotonicClock(),
-                                         tick, stop)
-                else:
-                    stats = run_simulated(controller, steps, tick, stop)
-            # a signal from here on (the close, the report) came after the loop had ended:
-            # it changes neither the message nor the exit status
-            interrupted = signals.received
+            result = entry.execute(opened, tick, signals,
+                                   placed=lambda where: progress.console.print(
+                                       ", ".join(where), highlight=False))
     except SchedulingError as exc:  # before the first period: nothing was commanded
         raise fail(2, f"{cfg.path}: {exc}") from None
     except QPRenderError as exc:
-        raise fail(1, f"runtime fault: {exc}{_log_note(run_log)}") from None
-    finally:
-        controller.stop_listeners()  # after the device's close: its final frame is logged
-    where = _log_note(run_log)
-    if interrupted is not None:
-        closing = ("the device was sent zero force and closed" if device.final_frame_sent
+        raise fail(1, f"runtime fault: {exc}{_log_note(opened.log)}") from None
+    where = _log_note(opened.log)
+    if result.interrupted is not None:
+        closing = ("the device was sent zero force and closed" if result.final_frame_sent
                    else "the final zero-force frame could not be sent: the device's "
                    "watchdog must stop it")
-        raise fail(1, f"interrupted by {interrupted.name}: {closing}{where}")
-    wall = time.perf_counter() - start
-    console.print(_summary(controller, summary, stats, wall, summary.device_time(cfg.dt)))
-    ident = identification(controller.estimator)
+        raise fail(1, f"interrupted by {result.interrupted.name}: {closing}{where}")
+    console.print(_summary(opened.controller, result))
+    ident = result.identification
     if ident is not None and not ident["identified"]:
         console.print("[yellow]warning:[/] the K_st estimate never left its initial value: "
                       "OperationalSpace rendered with the prior all run. The motion spanned "
                       "too few directions: its largest excitation was "
                       f"{ident['excitation']:.2g}× the estimator's threshold "
                       "(user_stiffness.min_excitation_deg2).", highlight=False)
-    if run_log is not None and not run_log.lost():
-        console.print(f"log: {log_path} (opens in Foxglove; figures: qprender plot {log_path})",
-                      highlight=False)
-    if controller.safety.mode is SafetyMode.SAFE:
-        last = controller.safety.events[-1]
+    if result.log is not None and not result.log_lost:
+        console.print(f"log: {result.log} (opens in Foxglove; figures: qprender plot "
+                      f"{result.log})", highlight=False)
+    if result.safe_state:
+        last = result.safety_events[-1]
         when = (f"at t = {last.t:.3f} s" if math.isfinite(last.t) else
                 "with no device time (no measurement came)")
         detail = (f": {last.detail}" if last.fault is Fault.LISTENER_ERROR and not
-                  (run_log is not None and run_log.lost()) else "")  # else the note says it
+                  result.log_lost else "")  # else the note says it
         raise fail(1, f"the safety filter latched the safe state {when}: "
                        f"{last.fault.value} ({last.action}{detail}){where}"
-                       f"{_advice(last.fault, stats, cfg.dt)}")
+                       f"{_advice(last.fault, result.stats, cfg.dt)}")
     if where.startswith(" (the log"):
         raise fail(1, f"the run ended, but {where.strip()[1:-1]}")
 
@@ -308,7 +227,7 @@ def validate(config: Annotated[Path, typer.Argument(
     console.print(f"[green]ok[/] {cfg.path}: {cfg.spec.strategy.name} on {cfg.device.name}, "
                   f"{len(cfg.constraints)} constraint(s), solver {cfg.solver}, "
                   f"{cfg.spec.scenario.name}, {cfg.steps} steps", highlight=False)
-    database = message_database(cfg, None)
+    database = entry.message_database(cfg, None)
     if database is not None:  # what the handshake will compare with the firmware's
         console.print(f"message database {database.describe()}", highlight=False)
         console.print(f"  from {cfg.dbc}", highlight=False, soft_wrap=True)  # a path, whole

@@ -24,12 +24,9 @@ from rich.table import Table
 from ...control.signals import StopSignals
 from ...resources import resolve_config
 from ...yamlio import ConfigFileError
+from .. import entry
 from .common import Force, app, console, errors, fail, output_folder
 
-#: The files a study writes besides its figures (:func:`qprender.app.study.report.write`):
-#: a folder holding one of them holds a study already, which ``--out`` keeps without
-#: ``--force``.
-STUDY_FILES = ("summary.md", "metrics.csv", "metrics.parquet", "ttests.csv", "sweep.csv")
 #: Seconds from a stop signal to the forced exit (a second signal: 2 s). The trials in flight
 #: end first when they run in this process (``--jobs 1``); every finished trial is kept.
 STOP_DEADLINE = 120.0
@@ -75,6 +72,7 @@ def study(
         jobs, note = worker_count(jobs, cpu_count())
     else:  # a cluster's workers are its own
         jobs, note = worker_count(jobs, max(jobs, 1))
+    from ..study.report import STUDY_FILES
     from ..study.store import TrialStore
 
     store = TrialStore(out)
@@ -192,19 +190,12 @@ def cpu_count() -> int:
 
 
 def worker_count(jobs: int, cpus: int) -> tuple[int, str]:
-    """``--jobs`` as a number of workers, and a note when it was clamped: joblib's rule
-    (-1 is every core, -2 all but one, …), at most ``cpus``; 0 or fewer than one left is a
-    one-line error (exit 2)."""
-    if jobs == 0:
-        raise fail(2, "--jobs: 0 runs nothing; give 1 or more, or -1 for one per core")
-    count = cpus + 1 + jobs if jobs < 0 else jobs
-    if count < 1:
-        raise fail(2, f"--jobs: {jobs} leaves no worker on {cpus} core"
-                      f"{'s' if cpus != 1 else ''} (-1 is one per core)")
-    if count > cpus:
-        return cpus, (f"--jobs {jobs}: this machine has {cpus} core"
-                      f"{'s' if cpus != 1 else ''}; running {cpus} processes")
-    return count, ""
+    """``--jobs`` as a number of workers and a note when it was clamped
+    (:func:`qprender.app.entry.worker_count`), or a one-line error (exit 2)."""
+    try:
+        return entry.worker_count(jobs, cpus, "--jobs")
+    except ValueError as exc:
+        raise fail(2, str(exc)) from None
 
 
 def _study_digest(rows: list[dict[str, Any]]) -> Table:

@@ -102,6 +102,9 @@ FIGURES = ("grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachabl
              for kind in ("errors", "traces")), "sweep.png")
 #: The tables of a complete report besides metrics.csv and summary.md.
 TABLES = ("metrics.parquet", "ttests.csv", "sweep.csv")
+#: The files a study writes besides its figures (:func:`write`): a folder holding one of
+#: them holds a study already, which an output check keeps without ``force``.
+STUDY_FILES = ("summary.md", "metrics.csv", *TABLES)
 
 
 def write_partial(study: Study, table: list[dict[str, Any]], total: int,
