@@ -112,8 +112,10 @@ def test_calibrate_never_writes_into_the_shipped_devices(tmp_path: Path) -> None
     shipped = ROOT / "devices" / "index_finger"
     before = (shipped / "calibration.yaml").exists()
     config = shipped / "configs" / "grasp-force-space-can.yaml"
-    result = CliRunner().invoke(app, ["calibrate", str(config), "--yes"])
+    result = CliRunner().invoke(app, ["calibrate", str(config), "--yes"],
+                                env={"COLUMNS": "200"})
     assert result.exit_code == 2 and "--out PATH" in result.output, result.output
+    assert "qprender configs --copy index_finger/grasp-force-space-can.yaml" in result.output
     assert (shipped / "calibration.yaml").exists() == before
 
 
@@ -133,14 +135,51 @@ def test_calibrate_to_a_path_the_config_names_then_run(device_dir: Path) -> None
 
 def test_a_finger_off_the_reference_pose_is_not_taken_for_a_mounting_offset(
         device_dir: Path) -> None:
-    config = can_config(device_dir, emulator=True, offsets=True)
-    config.write_text(config.read_text().replace("initial_pose_deg: [0.0, 0.0]",
-                                                 "initial_pose_deg: [20.0, 30.0]")
-                      .replace("rest_deg: [0.0, 0.0]", "rest_deg: [20.0, 30.0]"))
-    result = CliRunner().invoke(app, ["calibrate", str(config), "--yes", "--out",
-                                      str(device_dir / "c.yaml")])
-    assert result.exit_code == 1 and "was the finger held" in result.output, result.output
-    assert not (device_dir / "c.yaml").exists()
+    """A user who was asked to hold the reference pose and did not: the finger rests at
+    (20, 30) deg, and its passive joint is far from the pose."""
+    desc = qr.load_device(device_dir / "device.yaml")
+    sim = Simulator(desc, seed=0, x_init=np.radians([20.0, 30.0]),
+                    finger=qr.sim.FingerModel.default(2, *desc.kinematics.x_range,
+                                                      rest=np.radians([20.0, 30.0])))
+    with pytest.raises(CalibrationError, match="was the finger held"):
+        calibrate(sim, desc, samples=50)
+
+
+def test_the_shipped_can_demo_calibrates_end_to_end(tmp_path: Path) -> None:
+    """As a new user: copy the demo, calibrate it (the emulated user holds the pose when
+    asked; the file goes beside the copy), name it in the copy, run with it. Failed first:
+    the default target was in the shipped devices, the advice said to copy the config,
+    which changed nothing; with --out, the relaxed simulated finger rested 3.1 deg off the
+    reference pose and the calibration could never succeed."""
+    runner = CliRunner()
+    copied = runner.invoke(app, ["configs", "--copy", "index_finger/grasp-force-space-can",
+                                 "--to", str(tmp_path)])
+    assert copied.exit_code == 0, copied.output
+    config = tmp_path / "grasp-force-space-can.yaml"
+    result = runner.invoke(app, ["calibrate", str(config), "--yes"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "calibration.yaml").is_file()
+    assert f"set `device.calibration: calibration.yaml` in {config}" in result.output
+    config.write_text(config.read_text().replace(
+        "  interface: virtual", "  calibration: calibration.yaml\n  interface: virtual"))
+    run = runner.invoke(app, ["run", str(config), "--duration", "0.2", "--no-log"])
+    assert run.exit_code == 0, run.output
+    again = runner.invoke(app, ["calibrate", str(config), "--yes"])
+    assert again.exit_code == 2 and "exists" in again.output
+
+
+def test_a_simulated_user_holds_the_pose_it_is_asked_to() -> None:
+    desc = qr.load_device(ROOT / "devices" / "index_finger" / "device.yaml")
+    sim = Simulator(desc, seed=0)  # the default finger rests at (13.5, 18) deg
+    sim.user = qr.sim.holding(sim.finger, np.zeros(2))
+    zero = qr.device.Command.zero(sim.command_mode, sim.m, enable=False)
+    for _ in range(500):
+        sim.write(zero)
+        sim.read()
+    rest_distance = np.abs(sim.finger.rest)
+    # held to 1/(1 + ratio) of the rest's distance, and still (no oscillation)
+    assert np.all(np.abs(sim.truth().x) <= 1.05 * rest_distance
+                  / (1 + qr.sim.finger.HOLD_STIFFNESS_RATIO))
 
 
 def test_both_phases_are_announced(device_dir: Path) -> None:

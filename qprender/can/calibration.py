@@ -109,9 +109,12 @@ def load_calibration(description: DeviceDescription, required: bool,
 
 def calibrate(device: Device, description: DeviceDescription, samples: int = 200,
               reference_pose: ArrayLike | None = None,
-              hold: Callable[[str], None] = lambda message: None) -> Calibration:
+              hold: Callable[[str], None] = lambda message: None,
+              posed: Callable[[FloatArray], None] | None = None) -> Calibration:
     """Measure the offsets (see the module docstring). ``hold`` is called with the
-    instruction for the user before the potentiometer phase (e.g. a prompt)."""
+    instruction for the user before each phase (e.g. a prompt); ``posed`` with the
+    reference pose [rad] once the user was asked to hold it, for a simulated user to hold
+    it (:func:`qprender.sim.holding`), as a real user does when told."""
     kin, m = description.kinematics, device.m
     zero = Command.zero(device.command_mode, m, enable=False)
 
@@ -129,6 +132,11 @@ def calibrate(device: Device, description: DeviceDescription, samples: int = 200
     tau, _, pads, _ = collect()
     x_ref = np.zeros(kin.n) if reference_pose is None else np.asarray(reference_pose, float)
     hold(f"hold the finger at the reference pose {np.degrees(x_ref).round(1).tolist()} deg")
+    if posed is not None:
+        posed(x_ref)
+        for _ in range(samples):  # the finger reaches the pose before it is read
+            device.write(zero)
+            device.read()
     _, q_p, _, stroke = collect()
     q_ref = kin.inverse(x_ref)
     lo, hi = description.actuator.stroke_m.min, description.actuator.stroke_m.max

@@ -134,3 +134,20 @@ class FingerModel:
         K = self.stiffness
         Kd = K @ d if K.ndim == 2 else K * d
         return float(0.5 * d @ Kd + 0.5 * self.stop_stiffness * over @ over)
+
+
+#: How much stiffer than the finger's own passive stiffness a user holding a pose is (see
+#: :func:`holding`): the pose is held to 1/51 of the distance from the finger's rest, and
+#: the surrogate finger's period stays stable (it oscillated at 1000×).
+HOLD_STIFFNESS_RATIO = 50.0
+
+
+def holding(finger: FingerModel, pose: ArrayLike) -> UserSpring:
+    """A user who holds the finger at ``pose`` [rad], as calibration asks: a spring to it,
+    :data:`HOLD_STIFFNESS_RATIO` times the finger's passive stiffness (its diagonal, for a
+    coupled one), joint by joint."""
+    K = finger.stiffness
+    k = HOLD_STIFFNESS_RATIO * (np.diag(K) if K.ndim == 2 else K)
+    target = np.array(pose, dtype=np.float64)
+    target.setflags(write=False)
+    return UserSpring(np.array(k, dtype=np.float64), lambda t: target)

@@ -21,7 +21,8 @@ from ...control.scheduling import SchedulingError, scheduled
 from ...control.signals import StopSignals
 from ...errors import QPRenderError
 from ...outputs import write_text
-from ...resources import devices_dir
+from ...resources import config_name, devices_dir
+from ...sim import holding
 from ..assembly import build_device
 from ..schemas.devices import CanDeviceSchema
 from .common import app, checked_duration, console, fail, load_run, output_file
@@ -142,11 +143,17 @@ def calibrate(
         raise fail(2, f"--samples: needs at least 10 (got {samples})")
     target = out or cfg.calibration_file
     shipped = devices_dir().resolve()
+    beside_config = cfg.spec.device.calibration is None and out is None
     if out is None and target.resolve().is_relative_to(shipped):
-        raise fail(2, f"{target} is inside qprender's shipped devices ({shipped}): a "
-                       "calibration there would change every run of the shipped configs. "
-                       "Write it elsewhere with --out PATH and set `device.calibration: PATH` "
-                       "in your config (`qprender configs --copy` gives you one to edit)")
+        if cfg.path.resolve().is_relative_to(shipped):
+            name = config_name(cfg.path)
+            raise fail(2, f"{cfg.path} is a shipped configuration: a calibration in the "
+                          f"shipped devices would change every run of them. Copy it "
+                          f"first (`qprender configs --copy {name}`) and calibrate the "
+                          "copy, or write it elsewhere with --out PATH")
+        target = cfg.path.parent / "calibration.yaml"  # a copy's: beside the copy
+    else:
+        beside_config = False
     output_file(target, "--out" if out is not None else "device.calibration", force)
 
     def hold(message: str) -> None:
@@ -156,12 +163,15 @@ def calibrate(
 
     with ExitStack() as stack:
         try:
-            device, _ = build_device(cfg, None, stack, skip_calibration=True,
-                                     relaxed_user=True)
+            device, sim = build_device(cfg, None, stack, skip_calibration=True,
+                                       relaxed_user=True)
             if isinstance(device, CanDevice):
                 device.calibration = None  # measure raw readings
             device.arm()  # the handshake: a firmware latch from before is cleared
-            result = calibrate_device(device, cfg.device, samples, hold=hold)
+            # an emulated finger's simulated user holds the pose when asked, as a user does
+            posed = None if sim is None else (
+                lambda pose: setattr(sim, "user", holding(sim.finger, pose)))
+            result = calibrate_device(device, cfg.device, samples, hold=hold, posed=posed)
         except CalibrationError as exc:
             raise fail(1, str(exc)) from None
         except QPRenderError as exc:
@@ -173,8 +183,9 @@ def calibrate(
     console.print(f"force offset {result.force_offset.round(4).tolist()} N, potentiometer "
                   f"offset {np.degrees(result.passive_offset).round(3).tolist()} deg, pad "
                   f"offsets {result.pad_offset.round(4).tolist()} N", highlight=False)
-    console.print(f"wrote {path}", highlight=False)
+    console.print(f"wrote {path}", highlight=False, soft_wrap=True)  # a path is never broken
     if path.resolve() != cfg.calibration_file.resolve():
-        console.print(f"to use it, set `device.calibration: {path}` in {cfg.path}",
-                      highlight=False)
+        named = path.name if beside_config else path  # relative to the config, as read
+        console.print(f"to use it, set `device.calibration: {named}` in {cfg.path}",
+                      highlight=False, soft_wrap=True)
 
