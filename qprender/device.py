@@ -9,6 +9,7 @@ configuration names its device by kind (``device.kind``): the kind's schema, fro
 from __future__ import annotations
 
 import enum
+import logging
 import math
 import time
 from abc import ABC, abstractmethod
@@ -22,6 +23,8 @@ from .arrays import FloatArray
 from .errors import ConfigurationError
 from .errors import DeviceError as DeviceError  # defined in the one hierarchy, used here
 from .kinematics import Kinematics
+
+log = logging.getLogger(__name__)
 
 
 class DeviceStatus(enum.IntFlag):
@@ -142,6 +145,8 @@ class Device(ABC):
         """Record what the device did or saw, at its clock's time, and push it."""
         event = DeviceEvent(self.now(), what, fault)
         self.events.append(event)
+        log.log(logging.WARNING if fault else logging.INFO, "%s: %s", type(self).__name__,
+                what)
         for callback in self._subscribers:
             callback(event)
 

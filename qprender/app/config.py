@@ -35,6 +35,8 @@ from ..scenarios import Scenario
 from ..solvers import available_solvers, loop_solvers
 from ..solvers.registry import check_settings
 from ..yamlio import ConfigFileError, first_error, is_study, read_yaml, validate_file
+from .bus_options import BusOptions
+from .bus_options import apply as apply_bus_options
 from .schemas.base import (
     MAX_FORCE,
     BuildContext,
@@ -383,14 +385,23 @@ def _check_against_rating(spec: RunConfig, device: DeviceDescription) -> None:
                                  f"{s.fault_window})", s.fault_window)
 
 
-def load_config(path: str | Path) -> Run:
+def load_config(path: str | Path, bus: BusOptions | None = None) -> Run:
     """Read, validate and build a run configuration.
+
+    Args:
+        path: the configuration file.
+        bus: CAN bus options over the file's ``device`` fields, validated as they are
+            (:mod:`qprender.app.bus_options`).
 
     Raises:
         ConfigFileError: any problem, naming the file, the line and the dotted field.
+        ValueError: ``bus`` given for a device that is not on CAN, or a bad
+            ``--bus-kwargs`` pair (naming the option).
     """
     p = Path(path)
     data, marks = read_yaml(p)
+    if bus is not None and bus.given() and isinstance(data, dict):
+        data = {**data, "device": apply_bus_options(data.get("device") or {}, bus)}
     if is_study(data):
         raise ConfigFileError(p, None, "", "this is a study configuration: run it with "
                               "`qprender study`")

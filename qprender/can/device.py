@@ -27,6 +27,7 @@
 from __future__ import annotations
 
 import importlib
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -55,6 +56,8 @@ from .protocol import (
     ProtocolError,
     RollingCounter,
 )
+
+log = logging.getLogger(__name__)
 
 #: How long a send may wait for the driver [s]: a failed send trips the safe state, so not
 #: as short as the STATE timeout (a serial write reports a timeout after a 12 ms stall of
@@ -102,6 +105,7 @@ def open_bus(interface: str, channel: str, bitrate: int, **options: Any) -> can.
                           f"{exc}") from None
     if isinstance(bus, SlcanBus):
         _lock_port(bus, channel)
+    log.info("opened python-can interface %s on %s at %d bit/s", interface, channel, bitrate)
     return bus
 
 
@@ -290,9 +294,10 @@ class CanDevice(Device):
 
     def _discard_backlog(self) -> None:
         """Empty the receive queue without a heartbeat gap (see :meth:`arm`)."""
-        if isinstance(self.bus, SlcanBus):  # its reader takes one system call per byte
+        slcan = getattr(self.bus, "bus", self.bus)  # the bus a RecordedBus records
+        if isinstance(slcan, SlcanBus):  # its reader takes one system call per byte
             try:
-                self.bus.flush()
+                slcan.flush()
             except Exception as exc:  # a serial error: the link is gone
                 raise DeviceError(f"the CAN link failed while arming: {_describe(exc)}") \
                     from None

@@ -15,6 +15,7 @@ from ...can.calibration import calibrate as calibrate_device
 from ...can.device import CanDevice, open_bus
 from ...can.emulator import Emulator, serve
 from ...can.protocol import Protocol
+from ...can.recording import RecordedBus, check_can_log
 from ...can.slcan_peer import PseudoTerminal, SlcanPeer
 from ...control import MonotonicClock
 from ...control.scheduling import SchedulingError, scheduled
@@ -25,7 +26,23 @@ from ...resources import config_name, devices_dir
 from ...sim import holding
 from ..assembly import build_device
 from ..schemas.devices import CanDeviceSchema
-from .common import app, checked_duration, console, fail, load_run, output_file
+from .common import (
+    Bitrate,
+    BusKwargs,
+    CanLog,
+    Channel,
+    Force,
+    Interface,
+    PythonCanConfig,
+    app,
+    bus_options,
+    checked_can_log,
+    checked_duration,
+    console,
+    fail,
+    load_run,
+    output_file,
+)
 
 
 @app.command()
@@ -37,6 +54,16 @@ def emulate(
                                                          "(default: until Ctrl-C)")] = None,
     report: Annotated[Path | None, typer.Option(help="write what the firmware saw as JSON "
                                                      "when it stops")] = None,
+    interface: Interface = None,
+    channel: Channel = None,
+    bitrate: Bitrate = None,
+    bus_kwargs: BusKwargs = None,
+    python_can_config: PythonCanConfig = False,
+    can_log: Annotated[Path | None, typer.Option(
+        "--can-log", rich_help_panel="CAN bus",
+        help="write every CAN frame the emulator sends and receives (.blf, .asc, .log, "
+             ".csv, .trc, .mf4; device.can_log is the host's)")] = None,
+    force: Force = False,
 ) -> None:
     """Run the device emulator (the simulated finger behind the CAN protocol) in this
     process, on its own clock, paced at the control rate (placed by the config's
@@ -47,7 +74,14 @@ def emulate(
     import time
 
     checked_duration(duration)
-    cfg = load_run(config)
+    cfg = load_run(config, bus_options(interface, channel, bitrate, bus_kwargs,
+                                       python_can_config, None))
+    if can_log is not None:
+        try:
+            check_can_log(can_log)
+        except ValueError as exc:
+            raise fail(2, f"--can-log: {exc}") from None
+        output_file(can_log, "--can-log", force)
     spec = cfg.spec.device
     if not isinstance(spec, CanDeviceSchema) or spec.emulator is None or cfg.dbc is None:
         raise fail(2, f"{cfg.path}: device: emulate needs device.kind: can with an "
@@ -63,8 +97,10 @@ def emulate(
             bus: Any = SlcanPeer(pty.master)
             where = f"slcan on {spec.channel} -> {pty.path}"
         else:
-            bus = open_bus(spec.interface, spec.channel, spec.bitrate)
+            bus = open_bus(spec.interface, spec.channel, spec.bitrate, **spec.options)
             where = f"{spec.interface}:{spec.channel}"
+        if can_log is not None:
+            bus = RecordedBus(bus, can_log)
     except (QPRenderError, OSError) as exc:
         stack.close()
         raise fail(1, f"cannot open the bus: {exc}") from None
@@ -131,12 +167,21 @@ def calibrate(
         help="where to write it (default: the config's `device.calibration`, else beside "
              "the device description)")] = None,
     force: Annotated[bool, typer.Option("--force", help="replace a calibration file "
-                                                         "already there")] = False,
+                                                         "(or --can-log file) already "
+                                                         "there")] = False,
+    interface: Interface = None,
+    channel: Channel = None,
+    bitrate: Bitrate = None,
+    bus_kwargs: BusKwargs = None,
+    python_can_config: PythonCanConfig = False,
+    can_log: CanLog = None,
 ) -> None:
     """Tare the force sensor and the pads (finger relaxed, actuator disabled), zero the
     potentiometer at the reference pose, check the stroke range; write calibration.yaml
     next to the device description."""
-    cfg = load_run(config)
+    cfg = load_run(config, bus_options(interface, channel, bitrate, bus_kwargs,
+                                       python_can_config, can_log))
+    checked_can_log(cfg, can_log is not None, force)
     if not isinstance(cfg.spec.device, CanDeviceSchema):
         raise fail(2, f"{cfg.path}: device: calibrate needs device.kind: can")
     if samples < 10:

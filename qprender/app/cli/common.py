@@ -3,18 +3,21 @@ loading a run configuration."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.logging import RichHandler
 from rich.markup import escape
 
 from ... import __version__, outputs
 from ...errors import OutputPathError
 from ...resources import default_config, resolve_config
 from ...yamlio import ConfigFileError
+from ..bus_options import BusOptions
 from ..config import Run, load_config
 from ..entry import check_duration
 
@@ -35,13 +38,44 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+#: ``-v`` counts → the level of qprender's and python-can's ``logging`` messages on stderr.
+LEVELS = (logging.WARNING, logging.INFO, logging.DEBUG)
+
+
+def configure_logging(verbose: int, quiet: bool) -> int:
+    """Send the ``logging`` messages of qprender and python-can (loggers ``qprender.*``,
+    ``can.*``) to stderr at a level: warnings by default, ``-v`` info, ``-vv`` debug,
+    ``--quiet`` errors only. Returns the level."""
+    level = logging.ERROR if quiet else LEVELS[min(verbose, len(LEVELS) - 1)]
+    handler = RichHandler(console=errors, show_path=False, show_time=False,
+                          markup=False, rich_tracebacks=False)
+    handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+    for name in ("qprender", "can"):
+        logger = logging.getLogger(name)
+        for old in [h for h in logger.handlers if getattr(h, "_qprender_cli", False)]:
+            logger.removeHandler(old)
+        handler._qprender_cli = True  # type: ignore[attr-defined]  # replaced next time
+        logger.addHandler(handler)
+        logger.setLevel(level)
+    return level
+
+
 @app.callback()
 def _root(
     version: Annotated[bool | None, typer.Option(
         "--version", callback=_version, is_eager=True,
         help="print the version and exit")] = None,
+    verbose: Annotated[int, typer.Option(
+        "--verbose", "-v", count=True,
+        help="more messages on stderr through logging (qprender's and python-can's): -v "
+             "info, -vv debug")] = 0,
+    quiet: Annotated[bool, typer.Option(
+        "--quiet", "-q", help="only errors from logging on stderr")] = False,
 ) -> None:
     """qprender: rendering strategies for underactuated hand exoskeletons."""
+    if verbose and quiet:
+        raise fail(2, "--quiet and --verbose: give one")
+    configure_logging(verbose, quiet)
 
 
 
@@ -63,13 +97,14 @@ def checked_duration(duration: float | None, dt: float | None = None) -> float |
     return duration
 
 
-def load_run(path: Path | None) -> Run:
+def load_run(path: Path | None, bus: BusOptions | None = None) -> Run:
     """The run configuration at ``path`` or of that shipped name
-    (:func:`~qprender.resources.resolve_config`; default: the shipped default run), or a
-    one-line error (exit 2)."""
+    (:func:`~qprender.resources.resolve_config`; default: the shipped default run), with
+    the CAN bus options given over it, or a one-line error (exit 2)."""
     try:
-        return load_config(resolve_config(path) if path is not None else default_config())
-    except ConfigFileError as exc:
+        return load_config(resolve_config(path) if path is not None else default_config(),
+                           bus)
+    except (ConfigFileError, ValueError) as exc:
         raise fail(2, str(exc)) from None
 
 
@@ -95,3 +130,44 @@ def output_folder(path: Path, option: str, writes: Iterable[str] = (),
 
 #: ``--force``, as every command that writes takes it.
 Force = Annotated[bool, typer.Option("--force", help="overwrite files already there")]
+
+
+# --- the CAN bus, as python-can's tools take it ------------------------------------------
+Interface = Annotated[str | None, typer.Option(
+    "--interface", "-i", rich_help_panel="CAN bus",
+    help="python-can interface (socketcan, slcan, pcan, …), over device.interface")]
+Channel = Annotated[str | None, typer.Option(
+    "--channel", "-c", rich_help_panel="CAN bus",
+    help="the interface's channel (can0, /dev/ttyACM0, …), over device.channel")]
+Bitrate = Annotated[int | None, typer.Option(
+    "--bitrate", "-b", min=1, rich_help_panel="CAN bus", help="bit/s, over device.bitrate")]
+BusKwargs = Annotated[list[str] | None, typer.Option(
+    "--bus-kwargs", metavar="NAME=VALUE", rich_help_panel="CAN bus",
+    help="an option for the interface, over device.options; repeat the option for more")]
+PythonCanConfig = Annotated[bool, typer.Option(
+    "--python-can-config", rich_help_panel="CAN bus",
+    help="take the bus from python-can's own configuration first (~/.canrc, can.conf, "
+         "CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE); the options above still win")]
+CanLog = Annotated[Path | None, typer.Option(
+    "--can-log", rich_help_panel="CAN bus",
+    help="write every CAN frame sent and received, for python-can's tools (.blf, .asc, "
+         ".log, .csv, .trc, .mf4)")]
+
+
+def bus_options(interface: str | None, channel: str | None, bitrate: int | None,
+                bus_kwargs: list[str] | None, python_can_config: bool,
+                can_log: Path | None) -> BusOptions:
+    """The CAN options a command was given (``--can-log`` made absolute: the config's own
+    ``device.can_log`` is relative to the config)."""
+    return BusOptions(interface, channel, bitrate, tuple(bus_kwargs or ()),
+                      python_can_config, None if can_log is None else str(can_log.absolute()))
+
+
+def checked_can_log(cfg: Run, given: bool, force: bool) -> None:
+    """The run's CAN log (``--can-log`` when ``given``, else ``device.can_log``) checked as
+    a file to write before any work, or a one-line error (exit 2)."""
+    where = getattr(cfg.spec.device, "can_log_file", None)
+    path = None if where is None else where(cfg.path)
+    if path is not None:
+        output_file(path, "--can-log" if given else "device.can_log", force)
+

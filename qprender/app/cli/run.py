@@ -35,7 +35,22 @@ from .. import entry
 from ..config import Run
 from ..log import RunLog
 from ..schemas import REGISTRIES
-from .common import app, checked_duration, console, fail, load_run, output_file
+from .common import (
+    Bitrate,
+    BusKwargs,
+    CanLog,
+    Channel,
+    Interface,
+    PythonCanConfig,
+    app,
+    bus_options,
+    checked_can_log,
+    checked_duration,
+    console,
+    fail,
+    load_run,
+    output_file,
+)
 
 
 def _summary(controller: Controller, result: entry.RunResult) -> Table:
@@ -96,11 +111,20 @@ def run(
     log: Annotated[Path | None, typer.Option(help="MCAP log file (default: "
                                                   "`qprender-logs/<config>-<time>.mcap`)")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="write no log")] = False,
-    force: Annotated[bool, typer.Option("--force", help="overwrite the --log file if it "
+    force: Annotated[bool, typer.Option("--force", help="overwrite the --log (and "
+                                                         "--can-log) file if it "
                                                          "exists")] = False,
+    interface: Interface = None,
+    channel: Channel = None,
+    bitrate: Bitrate = None,
+    bus_kwargs: BusKwargs = None,
+    python_can_config: PythonCanConfig = False,
+    can_log: CanLog = None,
 ) -> None:
     """Run the control loop of a configuration, log it, and print a summary."""
-    cfg = load_run(config)
+    cfg = load_run(config, bus_options(interface, channel, bitrate, bus_kwargs,
+                                       python_can_config, can_log))
+    checked_can_log(cfg, can_log is not None, force)
     duration = checked_duration(duration, cfg.dt)
     log_path = None if no_log else output_file(log or _default_log(cfg), "--log", force)
     try:

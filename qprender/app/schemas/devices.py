@@ -22,9 +22,10 @@ from ...can.calibration import load_calibration
 from ...can.device import CanDevice, open_bus
 from ...can.emulator import Emulator
 from ...can.protocol import Protocol
+from ...can.recording import RecordedBus, check_can_log
 from ...device import CommandMode, Device
 from ...device_description import DeviceDescription, StrictModel
-from ...errors import ConfigurationError
+from ...errors import ConfigurationError, DeviceError
 from ...registry import Registry
 from ...sim import FingerModel, Simulator, relaxed
 from .base import MAX_FORCE, Angle, DeviceSchema, JointDamping, JointStiffness, default_of
@@ -134,6 +135,9 @@ class CanDeviceSchema(DeviceSchema):
                                                                            "heartbeat_period")
     #: the calibration file (relative to this config); default: beside the description
     calibration: str | None = None
+    #: a file for every CAN frame the host sends and receives (relative to this config;
+    #: python-can's formats by suffix: .blf, .asc, .log, .csv, .trc, .mf4); default: none
+    can_log: str | None = None
     emulator: EmulatorSchema | None = None
 
     @property
@@ -165,6 +169,10 @@ class CanDeviceSchema(DeviceSchema):
     def calibration_file(self, config: Path) -> Path | None:
         return (config.parent / self.calibration).resolve() if self.calibration else None
 
+    def can_log_file(self, config: Path) -> Path | None:
+        """``can_log`` relative to the config (``None``: no frames recorded)."""
+        return (config.parent / self.can_log).resolve() if self.can_log else None
+
     def check(self, spec: RunConfig, device: DeviceDescription, config: Path) -> None:
         """A real device needs the renderer's own actuator limit; the host's heartbeat
         must come well within the firmware's timeout; a virtual bus needs the emulator
@@ -181,6 +189,12 @@ class CanDeviceSchema(DeviceSchema):
                                      f"({self.emulator.heartbeat_timeout:g} s)",
                                      self.heartbeat_period)
         self.message_database(config, device)
+        can_log = self.can_log_file(config)
+        if can_log is not None:
+            try:
+                check_can_log(can_log)
+            except ValueError as exc:
+                raise ConfigurationError("device.can_log", str(exc), self.can_log) from None
         if self.interface == "virtual" and self.emulator is None:
             raise ConfigurationError("device.emulator", "interface: virtual is in-process "
                                      "only: it needs an emulator section (nothing else can "
@@ -198,8 +212,10 @@ class CanDeviceSchema(DeviceSchema):
         # a real device must be calibrated for this very description; the emulator may be
         calibration = load_calibration(run.device, required=self.emulator is None and
                                        not skip_calibration, path=run.calibration_file)
+        can_log = self.can_log_file(run.path)
         if not self.in_process:  # real hardware, or the emulator in a process of its own
             host_bus = open_bus(self.interface, self.channel, self.bitrate, **self.options)
+            host_bus = _recorded(host_bus, can_log)
             actuator = run.device.actuator.kind if self.emulator is None else \
                 self.emulator.actuator
             device = CanDevice(run.device.kinematics, protocol, host_bus,
@@ -214,12 +230,29 @@ class CanDeviceSchema(DeviceSchema):
         emulator = Emulator(device_bus, protocol, sim, self.emulator.heartbeat_timeout,
                             self.heartbeat_period)
         host_bus = open_bus(self.interface, self.channel, self.bitrate)
+        host_bus = _recorded(host_bus, can_log)
         device = CanDevice(run.device.kinematics, protocol, host_bus,
                            command_mode(sim.actuator), sim.force_limit, self.timeout,
                            self.heartbeat_period, clock=lambda: sim.t,
                            after_write=emulator.step, calibration=calibration)
         stack.enter_context(device)
         return device, sim
+
+
+def _recorded(bus: Any, can_log: Path | None) -> Any:
+    """``bus``, recorded to ``can_log`` when there is one; shut down if that fails.
+
+    Raises:
+        DeviceError: the file cannot be written.
+    """
+    if can_log is None:
+        return bus
+    try:
+        return RecordedBus(bus, can_log)
+    except OSError as exc:
+        bus.shutdown()
+        raise DeviceError(f"device.can_log: cannot write {can_log}: "
+                          f"{exc.strerror or exc}") from None
 
 
 DEVICES = Registry("device", "qprender.devices", {
