@@ -4,9 +4,12 @@ site_name: qprender
 site_description: Force and pose rendering on underactuated hand exoskeletons
 docs_dir: docs
 site_dir: site
+exclude_docs: |
+  hooks/
 strict: true
 theme:
   name: material
+  font: false  # the reader's system fonts: nothing fetched from the internet
   features:
     - navigation.sections
     - content.code.copy
@@ -16,6 +19,11 @@ markdown_extensions:
       permalink: true
   - admonition
   - pymdownx.superfences
+  - pymdownx.arithmatex:  # typeset as MathML by docs/hooks/mathml.py: no script, no CDN
+      generic: true
+hooks:
+  - docs/hooks/mathml.py
+  - docs/hooks/cli_reference.py
 plugins:
   - search
   - mkdocstrings:
@@ -45,6 +53,7 @@ nav:
   - Guide:
       - Run configuration: configuration.md
       - The qprender command: cli.md
+      - Command reference: cli-reference.md
       - Solvers and the guard: solvers.md
       - The simulator: simulator.md
       - The control loop: control-loop.md

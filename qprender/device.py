@@ -3,7 +3,8 @@
 Shaped like python-can's ``BusABC``: ``read()`` returns what the sensors give, ``write()``
 sends one command, ``close()`` is idempotent, and a device is a context manager. A run
 configuration names its device by kind (``device.kind``): the kind's schema, from
-:data:`qprender.app.schemas.DEVICES`, opens the backend (:mod:`qprender.app.schemas.devices`).
+`qprender.app.schemas.DEVICES`, opens the backend
+([`qprender.app.schemas.devices`][qprender.app.schemas.devices]).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ log = logging.getLogger(__name__)
 
 
 class DeviceStatus(enum.IntFlag):
-    """Status flags of a :class:`Measurement` (bits; ``OK`` is none set)."""
+    """Status flags of a `Measurement` (bits; ``OK`` is none set)."""
 
     OK = 0
     SENSOR_SATURATED = 1  #: a sensor reading was clipped to its range
@@ -54,7 +55,7 @@ class Measurement:
         q_p: passive input joints (potentiometers) [rad].
         tau_a: actuator force sensors [N].
         pad_forces: FSR pad readings, two per finger (proximal, middle) [N].
-        status: :class:`DeviceStatus` flags.
+        status: `DeviceStatus` flags.
     """
 
     t: float
@@ -92,7 +93,7 @@ class Command:
     """One command per actuator.
 
     Attributes:
-        mode: :class:`CommandMode` (force set-point or PWM duty).
+        mode: `CommandMode` (force set-point or PWM duty).
         value: per actuator: N for ``FORCE``, duty in [−1, 1] for ``PWM``.
         enable: ``False`` disables the actuators (zero force, brake where there is one).
     """
@@ -111,7 +112,7 @@ class Command:
 class Device(ABC):
     """A device: sensors to read, actuators to command.
 
-    Subclasses implement :meth:`_read`, :meth:`_write` and :meth:`_close`; this base class
+    Subclasses implement `_read()`, `_write()` and `_close()`; this base class
     provides the checks every backend needs: closed devices refuse to work, ``close()``
     runs once, and a command has the right mode and size.
     """
@@ -137,7 +138,7 @@ class Device(ABC):
         self._subscribers: list[Callable[[DeviceEvent], None]] = []
 
     def subscribe(self, callback: Callable[[DeviceEvent], None]) -> None:
-        """Call ``callback`` with every :class:`DeviceEvent` from now on, as it happens (a
+        """Call ``callback`` with every `DeviceEvent` from now on, as it happens (a
         controller pushes them to its listeners)."""
         self._subscribers.append(callback)
 
@@ -178,7 +179,7 @@ class Device(ABC):
         self._write(command)
 
     def now(self) -> float:
-        """The device's clock [s], the time base of :attr:`Measurement.t` (default: the
+        """The device's clock [s], the time base of `Measurement.t` (default: the
         host's ``time.monotonic()``; a simulator returns its simulated time)."""
         return time.monotonic()
 

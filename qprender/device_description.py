@@ -1,9 +1,9 @@
-"""Device descriptions: ``devices/<device>/device.yaml`` → :class:`DeviceDescription`.
+"""Device descriptions: ``devices/<device>/device.yaml`` → `DeviceDescription`.
 
 A description holds what does not change between runs: the kinematic model and its
 parameters, the actuator's limits and the sensor models (resolution, noise, range). Fields
 in a unit other than SI carry the unit in their name (``span_deg``). Errors name the file,
-the line and the field (see :mod:`qprender.yamlio`).
+the line and the field (see [`qprender.yamlio`][qprender.yamlio]).
 """
 
 from __future__ import annotations
@@ -53,8 +53,8 @@ def _drawn(name: str) -> Any:
 
 
 class GeometryFile(StrictModel):
-    """:class:`~qprender.kinematics.FingerGeometry` as drawn, in the file [mm, degrees];
-    built into SI (:meth:`FingerGeometry.from_drawing`)."""
+    """[`FingerGeometry`][qprender.kinematics.FingerGeometry] as drawn, in the file [mm, degrees];
+    built into SI (`FingerGeometry.from_drawing()`)."""
 
     # the defaults are written once, in kinematics.surrogate_finger.DRAWING
     L1: PositiveFloat = _drawn("L1")

@@ -1,9 +1,10 @@
 """The exception hierarchy of qprender: every error class it defines, under one root
-(:class:`QPRenderError`). The modules that raise them import them from here.
+(`QPRenderError`). The modules that raise them import them from here.
 
 Errors are raised only at the boundary (construction of states, strategies, constraints and
-renderers, or an unknown solver name). Numeric trouble inside :meth:`qprender.Renderer.step`
-is never an exception: it is a :class:`qprender.Status` on the returned :class:`qprender.Proxy`.
+renderers, or an unknown solver name). Numeric trouble inside `qprender.Renderer.step()`
+is never an exception: it is a [`qprender.Status`][qprender.Status] on the returned
+[`qprender.Proxy`][qprender.Proxy].
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ class QPRenderError(Exception):
 
 
 class InvalidStateError(QPRenderError, ValueError):
-    """A :class:`~qprender.RenderState` argument has the wrong shape or a non-finite entry.
+    """A [`RenderState`][qprender.RenderState] argument has the wrong shape or a non-finite entry.
 
     Attributes:
         argument: name of the offending argument (``"x"``, ``"J_a"``, ...).
@@ -84,8 +85,8 @@ class UnsupportedProblem(QPRenderError):
 class NonFiniteInput(QPRenderError):
     """Raised inside a strategy when a per-step input (target pose, user stiffness) is NaN/inf.
 
-    :class:`~qprender.Renderer` catches it and returns a zero-force proxy with status
-    ``INVALID_INPUT``; it never escapes :meth:`~qprender.Renderer.step`.
+    [`Renderer`][qprender.Renderer] catches it and returns a zero-force proxy with status
+    ``INVALID_INPUT``; it never escapes `step()`.
     """
 
 
@@ -165,7 +166,7 @@ class LogFormatError(QPRenderError, ValueError):
 
 class OutputPathError(QPRenderError, OSError):
     """A command's output cannot be written where it was asked to (checked before the
-    work starts: :mod:`qprender.outputs`).
+    work starts: [`qprender.outputs`][qprender.outputs]).
 
     Attributes:
         option: how the user named the destination (``"--out"``, ``"--log"``).

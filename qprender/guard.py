@@ -14,7 +14,7 @@ Tolerances (stated once, used everywhere, including the tests):
   size or sign never reaches the actuator as ``ok``;
 - with ``verify``, an equality-only answer must be within ``OPT_ATOL + OPT_RTOL · ‖z_cf‖∞``
   of the closed form z_cf; with inequality rows it must be as close to the exact optimum
-  found by :func:`refined_optimum` (a primal active-set method started from z's near-active
+  found by `refined_optimum()` (a primal active-set method started from z's near-active
   rows, independent of the solver's duals).
 """
 
@@ -78,7 +78,8 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray,
     product c_i z or a bound is NaN or not finite where it must be (a NaN never passes
     ``≤ 1``). An equality row a z = b is the row with lower = upper = b.
 
-    A compiled loop (:mod:`qprender.kernels.compiled`): these are a handful of rows, where
+    A compiled loop ([`qprender.kernels.compiled`][qprender.kernels.compiled]): these are a handful
+    of rows, where
     a numpy expression costs more in calls than in arithmetic. ``tests/test_guard.py``
     keeps the numpy expression as the oracle.
     """
@@ -174,7 +175,8 @@ def kkt_error(qp: QP, z: FloatArray) -> float:
     of the wrong sign drops its row and the fit is made again (its row may be active with
     a zero multiplier), as an active-set method would; the result is the worst ratio.
 
-    A compiled loop (:mod:`qprender.kernels.compiled`); ``tests/test_guard.py`` keeps the
+    A compiled loop ([`qprender.kernels.compiled`][qprender.kernels.compiled]);
+    ``tests/test_guard.py`` keeps the
     numpy form as its oracle.
     """
     return kernels.kkt_error(qp.P, qp.q, qp.A, qp.G, qp.lower, qp.upper, z, FEAS_ATOL,
@@ -234,13 +236,13 @@ def check(
 
     Checks, in order: problem data finite; z finite; the command τ_a = M z + c finite and
     within the actuator limit; the equality rows; every inequality row; the command against
-    the exact optimum's (:func:`command_error`); with ``verify``, optimality of z itself
+    the exact optimum's (`command_error()`); with ``verify``, optimality of z itself
     (distance to the closed form for equality-only problems, to the refined active-set
     optimum otherwise). ``data_checked`` skips the first check when the caller has just
     made it. ``closed_form`` is the problem's (cached) closed form. ``optimal=False``
     skips the command check (for the renderer's own fallback, a safe projection that is not
     the optimum when rows couple actuators). ``certify`` checks z's KKT certificate
-    (:func:`kkt_error`) instead: for the closed-form backend, whose answer the command
+    (`kkt_error()`) instead: for the closed-form backend, whose answer the command
     check would compare with the very formula that made it.
     """
     qp = problem.qp

@@ -1,11 +1,13 @@
-"""Least squares on the hot path (LAPACK's ``gelsd`` called directly), and :func:`clip`.
+"""Least squares on the hot path (LAPACK's ``gelsd`` called directly), and `clip()`.
 
 ``numpy.linalg.lstsq`` calls the same routine (an SVD-based solve with a relative
 singular-value cut-off) but spends more time in its Python wrapper than LAPACK spends on
-these 2×1 to 20×20 systems. :func:`lstsq` keeps its meaning (same routine, same cut-off,
+these 2×1 to 20×20 systems. `lstsq()` keeps its meaning (same routine, same cut-off,
 same rank) and sizes the work arrays once per shape. A single column (one finger's passive
 joint) needs no SVD: its one singular value is ‖a‖, and x = (a/‖a‖)·b / ‖a‖, a compiled
-loop (:func:`qprender.kernels.compiled.lstsq_one_column`). ``tests/test_linalg.py``
+loop
+([`qprender.kernels.compiled.lstsq_one_column()`][qprender.kernels.compiled.lstsq_one_column]).
+``tests/test_linalg.py``
 checks both against ``numpy.linalg.lstsq``, one-column, rank-deficient and non-finite
 inputs included.
 """

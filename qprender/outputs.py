@@ -1,12 +1,12 @@
 """Where a command writes: checked before the work, written atomically after it.
 
 Every command that writes files (``study``, ``bench``, ``run --log``, ``export``,
-``recover``, ``calibrate``) checks its destination first with :func:`output_file` or
-:func:`output_folder`: the folder can be created and written into, a file is not where a
+``recover``, ``calibrate``) checks its destination first with `output_file()` or
+`output_folder()`: the folder can be created and written into, a file is not where a
 folder is meant (or the reverse), and nothing already there is overwritten unless the user
 said ``--force``. So a bad path fails at once, with one line, before minutes of work.
 
-The files themselves are written through :func:`atomic_path`: into a temporary file in
+The files themselves are written through `atomic_path()`: into a temporary file in
 the same folder, renamed over the final name only once complete (``os.replace``, atomic
 on POSIX and Windows), so an interrupted write never leaves half a file under the final
 name.
@@ -111,14 +111,14 @@ def atomic_path(path: Path) -> Iterator[Path]:
 
 
 def write_text(path: Path, text: str) -> None:
-    """``path.write_text(text)`` (UTF-8), atomically (:func:`atomic_path`)."""
+    """``path.write_text(text)`` (UTF-8), atomically (`atomic_path()`)."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
 def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """The rows as CSV, one column per key of the first row (nothing when there are no
-    rows), atomically (:func:`atomic_path`)."""
+    rows), atomically (`atomic_path()`)."""
     if not rows:
         return
     with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
@@ -129,6 +129,6 @@ def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 def save_figure(figure: Any, path: Path, dpi: int) -> None:
     """A matplotlib figure saved to ``path`` (its format from the suffix), atomically
-    (:func:`atomic_path`)."""
+    (`atomic_path()`)."""
     with atomic_path(path) as tmp:
         figure.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")

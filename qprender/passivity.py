@@ -48,7 +48,7 @@ class StiffnessAnalysis:
         R: rendered stiffness, γ_r = R (x_d − x), shape (n, n) [N·m/rad].
         symmetric_eigenvalues: eigenvalues of (R + Rᵀ)/2, ascending [N·m/rad].
         skew_norm: spectral norm of (R − Rᵀ)/2 [N·m/rad].
-        verdict: see :class:`PassivityVerdict`.
+        verdict: see `PassivityVerdict`.
     """
 
     R: FloatArray
@@ -87,5 +87,5 @@ def analyse(R: FloatArray) -> StiffnessAnalysis:
 
 
 def passivity(strategy: Strategy, state: RenderState) -> StiffnessAnalysis:
-    """:func:`analyse` of :func:`rendered_stiffness`: is this strategy passive here?"""
+    """`analyse()` of `rendered_stiffness()`: is this strategy passive here?"""
     return analyse(rendered_stiffness(strategy, state))

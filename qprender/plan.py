@@ -1,15 +1,15 @@
 """The renderer's plan: the buffers every step's QP is written into, allocated once.
 
-A :class:`RenderPlan` is the data half of a model/data split (Pinocchio's, or OSQP's kept
-workspace): the :class:`~qprender.Renderer` holds the model (strategy, constraints,
+A `RenderPlan` is the data half of a model/data split (Pinocchio's, or OSQP's kept
+workspace): the [`Renderer`][qprender.Renderer] holds the model (strategy, constraints,
 solver); the plan holds, for one problem shape (n joints, m actuators, d variables, p
 underactuation rows, r inequality rows), one flat float64 buffer whose slices are the QP's
-seven arrays, and a :class:`~qprender.problem.QP` made once over those slices. Each step
-writes its values into the buffer (:meth:`RenderPlan.load`); the backend receives the same
+seven arrays, and a [`QP`][qprender.problem.QP] made once over those slices. Each step
+writes its values into the buffer (`RenderPlan.load()`); the backend receives the same
 arrays every step, so a kept workspace only takes new values.
 
 Because the data P, q, A, b, G lie in one contiguous slice, the QP's finiteness check
-reduces it once instead of once per array (:meth:`~qprender.problem.QP.is_finite`).
+reduces it once instead of once per array ([`is_finite()`][qprender.problem.QP.is_finite]).
 
 ``Renderer.build`` loads a fresh plan (its arrays belong to the problem it returns);
 ``Renderer.step`` loads the kept one, so a step's problem is only valid until the next step.
@@ -59,7 +59,8 @@ class RenderPlan:
 
     def load(self, objective: Objective, equality: Equality, rows: InequalityRows) -> bool:
         """Write one step's objective, underactuation rows (scaled to unit norm, as
-        :func:`~qprender.problem.normalized_rows` does, by the same kernel) and inequality
+        [`normalized_rows()`][qprender.problem.normalized_rows] does, by the same kernel) and
+        inequality
         rows into the buffers. Returns whether an underactuation row vanished."""
         qp = self.qp
         qp.P[...] = objective.P

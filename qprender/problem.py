@@ -2,13 +2,13 @@
 
 Every strategy's QP has the same shape in its decision variable z (size d):
 
-.. math::
-
-    \\min_z \\tfrac12 z^T P z + q^T z \\quad \\text{s.t.}\\quad A z = b,\\quad
-    l \\le G z \\le u,
+$$
+\\min_z \\tfrac12 z^T P z + q^T z \\quad \\text{s.t.}\\quad A z = b,\\quad
+l \\le G z \\le u,
+$$
 
 and the actuator command is the affine map τ_a = M z + c. Constraints on τ_a are written once
-against (M, c); see :mod:`qprender.constraints`.
+against (M, c); see [`qprender.constraints`][qprender.constraints].
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def identity(n: int) -> FloatArray:
 
 @functools.lru_cache(maxsize=64)
 def zeros(k: int) -> FloatArray:
-    """A zero vector of length k, made once per k and read-only (see :func:`identity`)."""
+    """A zero vector of length k, made once per k and read-only (see `identity()`)."""
     out = np.zeros(k)
     out.setflags(write=False)
     return out
@@ -64,7 +64,9 @@ def normalized_rows(eq: Equality) -> tuple[Equality, bool]:
     independent of the scale of J_p or K_st). Returns the rows and whether one vanished
     (its norm at most 1e-300 + 1e-14 of the largest; it is kept as it is).
 
-    A compiled loop (:func:`qprender.kernels.compiled.normalize_rows`), which the renderer's
+    A compiled loop
+    ([`qprender.kernels.compiled.normalize_rows()`][qprender.kernels.compiled.normalize_rows]),
+    which the renderer's
     plan also writes its buffers with; ``tests/test_problem.py`` keeps the numpy form as
     the oracle.
     """
@@ -119,9 +121,9 @@ class InequalityRows(NamedTuple):
 class QP:
     """A convex QP in the form every backend takes (see the module docstring).
 
-    ``packed`` is set only by :func:`packed_qp`: one flat array holding exactly the entries
-    of P, q, A, b and G, whose slices they are (see :class:`~qprender.plan.RenderPlan`);
-    :meth:`is_finite` then reduces it once. It is not an ``__init__`` field, so a QP made
+    ``packed`` is set only by `packed_qp()`: one flat array holding exactly the entries
+    of P, q, A, b and G, whose slices they are (see [`RenderPlan`][qprender.plan.RenderPlan]);
+    `is_finite()` then reduces it once. It is not an ``__init__`` field, so a QP made
     from another (``dataclasses.replace``) never carries a stale one.
     """
 
@@ -252,7 +254,8 @@ class RenderProblem:
         pose_map: x* = M z + c for strategies with a pose variable, else ``None``.
         gamma_d: desired torque K_i (x_d − x) [N·m].
         closed_form: computes the strategy's equality-only closed form (lazily).
-        actuator_limit: per-actuator |τ_a| limit from :class:`~qprender.ActuatorSaturation`,
+        actuator_limit: per-actuator |τ_a| limit from
+            [`ActuatorSaturation`][qprender.ActuatorSaturation],
             or ``None``.
         rank_deficient: an underactuation row vanished (e.g. K_st = 0 or a zero J_p column).
     """
@@ -271,9 +274,9 @@ class RenderProblem:
         return int(self.actuator_map.c.shape[0])
 
     def to_qpsolvers(self) -> qpsolvers.Problem:
-        """The QP on z as a ``qpsolvers.Problem`` (:meth:`QP.to_qpsolvers`), as mink's
+        """The QP on z as a ``qpsolvers.Problem`` (`QP.to_qpsolvers()`), as mink's
         ``build_ik`` hands over its problem: solve it with ``qpsolvers.solve_problem`` and
-        any solver, then map its z to the command with :attr:`actuator_map`.
+        any solver, then map its z to the command with `actuator_map`.
 
         Example:
             >>> import numpy as np, qpsolvers, qprender as qr  # doctest: +SKIP

@@ -62,7 +62,8 @@ class ActuatorReduction:
     @cached_property
     def _bounds(self) -> tuple[FloatArray, FloatArray, bool, NDArray[np.int64]]:
         """The per-actuator intervals, whether the rows on no actuator hold, and how many
-        actuators each row touches (:func:`qprender.kernels.intervals`, compiled)."""
+        actuators each row touches ([`qprender.kernels.intervals()`][qprender.kernels.intervals],
+        compiled)."""
         return kernels.intervals(self.R, self.lower, self.upper, SEPARABLE_RTOL,
                                  INTERVAL_TOL)
 
@@ -154,9 +155,12 @@ def reduce_to_actuators(problem: RenderProblem, closed: ClosedForm) -> ActuatorR
     """Write the step's QP on the actuator command (see the module docstring).
 
     W solves the KKT system [[P, Cᵀ], [C, 0]] W' = [0; 0; I], C = [A; M]: by a compiled
-    elimination (:func:`qprender.kernels.compiled.kkt_solution`), or by minimum-norm least
+    elimination
+    ([`qprender.kernels.compiled.kkt_solution()`][qprender.kernels.compiled.kkt_solution]), or by
+    minimum-norm least
     squares when that matrix is singular; the products then are one compiled kernel
-    (:func:`qprender.kernels.compiled.reduction`). ``tests/test_projection.py`` keeps the
+    ([`qprender.kernels.compiled.reduction()`][qprender.kernels.compiled.reduction]).
+    ``tests/test_projection.py`` keeps the
     numpy form as the oracle.
     """
     qp = problem.qp

@@ -1,6 +1,6 @@
 """Components by name: one registry shape for every kind of component.
 
-A :class:`Registry` maps the name a component already has (``force_space``,
+A `Registry` maps the name a component already has (``force_space``,
 ``virtual_grasp``, ``sim``) to where it lives, as a ``"package.module:attribute"``
 string that is imported only when the name is used, so listing names imports nothing.
 Besides the built-ins, each registry reads a Python entry-point group: an installed
@@ -10,7 +10,8 @@ package adds a component by declaring, in its own ``pyproject.toml``::
     weighted_force_space = "my_package.module:WeightedForceSpaceConfig"
 
 This module is the mechanism only; the registries themselves, and the schemas they name,
-live with the application's schemas (:mod:`qprender.app.schemas`, one module per family):
+live with the application's schemas ([`qprender.app.schemas`][qprender.app.schemas], one module per
+family):
 
 ============================  =========================  =====================================
 registry                      entry-point group          an entry is
@@ -24,11 +25,13 @@ registry                      entry-point group          an entry is
 
 A schema is a pydantic model with a ``name`` (or, for estimators and devices, ``kind``)
 literal equal to its registry name and a ``build(context)`` method returning the runtime
-object (a device's schema has ``open`` instead); see :mod:`qprender.app.schemas` and
+object (a device's schema has ``open`` instead); see [`qprender.app.schemas`][qprender.app.schemas]
+and
 ``docs/plugins.md``. Nothing here names the application: the core lists no component.
 The native solver backends are a registry of the same shape,
 ``qprender.solvers.registry.NATIVE`` (group ``qprender.solvers``, an entry is a backend
-class), whose names are listed by :func:`qprender.available_solvers` only where their
+class), whose names are listed by [`qprender.available_solvers()`][qprender.available_solvers] only
+where their
 module imports.
 """
 
@@ -50,7 +53,7 @@ BUILT_IN = "qprender"
 @dataclass(frozen=True)
 class Entry:
     """One registered component: its name, ``"module:attribute"`` target and origin (the
-    distribution that declared it, or :data:`BUILT_IN`)."""
+    distribution that declared it, or `BUILT_IN`)."""
 
     name: str
     target: str
@@ -148,7 +151,7 @@ class Registry:
         self._added[name] = Entry(name, target, "register()")
 
     def unregister(self, name: str) -> None:
-        """Remove a name added with :meth:`register` (no-op otherwise)."""
+        """Remove a name added with `register()` (no-op otherwise)."""
         self._added.pop(name, None)
 
     def refresh(self) -> None:

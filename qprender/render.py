@@ -3,8 +3,9 @@
 ``Renderer.build`` is a pure function of the state, the target and what the renderer
 remembers (the previous command, the energy-tank level): call it to inspect the QP.
 ``Renderer.step`` writes the same QP into buffers it keeps between steps (its
-:class:`~qprender.plan.RenderPlan`, made once per problem shape), solves it, checks the
-answer with :mod:`qprender.guard` and, when the answer is rejected, falls back to the closed
+[`RenderPlan`][qprender.plan.RenderPlan], made once per problem shape), solves it, checks the
+answer with [`qprender.guard`][qprender.guard] and, when the answer is rejected, falls back to the
+closed
 form projected onto the constraints (or to zero force). Numeric trouble never raises from
 ``step``; it shows in ``Proxy.status``. A renderer's strategy, constraints and solver are
 fixed once it is made (``constraints`` is a tuple).
@@ -42,19 +43,20 @@ class Renderer:
     """A persistent renderer: one strategy, its constraints and a solver with a kept workspace.
 
     Args:
-        strategy: a :class:`~qprender.strategies.Strategy`.
+        strategy: a [`Strategy`][qprender.strategies.Strategy].
         constraints: constraints whose rows are added to every step's QP.
-        solver: a name from :func:`~qprender.available_solvers` (default ``"daqp"``).
+        solver: a name from [`available_solvers()`][qprender.available_solvers] (default
+            ``"daqp"``).
         verify: also check optimality of each answer (KKT residual or distance to the closed
             form); on in tests and benchmarks, off on the hot path.
         solver_settings: settings passed to the backend, overriding qprender's.
 
     Raises:
         ConfigurationError: a constraint does not fit the strategy (e.g.
-            :class:`~qprender.ProxyJointLimits` on a strategy without a pose variable).
+            [`ProxyJointLimits`][qprender.ProxyJointLimits] on a strategy without a pose variable).
         SolverNotFound: the solver name is unknown or not installed.
         ConfigurationError: ``solver.settings`` the solver rejects (see
-            :func:`~qprender.solvers.registry.check_settings`).
+            `check_settings()`).
     """
 
     def __init__(
@@ -100,7 +102,7 @@ class Renderer:
     @property
     def plan(self) -> RenderPlan | None:
         """The buffers the last step's QP was written into (``None`` before the first
-        step); see :mod:`qprender.plan`."""
+        step); see [`qprender.plan`][qprender.plan]."""
         return self._plan
 
     @property
@@ -321,5 +323,5 @@ def render(
     verify: bool = False,
     **solver_settings: Any,
 ) -> Proxy:
-    """One-shot rendering: a fresh :class:`Renderer` and one :meth:`Renderer.step`."""
+    """One-shot rendering: a fresh `Renderer` and one `Renderer.step()`."""
     return Renderer(strategy, constraints, solver, verify, **solver_settings).step(state, x_d)

@@ -1,4 +1,4 @@
-"""What a renderer reads (:class:`RenderState`) and what it returns (:class:`Proxy`).
+"""What a renderer reads (`RenderState`) and what it returns (`Proxy`).
 
 Notation (SI units): ``x`` finger joint angles [rad], ``J = [J_a J_p] = ∂x/∂q`` the device
 Jacobian at the current pose, actuated columns first. An actuated input joint may be a
@@ -25,7 +25,7 @@ RCOND_DEGENERATE = 1e-10
 
 
 def as_vector(value: ArrayLike, name: str, size: int | None = None) -> FloatArray:
-    """Return ``value`` as a finite 1-D float64 array, or raise :class:`InvalidStateError`."""
+    """Return ``value`` as a finite 1-D float64 array, or raise `InvalidStateError`."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -66,8 +66,8 @@ class RenderState:
         J_a: actuated columns of J = ∂x/∂q, shape (n, m), 1 ≤ m ≤ n.
         J_p: passive columns of J, shape (n, n − m); ``None`` or shape (n, 0) when m = n.
         qdot_a: measured actuator velocity, shape (m,) [m/s or rad/s]; needed by
-            :class:`~qprender.EnergyTank`.
-        dt: control period [s], > 0; needed by :class:`~qprender.EnergyTank`.
+            [`EnergyTank`][qprender.EnergyTank].
+        dt: control period [s], > 0; needed by [`EnergyTank`][qprender.EnergyTank].
 
     Raises:
         InvalidStateError: naming the argument whose shape is wrong or that holds NaN/inf.
@@ -186,14 +186,15 @@ class RenderState:
 
     @property
     def degenerate(self) -> bool:
-        """True when J is numerically singular (rcond < :data:`RCOND_DEGENERATE`)."""
+        """True when J is numerically singular (rcond < `RCOND_DEGENERATE`)."""
         return self.rcond < RCOND_DEGENERATE
 
     def rendered_torque(self, tau_a: FloatArray) -> FloatArray:
         """The finger torque γ_r = J⁻ᵀ [τ_a; 0] an actuator command produces [N·m].
 
         Solved with the LU factors of J kept by the state (a compiled ``getrs``:
-        :func:`qprender.kernels.compiled.lu_solve_transposed`). When J is singular the
+        [`lu_solve_transposed()`][qprender.kernels.compiled.lu_solve_transposed]). When J is
+        singular the
         minimum-norm solution is returned (the passive joints then do not pin γ down
         uniquely).
         """
@@ -206,7 +207,7 @@ class RenderState:
 
 
 class Status(str, enum.Enum):
-    """Where the command in a :class:`Proxy` came from. Every value is safe to send.
+    """Where the command in a `Proxy` came from. Every value is safe to send.
 
     - ``OK``: the solver's answer passed the output guard.
     - ``DEGENERATE``: J or the underactuation constraint is rank-deficient; the answer is the
@@ -214,7 +215,8 @@ class Status(str, enum.Enum):
     - ``FALLBACK``: the solver failed or its answer was rejected by the guard; the command is
       the closed form projected onto the constraints (see ``Proxy.message``).
     - ``ZERO_FORCE``: not even the projected closed form was acceptable; τ_a = 0, or as
-      near zero as an :class:`~qprender.ActuatorRateLimit` allows from the last command.
+      near zero as an [`ActuatorRateLimit`][qprender.ActuatorRateLimit] allows from the last
+      command.
     - ``INVALID_INPUT``: the target or the user stiffness held NaN/inf; τ_a as for
       ``ZERO_FORCE``.
     """
@@ -234,7 +236,8 @@ class Status(str, enum.Enum):
 @dataclass(frozen=True)
 class Residuals:
     """How well a result satisfies its QP, as multiples of the guard's tolerances
-    (:mod:`qprender.guard`): a value ≤ 1 passes. NaN when no QP answer was checked (zero
+    ([`qprender.guard`][qprender.guard]): a value ≤ 1 passes. NaN when no QP answer was checked
+    (zero
     force).
 
     Attributes:
@@ -261,7 +264,7 @@ class Proxy:
         gamma_r: the finger torque that command renders, γ_r = J⁻ᵀ[τ_a; 0], shape (n,) [N·m].
         gamma_d: the desired torque K_i (x_d − x), shape (n,) [N·m].
         x: proxy pose x* [rad] (OperationalSpace, when a proxy exists), else ``None``.
-        status: see :class:`Status`.
+        status: see `Status`.
         solver: name of the solver that was asked.
         iterations: solver iterations where the backend reports them.
         build_time: time to assemble the QP [s].

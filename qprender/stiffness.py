@@ -1,8 +1,9 @@
-"""Estimates of the user's finger stiffness K_st = ∂γ/∂x for :class:`~qprender.OperationalSpace`.
+"""Estimates of the user's finger stiffness K_st = ∂γ/∂x for
+[`OperationalSpace`][qprender.OperationalSpace].
 
 Each estimator has ``update(x, gamma)`` (a pose [rad] and the torque on the finger [N·m])
 and ``current()`` (the regularised estimate, an n×n matrix [N·m/rad]), the interface
-OperationalSpace takes. A raw estimate is never used as it is: :class:`Regularizer` returns
+OperationalSpace takes. A raw estimate is never used as it is: `Regularizer` returns
 the nearest symmetric matrix (Frobenius) that satisfies, as QP rows,
 
 - diagonal dominance with a margin: K_ii − Σ_{j≠i} |K_ij| ≥ margin, so K is positive
@@ -194,7 +195,7 @@ class DifferenceQuotient(_Estimator):
     Args:
         initial: starting estimate [N·m/rad].
         min_dx: smallest pose change that updates a joint [rad].
-        regularizer: see :class:`Regularizer`.
+        regularizer: see `Regularizer`.
     """
 
     def __init__(self, initial: ArrayLike, min_dx: float = np.radians(1.0),
@@ -240,7 +241,7 @@ class RecursiveLeastSquares(_Estimator):
         min_excitation: see above [rad²].
         min_dx: smallest pose change that counts as a new sample [rad].
         excitation_window: memory of the excitation measure [samples].
-        regularizer: see :class:`Regularizer`.
+        regularizer: see `Regularizer`.
     """
 
     def __init__(self, initial: ArrayLike, forgetting: float = 0.999,

@@ -37,7 +37,7 @@ def broadcast(param: FloatArray, size: int, field: str) -> FloatArray:
 
 
 class Broadcasts:
-    """A parameter broadcast (:func:`broadcast`) to each size it is asked for, made once per
+    """A parameter broadcast (`broadcast()`) to each size it is asked for, made once per
     size and read-only: a constant of every control step.
 
     Args:

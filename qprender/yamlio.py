@@ -225,7 +225,7 @@ def _data_keys(data: Any) -> set[Any]:
 
 def first_error(exc: ValidationError, data: Any) -> tuple[str, str]:
     """(dotted field, message) of the first error of validating ``data`` that is not from
-    a file (a mapping built in code), worded as :func:`validate_file` words it."""
+    a file (a mapping built in code), worded as `validate_file()` words it."""
     _, field, message = _locate(dict(exc.errors()[0]), {}, _data_keys(data))
     return field, message
 

@@ -1,12 +1,12 @@
 """The application around the rendering core: run configurations and their schemas
-(:mod:`.config`), what a configuration assembles (:mod:`.assembly`), the ``qprender``
-command (:mod:`.cli`, one module per command group), the MCAP log (:mod:`.log`), its
-figures (:mod:`.plots`), the simulated study (:mod:`.study`) and one call for each
-from Python (:mod:`.entry`).
+(`.config`), what a configuration assembles (`.assembly`), the ``qprender``
+command (`.cli`, one module per command group), the MCAP log (`.log`), its
+figures (`.plots`), the simulated study (`.study`) and one call for each
+from Python (`.entry`).
 
-Importing :mod:`qprender` does not import this package (it needs pydantic, yaml, typer,
-rich and mcap). Its entry points for Python users are :func:`run` and :func:`run_study`,
-and :func:`load_config` to read a configuration and change it first::
+Importing `qprender` does not import this package (it needs pydantic, yaml, typer,
+rich and mcap). Its entry points for Python users are `run()` and `run_study()`,
+and `load_config()` to read a configuration and change it first::
 
     import qprender.app
 

@@ -1,5 +1,6 @@
 """Assemble what a configuration describes: the device (opened by its kind's schema,
-:mod:`qprender.app.schemas.devices`) and the controller. Shared by ``qprender run``, the benchmarks
+[`qprender.app.schemas.devices`][qprender.app.schemas.devices]) and the controller. Shared by
+``qprender run``, the benchmarks
 and the study."""
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ def build_device(run: Run, seed: int | None, stack: ExitStack,
                  skip_calibration: bool = False,
                  relaxed_user: bool = False) -> tuple[Device, Simulator | None]:
     """Open the configured device with its kind's schema
-    (:meth:`~qprender.app.config.DeviceSchema.open`); ``stack`` closes it. Returns the
+    ([`open()`][qprender.app.config.DeviceSchema.open]); ``stack`` closes it. Returns the
     device and the simulator behind it (the device itself, the in-process emulator's, or
     ``None`` for real hardware)."""
     return run.spec.device.open(run, seed, stack, skip_calibration=skip_calibration,

@@ -4,7 +4,8 @@ scenario, loop and safety limits to use.
 Validated with pydantic v2 (unknown keys are errors; strings never become numbers or
 booleans). ``device.kind``, ``strategy.name``, ``scenario.name``, each constraint's
 ``name`` and ``user_stiffness.kind`` select a variant; the variants are the schemas of the
-registries in :mod:`qprender.app.schemas` (plugins included), each of which builds its
+registries in [`qprender.app.schemas`][qprender.app.schemas] (plugins included), each of which
+builds its
 object (``build(BuildContext)``). This module holds the run file itself: the solver,
 control and safety sections, the run's union of the registered schemas, and loading. SI
 units; a field in another unit carries it in its name (``limits_deg``). Relative paths are
@@ -129,16 +130,16 @@ class SafetyLimitsSchema(StrictModel):
     max_window_misses: Annotated[int, Field(ge=1)] = _SAFETY_DEFAULTS.max_window_misses
 
     def build(self) -> SafetyLimits:
-        """The :class:`~qprender.control.SafetyLimits` this section gives."""
+        """The [`SafetyLimits`][qprender.control.SafetyLimits] this section gives."""
         return SafetyLimits(self.max_force_N, self.max_slew_N_per_s, self.engage_time,
                             self.hold_periods, self.max_deadline_misses, self.stale_after,
                             self.fault_window, self.max_window_faults, self.max_window_misses)
 
 
 class RunConfig(StrictModel):
-    """The shape of a run configuration file. Validate with :func:`run_config_model`,
+    """The shape of a run configuration file. Validate with `run_config_model()`,
     whose strategy, constraint, scenario and estimator sections are the unions of the
-    schemas registered now (:mod:`qprender.registry`, plugins included)."""
+    schemas registered now ([`qprender.registry`][qprender.registry], plugins included)."""
 
     #: one of the device kinds' schemas (the registry's union, see run_config_model)
     device: DeviceSchema
@@ -174,7 +175,7 @@ def _choice(registry: Registry, base: type[StrictModel], key: str,
 
 class ConditionConfig(StrictModel):
     """A rendering condition of a study: a strategy section and constraint sections, in the
-    run configuration's schemas (validate with :func:`condition_model`)."""
+    run configuration's schemas (validate with `condition_model()`)."""
 
     strategy: StrategySchema
     constraints: list[ConstraintSchema] = Field(default_factory=list)
@@ -203,7 +204,7 @@ def _rendering_sections() -> tuple[Any, Any]:
 
 
 def run_config_model() -> type[RunConfig]:
-    """:class:`RunConfig` with its sections' unions over the device kinds, strategies,
+    """`RunConfig` with its sections' unions over the device kinds, strategies,
     constraints, scenarios and estimators registered now (built-ins and plugins): a
     subclass made once per set of names.
 
@@ -224,11 +225,11 @@ def run_config_model() -> type[RunConfig]:
 
 
 def condition_model() -> type[ConditionConfig]:
-    """:class:`ConditionConfig` over the strategies, constraints and estimators registered
-    now (as :func:`run_config_model`; a study's condition names no device or scenario).
+    """`ConditionConfig` over the strategies, constraints and estimators registered
+    now (as `run_config_model()`; a study's condition names no device or scenario).
 
     Raises:
-        PluginError: as :func:`run_config_model`.
+        PluginError: as `run_config_model()`.
     """
     def make() -> type[ConditionConfig]:
         strategy, constraints = _rendering_sections()
@@ -391,7 +392,7 @@ def load_config(path: str | Path, bus: BusOptions | None = None) -> Run:
     Args:
         path: the configuration file.
         bus: CAN bus options over the file's ``device`` fields, validated as they are
-            (:mod:`qprender.app.bus_options`).
+            ([`qprender.app.bus_options`][qprender.app.bus_options]).
 
     Raises:
         ConfigFileError: any problem, naming the file, the line and the dotted field.

@@ -1,8 +1,8 @@
-"""One call from Python: :func:`run` runs a configuration's control loop as ``qprender
-run`` does and returns what it measured (:class:`RunResult`); :func:`run_study` runs a
+"""One call from Python: `run()` runs a configuration's control loop as ``qprender
+run`` does and returns what it measured (`RunResult`); `run_study()` runs a
 study as ``qprender study`` does.
 
-``qprender run`` is this module's :func:`open_run` and :func:`execute` with a progress bar
+``qprender run`` is this module's `open_run()` and `execute()` with a progress bar
 and the printing around them: the command and the call share one implementation.
 """
 
@@ -44,7 +44,7 @@ ConfigLike = str | os.PathLike[str] | Run
 
 def check_duration(duration: float | None, dt: float | None = None,
                    name: str = "duration") -> None:
-    """Hold a run length to ``control.duration``'s bound (> 0 s, ≤ :data:`MAX_SECONDS`; NaN
+    """Hold a run length to ``control.duration``'s bound (> 0 s, ≤ `MAX_SECONDS`; NaN
     fails) and, given the period ``dt``, to at least one period.
 
     Raises:
@@ -93,14 +93,14 @@ def _loaded(config: ConfigLike | None) -> Run:
 
 @dataclass
 class OpenRun:
-    """A configuration's loop assembled and not started (:func:`open_run`): the device is
-    open; :func:`execute` runs it and closes it (or close :attr:`stack` to give it up).
+    """A configuration's loop assembled and not started (`open_run()`): the device is
+    open; `execute()` runs it and closes it (or close `stack` to give it up).
 
     Attributes:
         config: the configuration, its duration set.
         device: the open device.
         sim: the simulator (``None`` on hardware).
-        controller: the loop's controller, :attr:`summary` and :attr:`log` its listeners.
+        controller: the loop's controller, `summary` and `log` its listeners.
         summary: the run's errors and energy, counted step by step.
         log: the MCAP log being written (``None``: none).
         pace: the loop is paced at the control rate (always on hardware).
@@ -122,14 +122,14 @@ def open_run(config: ConfigLike | None = None, duration: float | None = None,
              realtime: bool | None = None, records: bool = False,
              force: bool = False) -> OpenRun:
     """Load ``config``, open its device and assemble its loop, checking every input before
-    the device is opened (see :func:`run` for the arguments).
+    the device is opened (see `run()` for the arguments).
 
     Raises:
         ConfigFileError: the configuration, naming the file, line and field.
         ValueError: ``duration`` or ``realtime`` out of what the run can do.
         OutputPathError: ``log`` cannot be written (or exists, without ``force``).
         QPRenderError: the device cannot be opened (a
-            :class:`~qprender.can.calibration.CalibrationError` when its calibration does
+            `CalibrationError` when its calibration does
             not match).
     """
     cfg = _loaded(config)
@@ -168,12 +168,12 @@ def open_run(config: ConfigLike | None = None, duration: float | None = None,
 
 @dataclass(frozen=True)
 class RunResult:
-    """What a run measured (:func:`run`).
+    """What a run measured (`run()`).
 
     Attributes:
         config: the configuration run.
         summary: per-joint RMS torque and pose errors and the delivered energy
-            (:class:`~qprender.control.summary.RunSummary`).
+            ([`RunSummary`][qprender.control.summary.RunSummary]).
         stats: the controller step's times, the lateness and the deadline misses.
         records: every step's record when asked (``records=True``), else ``None``.
         log: the MCAP log written (``None``: none).
@@ -184,7 +184,7 @@ class RunResult:
         identification: how the K_st estimate fared (``None``: no estimator).
         wall: the run's wall time [s].
         safe_state: the safety filter latched the safe state (the run ended there; the
-            last of :attr:`safety_events` says why).
+            last of `safety_events` says why).
     """
 
     config: Run
@@ -212,14 +212,14 @@ def execute(opened: OpenRun, progress: Callable[[int], None] | None = None,
     """Run an opened loop to its end, close its device and its listeners.
 
     The loop ends early at a stop signal (SIGINT, SIGTERM, SIGHUP: the device is sent zero
-    force and closed, :attr:`RunResult.interrupted` says which) or when the safety filter
+    force and closed, `RunResult.interrupted` says which) or when the safety filter
     latches the safe state.
 
     Args:
-        opened: from :func:`open_run`.
+        opened: from `open_run()`.
         progress: called with each step's index.
         signals: the stop signals' handlers (default: a
-            :class:`~qprender.control.signals.StopSignals` that gives the previous
+            [`StopSignals`][qprender.control.signals.StopSignals] that gives the previous
             handlers back at the end, after a stop signal too).
         placed: called with what the loop's thread was given (its CPU, its real-time
             priority) when ``control.cpu`` or ``control.realtime_priority`` asked.
@@ -275,20 +275,20 @@ def run(config: ConfigLike | None = None, duration: float | None = None,
 
     Args:
         config: a run configuration's path, a shipped one's name as ``qprender configs``
-            lists it, or a loaded :class:`~qprender.app.config.Run` (``None``: the
+            lists it, or a loaded [`Run`][qprender.app.config.Run] (``None``: the
             shipped default, the simulated finger).
         duration: the run's length [s] (``None``: the configuration's).
         seed: the simulated sensor noise's seed (``None``: fresh entropy).
         log: an MCAP file to log every step to (``None``: no log).
         realtime: pace at the control rate (``None``: the configuration's; hardware is
             always paced).
-        records: keep every step's record in :attr:`RunResult.records`.
+        records: keep every step's record in `RunResult.records`.
         force: ``log`` may replace an existing file.
         progress: called with each step's index.
 
     Returns:
-        the run's :class:`RunResult`. A run that ends in the safe state returns too
-        (:attr:`RunResult.safe_state`); so does one a stop signal ended.
+        the run's `RunResult`. A run that ends in the safe state returns too
+        (`RunResult.safe_state`); so does one a stop signal ended.
 
     Raises:
         ConfigFileError, ValueError, OutputPathError: a bad input, before the device opens.
@@ -301,7 +301,7 @@ def run(config: ConfigLike | None = None, duration: float | None = None,
 
 @dataclass(frozen=True)
 class StudyReport:
-    """What :func:`run_study` wrote.
+    """What `run_study()` wrote.
 
     Attributes:
         out: the folder of its tables, figures and ``summary.md``.
@@ -344,7 +344,7 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
     """Run a study, as ``qprender study`` does, on local processes, and write its report.
 
     Every finished trial is kept in ``out/trials/``: a study stopped by a signal
-    (:class:`~qprender.app.study.runner.StudyStopped`, after a partial report) resumes when
+    ([`StudyStopped`][qprender.app.study.runner.StudyStopped], after a partial report) resumes when
     called again, and a changed configuration runs again only the trials it changes.
 
     Args:

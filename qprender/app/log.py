@@ -18,8 +18,8 @@ and full text).
 
 The writer flushes (finishes the chunk and flushes the file) at least every
 ``flush_interval`` seconds of wall time, so a crash loses at most that much. A log whose run
-was killed has no summary or footer: :func:`read_log` reads its flushed part, and
-:func:`recover` writes that part to a complete MCAP file that any MCAP tool reads.
+was killed has no summary or footer: `read_log()` reads its flushed part, and
+`recover()` writes that part to a complete MCAP file that any MCAP tool reads.
 """
 
 from __future__ import annotations
@@ -143,8 +143,8 @@ def _vec(a: Any) -> list[float | None] | None:
 
 
 class RunLog(Listener):
-    """Writes one run to an MCAP file. Use as a context manager, or call :meth:`close`; as
-    a controller's listener (:class:`~qprender.control.listener.StepListener`) it logs every
+    """Writes one run to an MCAP file. Use as a context manager, or call `close()`; as
+    a controller's listener ([`StepListener`][qprender.control.listener.StepListener]) it logs every
     step and event it is handed and closes when the listeners are stopped.
 
     Args:
@@ -260,18 +260,18 @@ class RunLog(Listener):
             })
 
     def on_step(self, record: StepRecord) -> None:
-        """The listener interface: :meth:`step`."""
+        """The listener interface: `step()`."""
         self.step(record)
 
     def on_event(self, event: LoopEvent) -> None:
-        """The listener interface: :meth:`event` or :meth:`device_event`."""
+        """The listener interface: `event()` or `device_event()`."""
         if isinstance(event, SafetyEvent):
             self.event(event)
         else:
             self.device_event(event)
 
     def stop(self) -> None:
-        """The listener interface: :meth:`close`."""
+        """The listener interface: `close()`."""
         self.close()
 
     def event(self, e: SafetyEvent) -> None:
@@ -286,7 +286,7 @@ class RunLog(Listener):
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent, never raises: a failure is
-        in :attr:`error`, see :meth:`lost`)."""
+        in `error`, see `lost()`)."""
         if self._closed:
             return
         self._closed = True

@@ -28,7 +28,7 @@ def _joints(ax_row: np.ndarray, t: np.ndarray, series: list[tuple[str, np.ndarra
         ax.legend(fontsize=8)
 
 
-#: The files :func:`plot_run` writes.
+#: The files `plot_run()` writes.
 FIGURES = ("angles.png", "torques.png", "actuator.png", "energy.png", "step_times.png")
 
 

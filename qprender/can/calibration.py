@@ -114,7 +114,7 @@ def calibrate(device: Device, description: DeviceDescription, samples: int = 200
     """Measure the offsets (see the module docstring). ``hold`` is called with the
     instruction for the user before each phase (e.g. a prompt); ``posed`` with the
     reference pose [rad] once the user was asked to hold it, for a simulated user to hold
-    it (:func:`qprender.sim.holding`), as a real user does when told."""
+    it ([`qprender.sim.holding()`][qprender.sim.holding]), as a real user does when told."""
     kin, m = description.kinematics, device.m
     zero = Command.zero(device.command_mode, m, enable=False)
 

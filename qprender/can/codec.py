@@ -1,11 +1,11 @@
 """Frame layouts compiled from the message database: encode and decode without cantools on
 the hot path.
 
-At load, each DBC message becomes a :class:`MessageLayout`: per signal its start bit, bit
+At load, each DBC message becomes a `MessageLayout`: per signal its start bit, bit
 length, sign, scale, offset and range, and the mask and integer bounds that follow, all read
 from the cantools database (which stays the one source of the layout). A frame is then one
 little-endian integer: encoding shifts each signal's raw value into it, decoding masks it
-out. The rules are those of :class:`~qprender.can.protocol.Protocol` (its docstring):
+out. The rules are those of `Protocol` (its docstring):
 NaN/inf become 0, a value is clamped to its signal's range and snapped to its grid, nothing
 out of range is ever encoded; a decoded value outside its range (by more than half a step)
 is refused. ``tests/test_can_protocol.py`` compares both directions with cantools, byte for
@@ -49,8 +49,8 @@ class SignalLayout:
 
 
 class MessageLayout:
-    """The compiled layout of one message: :meth:`encode` and :meth:`decode` in signal
-    order (:attr:`names`; :meth:`index` gives a signal's position)."""
+    """The compiled layout of one message: `encode()` and `decode()` in signal
+    order (`names`; `index()` gives a signal's position)."""
 
     def __init__(self, message: Message) -> None:
         if message.is_multiplexed():
@@ -94,7 +94,7 @@ class MessageLayout:
                            s.maximum + 0.5 * abs(s.scale)) for s in signals)
 
     def index(self, name: str) -> int:
-        """The position of signal ``name`` in :attr:`names`."""
+        """The position of signal ``name`` in `names`."""
         try:
             return self._index[name]
         except KeyError:
@@ -102,7 +102,7 @@ class MessageLayout:
                            f"{', '.join(self.names)})") from None
 
     def encode(self, values: Sequence[float]) -> tuple[bytes, int]:
-        """The frame's data for ``values`` (one per signal, in :attr:`names` order), and a
+        """The frame's data for ``values`` (one per signal, in `names` order), and a
         bit set of the signals that were not finite or out of range (bit i for signal i)."""
         word = 0
         clamped = 0
@@ -128,7 +128,7 @@ class MessageLayout:
         return word.to_bytes(self.length, "little"), clamped
 
     def decode(self, data: bytes | bytearray) -> tuple[float, ...] | int:
-        """The signal values of a frame of the right length, in :attr:`names` order; or,
+        """The signal values of a frame of the right length, in `names` order; or,
         when one is out of its range, the index of the first such signal."""
         word = int.from_bytes(data, "little")
         out = []

@@ -4,22 +4,22 @@
   the configuration. ``can.Bus()`` would merge the environment (``CAN_INTERFACE``, ...) and
   ``~/.canrc`` into whatever is not given, so the interface class is built directly instead.
 - Values are checked finite and clamped before ``encode(strict=True)``
-  (:class:`~qprender.can.protocol.Protocol`).
+  (`Protocol`).
 - Receives use timeouts. Rolling counters detect lost, repeated and stale frames;
   out-of-range values and wrong-length frames are counted as faults, not crashes.
 - Every status bit of every node's ``STATE`` is passed on (saturated, stale, fault,
   disabled). A send that raises, a ``FAULT`` frame (even one of the wrong length), a
   ``DEVICE_HEARTBEAT`` in the fault or safe state, or no valid ``STATE`` for longer than
-  ``timeout`` makes the next :meth:`read` report ``FAULT``/``STALE``; the controller's
+  ``timeout`` makes the next `read()` report ``FAULT``/``STALE``; the controller's
   safety filter reacts (docs/safety.md). Safety never relies on python-can's
-  ``send_periodic``: the host heartbeat is sent by :meth:`write` itself.
-- :meth:`arm` is the connect handshake, run right before the first control period: it
+  ``send_periodic``: the host heartbeat is sent by `write()` itself.
+- `arm()` is the connect handshake, run right before the first control period: it
   forgets what came before, shows the host's message database (``HOST_IDENTITY``, also sent
   when the device is made), sends disabled commands with the heartbeat until every node
   has answered with its own database, the same as the host's, and with a fresh ``STATE``
   without the fault bit (the firmware clears its latch on a disabled command after a fresh
   heartbeat), and fails with a message otherwise; another database is refused at once.
-- :meth:`close` sends a final zero-force, disabled command to every node before the bus is
+- `close()` sends a final zero-force, disabled command to every node before the bus is
   shut down, and never raises for a failed send (``final_frame_sent`` says whether it went
   out).
 """
@@ -137,7 +137,7 @@ class CanDevice(Device):
     Args:
         kinematics: the device's kinematic model (m actuators = m nodes).
         protocol: the message database.
-        bus: an opened bus (see :func:`open_bus`).
+        bus: an opened bus (see `open_bus()`).
         command_mode: force set-points or PWM duty, as the firmware runs.
         force_limit: the largest force set-point sent [N].
         timeout: no valid state for this long makes the measurement stale [s].
@@ -145,9 +145,9 @@ class CanDevice(Device):
         clock: monotonic time [s] (injected in tests).
         after_write: called after each command is sent (the in-process emulator's step).
         calibration: sensor offsets to remove from every reading.
-        arm_timeout: how long :meth:`arm` waits for every node [s], once the receive
+        arm_timeout: how long `arm()` waits for every node [s], once the receive
             backlog is read.
-        flush_timeout: how long :meth:`arm` may take to read the receive backlog [s] (with
+        flush_timeout: how long `arm()` may take to read the receive backlog [s] (with
             heartbeats: the firmware is kept alive meanwhile).
     """
 
@@ -216,12 +216,12 @@ class CanDevice(Device):
         The first heartbeat goes out at once, and from then on one at least every
         ``heartbeat_period`` until the first control period: the receive backlog queued
         since the bus opened is discarded first (at once where the interface can,
-        python-can's ``slcan``; otherwise read in slices of :data:`DRAIN_SLICE` of the
+        python-can's ``slcan``; otherwise read in slices of `DRAIN_SLICE` of the
         heartbeat period, a heartbeat between slices), then disabled commands are sent until
         the newest STATE of every node (the queue read to its end) came after the handshake
         began and shows no fault. A heartbeat lapse the
         firmware reports during the handshake is logged as a device fault
-        (:attr:`~qprender.device.DeviceEvent.fault`).
+        (`fault`).
 
         Raises:
             DeviceError: the backlog did not empty, or a node did not answer or kept its
@@ -293,7 +293,7 @@ class CanDevice(Device):
             self._next_heartbeat = now + self.heartbeat_period
 
     def _discard_backlog(self) -> None:
-        """Empty the receive queue without a heartbeat gap (see :meth:`arm`)."""
+        """Empty the receive queue without a heartbeat gap (see `arm()`)."""
         slcan = getattr(self.bus, "bus", self.bus)  # the bus a RecordedBus records
         if isinstance(slcan, SlcanBus):  # its reader takes one system call per byte
             try:
@@ -441,7 +441,7 @@ class CanDevice(Device):
         it does). True when the queue was found empty.
 
         A line the interface cannot parse (python-can's slcan raises ``ValueError`` on a
-        torn line) is a bad frame; an error of the link itself is a :class:`DeviceError`.
+        torn line) is a bad frame; an error of the link itself is a `DeviceError`.
         """
         deadline = None if budget is None else self.clock() + budget
         while True:

@@ -2,7 +2,7 @@
 
 It implements the firmware contract of docs/can-protocol.md: every command is range-checked
 and its rolling counter checked (a repeat, a step back or a gap of more than
-:data:`MAX_GAP` frames latches ``COMMAND_COUNTER``: a second source or a replay);
+`MAX_GAP` frames latches ``COMMAND_COUNTER``: a second source or a replay);
 no host heartbeat for longer than ``heartbeat_timeout`` (also before the first heartbeat
 ever arrives) means zero force, actuator disabled, and a ``FAULT`` frame that says why; the
 safe state is latched until the host re-arms: its handshake shows the database again
@@ -13,11 +13,11 @@ The host shows its message database in ``HOST_IDENTITY``; the firmware answers w
 (``DEVICE_IDENTITY``), latches ``DATABASE_MISMATCH`` when the two differ, and neither arms
 nor applies an enabled command until a host has shown the firmware's own database.
 
-:meth:`Emulator.step` is one period of the firmware: take the frames that arrived, apply
+`Emulator.step()` is one period of the firmware: take the frames that arrived, apply
 the command, advance the simulator by one period, send ``STATE`` and ``PADS`` (and the
 heartbeat every ``heartbeat_period``). Its clock is the simulator's, so a run is
 deterministic: in-process it is stepped right after each host command (lockstep), and on
-real interfaces :func:`serve` paces it (``qprender emulate``, the bench soak).
+real interfaces `serve()` paces it (``qprender emulate``, the bench soak).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from .protocol import (
 #: COMMAND frames one gap of the counter may skip (lost on the bus) before the firmware
 #: takes the sequence as broken (FAULT 3): a second source or a replay.
 MAX_GAP = 2
-#: How many enabled commands :class:`CommandTrace` keeps from the first one on.
+#: How many enabled commands `CommandTrace` keeps from the first one on.
 EARLY_COMMANDS = 2000
 
 
@@ -100,7 +100,7 @@ class _Node:
 
 
 class Emulator:
-    """The firmware of every finger on one bus, over a :class:`Simulator`.
+    """The firmware of every finger on one bus, over a `Simulator`.
 
     Args:
         bus: the device side of the bus (a python-can ``BusABC``).

@@ -1,12 +1,12 @@
 """The finger module's CAN protocol, read from its message database (``can.dbc``).
 
 The DBC is the single source of frame layout: ids, lengths, signals, scales and ranges all
-come from it, through cantools, compiled at load into :mod:`~qprender.can.codec` layouts
-(no cantools call and no dict per frame on the hot path: :meth:`Protocol.pack` and
-:meth:`Protocol.unpack`). A frame of node n (one node per finger, 1..``nodes``) has the
+come from it, through cantools, compiled at load into [`codec`][qprender.can.codec] layouts
+(no cantools call and no dict per frame on the hot path: `Protocol.pack()` and
+`Protocol.unpack()`). A frame of node n (one node per finger, 1..``nodes``) has the
 DBC's id + (n − 1); ``HOST_HEARTBEAT`` and ``HOST_IDENTITY`` are one frame for all nodes.
 
-The database is traced: :attr:`Protocol.identity` holds its ``VERSION``, a CRC-32 of that
+The database is traced: `Protocol.identity` holds its ``VERSION``, a CRC-32 of that
 string and of its layout (every message's id, length and signals with their bits, scales
 and ranges; comments aside), and the SHA-256 of the file. Host and firmware exchange the two
 CRCs in the handshake (``HOST_IDENTITY``, ``DEVICE_IDENTITY``, whose own layout is fixed so
@@ -15,7 +15,7 @@ that any two databases can be compared) and refuse to arm on a mismatch.
 Encoding never sends an unsafe number: a value that is NaN or inf is replaced by 0, every
 value is clamped to its signal's range and snapped to its grid, so nothing out of range is
 ever on the wire. Decoding checks the id, the exact length and every signal's range; a frame
-that fails is a :class:`ProtocolError` (a fault for the caller), never a crash.
+that fails is a `ProtocolError` (a fault for the caller), never a crash.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ class DatabaseIdentity:
 
 
 def layout_text(db: Database) -> str:
-    """The layout of ``db`` as canonical text (what :attr:`DatabaseIdentity.layout_hash`
+    """The layout of ``db`` as canonical text (what `DatabaseIdentity.layout_hash`
     hashes): messages by id, signals by start bit."""
     lines = []
     for msg in sorted(db.messages, key=lambda m: m.frame_id):
@@ -199,7 +199,7 @@ class Protocol:
 
     def pack(self, name: str, values: Sequence[float], node: int = 0) -> tuple[int, bytes]:
         """(id, data) of message ``name`` with ``values`` in the layout's signal order
-        (:meth:`layout`), under the encoding rules of the module docstring."""
+        (`layout()`), under the encoding rules of the module docstring."""
         fid = self._ids.get((name, 0 if name in BROADCAST else node))
         if fid is None:
             fid = self.frame_id(name, node)  # raises for a bad node or name
@@ -218,7 +218,7 @@ class Protocol:
     def unpack(self, frame_id: int, data: bytes | bytearray
                ) -> tuple[str, int, tuple[float, ...]]:
         """(message name, node, values in the layout's signal order) of a received frame,
-        or raise :class:`ProtocolError`."""
+        or raise `ProtocolError`."""
         entry = self._by_id.get(frame_id)
         if entry is None:
             raise ProtocolError("unknown_id", frame_id, "not in the message database")
@@ -235,7 +235,7 @@ class Protocol:
         return name, node, values
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
-        """Decode a received frame into values by name, or raise :class:`ProtocolError`."""
+        """Decode a received frame into values by name, or raise `ProtocolError`."""
         name, node, values = self.unpack(frame_id, data)
         return Decoded(name, node, dict(zip(self._layouts[name].names, values, strict=True)))
 

@@ -2,8 +2,8 @@
 ``can.player``, ``can.viewer``): ``.blf``, ``.asc``, ``.log``, ``.csv``, ``.trc`` or
 ``.mf4`` by the name's suffix (python-can's ``can.Logger``).
 
-:class:`RecordedBus` is a python-can bus around the host's. It passes each frame on and
-keeps a plain tuple of it; every :data:`BATCH` frames the tuples go, pickled, down a pipe
+`RecordedBus` is a python-can bus around the host's. It passes each frame on and
+keeps a plain tuple of it; every `BATCH` frames the tuples go, pickled, down a pipe
 to a writer *process* (``python -m qprender.can.recording PATH``) that builds the
 messages and writes the file. A control period therefore never formats a message, never
 writes a file and never waits for a thread holding the GIL (a writer thread in this
@@ -51,7 +51,7 @@ def check_can_log(path: Path) -> None:
     """Refuse a name python-can cannot write.
 
     Raises:
-        ValueError: its suffix is not one of :data:`CAN_LOG_SUFFIXES`, or ``.mf4`` without
+        ValueError: its suffix is not one of `CAN_LOG_SUFFIXES`, or ``.mf4`` without
             asammdf.
     """
     suffix = path.suffix.lower()
@@ -130,7 +130,7 @@ class RecordedBus(can.BusABC):
 
     def _hand_over(self) -> None:
         """The frames kept, down the pipe without waiting: what the pipe does not take now
-        waits in this process, up to :data:`MAX_PENDING` bytes; past that a batch is
+        waits in this process, up to `MAX_PENDING` bytes; past that a batch is
         dropped (and counted), never waited for."""
         frames, self._frames = self._frames, []
         if frames:

@@ -2,18 +2,18 @@
 
 This is what a USB-CAN adapter does: the host opens the serial port with python-can's
 ``slcan`` interface and speaks ASCII lines ending in ``\\r``; the adapter answers the
-configuration commands and relays frames. :class:`SlcanPeer` plays the adapter *and* the
+configuration commands and relays frames. `SlcanPeer` plays the adapter *and* the
 bus behind it, as a python-can ``BusABC``: a frame the host transmits (``tIIILDD…``) comes
-out of :meth:`recv`, and a frame sent here reaches the host as a ``t…`` line. With the
+out of `recv()`, and a frame sent here reaches the host as a ``t…`` line. With the
 device emulator on it, the firmware runs in its own process, on its own clock, and the host
 talks to it through exactly the code path it uses with a real adapter. No network is
 involved: a pseudo-terminal is a pair of local file descriptors.
 
 Like an adapter, the peer relays frames to the host only while the channel is open
 (``O``/``L`` … ``C``), and drops them when the host does not read, counting them in
-:attr:`SlcanPeer.dropped`. As an adapter's transmit FIFO, it drops whole lines only: a line
+`SlcanPeer.dropped`. As an adapter's transmit FIFO, it drops whole lines only: a line
 the terminal took in part is finished before anything else is written, and a new line is
-dropped while :data:`FIFO_BYTES` are still waiting, so the host never reads a torn frame.
+dropped while `FIFO_BYTES` are still waiting, so the host never reads a torn frame.
 Configuration commands are acknowledged with ``\\r`` (unknown ones with ``\\a``);
 transmitted frames are not acknowledged, as with an adapter whose transmit acknowledgements
 are off (python-can reads none).

@@ -15,7 +15,7 @@ class ActuatorRateLimit(Constraint):
     """τ_prev − max_step ≤ τ_a ≤ τ_prev + max_step.
 
     τ_prev is the command the renderer emitted on the previous step; it starts at zero, so
-    forces also ramp up from zero after construction or :meth:`Renderer.reset`.
+    forces also ramp up from zero after construction or `Renderer.reset()`.
 
     Args:
         max_step: largest change per step and actuator [N or N·m], > 0.

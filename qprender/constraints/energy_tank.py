@@ -18,23 +18,23 @@ class EnergyTank(Constraint):
     r"""Passivity by energy budget, booked from position increments.
 
     Each step, before the QP is built, the tank books the energy of the command that acted
-    over the last period from the measured stroke increment (:mod:`.observer`),
+    over the last period from the measured stroke increment (`.observer`),
     ΔE = τ_prevᵀ Δq_a: a positive ΔE (the device did work on the finger) drains the tank,
     a negative one (the user did work on the device) refills it, and the level is capped
     at ``capacity``. The step's rows then bound the **worst-case** energy of the new
     command over the next period, over every increment within δ (``margin``) of the
     prediction d, by an equal share of the budget B = max(E − E_min, 0) per actuator:
 
-    .. math::
-
-        \tau_i (d_i \pm \delta_i) \le B / m, \qquad \tau_a = M z + c.
+    $$
+    \tau_i (d_i \pm \delta_i) \le B / m, \qquad \tau_a = M z + c.
+    $$
 
     Without a prediction (``window = 0``, the default) d = 0 and the rows are a force
     limit that scales with the level, |τ_i| ≤ B / (m δ_i), with δ the largest stroke per
     period: the device then never delivers more than it has stored while the stroke moves
     at most δ per period, whatever the sensor noise, and an empty tank gives no force. With
     a trend over ``window`` periods, forces that oppose a trusted motion are free; δ must
-    then bound the trend's lag too (:mod:`.observer`). τ_a = 0 is always feasible, and the
+    then bound the trend's lag too (`.observer`). τ_a = 0 is always feasible, and the
     rows are a box on each τ_i, so the closed form's exact clip applies. Needs
     ``RenderState.qdot_a`` and ``RenderState.dt``.
 

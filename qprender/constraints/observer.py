@@ -5,9 +5,9 @@ Transactions on Robotics and Automation 18(1), 2002).
 The energy through the device port is observed from **position increments**, never from a
 differentiated velocity: over step k the actuators delivered
 
-.. math::
-
-    \\Delta E_k = \\tau_{k-1}^T (q_{a,k} - q_{a,k-1}),
+$$
+\\Delta E_k = \\tau_{k-1}^T (q_{a,k} - q_{a,k-1}),
+$$
 
 the command that acted over the period times the stroke it moved. Sensor noise enters once
 (the increment's), instead of being amplified by 1/dt as in a velocity, and with a force
@@ -21,7 +21,7 @@ prediction (``window = 0``), d = 0 and δ is the largest stroke per period, whic
 actuator's rated speed bounds. With one, d is the mean increment over the last N periods
 (the noise of two readings divided by N) and δ must cover that noise **and** the change of
 the motion over the window, which lags it by about N/2 periods. The worst-case energy of a
-command τ_i over the next step is τ_i d_i + δ_i |τ_i| (:func:`increment_bounds`).
+command τ_i over the next step is τ_i d_i + δ_i |τ_i| (`increment_bounds()`).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class PassivityObserver:
 
     Args:
         window: N, the periods over which the motion trend is taken; 0 (the default) for
-            no trend (:meth:`trend` then predicts no motion).
+            no trend (`trend()` then predicts no motion).
 
     Attributes:
         delivered: energy the device put into the finger so far [J], ≥ 0.
@@ -72,7 +72,7 @@ class PassivityObserver:
         return self.delivered - self.absorbed
 
     def book(self, state: RenderState, tau_applied: FloatArray) -> float:
-        """Book the last period: ΔE = τ_appliedᵀ Δq_a (:func:`increment`). Returns ΔE [J]."""
+        """Book the last period: ΔE = τ_appliedᵀ Δq_a (`increment()`). Returns ΔE [J]."""
         step = increment(state)
         delta = float(tau_applied @ step)
         if delta >= 0.0:
@@ -132,7 +132,7 @@ def increment_bounds(d: FloatArray, delta: FloatArray,
 
     Each bound is one of the rows τ_i (d_i ± δ_i) ≤ b_i solved for τ_i; the interval
     always holds 0. With d_i = 0 it is |τ_i| ≤ b_i / δ_i. A bound within
-    :data:`FORCE_FLOOR` of 0 is 0.
+    `FORCE_FLOOR` of 0 is 0.
 
     Args:
         d: the predicted increment per actuator. delta: δ > 0 per actuator (may be ∞).

@@ -17,29 +17,28 @@ from .observer import PassivityObserver, increment_bounds
 class PassivityController(Constraint):
     r"""The time-domain passivity controller of Hannaford and Ryu (2002), as QP rows.
 
-    The passivity observer (:mod:`.observer`) books, from position increments, the energy
+    The passivity observer (`.observer`) books, from position increments, the energy
     the port has taken in, E = initial + absorbed − delivered (no cap); a passive port
     never has E < 0.
 
     - While E ≥ 0 the rows keep it so at the worst case, as an uncapped
-      :class:`~qprender.EnergyTank` does: |τ_i| ≤ E / (m δ_i), with δ (``margin``) the
+      [`EnergyTank`][qprender.EnergyTank] does: |τ_i| ≤ E / (m δ_i), with δ (``margin``) the
       largest stroke per period.
     - When E < 0 (the stroke moved more than δ in a period, or the sensor's noise was
       booked) the controller takes over: each actuator gets the variable damping that
       returns its share D = −E/m against the motion trend d (the mean increment over
       ``window`` periods), trusted only beyond its margin δ_t (``trend_margin``):
 
-    .. math::
-
-        \tau_i = -\operatorname{sign}(d_i)\,
-            \min\left(\frac{D}{|d_i| - \delta_{t,i}},\;
-                        b\,\frac{|d_i| - \delta_{t,i}}{dt},\; \text{limit}_i\right),
-
-      and τ_i = 0 while |d_i| ≤ δ_t,i. The first term returns D within one period, the
-      second caps the damping at b (``damping``) so that the force fades with the motion
-      (the trend lags it by about N/2 periods), the third keeps the actuator within its
-      saturation. The strategy's own command is not used until E ≥ 0 again: a lagging
-      trend under a free "opposing" force was measured to pump energy (docs/theory.md).
+    $$
+    \tau_i = -\operatorname{sign}(d_i)\,
+    \min\left(\frac{D}{|d_i| - \delta_{t,i}},\;
+    b\,\frac{|d_i| - \delta_{t,i}}{dt},\; \text{limit}_i\right),
+    and τ_i = 0 while |d_i| ≤ δ_t,i. The first term returns D within one period, the
+    second caps the damping at b (``damping``) so that the force fades with the motion
+    (the trend lags it by about N/2 periods), the third keeps the actuator within its
+    saturation. The strategy's own command is not used until E ≥ 0 again: a lagging
+    trend under a free "opposing" force was measured to pump energy (docs/theory.md).
+    $$
 
     Any strategy's command goes through these rows (τ_a = M z + c), so the controller
     wraps every strategy alike. Needs ``RenderState.qdot_a`` and ``RenderState.dt``.

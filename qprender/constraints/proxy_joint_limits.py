@@ -11,9 +11,9 @@ from .base import Constraint, RowContext
 
 
 class ProxyJointLimits(Constraint):
-    """lower ≤ x* ≤ upper on the proxy pose of :class:`~qprender.OperationalSpace`.
+    """lower ≤ x* ≤ upper on the proxy pose of [`OperationalSpace`][qprender.OperationalSpace].
 
-    Putting it on a strategy without a pose variable is a :class:`ConfigurationError` when
+    Putting it on a strategy without a pose variable is a `ConfigurationError` when
     the renderer is built.
 
     Args:

@@ -2,7 +2,7 @@
 estimate → Renderer.step → safety filter → force loop (PWM devices) → command.
 
 Faults found on the way (NaN or stale measurements, a failed closure solve, a renderer
-fallback, deadline misses, a device fault) are handed to the :class:`SafetyFilter`, which
+fallback, deadline misses, a device fault) are handed to the `SafetyFilter`, which
 decides what reaches the device. Nothing here raises for numeric trouble.
 """
 
@@ -49,7 +49,7 @@ class StepRecord:
         measurement: the measurement the step read (input joints, pad forces).
         host_t: the host's monotonic clock at the read [s].
         detail: what went wrong, when an error inside the step became a fault.
-        state: the :class:`~qprender.state.RenderState` the step rendered from (J at the
+        state: the [`RenderState`][qprender.state.RenderState] the step rendered from (J at the
             pose, with its LU factors), ``None`` when it did not render; kept so that a
             trace needs no second Jacobian (``state.rendered_torque(tau_sensed)`` is the
             torque the device applied on the finger).
@@ -75,7 +75,7 @@ class StepRecord:
 #: Periods the device may report DISABLED while it is commanded enabled (the round trip of
 #: a command); one more is a device fault.
 DISABLED_GRACE = 3
-#: How many step records a :class:`Controller` keeps by default (the most recent ones).
+#: How many step records a `Controller` keeps by default (the most recent ones).
 RECENT_RECORDS = 10_000
 
 #: Faults after which the step does not render.
@@ -96,7 +96,7 @@ def _describe(exc: BaseException) -> str:
 @runtime_checkable
 class OnlineEstimator(StiffnessEstimator, Protocol):
     """What the controller feeds each step: a K_st estimator that learns online
-    (:mod:`qprender.stiffness`)."""
+    ([`qprender.stiffness`][qprender.stiffness])."""
 
     def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
         """One sample: the pose x [rad] and the torque γ the user felt [N·m]."""
@@ -106,28 +106,28 @@ class OnlineEstimator(StiffnessEstimator, Protocol):
 class Controller:
     """The control loop's step, over the device interface only.
 
-    Nothing inside :meth:`step` escapes as an exception: a failed read or write is a lost
+    Nothing inside `step()` escapes as an exception: a failed read or write is a lost
     link (the safe state), an error in the kinematics a ``kinematics`` fault, any other
     error a ``step_error`` fault (both hold, then the safe state). On a hand, a fault of
     any finger applies to the whole hand (docs/safety.md).
 
     Args:
-        device: any :class:`~qprender.device.Device`.
-        renderer: the :class:`~qprender.Renderer`.
+        device: any [`Device`][qprender.device.Device].
+        renderer: the [`Renderer`][qprender.Renderer].
         scenario: gives the target pose.
-        safety: the :class:`SafetyFilter` (default: limits from the device's force limit).
+        safety: the `SafetyFilter` (default: limits from the device's force limit).
         dt: control period [s].
         force_loop: the PI loop, required for PWM devices.
-        estimator: an :class:`OnlineEstimator` of K_st (fed the sensed device torque); by
+        estimator: an `OnlineEstimator` of K_st (fed the sensed device torque); by
             default the renderer's own, when its strategy's estimator learns online (has
             ``update``).
         records: keeps step records for inspection: by default (``"recent"``) the last
-            :data:`RECENT_RECORDS` (a ring, so memory stays flat over any run length); a
+            `RECENT_RECORDS` (a ring, so memory stays flat over any run length); a
             list keeps every step (a study trial asks for that); ``None`` keeps none.
-        listeners: :class:`~qprender.control.listener.StepListener` objects (or plain
+        listeners: [`StepListener`][qprender.control.listener.StepListener] objects (or plain
             callables of the records), handed every step's record right after the command
             is written and every safety and device event as it happens (the log writer,
-            the run summary, a progress display); see :meth:`add_listener`. A listener
+            the run summary, a progress display); see `add_listener()`. A listener
             that raises is dropped, and the next step trips the safe state
             (``listener_error``, its error in the detail): a run whose log cannot be
             written stops at once, never silently.
@@ -201,7 +201,7 @@ class Controller:
 
     def start(self, clock: Callable[[], float] | None = None) -> None:
         """Arm right before the first period: the device's handshake
-        (:meth:`~qprender.device.Device.arm`), then the safety filter's engage ramp from
+        ([`arm()`][qprender.device.Device.arm]), then the safety filter's engage ramp from
         zero. ``clock`` is the runner's clock [s] (the real-time runner passes its own, so
         that the age of a sample is measured on it); default ``time.monotonic``."""
         self._clock = clock or time.monotonic

@@ -1,7 +1,7 @@
 """Durations summarised in fixed memory: a log-binned histogram for the runner's statistics.
 
 A run of any length keeps the same few kilobytes: every duration falls in one of
-``BINS_PER_DECADE`` bins per decade between :data:`LOW` and :data:`HIGH` seconds, so a
+``BINS_PER_DECADE`` bins per decade between `LOW` and `HIGH` seconds, so a
 quantile is known to within one bin (0.58 % of its value); the count, the sum and the
 largest value are exact. Two summaries merge by adding their counts.
 """
@@ -57,8 +57,8 @@ class Durations:
     def quantile(self, q: float) -> float:
         """The ``q``-quantile (0 ≤ q ≤ 1) [s], to within one bin: the geometric middle of
         the bin that holds it, never above the largest value; 0 when nothing was counted
-        or the quantile is in the first bin (≤ :data:`LOW`), the largest value when it is
-        beyond :data:`HIGH`."""
+        or the quantile is in the first bin (≤ `LOW`), the largest value when it is
+        beyond `HIGH`."""
         if not 0.0 <= q <= 1.0:
             raise ValueError(f"q must be in [0, 1], got {q}")
         if self.count == 0:
@@ -74,7 +74,7 @@ class Durations:
 
     @property
     def median(self) -> float:
-        """The median [s] (:meth:`quantile` 0.5)."""
+        """The median [s] (`quantile()` 0.5)."""
         return self.quantile(0.5)
 
     @property

@@ -1,15 +1,15 @@
 """Observers of a control loop, shaped like python-can's ``Listener`` (docs/control-loop.md).
 
-A :class:`~qprender.control.Controller` pushes to each of its listeners every step's record
-(:meth:`StepListener.on_step`, right after the command is written) and every event as it
-happens (:meth:`StepListener.on_event`: the safety filter's reactions and what the device did
-outside the steps, the handshake and the final frame); :meth:`StepListener.stop` is called
-once when the run is over (:meth:`~qprender.control.Controller.stop_listeners`). A listener
+A [`Controller`][qprender.control.Controller] pushes to each of its listeners every step's record
+(`StepListener.on_step()`, right after the command is written) and every event as it
+happens (`StepListener.on_event()`: the safety filter's reactions and what the device did
+outside the steps, the handshake and the final frame); `StepListener.stop()` is called
+once when the run is over (`stop_listeners()`). A listener
 that raises is dropped and the next step trips the safe state (``listener_error``): it never
 breaks the step it was called from.
 
-Subclass :class:`Listener` and override what you need, or hand the controller a plain
-callable, which is called with every record (:class:`OnStep`).
+Subclass `Listener` and override what you need, or hand the controller a plain
+callable, which is called with every record (`OnStep`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .safety import SafetyEvent
 if TYPE_CHECKING:
     from .controller import StepRecord
 
-#: What :meth:`StepListener.on_event` receives.
+#: What `StepListener.on_event()` receives.
 LoopEvent: TypeAlias = SafetyEvent | DeviceEvent
 
 
@@ -36,8 +36,8 @@ class StepListener(Protocol):
         ...
 
     def on_event(self, event: LoopEvent) -> None:
-        """A safety reaction (:class:`~qprender.control.SafetyEvent`) or a device event
-        (:class:`~qprender.device.DeviceEvent`), as it happens."""
+        """A safety reaction ([`SafetyEvent`][qprender.control.SafetyEvent]) or a device event
+        ([`DeviceEvent`][qprender.device.DeviceEvent]), as it happens."""
         ...
 
     def stop(self) -> None:
@@ -46,7 +46,7 @@ class StepListener(Protocol):
 
 
 class Listener:
-    """A :class:`StepListener` that does nothing: override the methods you need."""
+    """A `StepListener` that does nothing: override the methods you need."""
 
     def on_step(self, record: StepRecord) -> None:
         """Called with every step's record (default: nothing)."""
@@ -79,8 +79,8 @@ class OnStep(Listener):
 
 
 def as_listener(listener: StepListener | Callable[[StepRecord], None]) -> StepListener:
-    """``listener`` itself when it has the :class:`StepListener` methods, else the callable
-    wrapped in :class:`OnStep`.
+    """``listener`` itself when it has the `StepListener` methods, else the callable
+    wrapped in `OnStep`.
 
     Raises:
         TypeError: neither a listener nor a callable.

@@ -31,7 +31,7 @@ class Timed(Protocol):
 
 
 class LoopBody(Protocol):
-    """Anything the real-time runner can pace: a :class:`Controller`, or an empty loop to
+    """Anything the real-time runner can pace: a `Controller`, or an empty loop to
     compare pacing against."""
 
     def start(self, clock: Callable[[], float] | None = None) -> None: ...
@@ -64,7 +64,7 @@ class MonotonicClock:
 
 @dataclass
 class RunStats:
-    """Per-run statistics in fixed memory (:class:`~qprender.control.durations.Durations`:
+    """Per-run statistics in fixed memory ([`Durations`][qprender.control.durations.Durations]:
     exact count and maximum, quantiles to within 0.6 %). Times in seconds."""
 
     steps: int = 0

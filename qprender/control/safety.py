@@ -5,7 +5,7 @@ step, and rises over ``engage_time`` after arming or re-arming (a CHAI3D-style r
 ramp counts control periods from the first sample after arming, so it holds on any clock
 origin: simulated time from 0 and ``time.monotonic()`` since boot alike.
 
-Faults and their reactions (each logged with its cause, as :class:`SafetyEvent`):
+Faults and their reactions (each logged with its cause, as `SafetyEvent`):
 
 - non-finite or stale measurement, kinematics failure, non-finite command, an error inside
   the step: hold the last safe command, decaying linearly to zero, for at most
@@ -18,7 +18,7 @@ Faults and their reactions (each logged with its cause, as :class:`SafetyEvent`)
   once;
 - renderer fallback or zero force: pass the (guarded) command on, and log it.
 
-The safe state (zero force, actuators disabled) is latched until :meth:`SafetyFilter.rearm`.
+The safe state (zero force, actuators disabled) is latched until `SafetyFilter.rearm()`.
 """
 
 from __future__ import annotations
@@ -185,7 +185,7 @@ class SafetyFilter:
         self.rearm()
 
     def subscribe(self, callback: Callable[[SafetyEvent], None]) -> None:
-        """Call ``callback`` with every :class:`SafetyEvent` from now on, as it is logged
+        """Call ``callback`` with every `SafetyEvent` from now on, as it is logged
         (a controller pushes them to its listeners)."""
         self._subscribers.append(callback)
 

@@ -5,7 +5,7 @@ process to one CPU (``os.sched_setaffinity``), ``control.realtime_priority`` run
 ``SCHED_FIFO`` at that priority (``os.sched_setscheduler``), so that ordinary processes no
 longer preempt the loop. A loop at real-time priority that never sleeps would starve the
 machine, so the priority is refused on the simulated clock (which runs flat out). When the
-OS does not allow a setting, :func:`scheduled` raises :class:`SchedulingError` naming the
+OS does not allow a setting, `scheduled()` raises `SchedulingError` naming the
 field and what would allow it; the previous settings are restored when the loop ends.
 """
 

@@ -1,16 +1,16 @@
 """Stop signals for the control loop: SIGINT, SIGTERM and SIGHUP ask the loop to stop.
 
-A handler never raises into library code: it only records the signal (:attr:`StopSignals.
-received`); the loop runners read :meth:`StopSignals.requested` between periods, end the
+A handler never raises into library code: it only records the signal (`StopSignals.
+received`); the loop runners read `StopSignals.requested()` between periods, end the
 loop, and the devices are closed on the way out (each sends its final disable frame). A
 ``KeyboardInterrupt`` raised wherever the main thread happened to be (inside python-can's
 virtual bus, with its queue's lock held) could leave the process hung and still sending
 enabled frames; a flag cannot.
 
 The shutdown is bounded: the first stop signal starts a hard deadline
-(:data:`HARD_DEADLINE` seconds) after which the process writes one line to stderr and exits
-with :data:`EXIT_HARD_DEADLINE`, whatever it is doing (the firmware's watchdog then stops the
-actuators). A second signal can only shorten that deadline, to :data:`SECOND_SIGNAL_DEADLINE`
+(`HARD_DEADLINE` seconds) after which the process writes one line to stderr and exits
+with `EXIT_HARD_DEADLINE`, whatever it is doing (the firmware's watchdog then stops the
+actuators). A second signal can only shorten that deadline, to `SECOND_SIGNAL_DEADLINE`
 from then (long enough for every final frame: three tries of 0.1 s per node), never
 interrupt what is running. A handler only assigns values (the main thread may hold any lock
 when it runs); the deadline is kept by a thread that polls it.
@@ -64,7 +64,7 @@ class StopSignals:
             (seen: a run that had latched the safe state by itself, killed by a late SIGHUP
             while printing why, exited −1 instead of 1). ``"return"`` gives them back
             even after a stop signal, for a call that returns to its caller
-            (:func:`qprender.app.run` in a notebook, whose Ctrl-C must work again).
+            ([`qprender.app.run()`][qprender.app.run] in a notebook, whose Ctrl-C must work again).
         consequence: what the forced exit's line says follows from it.
 
     Attributes:

@@ -1,6 +1,6 @@
 """What a run's summary reports, accumulated step by step in fixed memory.
 
-A :class:`RunSummary` is a controller listener: it sees every step record once and keeps
+A `RunSummary` is a controller listener: it sees every step record once and keeps
 sums, never the records, so a run of any length costs the same few hundred bytes.
 """
 
@@ -23,7 +23,7 @@ class RunSummary(Listener):
         rendered: those with a renderer result (the errors are over these).
         energy: Σ force_k · (q_a,k+1 − q_a,k) over consecutive records whose strokes
             are finite [J], as the sum of
-            :func:`~qprender.control.controller.delivered_works`.
+            [`delivered_works()`][qprender.control.controller.delivered_works].
         first_t: the first measurement time [s].
         last_t: the last measurement time [s].
     """

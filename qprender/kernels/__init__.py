@@ -1,8 +1,9 @@
 """Compiled kernels (numba) for the small loops of every control step.
 
-The kernels live in :mod:`qprender.kernels.compiled`; importing it loads numba and compiles
+The kernels live in [`qprender.kernels.compiled`][qprender.kernels.compiled]; importing it loads
+numba and compiles
 them, or loads them from numba's cache. This package imports it on first use, or when
-:func:`load` is called (a :class:`~qprender.Renderer` calls it when it is made), so that
+`load()` is called (a [`Renderer`][qprender.Renderer] calls it when it is made), so that
 ``import qprender`` does not load numba and no control period pays the compilation.
 """
 

@@ -1,16 +1,17 @@
 """Compiled kernels: the small loops of every control step, in numba's nopython mode.
 
-The guard's row check and the actuator reduction (:mod:`qprender.projection`) work on a
+The guard's row check and the actuator reduction ([`qprender.projection`][qprender.projection])
+work on a
 handful of rows and actuators; written in numpy or Python they cost more in calls than in
 arithmetic (the row check: 4.6 µs a call against 1.3 µs compiled; docs/benchmarks.md has
 the rest). Each kernel is compiled eagerly, with ``cache=True``, when this module is
 imported, for float64 arrays of any layout; the module is imported when a
-:class:`~qprender.Renderer` is made (:func:`qprender.kernels.load`), so the compilation
+[`Renderer`][qprender.Renderer] is made (`qprender.kernels.load()`), so the compilation
 (about 5 s, once per installation) or the load from numba's cache (about 0.3 s) never
 falls inside a control period. The tests keep the clear numpy expression of each as its
 oracle (``tests/test_guard.py``, ``tests/test_projection.py``).
 
-Two-argument ``max``/``min`` are written out as :func:`_max`/:func:`_min`, Python's own
+Two-argument ``max``/``min`` are written out as `_max()`/`_min()`, Python's own
 rule (the first argument unless the second is larger/smaller), so that a NaN propagates
 exactly as it did in the Python forms.
 """
@@ -69,7 +70,8 @@ def max_row_violation(C: FloatArray, z: FloatArray, lower: FloatArray, upper: Fl
                       atol: float, rtol: float, cap: float) -> float:
     """max_i of the violation of lower_i ≤ c_i z ≤ upper_i over the row's tolerance
     ``min(atol + rtol · max(|bound_i|, ‖c_i‖₁ ‖z‖∞), cap)`` (see
-    :func:`qprender.guard.max_row_violation`, which states the tolerances).
+    [`qprender.guard.max_row_violation()`][qprender.guard.max_row_violation], which states the
+    tolerances).
 
     The products C z are numpy's (BLAS's summation order, as in the oracle): a loop of
     its own would differ in round-off, which a cancelling residual c_i z − b_i magnifies.
@@ -115,7 +117,7 @@ def _one_column(a: Any, b: Any) -> Any:
 def lstsq_one_column(a: FloatArray, b: FloatArray) -> tuple[FloatArray, int]:
     """The least-squares x of a x ≈ b for one column a and one right-hand side b, and the
     rank: 1 unless a is zero (0); NaN and rank 0 when a or b is not finite (see
-    :func:`qprender.linalg.lstsq`)."""
+    `qprender.linalg.lstsq()`)."""
     x, rank = _one_column(a, b)
     return x, int(rank)
 
@@ -187,7 +189,7 @@ def _normalize_rows(A: Any, b: Any, A_out: Any, b_out: Any) -> bool:
 def normalize_rows(A: FloatArray, b: FloatArray, A_out: FloatArray, b_out: FloatArray) -> bool:
     """Each row of A z = b over its Euclidean norm, written into ``A_out``, ``b_out``; a row
     whose norm is at most 1e-300 + 1e-14 of the largest is copied as it is. Returns whether
-    one was (see :func:`qprender.problem.normalized_rows`)."""
+    one was (see [`qprender.problem.normalized_rows()`][qprender.problem.normalized_rows])."""
     return bool(_normalize_rows(A, b, A_out, b_out))
 
 
@@ -303,7 +305,9 @@ def kkt_solution(P: FloatArray, A: FloatArray, M: FloatArray) -> FloatArray | No
 def reduction(P: FloatArray, M: FloatArray, c: FloatArray, G: FloatArray, lower: FloatArray,
               upper: FloatArray, z0: FloatArray, W: FloatArray
               ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool]:
-    """The rest of :func:`qprender.projection.reduce_to_actuators` for a given W: τ₀ =
+    """The rest of
+    [`qprender.projection.reduce_to_actuators()`][qprender.projection.reduce_to_actuators] for a
+    given W: τ₀ =
     M z₀ + c, WᵀPW, R = G W, the bounds less G (z₀ − W τ₀), and whether M W = I."""
     tau0, H, R, lo, up, exact = _reduced(P, M, c, G, lower, upper, z0, W)
     return tau0, H, R, lo, up, bool(exact)
@@ -346,7 +350,7 @@ def intervals(R: FloatArray, lower: FloatArray, upper: FloatArray, separable_rto
     """Per-actuator [lo, hi] from the rows lower ≤ R τ ≤ upper that touch one actuator
     each, whether the rows that touch none hold at τ = 0, and how many actuators each row
     touches (coefficients above ``separable_rtol`` of the row's largest); see
-    :meth:`qprender.projection.ActuatorReduction.intervals`."""
+    [`qprender.projection.ActuatorReduction.intervals()`][qprender.projection.ActuatorReduction.intervals]."""
     lo, hi, consistent, counts = _intervals(R, lower, upper, separable_rtol, interval_tol)
     return lo, hi, bool(consistent), counts
 
@@ -500,6 +504,7 @@ def _kkt_error(P: Any, q: Any, A: Any, G: Any, lower: Any, upper: Any, z: Any,
 def kkt_error(P: FloatArray, q: FloatArray, A: FloatArray, G: FloatArray, lower: FloatArray,
               upper: FloatArray, z: FloatArray, feas_atol: float, feas_rtol: float,
               feas_cap: float, kkt_atol: float, kkt_rtol: float) -> float:
-    """The guard's KKT certificate (:func:`qprender.guard.kkt_error`), compiled."""
+    """The guard's KKT certificate ([`qprender.guard.kkt_error()`][qprender.guard.kkt_error]),
+    compiled."""
     return float(_kkt_error(P, q, A, G, lower, upper, z, feas_atol, feas_rtol, feas_cap,
                             kkt_atol, kkt_rtol))

@@ -1,18 +1,19 @@
 """The surrogate finger's closure, compiled: forward kinematics, the Jacobian and the pad
 forces over rows (one finger of one trial per row).
 
-The model and its equations are :mod:`qprender.kinematics.surrogate_finger`'s (lengths in
-mm and angles in rad inside, as there). Each row has its parameters (:func:`parameters`,
-:data:`NPARAM` values), its warm-start cache (:data:`NCACHE` values: the last forward
+The model and its equations are `qprender.kinematics.surrogate_finger`'s (lengths in
+mm and angles in rad inside, as there). Each row has its parameters (`parameters()`,
+`NPARAM` values), its warm-start cache (`NCACHE` values: the last forward
 solution with ∂x/∂q there, and the last pose) and a scratch row for the hinges; the forward
 solve is Newton on the closure from the first-order prediction of the last solution, then
 from the start itself, then the closed form, exactly as the Python form it replaced, which
 ``tests/finger_oracle.py`` keeps as the oracle (bit for bit). Each function writes into the
-arrays it is given and returns nothing but a status per row (:data:`OK`,
-:data:`BEYOND_STROKE`, :data:`NO_SOLUTION`, :data:`OUTSIDE`, :data:`SINGULAR`): the caller
+arrays it is given and returns nothing but a status per row (`OK`,
+`BEYOND_STROKE`, `NO_SOLUTION`, `OUTSIDE`, `SINGULAR`): the caller
 raises the errors.
 
-Compiled eagerly with ``cache=True`` on import; :class:`~qprender.kinematics.SurrogateFinger`
+Compiled eagerly with ``cache=True`` on import;
+[`SurrogateFinger`][qprender.kinematics.SurrogateFinger]
 imports this module when it is made, never inside a period.
 """
 
@@ -214,7 +215,7 @@ def _forward_row(p: Any, q: Any, start: Any, use_last: bool, cache: Any, H: Any,
 @numba.njit(cache=True, nogil=True)
 def _jacobian_row(p: Any, q0: float, q1: float, x0: float, x1: float, c: Any, H: Any,
                   J: Any) -> int:
-    """J of one row at (l_x [mm], q_B), (x0, x1) into ``J`` (2×2), as :func:`jacobian_rows`."""
+    """J of one row at (l_x [mm], q_B), (x0, x1) into ``J`` (2×2), as `jacobian_rows()`."""
     if c[SOLVED] != 0.0 and c[CQ0] == q0 and c[CQ1] == q1 and c[CX0] == x0 and c[CX1] == x1:
         j00, j01, j10, j11 = c[J00], c[J01], c[J10], c[J11]
     else:
@@ -293,7 +294,7 @@ def pad_forces_rows(P: Any, q: Any, x: Any, gamma: Any, H: Any, F: Any,
 
 
 _I2 = types.Array(types.int64, 2, "A", readonly=True)
-#: Rows of :func:`force_source_period_rows`'s scratch: f, q̇, q_new, x_new (n each), and
+#: Rows of `force_source_period_rows()`'s scratch: f, q̇, q_new, x_new (n each), and
 #: three 2-vectors (a row's start pose, its solution, its input joints).
 PERIOD_SCRATCH = 7
 _W = types.Array(types.float64, 1, "A")
@@ -317,7 +318,7 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
                              scratch: Any) -> None:
     """One control period (``referents.shape[0]`` explicit substeps) of a force-source
     device of surrogate fingers under a user who is a spring to a referent
-    (:class:`~qprender.sim.finger.UserSpring`), as :meth:`qprender.sim.Simulator._substep`
+    ([`UserSpring`][qprender.sim.finger.UserSpring]), as `qprender.sim.Simulator._substep()`
     takes each: J of every finger at (q, x) and its LU with LAPACK's partial pivoting and
     reciprocal scaling; the user's torque k (x_r − x), the finger's −K (x − x₀) + γ_stop;
     the actuator force's lag; the device torque γ = J⁻ᵀ[τ; 0], ẋ = (f + γ)/D, q̇ = J⁻¹ẋ;
@@ -325,7 +326,7 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
     keeps the whole device's last state: a kinematic fault). ``q``, ``x``, ``tau`` and
     ``works`` are updated in place; ``result`` = (substeps done, 0 / 1 a singular J / 2 a
     failed Jacobian (``status`` of its row says why), kinematic faults). ``lu`` (k, 4),
-    ``swap`` (k,) and ``scratch`` (:data:`PERIOD_SCRATCH`, ≥ max(n, 2)) are the call's
+    ``swap`` (k,) and ``scratch`` (`PERIOD_SCRATCH`, ≥ max(n, 2)) are the call's
     working memory, kept by the caller (the call allocates nothing)."""
     k, n, m = q_rows.shape[0], x.shape[0], tau.shape[0]
     # lu: a00, a01, l10, u11 after the pivoting; swap: the rows were exchanged

@@ -1,14 +1,14 @@
 """The simulator's sensors, compiled: one call reads every sensor of every trial of a batch.
 
 A reading is ``clip(resolution · rint((value + offset + (0 + σ · noise)) / resolution),
-lower, upper)`` (:class:`~qprender.sim.sensors.SensorModel`), flagged as saturated when the
+lower, upper)`` ([`SensorModel`][qprender.sim.sensors.SensorModel]), flagged as saturated when the
 clip changed it. The values of one trial are its input joints q (actuated strokes first,
 then the potentiometers), its actuator forces and its pad forces, in this order, which is
-also the order of a :class:`~qprender.device.Measurement`'s vectors and of a period's
-noise row (:class:`~qprender.sim.noise.SensorNoise`). ``tests/test_sim.py`` keeps the numpy
+also the order of a [`Measurement`][qprender.device.Measurement]'s vectors and of a period's
+noise row (`SensorNoise`). ``tests/test_sim.py`` keeps the numpy
 form as the oracle (bit for bit).
 
-Compiled eagerly with ``cache=True`` on import; a :class:`~qprender.sim.Simulator` imports
+Compiled eagerly with ``cache=True`` on import; a [`Simulator`][qprender.sim.Simulator] imports
 this module when it is made, never inside a period.
 """
 
@@ -78,11 +78,11 @@ def read_rows(sensors: FloatArray, sensor_of: Any, noise_at: Any, q: FloatArray,
     was clipped into ``saturated`` (B,).
 
     Args:
-        sensors: the sensor table (4, 4): a row per sensor (:data:`STROKE`, :data:`POT`,
-            :data:`FORCE`, :data:`FSR`), its columns :data:`RESOLUTION`,
-            :data:`NOISE_STD`, :data:`LOWER`, :data:`UPPER`.
+        sensors: the sensor table (4, 4): a row per sensor (`STROKE`, `POT`,
+            `FORCE`, `FSR`), its columns `RESOLUTION`,
+            `NOISE_STD`, `LOWER`, `UPPER`.
         sensor_of: each value's sensor row (N,), int64.
-        noise_at: each value's column in the noise row (N,), :data:`NO_NOISE` for none.
+        noise_at: each value's column in the noise row (N,), `NO_NOISE` for none.
         q: input joints (B, n); tau: actuator forces (B, m); pads: pad forces (B, P);
             N = n + m + P.
         offsets: each value's sensor bias (B, N).
@@ -92,7 +92,7 @@ def read_rows(sensors: FloatArray, sensor_of: Any, noise_at: Any, q: FloatArray,
 
 
 def sizes(m: int, n: int, pads: int) -> dict[str, int]:
-    """How many values each sensor (:data:`NAMES`, in order) reads in a trial of n input
+    """How many values each sensor (`NAMES`, in order) reads in a trial of n input
     joints, m actuators and ``pads`` pads."""
     return dict(zip(NAMES, (m, n - m, m, pads), strict=True))
 

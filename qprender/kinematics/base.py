@@ -3,7 +3,7 @@
 Conventions (SI at the API): x are finger joint angles [rad]; q = (q_a, q_p) are the device's
 input joints, actuated first (a linear stroke [m] or an angle [rad]), then passive [rad].
 ``jacobian(q)`` is n×n with the actuated columns first, so ``J[:, :m]`` is J_a and
-``J[:, m:]`` is J_p of :class:`qprender.RenderState`.
+``J[:, m:]`` is J_p of [`qprender.RenderState`][qprender.RenderState].
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ if TYPE_CHECKING:
 
 class Kinematics(ABC):
     """A device's kinematic model. A model that stores its workspace bounds in
-    ``_x_lo``/``_x_hi`` (finger) and ``_q_lo``/``_q_hi`` (inputs) gets :attr:`x_range` and
-    :attr:`q_range` from here; a composite (the hand) overrides them."""
+    ``_x_lo``/``_x_hi`` (finger) and ``_q_lo``/``_q_hi`` (inputs) gets `x_range` and
+    `q_range` from here; a composite (the hand) overrides them."""
 
     _x_lo: FloatArray
     _x_hi: FloatArray
@@ -78,7 +78,7 @@ class Kinematics(ABC):
             KinematicsError: no converged solution, or x outside the workspace.
         """
 
-    #: Number of pressure pads (FSRs) the device has; :meth:`pad_forces` returns that many.
+    #: Number of pressure pads (FSRs) the device has; `pad_forces()` returns that many.
     pads: int = 0
 
     def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
@@ -88,7 +88,7 @@ class Kinematics(ABC):
 
     def workspace_samples(self, count: int = 256, seed: int = 0) -> FloatArray:
         """Input-joint vectors spread over the workspace, shape (count, n): finger poses drawn
-        uniformly in :attr:`x_range` (seeded), mapped through :meth:`inverse`."""
+        uniformly in `x_range` (seeded), mapped through `inverse()`."""
         rng = np.random.default_rng(seed)
         lo, hi = self.x_range
         xs = rng.uniform(lo, hi, size=(count, self.n))
@@ -102,7 +102,7 @@ class Kinematics(ABC):
         return out
 
     def render_state(self, q: ArrayLike, **kwargs: object) -> RenderState:
-        """The :class:`RenderState` at input joints q (extra keyword arguments pass through)."""
+        """The `RenderState` at input joints q (extra keyword arguments pass through)."""
         x = self.forward(q)
         J = self.jacobian(q, x)
         return RenderState(x, J[:, : self.m], J[:, self.m:], **kwargs)  # type: ignore[arg-type]

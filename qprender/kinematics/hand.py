@@ -21,7 +21,7 @@ class Hand(Kinematics):
     finger), so J = [J_a J_p] is block-diagonal within each half.
 
     Args:
-        fingers: the finger models (e.g. five :class:`SurrogateFinger`).
+        fingers: the finger models (e.g. five `SurrogateFinger`).
     """
 
     def __init__(self, fingers: Sequence[Kinematics]) -> None:
@@ -171,7 +171,7 @@ class Hand(Kinematics):
 
     def pad_torques(self, forces: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """Joint torques [N·m] from the pad forces of every finger (the inverse of
-        :meth:`pad_forces`; each finger needs a ``pad_torques`` of its own)."""
+        `pad_forces()`; each finger needs a ``pad_torques`` of its own)."""
         F = np.asarray(forces, dtype=np.float64).reshape(-1)
         if F.shape != (self.pads,):
             raise ConfigurationError("forces", f"must have {self.pads} entries, got "

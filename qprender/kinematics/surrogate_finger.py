@@ -5,8 +5,8 @@ with the same topology and sensors, designed and checked numerically for qprende
 (docs/simulator.md, "Kinematics of the surrogate finger"). It is not "the Sarac
 parameters".
 
-Geometry (mm and degrees inside the model and in the drawing, :data:`DRAWING`; SI at the
-API, :class:`FingerGeometry` included). Origin at the MCP joint, x distal
+Geometry (mm and degrees inside the model and in the drawing, `DRAWING`; SI at the
+API, `FingerGeometry` included). Origin at the MCP joint, x distal
 along the metacarpal, y dorsal, flexion positive, e(φ) = (cos φ, sin φ).
 
 - Finger: proximal phalanx L1 along u1 = (cos q1, −sin q1), dorsal normal
@@ -54,7 +54,7 @@ def _e(a: float) -> FloatArray:
 
 #: The surrogate's linkage as drawn [mm, degrees] (docs/simulator.md): written once here,
 #: the defaults of a device description's ``geometry`` section and, in SI, of
-#: :meth:`FingerGeometry.default`. Angle entries carry ``_deg`` in their name.
+#: `FingerGeometry.default()`. Angle entries carry ``_deg`` in their name.
 DRAWING: dict[str, float | tuple[float, float]] = {
     "L1": 45.0, "L2": 25.0, "A": (0.0, 10.0), "crank": 70.0, "rho": (42.77, 22.59),
     "beta_deg": (-172.86, -116.79), "h": (12.0, 6.0), "G": (-60.0, 20.0), "lever": 20.0,
@@ -78,7 +78,7 @@ class FingerGeometry:
     radii ``rho`` and angles ``beta``; slider heights ``h``; actuator ``lever`` at
     ``lever_angle`` from the crank; ``stroke_offset``; the crank angle at zero stroke
     ``theta_ref``; the workspace ``x_lower``–``x_upper`` and its ``margin``. A device
-    description writes them as drawn, in mm and degrees (:meth:`from_drawing`)."""
+    description writes them as drawn, in mm and degrees (`from_drawing()`)."""
 
     L1: float
     L2: float
@@ -105,7 +105,7 @@ class FingerGeometry:
 
     @classmethod
     def from_drawing(cls, values: dict[str, Any]) -> FingerGeometry:
-        """The geometry from values as drawn (:data:`DRAWING`'s names and units: lengths
+        """The geometry from values as drawn (`DRAWING`'s names and units: lengths
         in mm, angles in degrees under ``name_deg``); a missing entry takes the default."""
         drawn = {**DRAWING, **values}
         return cls(**{name.removesuffix("_deg"): _si(value, None if name.endswith("_deg")
@@ -114,7 +114,7 @@ class FingerGeometry:
 
     @classmethod
     def default(cls) -> FingerGeometry:
-        """The surrogate's geometry (:data:`DRAWING` in SI)."""
+        """The surrogate's geometry (`DRAWING` in SI)."""
         return cls.from_drawing({})
 
 
@@ -122,7 +122,8 @@ _KERNELS: Any = None
 
 
 def _kernels() -> Any:
-    """:mod:`qprender.kernels.finger`, imported on first use (so that ``import qprender``
+    """[`qprender.kernels.finger`][qprender.kernels.finger], imported on first use (so that
+    ``import qprender``
     loads no numba), also in a process that unpickled a finger."""
     global _KERNELS
     if _KERNELS is None:
@@ -133,13 +134,14 @@ def _kernels() -> Any:
 
 
 class FingerRows:
-    """Surrogate fingers as rows of the compiled closure (:mod:`qprender.kernels.finger`):
+    """Surrogate fingers as rows of the compiled closure
+    ([`qprender.kernels.finger`][qprender.kernels.finger]):
     their parameters, their warm-start caches and every buffer the kernels read and write,
-    one row per finger. A :class:`SurrogateFinger` is one row; a
-    :class:`~qprender.kinematics.Hand` of them is one call over all of its fingers.
+    one row per finger. A `SurrogateFinger` is one row; a
+    [`Hand`][qprender.kinematics.Hand] of them is one call over all of its fingers.
 
-    The inputs go into :attr:`q` (l_x [m], q_B) and :attr:`x`, the kernels write
-    :attr:`x_out`, :attr:`J`, :attr:`F` and :attr:`status` (one per row).
+    The inputs go into `q` (l_x [m], q_B) and `x`, the kernels write
+    `x_out`, `J`, `F` and `status` (one per row).
     """
 
     def __init__(self, parameters: FloatArray) -> None:
@@ -180,7 +182,7 @@ class FingerRows:
 
 @dataclass(frozen=True)
 class FingerLayout:
-    """Where a device's surrogate fingers sit in its vectors: their :class:`FingerRows`,
+    """Where a device's surrogate fingers sit in its vectors: their `FingerRows`,
     each row's (actuated, passive) indices in q and its two joints' indices in x (both
     (fingers, 2)), and each row's J entries in the device's J, flat (fingers·4)."""
 
@@ -194,7 +196,8 @@ class SurrogateFinger(Kinematics):
     """One finger, n = 2 joints (MCP, PIP), m = 1 actuator (stroke l_x [m]) and the passive
     rocker joint q_B [rad]. See the module docstring for the model.
 
-    The closure is compiled (:mod:`qprender.kernels.finger`: forward kinematics, the
+    The closure is compiled ([`qprender.kernels.finger`][qprender.kernels.finger]: forward
+    kinematics, the
     Jacobian, the pad forces), one row per finger; this class holds the finger's row, its
     warm-start cache and preallocated buffers, and raises the errors the kernel reports.
 
@@ -352,7 +355,7 @@ class SurrogateFinger(Kinematics):
 
     def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """The normal slider forces (F1, F2) [N] that transmit ``gamma`` [N·m]: the inverse
-        of :meth:`pad_torques`."""
+        of `pad_torques()`."""
         self._q_row(q)
         rows = self.rows
         rows.x[0] = np.asarray(x, dtype=np.float64).reshape(-1)
@@ -372,7 +375,7 @@ class SurrogateFinger(Kinematics):
     # --- internals (mm, rad) -------------------------------------------------------------
     @staticmethod
     def _checked_q(q: ArrayLike) -> FloatArray:
-        """q as a finite (l_x [m], q_B [rad]) pair, or a :class:`KinematicsError`."""
+        """q as a finite (l_x [m], q_B [rad]) pair, or a `KinematicsError`."""
         qv: FloatArray = np.asarray(q, dtype=np.float64).reshape(-1)
         if qv.shape != (2,) or not (math.isfinite(qv[0]) and math.isfinite(qv[1])):
             raise KinematicsError(f"q must be a finite (l_x [m], q_B [rad]) pair, got {q!r}", q=q)

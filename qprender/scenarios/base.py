@@ -30,10 +30,10 @@ class Scenario(ABC):
         return np.zeros_like(x)
 
     def user(self) -> UserTorque:
-        """The simulated user as the simulator takes it: a :class:`~qprender.sim.UserSpring`
-        where :meth:`user_torque` is one (the simulator then steps whole periods
-        compiled), else :meth:`user_torque` itself. A subclass that overrides
-        :meth:`user_torque` gets the method back."""
+        """The simulated user as the simulator takes it: a [`UserSpring`][qprender.sim.UserSpring]
+        where `user_torque()` is one (the simulator then steps whole periods
+        compiled), else `user_torque()` itself. A subclass that overrides
+        `user_torque()` gets the method back."""
         if type(self).user_torque is Scenario.user_torque:
             return RELAXED
         return self.user_torque

@@ -17,7 +17,7 @@ class GraspAndRelease(VirtualGrasp):
     The object is a wall on each joint, x_d = min(x, x_lim): the torque asked for,
     K_i (x_d − x), is then the gradient of a potential (½ k max(x − x_lim, 0)² per joint),
     so a rendering that delivers net energy over the cycle does so by itself. The
-    latched contact of :class:`VirtualGrasp` (the paper's experiment) pulls the joint that
+    latched contact of `VirtualGrasp` (the paper's experiment) pulls the joint that
     is short of its limit at contact, and would make every rendering look active.
 
     Args:

@@ -72,7 +72,7 @@ class VirtualGrasp(Scenario):
         return torque
 
     def user(self) -> UserTorque:
-        """A spring to :meth:`referent` (unless a subclass overrides :meth:`user_torque`)."""
+        """A spring to `referent()` (unless a subclass overrides `user_torque()`)."""
         if type(self).user_torque is VirtualGrasp.user_torque:
             return UserSpring(self.active_stiffness, self.referent)
         return self.user_torque

@@ -31,7 +31,7 @@ def relaxed(t: float, x: FloatArray) -> FloatArray:
 class UserSpring:
     """A user who steers toward a referent pose x_r(t) with an active stiffness k:
     γ_u = k (x_r(t) − x); with no referent, a relaxed user (γ_u = 0). A
-    :class:`UserTorque` like any other, and one the simulator can step in its compiled
+    `UserTorque` like any other, and one the simulator can step in its compiled
     period (any other callable is called every substep).
 
     Attributes:
@@ -137,14 +137,14 @@ class FingerModel:
 
 
 #: How much stiffer than the finger's own passive stiffness a user holding a pose is (see
-#: :func:`holding`): the pose is held to 1/51 of the distance from the finger's rest, and
+#: `holding()`): the pose is held to 1/51 of the distance from the finger's rest, and
 #: the surrogate finger's period stays stable (it oscillated at 1000×).
 HOLD_STIFFNESS_RATIO = 50.0
 
 
 def holding(finger: FingerModel, pose: ArrayLike) -> UserSpring:
     """A user who holds the finger at ``pose`` [rad], as calibration asks: a spring to it,
-    :data:`HOLD_STIFFNESS_RATIO` times the finger's passive stiffness (its diagonal, for a
+    `HOLD_STIFFNESS_RATIO` times the finger's passive stiffness (its diagonal, for a
     coupled one), joint by joint."""
     K = finger.stiffness
     k = HOLD_STIFFNESS_RATIO * (np.diag(K) if K.ndim == 2 else K)

@@ -3,14 +3,14 @@
 Each trial (row of a batch) has its own generator, seeded by the trial's own seed: its
 numbers do not depend on which batch it ran in, how the batch was chunked, or how many
 workers ran it. A period's noise is one row of ``width`` standard normals; the rows are
-drawn :data:`BLOCK` periods at a time, which gives exactly the numbers, in the same order,
+drawn `BLOCK` periods at a time, which gives exactly the numbers, in the same order,
 of drawing each period's values one call at a time (numpy's generators fill an array
 element by element from one stream), at one generator call per block instead of one per
 sensor per period.
 
-The simulator is a batch of one (:class:`~qprender.sim.simulator.Simulator` holds a
-:class:`SensorNoise` of one trial); the sensors scale their columns of the row by their noise
-level (:func:`qprender.kernels.sensors.read_rows`).
+The simulator is a batch of one ([`Simulator`][qprender.sim.simulator.Simulator] holds a
+`SensorNoise` of one trial); the sensors scale their columns of the row by their noise
+level ([`qprender.kernels.sensors.read_rows()`][qprender.kernels.sensors.read_rows]).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class SensorNoise:
     """Standard normal noise for a batch of trials, one generator each.
 
     Args:
-        seeds: one seed per trial (anything :func:`numpy.random.default_rng` takes).
+        seeds: one seed per trial (anything `numpy.random.default_rng()` takes).
         width: noise values per trial per period (0: no noise, no draws).
         block: periods drawn per generator call.
 

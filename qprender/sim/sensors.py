@@ -1,7 +1,9 @@
-"""Sensor models: Gaussian noise (from :mod:`qprender.sim.noise`), quantisation, range.
+"""Sensor models: Gaussian noise (from [`qprender.sim.noise`][qprender.sim.noise]), quantisation,
+range.
 
-A :class:`SensorModel` holds a sensor's parameters; the simulator reads every sensor of a
-period in one compiled call (:func:`qprender.kernels.sensors.read_rows`), whose numpy form
+A `SensorModel` holds a sensor's parameters; the simulator reads every sensor of a
+period in one compiled call
+([`qprender.kernels.sensors.read_rows()`][qprender.kernels.sensors.read_rows]), whose numpy form
 ``tests/test_sim.py`` keeps as the oracle.
 """
 

@@ -1,11 +1,12 @@
 """The pure-kinematic simulator: the default device, deterministic for a seed.
 
-Each :meth:`Simulator.write` applies one command and advances the simulation by one control
-period ``dt``, in ``substeps`` explicit steps. :meth:`Simulator.read` returns what the
+Each `Simulator.write()` applies one command and advances the simulation by one control
+period ``dt``, in ``substeps`` explicit steps. `Simulator.read()` returns what the
 sensors give at the current time (noise from a seeded generator). The equations are in
 ``docs/simulator.md``:
 
-- finger (see :mod:`qprender.sim.finger`): D_f ẋ = γ_u − K_f (x − x₀) + γ_stop + γ_dev;
+- finger (see [`finger`][qprender.sim.finger]): D_f ẋ = γ_u − K_f (x − x₀) + γ_stop +
+γ_dev;
 - passive joints carry no torque, so the device applies γ_dev = J⁻ᵀ [τ_a; 0];
 - ``force_source`` actuator: τ_a follows the force set-point through a first-order lag and
   saturates at the force limit; the finger moves (ẋ = D_f⁻¹(...)) and q̇ = J⁻¹ ẋ;
@@ -171,7 +172,7 @@ class Simulator(Device):
         self._J = kin.jacobian(self._q, self._x)
         self._J_in_rows = False
         #: a force-source device of surrogate fingers under a spring-like user steps a
-        #: whole period in one compiled call (:meth:`_compiled_period`)
+        #: whole period in one compiled call (`_compiled_period()`)
         self._fingers = kin.finger_rows() if actuator == "force_source" else None
         if self._fingers is not None:
             from ..kernels.finger import PERIOD_SCRATCH, force_source_period_rows
@@ -250,7 +251,7 @@ class Simulator(Device):
 
     @property
     def actuator_work(self) -> float:
-        """The work all actuators did on the finger so far [J] (:attr:`actuator_works`)."""
+        """The work all actuators did on the finger so far [J] (`actuator_works`)."""
         return float(self.actuator_works.sum())
 
     def stored_energy(self) -> float:
@@ -266,10 +267,11 @@ class Simulator(Device):
 
     def _compiled_period(self, h: float) -> bool:
         """The period's substeps in one compiled call
-        (:func:`qprender.kernels.finger.force_source_period_rows`), when the device is
-        force-source surrogate fingers, the user a :class:`UserSpring` and the finger's
+        ([`force_source_period_rows()`][qprender.kernels.finger.force_source_period_rows]), when
+        the device is
+        force-source surrogate fingers, the user a `UserSpring` and the finger's
         stiffness per joint; False (nothing done) otherwise. The same numbers as
-        :meth:`_substep` taken ``substeps`` times (tests/test_sim.py)."""
+        `_substep()` taken ``substeps`` times (tests/test_sim.py)."""
         layout, spring, finger = self._fingers, self._spring(), self.finger
         if layout is None or spring is None or finger.stiffness.ndim != 1:
             return False

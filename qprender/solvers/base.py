@@ -41,7 +41,7 @@ class Backend(ABC):
     #: The registry name.
     name: ClassVar[str]
     #: Every solve stops within an iteration (and, where it can, a time) limit, so the
-    #: backend may run in the device loop (:func:`~qprender.solvers.loop_solvers`).
+    #: backend may run in the device loop ([`loop_solvers()`][qprender.solvers.loop_solvers]).
     bounded: ClassVar[bool] = False
 
     def solve(self, problem: RenderProblem) -> SolverResult:

@@ -17,7 +17,8 @@ class ClosedFormBackend(Backend):
     With inequality rows, the exact solution when the problem separates per actuator (one
     actuator, or a block-diagonal hand of one-actuator fingers with per-actuator rows): the
     closed form clipped into each actuator's feasible interval (see
-    :mod:`qprender.projection`). Coupled rows raise :class:`UnsupportedProblem` naming the
+    [`qprender.projection`][qprender.projection]). Coupled rows raise `UnsupportedProblem` naming
+    the
     QP solvers that handle them.
     """
 

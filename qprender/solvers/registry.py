@@ -1,8 +1,8 @@
 """Solvers by name: which work here, and a fresh backend for a name.
 
-Names: ``closed-form``; the native backends of :data:`NATIVE` (``daqp``, ``osqp``,
+Names: ``closed-form``; the native backends of `NATIVE` (``daqp``, ``osqp``,
 ``clarabel``: their own APIs with kept workspaces, plus any a plugin adds in the
-``qprender.solvers`` entry-point group, a :class:`~qprender.solvers.base.Backend` class);
+``qprender.solvers`` entry-point group, a [`Backend`][qprender.solvers.base.Backend] class);
 any other solver installed for ``qpsolvers`` (``proxqp``, ``quadprog``, ``piqp``, ...); and
 ``qpsolvers:NAME`` to force the generic path for any of them. A native backend is available
 when its module imports (it imports its solver package). The name is looked up before
@@ -23,7 +23,8 @@ from .base import Backend
 CLOSED_FORM = "closed-form"
 GENERIC_PREFIX = "qpsolvers:"
 
-#: The native backends by name, in the one registry shape (:mod:`qprender.registry`).
+#: The native backends by name, in the one registry shape
+# ([`qprender.registry`][qprender.registry]).
 NATIVE = Registry("solver", "qprender.solvers", {
     "daqp": "qprender.solvers.daqp_native:DAQPBackend",
     "osqp": "qprender.solvers.osqp_native:OSQPBackend",
@@ -83,7 +84,7 @@ def available_solvers() -> list[str]:
 
 
 def distinct_solvers() -> list[str]:
-    """:func:`available_solvers` with each backend once: ``qpsolvers:NAME`` left out where
+    """`available_solvers()` with each backend once: ``qpsolvers:NAME`` left out where
     ``NAME`` itself already takes the generic path (what the tests and the benchmark run
     per solver)."""
     native = NATIVE.names()

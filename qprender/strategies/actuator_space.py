@@ -16,10 +16,10 @@ from .base import LSTSQ_RCOND, Strategy
 class ActuatorSpace(Strategy):
     """The input-joint displacement that best explains the pose error, rendered as a spring.
 
-    .. math::
-
-        \\Delta q = \\arg\\min_{\\Delta q} \\tfrac12 \\|J \\Delta q - (x_d - x)\\|^2,
-        \\qquad \\tau_a = K_q S \\Delta q,
+    $$
+    \\Delta q = \\operatorname{arg\\,min}_{\\Delta q} \\tfrac12 \\|J \\Delta q - (x_d - x)\\|^2,
+    \\qquad \\tau_a = K_q S \\Delta q,
+    $$
 
     with closed form Δq = J⁺ (x_d − x); S selects the actuated rows.
 

@@ -27,7 +27,7 @@ def target_vector(x_d: ArrayLike, n: int) -> FloatArray:
     """The desired pose as a length-n float vector.
 
     Raises:
-        NonFiniteInput: x_d holds NaN, inf or a magnitude ≥ :data:`MAX_TARGET` rad.
+        NonFiniteInput: x_d holds NaN, inf or a magnitude ≥ `MAX_TARGET` rad.
         ConfigurationError: x_d has the wrong length.
     """
     try:
@@ -62,7 +62,7 @@ class Strategy(ABC):
 
     #: Name used in configs and logs.
     name: ClassVar[str]
-    #: True when z is a proxy pose (then :class:`~qprender.ProxyJointLimits` applies).
+    #: True when z is a proxy pose (then [`ProxyJointLimits`][qprender.ProxyJointLimits] applies).
     has_pose_variable: ClassVar[bool] = False
 
     def __init__(self, stiffness: ArrayLike) -> None:
@@ -88,7 +88,7 @@ class Strategy(ABC):
         """The objective, underactuation rows, actuator map and closed form at this state.
 
         ``x_d`` is a finite length-n vector (checked by the caller with
-        :func:`target_vector`).
+        `target_vector()`).
         """
 
     def proxy_torque(self, state: RenderState, z: FloatArray) -> FloatArray | None:

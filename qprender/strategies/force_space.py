@@ -11,10 +11,10 @@ from .base import Strategy, project_out
 class ForceSpace(Strategy):
     """The renderable torque closest to the desired one.
 
-    .. math::
-
-        \\gamma^* = \\arg\\min_\\gamma \\tfrac12 \\|\\gamma - \\gamma_d\\|^2
-        \\quad \\text{s.t.}\\quad J_p^T \\gamma = 0, \\qquad \\tau_a = J_a^T \\gamma^*,
+    $$
+    \\gamma^* = \\operatorname{arg\\,min}_\\gamma \\tfrac12 \\|\\gamma - \\gamma_d\\|^2
+    \\quad \\text{s.t.}\\quad J_p^T \\gamma = 0, \\qquad \\tau_a = J_a^T \\gamma^*,
+    $$
 
     with closed form γ* = (I − J_p (J_pᵀJ_p)⁻¹ J_pᵀ) γ_d (eq. 5). The device renders exactly
     its proxy: γ_r = γ*.

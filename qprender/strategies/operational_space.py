@@ -29,20 +29,20 @@ class StiffnessEstimator(Protocol):
 class OperationalSpace(Strategy):
     """The reachable pose closest to the desired one, under an estimated user stiffness.
 
-    .. math::
-
-        x^* = \\arg\\min_x \\tfrac12 \\|x - x_d\\|^2 \\quad\\text{s.t.}\\quad
-        J_p^T K_{st} (x - x_{now}) = 0, \\qquad \\tau_a = J_a^T K_i (x^* - x_{now}),
+    $$
+    x^* = \\operatorname{arg\\,min}_x \\tfrac12 \\|x - x_d\\|^2 \\quad\\text{s.t.}\\quad
+    J_p^T K_{st} (x - x_{now}) = 0, \\qquad \\tau_a = J_a^T K_i (x^* - x_{now}),
+    $$
 
     with closed form x* = x_d − K (KᵀK)⁻¹ Kᵀ (x_d − x), K = K_stᵀ J_p (eq. 10).
 
     The rendered stiffness of this strategy is in general not symmetric (see
-    :mod:`qprender.passivity`): it can inject energy.
+    [`qprender.passivity`][qprender.passivity]): it can inject energy.
 
     Args:
         stiffness: k of K_i = k·I [N·m/rad] (or a per-joint diagonal).
         user_stiffness: K_st as a fixed (n, n) matrix [N·m/rad], or an object with
-            ``current()`` returning one each step (see :class:`StiffnessEstimator`).
+            ``current()`` returning one each step (see `StiffnessEstimator`).
     """
 
     name = "operational_space"
@@ -78,7 +78,7 @@ class OperationalSpace(Strategy):
         return gamma
 
     def user_stiffness(self, n: int) -> FloatArray:
-        """K_st for this step; NaN/inf from an estimator raise :class:`NonFiniteInput`."""
+        """K_st for this step; NaN/inf from an estimator raise `NonFiniteInput`."""
         if self._fixed is not None:
             K = self._fixed
         else:

@@ -1,8 +1,8 @@
 """The ``qprender`` command line: run a configuration, validate one, show what is installed.
 
 One module per command group, each adding its commands to the one Typer application of
-:mod:`.common`: :mod:`.run` (run, validate, info, configs), :mod:`.can` (emulate,
-calibrate), :mod:`.bench`, :mod:`.logs` (plot, export, recover) and :mod:`.study`.
+`.common`: `.run` (run, validate, info, configs), `.can` (emulate,
+calibrate), `.bench`, `.logs` (plot, export, recover) and `.study`.
 
 Exit codes: 0 ok; 2 bad usage or configuration (a message, no traceback); 1 a runtime
 fault (the safety filter latched the safe state, or the device failed).

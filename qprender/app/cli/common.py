@@ -88,7 +88,8 @@ def fail(code: int, message: str) -> typer.Exit:
 
 def checked_duration(duration: float | None, dt: float | None = None) -> float | None:
     """``--duration`` held to the bound of ``control.duration`` and, given the period
-    ``dt``, to one period at least (:func:`qprender.app.entry.check_duration`), or a
+    ``dt``, to one period at least
+    ([`qprender.app.entry.check_duration()`][qprender.app.entry.check_duration]), or a
     one-line error (exit 2)."""
     try:
         check_duration(duration, dt, "--duration")
@@ -99,7 +100,8 @@ def checked_duration(duration: float | None, dt: float | None = None) -> float |
 
 def load_run(path: Path | None, bus: BusOptions | None = None) -> Run:
     """The run configuration at ``path`` or of that shipped name
-    (:func:`~qprender.resources.resolve_config`; default: the shipped default run), with
+    ([`resolve_config()`][qprender.resources.resolve_config]; default: the shipped default run),
+    with
     the CAN bus options given over it, or a one-line error (exit 2)."""
     try:
         return load_config(resolve_config(path) if path is not None else default_config(),
@@ -109,7 +111,8 @@ def load_run(path: Path | None, bus: BusOptions | None = None) -> Run:
 
 
 def output_file(path: Path, option: str, force: bool = False) -> Path:
-    """``path`` checked as a file to write before any work (:func:`qprender.outputs.output_file`:
+    """``path`` checked as a file to write before any work
+    ([`qprender.outputs.output_file()`][qprender.outputs.output_file]:
     its folder made and writable, not a folder, not there unless ``force``), or a one-line
     error (exit 2)."""
     try:
@@ -121,7 +124,8 @@ def output_file(path: Path, option: str, force: bool = False) -> Path:
 def output_folder(path: Path, option: str, writes: Iterable[str] = (),
                   force: bool = False) -> Path:
     """``path`` checked as the folder of a command's files before any work
-    (:func:`qprender.outputs.output_folder`), or a one-line error (exit 2)."""
+    ([`qprender.outputs.output_folder()`][qprender.outputs.output_folder]), or a one-line error
+    (exit 2)."""
     try:
         return outputs.output_folder(path, option, writes, force)
     except OutputPathError as exc:

@@ -191,7 +191,8 @@ def cpu_count() -> int:
 
 def worker_count(jobs: int, cpus: int) -> tuple[int, str]:
     """``--jobs`` as a number of workers and a note when it was clamped
-    (:func:`qprender.app.entry.worker_count`), or a one-line error (exit 2)."""
+    ([`qprender.app.entry.worker_count()`][qprender.app.entry.worker_count]), or a one-line error
+    (exit 2)."""
     try:
         return entry.worker_count(jobs, cpus, "--jobs")
     except ValueError as exc:

@@ -1,8 +1,8 @@
 """The configuration schemas, one module per component family, mirroring the core:
-:mod:`.strategies`, :mod:`.constraints`, :mod:`.scenarios`, :mod:`.estimators` and
-:mod:`.devices`, each holding its family's schemas and its registry table; :mod:`.base`
-holds what they share (the field types, :class:`~.base.BuildContext`, the base schemas).
-The run file itself is :mod:`qprender.app.config`.
+`.strategies`, `.constraints`, `.scenarios`, `.estimators` and
+`.devices`, each holding its family's schemas and its registry table; `.base`
+holds what they share (the field types, `BuildContext`, the base schemas).
+The run file itself is [`qprender.app.config`][qprender.app.config].
 
 Adding a built-in component is its class in the core and its schema, with one table line,
 in the family's module here; a plugin does the same in its own package, with an entry

@@ -1,5 +1,5 @@
-"""What every component schema shares: the field types, :func:`default_of`, the
-:class:`BuildContext` a schema builds from, and the base of each family's schemas
+"""What every component schema shares: the field types, `default_of()`, the
+`BuildContext` a schema builds from, and the base of each family's schemas
 (strategies, constraints, scenarios, stiffness estimators, device kinds). The families'
 schemas are the sibling modules of this one."""
 
@@ -87,7 +87,7 @@ class BuildContext:
     Attributes:
         path: the configuration file (relative paths are relative to it).
         device: the loaded device description; ``None`` for a component built for bare
-            joint and actuator counts (:func:`build_strategy`), which then reads ``joints``.
+            joint and actuator counts (`build_strategy()`), which then reads ``joints``.
         field: the dotted field of the component ("strategy", "constraints.0"), which
             error messages name.
     """
@@ -199,7 +199,8 @@ class EstimatorSchema(StrictModel):
 
 
 class DeviceSchema(StrictModel):
-    """Base of a device kind's schema (:mod:`qprender.app.schemas.devices`): a ``kind`` literal (its
+    """Base of a device kind's schema
+    ([`qprender.app.schemas.devices`][qprender.app.schemas.devices]): a ``kind`` literal (its
     registry name), the device description, and ``open``."""
 
     kind: str
@@ -208,7 +209,8 @@ class DeviceSchema(StrictModel):
 
     def check(self, spec: RunConfig, device: DeviceDescription, config: Path) -> None:
         """Checks of this section against the rest of the run, before anything is opened
-        (raise :class:`~qprender.ConfigurationError` naming the field; default: none)."""
+        (raise [`ConfigurationError`][qprender.ConfigurationError] naming the field; default:
+        none)."""
 
     def message_database(self, config: Path, device: DeviceDescription) -> Path | None:
         """The CAN message database this device speaks, if any (default: none)."""

@@ -1,10 +1,10 @@
 """The device section of a run configuration: one schema per device kind, each opening
 its device.
 
-``device.kind`` names an entry of :data:`qprender.registry.DEVICES`: ``sim`` (the
+``device.kind`` names an entry of `qprender.registry.DEVICES`: ``sim`` (the
 simulated finger or hand) and ``can`` (the exoskeleton on a CAN bus, with or without the
 emulator), plus any plugin's. A device schema subclasses
-:class:`~qprender.app.config.DeviceSchema`, declares ``kind: Literal["its_kind"]`` and the
+[`DeviceSchema`][qprender.app.config.DeviceSchema], declares ``kind: Literal["its_kind"]`` and the
 fields its section may hold, and implements ``open``; it may add configuration-time checks
 in ``check`` (see docs/plugins.md).
 """
@@ -51,7 +51,7 @@ class SimulationSchema(StrictModel):
     seed: int = default_of(Simulator, "seed")
     finger: FingerModelSchema = FingerModelSchema()
     initial_pose_deg: list[Angle] | None = None
-    #: what :meth:`simulator` builds (a device plugin may give a subclass)
+    #: what `simulator()` builds (a device plugin may give a subclass)
     simulator_class: ClassVar[type[Simulator]] = Simulator
 
     def simulator(self, run: Run, seed: int | None = None,

@@ -58,7 +58,7 @@ class GraspObject(StrictModel):
 
 
 class GraspSettings(GraspObject):
-    """The virtual object and the closing user of :class:`~qprender.scenarios.VirtualGrasp`
+    """The virtual object and the closing user of [`VirtualGrasp`][qprender.scenarios.VirtualGrasp]
     (shared by run and study configurations)."""
 
     duration: Seconds = default_of(VirtualGrasp, "duration")
@@ -78,7 +78,8 @@ class VirtualGraspSchema(GraspSettings, ScenarioSchema):
 
 
 class GraspCycle(GraspObject):
-    """The phases of :class:`~qprender.scenarios.GraspAndRelease` after the closing (shared
+    """The phases of [`GraspAndRelease`][qprender.scenarios.GraspAndRelease] after the closing
+    (shared
     by run and study configurations)."""
 
     hold_time: NonNegativeSeconds = default_of(GraspAndRelease, "hold_time")

@@ -16,7 +16,7 @@ from .base import ActuatorStiffness, BuildContext, EstimatorSchema, StrategySche
 
 
 def workspace_average(kin: Kinematics, stiffness: float, grid: int = 9) -> float:
-    """A constant K_q for :class:`ActuatorSpace`: k·‖J_a[:, 0]‖² averaged over a
+    """A constant K_q for `ActuatorSpace`: k·‖J_a[:, 0]‖² averaged over a
     ``grid`` × ``grid`` grid of a two-joint finger's pose range (over every finger of a
     hand), the paper's "avg" variant [N/m]."""
     fingers = kin.fingers if isinstance(kin, Hand) else [kin]

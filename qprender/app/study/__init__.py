@@ -32,17 +32,18 @@ def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
               progress: Callable[[int, int], None] | None = None,
               stop: Callable[[], bool] | None = None, resume: bool = True) -> dict[str, Any]:
     """Run every trial of ``study`` and compute its statistics
-    (:func:`~qprender.app.study.runner.compute_study`), then write tables, figures and the
-    summary to ``out`` (:func:`~qprender.app.study.report.write`).
+    ([`compute_study()`][qprender.app.study.runner.compute_study]), then write tables, figures and
+    the
+    summary to ``out`` (`write()`).
 
     Each finished trial is stored in ``out/trials/`` as it ends
-    (:class:`~qprender.app.study.store.TrialStore`); trials stored there by an earlier run
+    ([`TrialStore`][qprender.app.study.store.TrialStore]); trials stored there by an earlier run
     of the same study (same trial, same inputs, same code) are taken, not run again.
 
     Args:
         stop: asked after each trial; once true, the study writes a partial report (the
             finished trials' metrics.csv and a summary.md marked partial) and raises
-            :class:`~qprender.app.study.runner.StudyStopped`.
+            [`StudyStopped`][qprender.app.study.runner.StudyStopped].
         resume: ``False`` forgets the stored trials first and runs every trial.
 
     Raises:

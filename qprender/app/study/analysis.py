@@ -23,7 +23,8 @@ def study_tests(study: Study, table: list[dict[str, Any]],
                 trajectories: Sequence[str]) -> list[PairedTest]:
     """Every paired test of the study, in report order (the grasp's delivered energy, the
     closed cycle's true energy, then per tracking trajectory each of
-    :data:`~qprender.app.study.results.TRACKING_METRICS`, named ``<trajectory>:<metric>``),
+    [`TRACKING_METRICS`][qprender.app.study.results.TRACKING_METRICS], named
+    ``<trajectory>:<metric>``),
     their p-values adjusted for multiple comparisons over all of them."""
     spec = study.spec
     tests: list[PairedTest] = []

@@ -43,8 +43,9 @@ Positive = Annotated[float, Field(gt=0, le=1e6)]
 Interval = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 Pair = Annotated[list[float], Field(min_length=2, max_length=2)]
 AnglePair = Annotated[list[Angle], Field(min_length=2, max_length=2)]
-#: a condition's name: built-in (:data:`~qprender.app.study.conditions.CONDITIONS`) or one the
-#: study's ``conditions:`` adds (checked in :func:`load_study`)
+#: a condition's name: built-in ([`CONDITIONS`][qprender.app.study.conditions.CONDITIONS]) or one
+# the
+#: study's ``conditions:`` adds (checked in `load_study()`)
 Condition = Annotated[str, Field(min_length=1)]
 
 
@@ -103,7 +104,7 @@ class GraspConfig(GraspSettings):
 
 
 class CycleConfig(GraspCycle):
-    """A closed grasp cycle (:class:`~qprender.scenarios.GraspAndRelease`): close onto a
+    """A closed grasp cycle ([`GraspAndRelease`][qprender.scenarios.GraspAndRelease]): close onto a
     per-joint wall, hold, open back to the start, rest. Its net energy is the passivity
     measure: a passive rendering returns at most what it received."""
 

@@ -108,7 +108,7 @@ def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: st
              active_stiffness: float = 0.0, section: dict[str, Any] | None = None) -> Trace:
     """Run one trial in closed loop on the simulated device, worn by ``subjects`` (one per
     finger module; the simulator's noise is seeded by the first). ``condition`` names a
-    built-in condition, or ``section`` gives it (:mod:`~qprender.app.study.conditions`).
+    built-in condition, or ``section`` gives it ([`conditions`][qprender.app.study.conditions]).
     ``active_stiffness`` is the user's own stiffness in this scenario [N·m/rad]: the true
     K_st is the passive K_f plus it on every joint."""
     device = subject_device(base, subjects)

@@ -1,6 +1,6 @@
 """The study's figures (matplotlib, Agg): analogues of the paper's Fig. 6, 7, 9, 10–12,
 the reachable set and the stiffness sweep. Each draws data a
-:class:`~qprender.app.study.results.StudyResult` holds, and computes nothing of its own."""
+[`StudyResult`][qprender.app.study.results.StudyResult] holds, and computes nothing of its own."""
 
 from __future__ import annotations
 
@@ -185,7 +185,7 @@ def error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[
                title: str, path: Path) -> None:
     """Bars (mean ± std over subjects) per metric and condition, with brackets over the
     pairs a paired t-test separates (* adjusted p < 0.05, ** < 0.01; see
-    :attr:`~qprender.app.study.metrics.PairedTest.stars`) (Fig. 11/12)."""
+    [`stars`][qprender.app.study.metrics.PairedTest.stars]) (Fig. 11/12)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(values), figsize=(5.5 * len(values), 4.5), squeeze=False)
     for ax, (metric, by_condition) in zip(axes[0], values.items(), strict=True):

@@ -61,7 +61,7 @@ def paired_t(a: ArrayLike, b: ArrayLike, name_a: str = "a", name_b: str = "b",
              metric: str = "") -> PairedTest:
     """``scipy.stats.ttest_rel`` on per-subject values of two conditions (same order), with
     the effect size d_z and the confidence interval of the mean difference; conditions
-    whose values agree to :data:`IDENTICAL_RTOL` are flagged instead of tested.
+    whose values agree to `IDENTICAL_RTOL` are flagged instead of tested.
 
     Raises:
         ValueError: the two samples differ in length or have fewer than 2 subjects.

@@ -1,5 +1,5 @@
 """Tables, files and the markdown summary of a study: a
-:class:`~qprender.app.study.results.StudyResult` written out, one function per section.
+[`StudyResult`][qprender.app.study.results.StudyResult] written out, one function per section.
 Nothing here computes a result (the runner did): this module formats and draws."""
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ FIGURES = ("grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachabl
              for kind in ("errors", "traces")), "sweep.png")
 #: The tables of a complete report besides metrics.csv and summary.md.
 TABLES = ("metrics.parquet", "ttests.csv", "sweep.csv")
-#: The files a study writes besides its figures (:func:`write`): a folder holding one of
+#: The files a study writes besides its figures (`write()`): a folder holding one of
 #: them holds a study already, which an output check keeps without ``force``.
 STUDY_FILES = ("summary.md", "metrics.csv", *TABLES)
 

@@ -1,8 +1,8 @@
 """What a study computed, as data: its trials, their traces and metrics, the tracking
-trajectories, the reachable curve and the paired tests (:class:`StudyResult`).
+trajectories, the reachable curve and the paired tests (`StudyResult`).
 
-The runner (:mod:`~qprender.app.study.runner`) computes a :class:`StudyResult`; the report
-and the figures (:mod:`~qprender.app.study.report`, :mod:`~qprender.app.study.figures`)
+The runner ([`runner`][qprender.app.study.runner]) computes a `StudyResult`; the report
+and the figures ([`report`][qprender.app.study.report], [`figures`][qprender.app.study.figures])
 read one and compute nothing of their own (``tests/test_layers.py`` holds that).
 """
 
@@ -43,7 +43,7 @@ class Task:
 
 @dataclass
 class TaskResult:
-    """A trial's task, its subject (one :class:`Subject` per finger module), its metrics
+    """A trial's task, its subject (one `Subject` per finger module), its metrics
     and, for the traced subject, its trace."""
 
     task: Task
@@ -132,7 +132,7 @@ MIN_SUBJECTS_FOR_STARS = 5
 IDENTICAL_RTOL = 1e-9
 #: The level of the confidence interval of the mean difference.
 CONFIDENCE = 0.95
-#: How the p-values of a study are adjusted for multiple comparisons (see :func:`adjust`).
+#: How the p-values of a study are adjusted for multiple comparisons (see `adjust()`).
 CORRECTION = "Benjamini–Hochberg (false discovery rate)"
 
 
@@ -144,10 +144,10 @@ class PairedTest:
         mean_difference: mean over subjects of a − b.
         t, p: the statistic and its two-sided p-value (NaN when ``identical``).
         effect_size: Cohen's d_z, mean(a − b) / sd(a − b) (NaN when identical).
-        ci_low, ci_high: the :data:`CONFIDENCE` interval of the mean difference.
-        p_adjusted: p adjusted over the test's family (:func:`adjust`); equal to p for a
+        ci_low, ci_high: the `CONFIDENCE` interval of the mean difference.
+        p_adjusted: p adjusted over the test's family (`adjust()`); equal to p for a
             test on its own.
-        identical: the two conditions' values agree to :data:`IDENTICAL_RTOL`: no test.
+        identical: the two conditions' values agree to `IDENTICAL_RTOL`: no test.
     """
 
     a: str
@@ -166,7 +166,7 @@ class PairedTest:
     @property
     def stars(self) -> str:
         """``**`` for an adjusted p < 0.01, ``*`` for < 0.05, else empty; always empty for
-        identical conditions and below :data:`MIN_SUBJECTS_FOR_STARS` subjects."""
+        identical conditions and below `MIN_SUBJECTS_FOR_STARS` subjects."""
         if self.identical or self.subjects < MIN_SUBJECTS_FOR_STARS:
             return ""
         p = self.p_adjusted

@@ -123,7 +123,7 @@ def _scenario(study: Study, task: Task,
 def trial_inputs(study: Study, task: Task, centers: dict[str, tuple[FloatArray, FloatArray]],
                  device: Any) -> dict[str, Any]:
     """Everything the numbers of ``task`` depend on besides the code (the key of its stored
-    result, :func:`~qprender.app.study.store.trial_key`): the task, its subject's fingers,
+    result, `trial_key()`): the task, its subject's fingers,
     its condition, its scenario, the shared settings and ``device`` (the device
     description as validated)."""
     s = study.spec
@@ -149,7 +149,7 @@ def trial_inputs(study: Study, task: Task, centers: dict[str, tuple[FloatArray, 
 
 def trial_keys(study: Study, todo: Sequence[Task],
                centers: dict[str, tuple[FloatArray, FloatArray]] | None = None) -> list[str]:
-    """The store's key of each task (:func:`~qprender.app.study.store.trial_key`)."""
+    """The store's key of each task (`trial_key()`)."""
     centers = trajectories(study) if centers is None else centers
     device = validate_file(DeviceFile, study.device_path).model_dump(mode="json")
     return [trial_key(trial_inputs(study, t, centers, device)) for t in todo]
@@ -171,7 +171,7 @@ def run_task(study: Study, task: Task,
 
 def _worker_task(study: Study, task: Task, centers: dict[str, tuple[FloatArray, FloatArray]],
                  index: int, parent: int) -> tuple[int, TaskResult]:
-    """:func:`run_task` in a worker process, which leaves Ctrl-C to the study's own
+    """`run_task()` in a worker process, which leaves Ctrl-C to the study's own
     process: a terminal's SIGINT reaches every process of its group, and a worker that
     died of it would lose its trial instead of letting the parent stop in order."""
     if os.getpid() != parent:
@@ -197,7 +197,7 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
                   progress: Callable[[int, int], None] | None = None,
                   store: TrialStore | None = None,
                   stop: Callable[[], bool] | None = None) -> StudyResult:
-    """Run every trial of ``study`` (as :func:`run_tasks`) and compute all that the report
+    """Run every trial of ``study`` (as `run_tasks()`) and compute all that the report
     shows: the table of trials, the tracking trajectories with their distance from the
     holdable curve, that curve, and every paired test (adjusted over the study).
 
@@ -230,7 +230,7 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
         store: trials it holds are taken from it, not run; each trial run is stored in it
             as it ends.
         stop: asked after each trial; once true, no further trial is waited for (those
-            in flight are cancelled) and :class:`StudyStopped` is raised.
+            in flight are cancelled) and `StudyStopped` is raised.
 
     Raises:
         StudyStopped: ``stop()`` turned true before the last trial ended.

@@ -1,7 +1,7 @@
 """Finished trials kept beside a study's report, so that a stopped study resumes.
 
 Each trial is stored as it ends, one file per trial under ``<out>/trials/``, named by the
-SHA-256 of everything its numbers depend on (:func:`trial_key`): the trial itself, its
+SHA-256 of everything its numbers depend on (`trial_key()`): the trial itself, its
 subject, its condition, its scenario, the shared settings, the device, and the code that
 runs it (qprender's sources and the versions of the numerical packages). Rerunning the
 same study loads what is stored and runs only the rest; a changed configuration changes
@@ -46,7 +46,7 @@ FORMAT = 1
 @cache
 def code_fingerprint() -> str:
     """SHA-256 of qprender's Python sources (path and bytes of each) and of the versions of
-    the installed :data:`NUMERICAL_PACKAGES`: a trial stored by other code is not reused."""
+    the installed `NUMERICAL_PACKAGES`: a trial stored by other code is not reused."""
     digest = hashlib.sha256(f"format {FORMAT}\n".encode())
     package = Path(__file__).resolve().parents[2]
     for source in sorted(package.rglob("*.py")):
@@ -79,7 +79,8 @@ def _plain(value: Any) -> Any:
 
 def trial_key(inputs: Mapping[str, Any]) -> str:
     """The key of a trial: SHA-256 of its ``inputs`` (every value its numbers depend on;
-    :func:`qprender.app.study.runner.trial_inputs`) and of :func:`code_fingerprint`."""
+    [`qprender.app.study.runner.trial_inputs()`][qprender.app.study.runner.trial_inputs]) and of
+    `code_fingerprint()`."""
     text = json.dumps({"code": code_fingerprint(), "inputs": _plain(inputs)},
                       sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()

@@ -57,7 +57,7 @@ class Subject:
         stiffness, damping: per joint [N·m/rad], [N·m·s/rad].
         L1_mm, L2_mm: phalanx lengths [mm].
         seed: the simulator's noise seed for this subject.
-        coupling: ρ of the stiffness matrix (:attr:`stiffness_matrix`).
+        coupling: ρ of the stiffness matrix (`stiffness_matrix`).
     """
 
     index: int
