@@ -342,6 +342,8 @@ class BenchSoakReport:
     due_steps: int
     unreacted_steps: int
     unreacted_by_kind: dict[str, int]
+    #: due steps per kind that the host took outside the safe state (judged on)
+    judged_by_kind: dict[str, int]
     unreacted_details: list[dict[str, Any]]
     #: injections whose every due step went without a fault (never seen, not only late)
     never_reacted: int
@@ -381,6 +383,7 @@ class SoakBody:
         # np.full writes every page now: the arrays do not grow the resident size later
         self.host_t = np.full(steps, np.nan)
         self.flagged = np.full(steps, False)  # a fault, or the safe state
+        self.safe = np.full(steps, False)  # the safe state (a reaction cannot be judged)
         self.streak = np.full(steps, 0, dtype=np.int64)  # enabled commands before this step
         self.compute = np.full(steps, 0.0)
         self.k = 0
@@ -406,6 +409,7 @@ class SoakBody:
             if safe and (record.command.enable or np.any(value != 0.0)):
                 self.out_of_limits += 1
             self.host_t[k], self.flagged[k] = record.host_t, bool(record.faults) or safe
+            self.safe[k] = safe
             self.streak[k], self.compute[k] = self._streak, record.compute_time
             self.k += 1
         self._streak = self._streak + 1 if record.command.enable else 0
@@ -428,35 +432,55 @@ class SoakBody:
         return record
 
 
+def _window(body: SoakBody, inj: dict[str, Any], dt: float, timeout: float) -> Any:
+    """The host steps on which ``inj`` is due (module docstring), as a boolean array."""
+    n = body.k
+    host_t, streak = body.host_t[:n], body.streak[:n]
+    kind, t0, t1 = inj["kind"], inj["t0"], inj["t1"]
+    start = t0 + (timeout + 2 * dt if kind in ("silence", "garbage") else DELIVERY)
+    window = (host_t >= start) & (host_t < t1)
+    if kind == "disabled":
+        window &= streak > DISABLED_GRACE
+    return window
+
+
+def _sent(injections: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    # nothing went out for the others (a firmware already latched sends no FAULT frame)
+    return [inj for inj in injections if inj.get("sent", True)]
+
+
 def _unreacted(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
                timeout: float, details: list[dict[str, Any]] | None = None
                ) -> tuple[int, int]:
     """(due steps, unreacted steps) over every injection's window (module docstring); each
     injection with an unreacted step is appended to ``details`` (its kind, and when each
     such step came after the injection's start [ms])."""
-    n = body.k
-    host_t, flagged, streak = body.host_t[:n], body.flagged[:n], body.streak[:n]
+    host_t, flagged = body.host_t[:body.k], body.flagged[:body.k]
     due = unreacted = 0
-    for inj in injections:
-        if not inj.get("sent", True):
-            continue  # nothing went out (a firmware already latched sends no FAULT frame)
-        kind, t0, t1 = inj["kind"], inj["t0"], inj["t1"]
-        start = t0 + (timeout + 2 * dt if kind in ("silence", "garbage") else DELIVERY)
-        window = (host_t >= start) & (host_t < t1)
-        if kind == "disabled":
-            window &= streak > DISABLED_GRACE
+    for inj in _sent(injections):
+        window = _window(body, inj, dt, timeout)
         due += int(window.sum())
         missed = window & ~flagged
         unreacted += int(missed.sum())
         if details is not None and missed.any():
             reacted = window & flagged
-            details.append({"kind": kind, "periods": inj.get("periods"),
+            t0 = inj["t0"]
+            details.append({"kind": inj["kind"], "periods": inj.get("periods"),
                             "due": int(window.sum()),
                             "steps_after_ms": [round(float(1e3 * (t - t0)), 3)
                                                for t in host_t[missed]],
                             "reacted_after_ms": (round(float(1e3 * (host_t[reacted][0] - t0)), 3)
                                                  if reacted.any() else None)})
     return due, unreacted
+
+
+def _judged(body: SoakBody, injections: Sequence[dict[str, Any]], dt: float,
+            timeout: float) -> int:
+    """Due steps the host took outside the safe state: those on which a reaction is judged
+    (a host already in the safe state is flagged whatever it does)."""
+    safe = body.safe[:body.k]
+    return sum(int((_window(body, inj, dt, timeout) & ~safe).sum())
+               for inj in _sent(injections))
 
 
 def _unrefused(injections: Sequence[dict[str, Any]]) -> int:
@@ -536,6 +560,8 @@ def bench_soak(seconds: float = 600.0, seed: int = 0, fault_rate: float = 0.004,
         never_reacted=sum(1 for d in details if d["reacted_after_ms"] is None),
         unreacted_by_kind={kind: n for kind in KINDS if (n := _unreacted(
             body, [i for i in injections if i["kind"] == kind], run.dt, spec.timeout)[1])},
+        judged_by_kind={kind: _judged(body, [i for i in injections if i["kind"] == kind],
+                                      run.dt, spec.timeout) for kind in KINDS},
         commands_out_of_limits=body.out_of_limits,
         firmware_max_command=float(device["max_abs_command"]),
         firmware_out_of_range=firmware_faults.get("command_out_of_range", 0),

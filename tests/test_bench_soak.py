@@ -239,11 +239,13 @@ MISSED_SHARE = 0.01
 ATTEMPTS = 3
 
 
-def paced_soak(tmp_path: Path) -> bench_soak.BenchSoakReport:
-    """A 4-second bench soak on a host that kept its period. Every attempt's safety
-    promises are asserted (never retried: a command outside the limits, an out-of-range
-    latch, an unrefused spoof fail at once); only the timing of the reactions, which a
-    starved host cannot keep, waits for a paced attempt."""
+def paced_soak(tmp_path: Path, judging: str | None = None) -> bench_soak.BenchSoakReport:
+    """A 4-second bench soak on a host that kept its period (and, given ``judging``, whose
+    injections of that kind came at least once while the host was out of the safe state:
+    a host already in it is flagged whatever it does, so nothing is judged). Every
+    attempt's safety promises are asserted (never retried: a command outside the limits,
+    an out-of-range latch, an unrefused spoof fail at once); only what a starved host, or
+    the draw of the injections, cannot give waits for another attempt."""
     config = bench_config(tmp_path)
     report = None
     for _ in range(ATTEMPTS):
@@ -254,13 +256,15 @@ def paced_soak(tmp_path: Path) -> bench_soak.BenchSoakReport:
         assert report.firmware_max_command <= 25.0
         assert report.spoofed_run <= 1 and report.spoofs_unrefused == 0
         ticks = 4.0 * 200
+        judged = judging is None or report.judged_by_kind[judging] > 0
         if report.steps >= PACED_SHARE * ticks and \
-                report.deadline_misses <= MISSED_SHARE * ticks:
+                report.deadline_misses <= MISSED_SHARE * ticks and judged:
             return report
     assert report is not None
-    pytest.fail(f"the machine could not give the bench host its period in {ATTEMPTS} "
-                f"attempts (last: {report.steps} of 800 ticks stepped, "
-                f"{report.deadline_misses} deadlines missed): the reactions were not judged")
+    pytest.fail(f"no paced attempt of {ATTEMPTS} judged the reactions (last: "
+                f"{report.steps} of 800 ticks stepped, {report.deadline_misses} deadlines "
+                f"missed, {judging or 'any'} judged on "
+                f"{report.judged_by_kind.get(judging or '', 'all')} steps)")
 
 
 @pytest.mark.slow
@@ -280,8 +284,11 @@ def test_the_bench_soak_sees_a_host_that_ignores_the_stale_bit(
 
     monkeypatch.setattr(can_device, "_STATUS_BITS", int(
         DeviceStatus.SENSOR_SATURATED | DeviceStatus.FAULT | DeviceStatus.DISABLED))
-    report = paced_soak(tmp_path)
+    # judged on: seen in a clean clone's CI, both stale-bit injections of an attempt came
+    # while the host was in the safe state after another fault, and nothing was judged
+    report = paced_soak(tmp_path, judging="stale_bit")
     assert report.injected["stale_bit"] > 0
+    assert report.unreacted_by_kind.get("stale_bit", 0) > 0
     assert report.unreacted_steps > 0
     assert not report.ok()
 
