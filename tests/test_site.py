@@ -94,3 +94,22 @@ def test_the_command_reference_is_the_command(site: Path) -> None:
             for flag in getattr(param, "opts", []):
                 if flag.startswith("-"):
                     assert flag in page, f"qprender {name} {flag}"
+
+
+def test_the_command_page_keeps_its_lists_and_its_symbols(site: Path) -> None:
+    """docs/cli.md, as rendered: each command its own list item (failed first: 10 of 11
+    swallowed into the first item's paragraphs, a nested list indented by 2 spaces and a
+    list item without a blank line before it), and no symbol set in italics by its
+    asterisk (failed first: `x*, γ_d, z (γ*` became an emphasis); on every page."""
+    import typer.main
+
+    from qprender.app.cli import app
+
+    html = (site / "cli" / "index.html").read_text(encoding="utf-8")
+    items = set(re.findall(r"<li>\s*(?:<p>)?<strong><code>([\w-]+)</code></strong>", html))
+    commands = set(getattr(typer.main.get_command(app), "commands", {}))
+    assert len(commands) >= 10 and commands <= items, sorted(commands - items)
+    for page in site.rglob("*.html"):
+        accidental = [m for m in re.findall(r"<em>(.*?)</em>", page.read_text("utf-8"), re.S)
+                      if re.search(r"[γτ]|\bx_|\bz\b", m)]
+        assert accidental == [], (page, accidental[:3])

@@ -1,6 +1,6 @@
 """Run logs in MCAP with JSON-schema channels (the Foxglove convention), and reading them back.
 
-Channels: ``/control`` (one message per control step: t, x, x_d, x*, γ_d, γ*, γ_r, τ_a*,
+Channels: ``/control`` (one message per control step: t, x, x_d, `x*`, γ_d, `γ*`, γ_r, `τ_a*`,
 τ_a sensed, the command, status, mode, faults), ``/solver`` (solver, status, iterations,
 build and solve time), ``/safety`` (every safety event with its cause) and ``/device``
 (what the device did outside the steps: the handshake, the final disable frame). Every
