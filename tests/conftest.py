@@ -108,6 +108,24 @@ def stop_signals_taken():  # type: ignore[no-untyped-def]
     yield
 
 
+@pytest.fixture(scope="session")
+def study_quick(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """study-quick.yaml run once for the session, as a user runs it (``qprender study
+    --jobs 2``): its report folder, with the trials it kept in ``trials/``. A test that
+    needs only the report of the same study copies them and writes its own without running
+    the trials again (a minute saved per test)."""
+    from typer.testing import CliRunner
+
+    from qprender.app.cli import app
+    from qprender.resources import devices_dir
+
+    out = tmp_path_factory.mktemp("study-quick") / "out"
+    config = devices_dir() / "index_finger" / "configs" / "study-quick.yaml"
+    result = CliRunner().invoke(app, ["study", str(config), "--jobs", "2", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
 def record_deviation(solver: str, value: float) -> None:
     """Keep the largest deviation seen per solver for the end-of-run report."""
     DEVIATIONS[solver] = max(DEVIATIONS[solver], float(value))

@@ -564,7 +564,10 @@ def test_shell_completion_completes_commands_and_options() -> None:
     assert complete("qprender run --no") == "--no-realtime\n--no-log\n"
     assert "--install-completion" in runner.invoke(app, ["--help"]).output
     script = CliRunner().invoke(app, ["--show-completion", "bash"], prog_name="qprender")
-    assert script.exit_code == 0 and "_qprender_completion()" in script.output
+    # seen once in a serial local run (never in CI, not again in isolation): exit 1; the
+    # message says what Typer said, for the next time
+    assert script.exit_code == 0 and "_qprender_completion()" in script.output, \
+        (script.output, script.exception)
 
 
 def test_a_study_log_that_is_not_a_terminal_gets_a_line_per_tenth() -> None:

@@ -99,7 +99,8 @@ def test_worker_count_names_the_argument() -> None:
 
 
 def test_a_study_from_python_writes_its_report_and_resumes(tmp_path: Path) -> None:
-    config = tiny_study(tmp_path)
+    config = tiny_study(tmp_path)  # 8 trials, each a 0.25 s cycle
+    config.write_text(config.read_text().replace("period: 1.0", "period: 0.25"))
     out = tmp_path / "report"
     progress: list[tuple[int, int]] = []
     report = qprender.app.run_study(config, out, progress=lambda d, n: progress.append((d, n)))

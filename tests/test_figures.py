@@ -92,10 +92,17 @@ def test_the_run_plots_say_what_they_draw(saved: dict[str, Figure], tmp_path: Pa
 
 
 @pytest.mark.slow
-def test_the_study_figures(saved: dict[str, Figure], tmp_path: Path) -> None:
+def test_the_study_figures(saved: dict[str, Figure], study_quick: Path,
+                           tmp_path: Path) -> None:
+    """The report of study-quick drawn again from the trials the session's run kept (the
+    figures are what is checked here, not the trials)."""
+    import shutil
+
+    shutil.copytree(study_quick / "trials", tmp_path / "trials")
     result = CliRunner().invoke(app, ["study", str(CONFIGS / "study-quick.yaml"), "--jobs",
                                       "2", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
+    assert "all 64 trials already done" in " ".join(result.output.split())
     for name in ("grasp_passivity.png", "fsr_check.png", "reachable.png", "grasp_traces.png"):
         _inside(saved[name])
     for ax in saved["fsr_check.png"].axes[-2:]:  # the bottom row has its time axis

@@ -170,11 +170,8 @@ def test_the_dask_backend_on_a_local_cluster_gives_the_joblib_numbers(tmp_path: 
 
 # --- the command -------------------------------------------------------------------------
 
-def test_qprender_study_produces_every_table_and_figure(tmp_path: Path) -> None:
-    out = tmp_path / "out"
-    result = runner.invoke(app, ["study", str(CONFIGS / "study-quick.yaml"), "--jobs", "2",
-                                 "--out", str(out)])
-    assert result.exit_code == 0, result.output
+def test_qprender_study_produces_every_table_and_figure(study_quick: Path) -> None:
+    out = study_quick  # `qprender study study-quick.yaml --jobs 2` (tests/conftest.py)
     for name in ("metrics.csv", "metrics.parquet", "ttests.csv", "sweep.csv", "summary.md",
                  "grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachable.png",
                  "tracking_inside_errors.png", "tracking_beyond_errors.png",
