@@ -16,7 +16,7 @@ from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import __version__, outputs
 from ..can.calibration import description_hash
@@ -33,9 +33,14 @@ from ..resources import default_config, resolve_config
 from ..sim import Simulator
 from ..stiffness import identification
 from .assembly import build_controller, build_device
+from .bus_options import BusOptions
 from .config import Run, load_config
 from .log import RunLog
 from .schemas.base import MAX_SECONDS
+
+if TYPE_CHECKING:
+    from .study.config import Study
+    from .study.store import TrialStore
 
 #: What names a configuration: a path, a shipped one's name (``"index_finger/grasp-os"``)
 #: or one already loaded.
@@ -85,10 +90,19 @@ def provenance(cfg: Run, device: Any) -> dict[str, Any]:
     }
 
 
-def _loaded(config: ConfigLike | None) -> Run:
+def load(config: ConfigLike | None, bus: BusOptions | None = None) -> Run:
+    """A configuration as :func:`run` takes it: a path, a shipped one's name, or a loaded
+    ``Run`` (returned as it is); ``None``: the shipped default. ``bus``: CAN options over
+    its device fields (:mod:`qprender.app.bus_options`).
+
+    Raises:
+        ConfigFileError: naming the file, the line and the field.
+        ValueError: ``bus`` for a device not on CAN, or a bad ``--bus-kwargs`` pair.
+    """
     if isinstance(config, Run):
         return config
-    return load_config(default_config() if config is None else resolve_config(Path(config)))
+    path = default_config() if config is None else resolve_config(Path(config))
+    return load_config(path, bus)
 
 
 @dataclass
@@ -132,7 +146,7 @@ def open_run(config: ConfigLike | None = None, duration: float | None = None,
             `CalibrationError` when its calibration does
             not match).
     """
-    cfg = _loaded(config)
+    cfg = load(config)
     check_duration(duration, cfg.dt)
     if duration is not None:
         cfg.duration = duration
@@ -365,7 +379,6 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
     """
     from joblib import cpu_count
 
-    from .study import load_study, tasks, trial_keys
     from .study import run_study as write_study
     from .study.report import STUDY_FILES
     from .study.store import TrialStore
@@ -374,14 +387,44 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
     folder = Path(out)
     store = TrialStore(folder)
     outputs.output_folder(folder, "out", () if store.partial else STUDY_FILES, force)
+    planned = plan_study(config, store, subjects, cycles, fresh)
+    with StopSignals(hard_deadline=None, late="return") as signals:
+        summary = write_study(planned.spec, folder, jobs, progress=progress,
+                              stop=signals.requested, resume=not fresh)
+    return StudyReport(folder, summary, planned.trials, planned.already_done)
+
+
+@dataclass(frozen=True)
+class PlannedStudy:
+    """A study loaded and counted, before any trial (:func:`plan_study`).
+
+    Attributes:
+        spec: the study, with the subjects and cycles asked for.
+        trials: its trials.
+        already_done: those the store keeps from an earlier run (0 when ``fresh``).
+    """
+
+    spec: Study
+    trials: int
+    already_done: int
+
+
+def plan_study(config: str | os.PathLike[str], store: TrialStore,
+               subjects: int | None = None, cycles: int | None = None,
+               fresh: bool = False) -> PlannedStudy:
+    """Load a study (a path or a shipped one's name), set its subjects and cycles, and
+    count its trials and those ``store`` already keeps, as ``qprender study`` and
+    :func:`run_study` announce them.
+
+    Raises:
+        ConfigFileError: naming the file, the line and the field.
+    """
+    from .study import load_study, tasks, trial_keys
+
     spec = load_study(resolve_config(Path(config)))
     if subjects is not None:
         spec = spec.with_subjects(subjects)
     if cycles is not None:
         spec = spec.with_cycles(cycles)
     todo = tasks(spec)
-    stored = 0 if fresh else store.count(trial_keys(spec, todo))
-    with StopSignals(hard_deadline=None, late="return") as signals:
-        summary = write_study(spec, folder, jobs, progress=progress, stop=signals.requested,
-                              resume=not fresh)
-    return StudyReport(folder, summary, len(todo), stored)
+    return PlannedStudy(spec, len(todo), 0 if fresh else store.count(trial_keys(spec, todo)))

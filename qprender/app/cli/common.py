@@ -15,11 +15,10 @@ from rich.markup import escape
 
 from ... import __version__, outputs
 from ...errors import OutputPathError
-from ...resources import default_config, resolve_config
 from ...yamlio import ConfigFileError
 from ..bus_options import BusOptions
-from ..config import Run, load_config
-from ..entry import check_duration
+from ..config import Run
+from ..entry import check_duration, load
 
 # Markdown help: units in brackets ("[s]") stay text (rich markup would eat them); no
 # arguments prints the help instead of "Missing command."
@@ -104,8 +103,7 @@ def load_run(path: Path | None, bus: BusOptions | None = None) -> Run:
     with
     the CAN bus options given over it, or a one-line error (exit 2)."""
     try:
-        return load_config(resolve_config(path) if path is not None else default_config(),
-                           bus)
+        return load(path, bus)
     except (ConfigFileError, ValueError) as exc:
         raise fail(2, str(exc)) from None
 

@@ -22,7 +22,6 @@ from rich.progress import (
 from rich.table import Table
 
 from ...control.signals import StopSignals
-from ...resources import resolve_config
 from ...yamlio import ConfigFileError
 from .. import entry
 from .common import Force, app, console, errors, fail, output_folder
@@ -78,22 +77,16 @@ def study(
     store = TrialStore(out)
     # before the trials, even the imports: a partial report is this command's to replace
     output_folder(out, "--out", () if store.partial else STUDY_FILES, force)
-    from ..study import StudyStopped, load_study, run_study, tasks, trial_keys
+    from ..study import StudyStopped, run_study
 
     if scheduler is not None and backend is not StudyBackend.DASK:
         raise fail(2, "--scheduler: a Dask scheduler needs --backend dask")
     backend_name = backend.value
     try:
-        spec = load_study(resolve_config(config))
+        planned = entry.plan_study(config, store, subjects, cycles, fresh)
     except ConfigFileError as exc:
         raise fail(2, str(exc)) from None
-    if subjects is not None:
-        spec = spec.with_subjects(subjects)
-    if cycles is not None:
-        spec = spec.with_cycles(cycles)
-    todo = tasks(spec)
-    total = len(todo)
-    stored = 0 if fresh else store.count(trial_keys(spec, todo))
+    spec, total, stored = planned.spec, planned.trials, planned.already_done
     dask = backend is StudyBackend.DASK
     unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
     if note:
