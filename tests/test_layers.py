@@ -33,7 +33,8 @@ LAYERS: dict[int, tuple[str, ...]] = {
         "qprender.guard", "qprender.projection", "qprender.passivity", "qprender.registry"),
     1: ("qprender.kinematics", "qprender.device", "qprender.device_description",
         "qprender.sim", "qprender.can", "qprender.stiffness", "qprender.scenarios",
-        "qprender.control", "qprender.resources", "qprender.yamlio", "qprender.outputs"),
+        "qprender.control", "qprender.batch", "qprender.resources", "qprender.yamlio",
+        "qprender.outputs"),
     2: ("qprender.app", "qprender.__main__"),
 }
 FACADE = "qprender"

@@ -24,6 +24,8 @@ PUBLIC_MODULES = (
     "qprender.can.calibration", "qprender.can.recording", "qprender.app.study",
     "qprender.app.assembly", "qprender.app.plots", "qprender.app.entry",
     "qprender.app.bus_options", "qprender.control.signals", "qprender.control.scheduling",
+    "qprender.batch.sim", "qprender.batch.control", "qprender.batch.render",
+    "qprender.app.study.batched",
 )
 
 

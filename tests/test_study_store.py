@@ -41,15 +41,16 @@ def tiny_study(tmp_path: Path, extra: str = "") -> Path:
 
 
 def count_runs(monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    """The condition of every trial run in this process from now on (``--jobs 1``)."""
+    """The condition of every trial run in this process from now on (``--jobs 1``), on
+    either engine (a unit of work is a trial, or a batch of them)."""
     ran: list[str] = []
-    real = study_runner.run_task
+    real = study_runner.run_unit
 
-    def spy(study, task, centers):  # type: ignore[no-untyped-def]
-        ran.append(task.condition)
-        return real(study, task, centers)
+    def spy(study, todo, unit, centers, engine):  # type: ignore[no-untyped-def]
+        ran.extend(todo[i].condition for i in unit)
+        return real(study, todo, unit, centers, engine)
 
-    monkeypatch.setattr(study_runner, "run_task", spy)
+    monkeypatch.setattr(study_runner, "run_unit", spy)
     return ran
 
 
@@ -57,27 +58,31 @@ def stop_after(n: int, ran: list[str]) -> object:
     return lambda: len(ran) >= n
 
 
+@pytest.mark.parametrize(("engine", "kept"), [("trial", 3), ("batch", 4)])
 def test_a_stopped_study_writes_a_partial_report_and_resumes_to_the_uninterrupted_numbers(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Failed first: run_study had no stop and no store; a stopped study kept nothing."""
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, engine: str, kept: int) -> None:
+    """Failed first: run_study had no stop and no store; a stopped study kept nothing. The
+    stop is asked after each unit of work: a trial on the trial engine, a batch of the two
+    subjects' trials of a condition on the batch engine (both kept)."""
     study = load_study(tiny_study(tmp_path))
     whole = tmp_path / "whole"
-    run_study(study, whole)
+    run_study(study, whole, engine=engine)
     ran = count_runs(monkeypatch)
     out = tmp_path / "out"
     with pytest.raises(StudyStopped) as stopped:
-        run_study(study, out, stop=stop_after(3, ran))
-    assert len(stopped.value.trials) == 3 and stopped.value.total == 8
+        run_study(study, out, stop=stop_after(3, ran), engine=engine)
+    assert len(stopped.value.trials) == kept and stopped.value.total == 8
     summary = (out / "summary.md").read_text()
-    assert summary.startswith("# Study: study-tiny.yaml (PARTIAL: 3 of 8 trials)"), summary
-    assert "running only the 5 left" in summary
-    assert len((out / "metrics.csv").read_text().splitlines()) == 1 + 3
+    assert summary.startswith(f"# Study: study-tiny.yaml (PARTIAL: {kept} of 8 trials)"), \
+        summary
+    assert f"running only the {8 - kept} left" in summary
+    assert len((out / "metrics.csv").read_text().splitlines()) == 1 + kept
     assert not (out / "ttests.csv").exists() and not any(out.glob("*.png"))
     store = TrialStore(out)
-    assert store.partial and store.count(trial_keys(study, tasks(study))) == 3
+    assert store.partial and store.count(trial_keys(study, tasks(study))) == kept
     ran.clear()
-    run_study(study, out)  # the same study again: only the five left run
-    assert len(ran) == 5 and not store.partial
+    run_study(study, out, engine=engine)  # the same study again: only those left run
+    assert len(ran) == 8 - kept and not store.partial
     for name in ("metrics.csv", "ttests.csv"):
         assert (out / name).read_bytes() == (whole / name).read_bytes(), name
     assert "PARTIAL" not in (out / "summary.md").read_text()

@@ -353,7 +353,7 @@ def worker_count(jobs: int, cpus: int, name: str = "jobs") -> tuple[int, str]:
 
 def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qprender-study",
               jobs: int = 1, *, subjects: int | None = None, cycles: int | None = None,
-              force: bool = False, fresh: bool = False,
+              force: bool = False, fresh: bool = False, engine: str = "batch",
               progress: Callable[[int, int], None] | None = None) -> StudyReport:
     """Run a study, as ``qprender study`` does, on local processes, and write its report.
 
@@ -371,6 +371,9 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
         cycles: tracking cycles (``None``: the configuration's).
         force: ``out`` may hold files of another study, which are replaced.
         fresh: forget the trials kept from an earlier run and run every one.
+        engine: ``"batch"`` (the default: the trials that differ only by their subject
+            run together) or ``"trial"`` (one trial at a time through the control loop's
+            objects); their metrics are equal to 1e-9.
         progress: called with (trials done, trials) as each ends.
 
     Raises:
@@ -381,8 +384,12 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
 
     from .study import run_study as write_study
     from .study.report import STUDY_FILES
+    from .study.runner import ENGINES
     from .study.store import TrialStore
 
+    if engine not in ENGINES:
+        raise ValueError(f"engine: must be {' or '.join(map(repr, ENGINES))} (got "
+                         f"{engine!r})")
     jobs, _ = worker_count(jobs, max(int(cpu_count()), 1))
     folder = Path(out)
     store = TrialStore(folder)
@@ -390,13 +397,13 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
     planned = plan_study(config, store, subjects, cycles, fresh)
     with StopSignals(hard_deadline=None, late="return") as signals:
         summary = write_study(planned.spec, folder, jobs, progress=progress,
-                              stop=signals.requested, resume=not fresh)
+                              stop=signals.requested, resume=not fresh, engine=engine)
     return StudyReport(folder, summary, planned.trials, planned.already_done)
 
 
 @dataclass(frozen=True)
 class PlannedStudy:
-    """A study loaded and counted, before any trial (:func:`plan_study`).
+    """A study loaded and counted, before any trial (`plan_study()`).
 
     Attributes:
         spec: the study, with the subjects and cycles asked for.

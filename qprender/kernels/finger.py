@@ -306,93 +306,112 @@ def _np_max0(a: float) -> float:
     return a if (a >= 0.0 or a != a) else 0.0
 
 
-@numba.njit((_M, _WM, _I2, _I2, _W, _W, _W, _V, types.float64, types.float64,
+_S2 = types.Array(types.int64, 2, "A")
+
+
+@numba.njit((_M, _WM, _I2, _I2, _I2, _W, _W, _W, _V, types.float64, types.float64,
              _V, _V, _V, _V, types.float64, _V, types.boolean, _V, _M, _W, _W, _W, _W,
-             _W3, _WM, _S, _S, _WM, _S, _WM), cache=True, nogil=True)
-def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any,
+             _W3, _WM, _S, _S2, _WM, _S, _WM), cache=True, nogil=True)
+def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any, trials: Any,
                              q: Any, x: Any, tau: Any, command: Any, alpha: float, h: float,
                              K: Any, rest: Any, lower: Any, upper: Any, stop_k: float,
                              D: Any, relaxed: bool, user_k: Any, referents: Any,
                              works: Any, gamma_dev: Any, gamma_u: Any, ldot: Any, J: Any,
                              H: Any, status: Any, result: Any, lu: Any, swap: Any,
                              scratch: Any) -> None:
-    """One control period (``referents.shape[0]`` explicit substeps) of a force-source
-    device of surrogate fingers under a user who is a spring to a referent
-    ([`UserSpring`][qprender.sim.finger.UserSpring]), as `qprender.sim.Simulator._substep()`
-    takes each: J of every finger at (q, x) and its LU with LAPACK's partial pivoting and
-    reciprocal scaling; the user's torque k (x_r − x), the finger's −K (x − x₀) + γ_stop;
-    the actuator force's lag; the device torque γ = J⁻ᵀ[τ; 0], ẋ = (f + γ)/D, q̇ = J⁻¹ẋ;
-    the actuator work; q + h·q̇ and its forward kinematics from x (a finger that fails it
-    keeps the whole device's last state: a kinematic fault). ``q``, ``x``, ``tau`` and
-    ``works`` are updated in place; ``result`` = (substeps done, 0 / 1 a singular J / 2 a
-    failed Jacobian (``status`` of its row says why), kinematic faults). ``lu`` (k, 4),
-    ``swap`` (k,) and ``scratch`` (`PERIOD_SCRATCH`, ≥ max(n, 2)) are the call's
-    working memory, kept by the caller (the call allocates nothing)."""
-    k, n, m = q_rows.shape[0], x.shape[0], tau.shape[0]
+    """One control period (``referents.shape[0]`` explicit substeps) of a batch of
+    force-source devices of surrogate fingers, each under a user who is a spring to a
+    referent ([`UserSpring`][qprender.sim.finger.UserSpring]), as
+    `qprender.sim.Simulator._substep()` takes each: J of every finger at (q, x) and its LU
+    with LAPACK's partial pivoting and reciprocal scaling; the user's torque k (x_r − x), the
+    finger's −K (x − x₀) + γ_stop; the actuator force's lag; the device torque
+    γ = J⁻ᵀ[τ; 0], ẋ = (f + γ)/D, q̇ = J⁻¹ẋ; the actuator work; q + h·q̇ and its forward
+    kinematics from x (a finger that fails it keeps its whole device's last state: a
+    kinematic fault).
+
+    The batch's trials are independent devices: trial b owns the rows, joints (its q and x
+    entries, actuated inputs first) and actuators from ``trials[b]`` to ``trials[b + 1]``
+    (each a (row, joint, actuator) start; a device of one trial is ``[[0, 0, 0], [k, n,
+    m]]``), and a trial that fails stops there without stopping the others. ``q``, ``x``,
+    ``tau`` and ``works`` are updated in place; ``result[b]`` = (substeps done, 0 / 1 a
+    singular J / 2 a failed Jacobian (``status`` of its row says why), kinematic faults).
+    ``lu`` (k, 4), ``swap`` (k,) and ``scratch`` (`PERIOD_SCRATCH`, ≥ max(n, 2)) are the
+    call's working memory, kept by the caller (the call allocates nothing)."""
     # lu: a00, a01, l10, u11 after the pivoting; swap: the rows were exchanged
     f, qdot, q_new, x_new = scratch[0], scratch[1], scratch[2], scratch[3]
     start, out, qr = scratch[4], scratch[5], scratch[6]
-    result[0], result[1], result[2] = 0, 0, 0
-    for step in range(referents.shape[0]):
-        for r in range(k):
-            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
-            st = _jacobian_row(P[r], q[ia] / _MM, q[ip], x[i0], x[i1], cache[r], H[r], J[r])
-            if st != OK:
-                status[r], result[1] = st, 2
-                return
-            Jr = J[r]
-            a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
-            swap[r] = abs(a10) > abs(a00)
-            if swap[r] != 0:
-                a00, a01, a10, a11 = a10, a11, a00, a01
-            if a00 == 0.0:
-                result[1] = 1
-                return
-            l10 = a10 * (1.0 / a00)
-            u11 = a11 - l10 * a01
-            if u11 == 0.0:
-                result[1] = 1
-                return
-            lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3] = a00, a01, l10, u11
-        for j in range(n):
-            gamma_u[j] = 0.0 if relaxed else user_k[j] * (referents[step, j] - x[j])
-            stop = stop_k * (_np_max0(lower[j] - x[j]) - _np_max0(x[j] - upper[j]))
-            f[j] = gamma_u[j] + (-K[j] * (x[j] - rest[j]) + stop)
-        for j in range(m):
-            tau[j] = tau[j] + alpha * (command[j] - tau[j])
-        for r in range(k):
-            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
-            a00, a01, l10, u11 = lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3]
-            z0 = tau[ia] / a00  # Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
-            z1 = (0.0 - a01 * z0) / u11
-            w0, w1 = z0 - l10 * z1, z1
-            g0, g1 = (w1, w0) if swap[r] != 0 else (w0, w1)
-            gamma_dev[i0], gamma_dev[i1] = g0, g1
-            xd0, xd1 = (f[i0] + g0) / D[i0], (f[i1] + g1) / D[i1]
-            b0, b1 = (xd1, xd0) if swap[r] != 0 else (xd0, xd1)  # P J = L U
-            qd1 = (b1 - l10 * b0) / u11
-            qd0 = (b0 - a01 * qd1) / a00
-            qdot[ia], qdot[ip] = qd0, qd1
-        for j in range(m):
-            ldot[j] = qdot[j]
-            works[j] = works[j] + tau[j] * qdot[j] * h
-        for j in range(n):
-            q_new[j] = q[j] + h * qdot[j]
-        fault = False
-        for r in range(k):
-            ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
-            qr[0], qr[1] = q_new[ia], q_new[ip]
-            start[0], start[1] = x[i0], x[i1]
-            status[r] = _forward_row(P[r], qr, start, False, cache[r], H[r], out)
-            if status[r] != OK:
-                fault = True
-            x_new[i0], x_new[i1] = out[0], out[1]
-        if fault:
-            result[2] += 1  # the last valid state kept; the stops push back
-        else:
-            for j in range(n):
-                q[j], x[j] = q_new[j], x_new[j]
-        result[0] = step + 1
+    for b in range(trials.shape[0] - 1):
+        r0, r1 = trials[b, 0], trials[b + 1, 0]
+        j0, j1 = trials[b, 1], trials[b + 1, 1]
+        a0, a1 = trials[b, 2], trials[b + 1, 2]
+        result[b, 0], result[b, 1], result[b, 2] = 0, 0, 0
+        for step in range(referents.shape[0]):
+            failed = False
+            for r in range(r0, r1):
+                ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+                st = _jacobian_row(P[r], q[ia] / _MM, q[ip], x[i0], x[i1], cache[r], H[r],
+                                   J[r])
+                if st != OK:
+                    status[r], result[b, 1] = st, 2
+                    failed = True
+                    break
+                Jr = J[r]
+                a00, a01, a10, a11 = Jr[0, 0], Jr[0, 1], Jr[1, 0], Jr[1, 1]
+                swap[r] = abs(a10) > abs(a00)
+                if swap[r] != 0:
+                    a00, a01, a10, a11 = a10, a11, a00, a01
+                if a00 == 0.0:
+                    result[b, 1] = 1
+                    failed = True
+                    break
+                l10 = a10 * (1.0 / a00)
+                u11 = a11 - l10 * a01
+                if u11 == 0.0:
+                    result[b, 1] = 1
+                    failed = True
+                    break
+                lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3] = a00, a01, l10, u11
+            if failed:
+                break
+            for j in range(j0, j1):
+                gamma_u[j] = 0.0 if relaxed else user_k[j] * (referents[step, j] - x[j])
+                stop = stop_k * (_np_max0(lower[j] - x[j]) - _np_max0(x[j] - upper[j]))
+                f[j] = gamma_u[j] + (-K[j] * (x[j] - rest[j]) + stop)
+            for j in range(a0, a1):
+                tau[j] = tau[j] + alpha * (command[j] - tau[j])
+            for r in range(r0, r1):
+                ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+                a00, a01, l10, u11 = lu[r, 0], lu[r, 1], lu[r, 2], lu[r, 3]
+                z0 = tau[a0 + ia - j0] / a00  # Jᵀγ = [τ; 0], Jᵀ = Uᵀ Lᵀ P
+                z1 = (0.0 - a01 * z0) / u11
+                w0, w1 = z0 - l10 * z1, z1
+                g0, g1 = (w1, w0) if swap[r] != 0 else (w0, w1)
+                gamma_dev[i0], gamma_dev[i1] = g0, g1
+                xd0, xd1 = (f[i0] + g0) / D[i0], (f[i1] + g1) / D[i1]
+                b0, b1 = (xd1, xd0) if swap[r] != 0 else (xd0, xd1)  # P J = L U
+                qd1 = (b1 - l10 * b0) / u11
+                qd0 = (b0 - a01 * qd1) / a00
+                qdot[ia], qdot[ip] = qd0, qd1
+            for j in range(a0, a1):  # a trial's actuated inputs come first among its q
+                ldot[j] = qdot[j0 + j - a0]
+                works[j] = works[j] + tau[j] * qdot[j0 + j - a0] * h
+            for j in range(j0, j1):
+                q_new[j] = q[j] + h * qdot[j]
+            fault = False
+            for r in range(r0, r1):
+                ia, ip, i0, i1 = q_rows[r, 0], q_rows[r, 1], x_rows[r, 0], x_rows[r, 1]
+                qr[0], qr[1] = q_new[ia], q_new[ip]
+                start[0], start[1] = x[i0], x[i1]
+                status[r] = _forward_row(P[r], qr, start, False, cache[r], H[r], out)
+                if status[r] != OK:
+                    fault = True
+                x_new[i0], x_new[i1] = out[0], out[1]
+            if fault:
+                result[b, 2] += 1  # the last valid state kept; the stops push back
+            else:
+                for j in range(j0, j1):
+                    q[j], x[j] = q_new[j], x_new[j]
+            result[b, 0] = step + 1
 
 
 for _kernel in (forward_rows, jacobian_rows, closure_rows, closed_form_rows,

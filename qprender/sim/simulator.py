@@ -181,7 +181,9 @@ class Simulator(Device):
             k = self._fingers.rows.P.shape[0]
             self._J_rows = np.empty((k, 2, 2))
             self._referents = np.empty((substeps, kin.n))
-            self._result = np.zeros(3, dtype=np.int64)
+            self._result = np.zeros((1, 3), dtype=np.int64)
+            self._trials = np.array([[0, 0, 0], [k, kin.n, m]], dtype=np.int64)
+            self._trials.flags.writeable = False
             # the call's working memory, and the substeps' times
             self._lu, self._swap = np.empty((k, 4)), np.empty(k, dtype=np.int64)
             self._scratch = np.empty((PERIOD_SCRATCH, max(kin.n, 2)))
@@ -298,20 +300,21 @@ class Simulator(Device):
                 own[...] = value
             self._q, self._x, self._tau = q, x, tau
             self._gamma_dev, self._gamma_user, self._ldot = gamma_dev, gamma_u, ldot
-        self._period_rows(rows.P, rows.cache, layout.q_rows, layout.x_rows, q, x, tau,
+        self._period_rows(rows.P, rows.cache, layout.q_rows, layout.x_rows, self._trials,
+                          q, x, tau,
                           self._command, alpha, h, finger.stiffness, finger.rest,
                           finger.lower, finger.upper, float(finger.stop_stiffness),
                           finger.damping, relaxed_user, user_k, self._referents,
                           self.actuator_works, gamma_dev, gamma_u, ldot, self._J_rows,
                           rows.H, rows.status, result, self._lu, self._swap, self._scratch)
-        done = int(result[0])
-        self.kinematic_faults += int(result[2])
+        done = int(result[0, 0])
+        self.kinematic_faults += int(result[0, 2])
         if done:
             self._J_in_rows = True  # J is the rows' (assembled when the truth is asked for)
             self._t = float(times[done - 1]) + h
-        if result[1] == 1:
+        if result[0, 1] == 1:
             raise np.linalg.LinAlgError("the Jacobian is singular")
-        if result[1] == 2:
+        if result[0, 1] == 2:
             self._physics.jacobian(self._q, self._x)  # raises the Jacobian's own error
         return True
 

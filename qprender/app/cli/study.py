@@ -31,6 +31,13 @@ from .common import Force, app, console, errors, fail, output_folder
 STOP_DEADLINE = 120.0
 
 
+class StudyEngine(str, enum.Enum):
+    """How `qprender study` runs its trials."""
+
+    BATCH = "batch"
+    TRIAL = "trial"
+
+
 class StudyBackend(str, enum.Enum):
     """Where the trials of `qprender study` run."""
 
@@ -53,6 +60,9 @@ def study(
         help="joblib (local processes) or dask")] = StudyBackend.JOBLIB,
     scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
                                                   "a local cluster)")] = None,
+    engine: Annotated[StudyEngine, typer.Option(
+        help="batch: the trials that differ only by their subject run together; trial: "
+             "one at a time (the same metrics, to 1e-9)")] = StudyEngine.BATCH,
     out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
         "qprender-study"),
     force: Force = False,
@@ -92,7 +102,7 @@ def study(
     if note:
         console.print(note, highlight=False)
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
-                  f"{jobs} {unit} ({backend_name})", highlight=False)
+                  f"{jobs} {unit} ({backend_name}, {engine.value} engine)", highlight=False)
     if stored == total:
         console.print(f"all {total} trials already done (kept in {store.folder}/): "
                       "writing the report", highlight=False)
@@ -117,7 +127,8 @@ def study(
 
         try:
             result = run_study(spec, out, jobs, backend_name, scheduler, progress=advance,
-                               stop=signals.requested, resume=not fresh)
+                               stop=signals.requested, resume=not fresh,
+                               engine=engine.value)
         except RuntimeError as exc:
             raise fail(2, str(exc)) from None
         except StudyStopped as stopped:

@@ -30,7 +30,8 @@ from .subjects import Population, Subject, sample_subjects
 def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
               scheduler: str | None = None,
               progress: Callable[[int, int], None] | None = None,
-              stop: Callable[[], bool] | None = None, resume: bool = True) -> dict[str, Any]:
+              stop: Callable[[], bool] | None = None, resume: bool = True,
+              engine: str = "batch") -> dict[str, Any]:
     """Run every trial of ``study`` and compute its statistics
     ([`compute_study()`][qprender.app.study.runner.compute_study]), then write tables, figures and
     the
@@ -45,6 +46,9 @@ def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
             finished trials' metrics.csv and a summary.md marked partial) and raises
             [`StudyStopped`][qprender.app.study.runner.StudyStopped].
         resume: ``False`` forgets the stored trials first and runs every trial.
+        engine: ``"batch"`` (the trials of a condition and scenario together) or
+            ``"trial"`` (one at a time); see
+            [`run_tasks()`][qprender.app.study.runner.run_tasks].
 
     Raises:
         StudyStopped: ``stop()`` turned true before the last trial ended (the partial
@@ -56,7 +60,8 @@ def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
     if not resume:
         store.clear()
     try:
-        result = compute_study(study, jobs, backend, scheduler, progress, store, stop)
+        result = compute_study(study, jobs, backend, scheduler, progress, store, stop,
+                               engine)
     except StudyStopped as stopped:
         write_partial(study, rows(stopped.trials), stopped.total, out)
         store.mark_partial(True)

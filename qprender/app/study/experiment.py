@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -70,11 +71,14 @@ def subject_device(base: DeviceDescription,
 
 
 def subject_finger(kin: Kinematics, subjects: Sequence[Subject]) -> FingerModel:
-    """The simulated finger(s) of a subject on the device ``kin``: block-diagonal stiffness,
-    per-joint damping, the default rest pose."""
+    """The simulated finger(s) of a subject on the device ``kin``: a stiffness per joint
+    (block-diagonal when a subject's joints are coupled), per-joint damping, the default
+    rest pose."""
     lo, hi = kin.x_range
     rest = FingerModel.default(kin.n, lo, hi).rest
-    stiffness = (subjects[0].stiffness if len(subjects) == 1 and not subjects[0].coupling
+    # uncoupled fingers: a stiffness per joint (the simulator's compiled period steps it)
+    stiffness = (np.concatenate([s.stiffness for s in subjects])
+                 if not any(s.coupling for s in subjects)
                  else block_diag(*(s.stiffness_matrix for s in subjects)))
     return FingerModel(stiffness, np.concatenate([s.damping for s in subjects]), rest, lo, hi)
 
@@ -103,14 +107,29 @@ class ObservedRenderer(Renderer):
         return proxy
 
 
-def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: str,
-             scenario_factory: Callable[[], Scenario], duration: float, settings: Settings,
-             active_stiffness: float = 0.0, section: dict[str, Any] | None = None) -> Trace:
-    """Run one trial in closed loop on the simulated device, worn by ``subjects`` (one per
-    finger module; the simulator's noise is seeded by the first). ``condition`` names a
-    built-in condition, or ``section`` gives it ([`conditions`][qprender.app.study.conditions]).
-    ``active_stiffness`` is the user's own stiffness in this scenario [N·m/rad]: the true
-    K_st is the passive K_f plus it on every joint."""
+@dataclass
+class TrialParts:
+    """Everything one trial runs with, made as the trial engine makes it: the subject's
+    device and finger, the scenario, the condition's strategy and constraints, the observed
+    renderer, the simulator and the controller, and the steps to run."""
+
+    device: DeviceDescription
+    finger: FingerModel
+    scenario: Scenario
+    strategy: Strategy
+    constraints: list[Constraint]
+    renderer: ObservedRenderer
+    sim: Simulator
+    controller: Controller
+    records: list[StepRecord]
+    steps: int
+
+
+def trial_parts(base: DeviceDescription, subjects: Sequence[Subject], condition: str,
+                scenario_factory: Callable[[], Scenario], duration: float, settings: Settings,
+                active_stiffness: float = 0.0,
+                section: dict[str, Any] | None = None) -> TrialParts:
+    """One trial's parts (see `simulate()` for the arguments), nothing run yet."""
     device = subject_device(base, subjects)
     kin = device.kinematics
     finger = subject_finger(kin, subjects)
@@ -128,18 +147,32 @@ def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: st
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user(), dt=settings.dt,
                     seed=subjects[0].seed)
-    trial: list[StepRecord] = []  # a trial is short and its metrics need every step
+    records: list[StepRecord] = []  # a trial is short and its metrics need every step
     controller = Controller(sim, renderer, scenario, settings.dt,
                             SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt),
-                            records=trial)
-    steps = round(duration / settings.dt)
+                            records=records)
+    return TrialParts(device, finger, scenario, strategy, constraints, renderer, sim,
+                      controller, records, round(duration / settings.dt))
+
+
+def simulate(base: DeviceDescription, subjects: Sequence[Subject], condition: str,
+             scenario_factory: Callable[[], Scenario], duration: float, settings: Settings,
+             active_stiffness: float = 0.0, section: dict[str, Any] | None = None) -> Trace:
+    """Run one trial in closed loop on the simulated device, worn by ``subjects`` (one per
+    finger module; the simulator's noise is seeded by the first). ``condition`` names a
+    built-in condition, or ``section`` gives it ([`conditions`][qprender.app.study.conditions]).
+    ``active_stiffness`` is the user's own stiffness in this scenario [N·m/rad]: the true
+    K_st is the passive K_f plus it on every joint."""
+    parts = trial_parts(base, subjects, condition, scenario_factory, duration, settings,
+                        active_stiffness, section)
+    sim, controller = parts.sim, parts.controller
     truth = []
     with sim:
-        for _ in range(steps):
+        for _ in range(parts.steps):
             truth.append(sim.truth().x.copy())  # the pose this step's measurement reads
             controller.step()
-    return _trace(trial, renderer, kin, truth, sim.actuator_works.copy(),
-                  identification(controller.estimator) or {})
+    return _trace(parts.records, parts.renderer, parts.device.kinematics, truth,
+                  sim.actuator_works.copy(), identification(controller.estimator) or {})
 
 
 def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
@@ -149,9 +182,7 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
     records = [trial[i] for i in rendered]
     n = kin.n
     nan = np.full(n, np.nan)
-    rows: dict[str, list[Any]] = {k: [] for k in (
-        "t", "x", "x_d", "x_proxy", "gamma_d", "gamma_star", "gamma_cmd", "gamma_act",
-        "gamma_pads", "force", "q_a", "tank")}
+    rows: dict[str, list[Any]] = {k: [] for k in TRACE_ROWS}
     statuses: dict[str, int] = {}
     for r in records:
         p = r.proxy
@@ -172,16 +203,35 @@ def _trace(trial: list[StepRecord], renderer: ObservedRenderer, kin: Any,
         statuses[p.status.value] = statuses.get(p.status.value, 0) + 1
     arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
     eig = renderer.eigenvalues
-    delivered = delivered_works(trial)
+    return trace_from_rows(
+        arrays, np.asarray([truth[i] for i in rendered], dtype=np.float64),
+        np.asarray(renderer.best, dtype=np.float64)[:len(records)],
+        (np.array([e[0] for e in eig], dtype=np.float64), np.array([e[1][0] for e in eig]),
+         np.array([e[1][-1] for e in eig]), np.array([e[2] for e in eig]),
+         np.array([float(e[3]) for e in eig])),
+        delivered_works(trial), statuses, true_works, estimator)
+
+
+#: The per-step rows of a trace that a trial's steps give (`trace_from_rows()`).
+TRACE_ROWS = ("t", "x", "x_d", "x_proxy", "gamma_d", "gamma_star", "gamma_cmd", "gamma_act",
+              "gamma_pads", "force", "q_a", "tank")
+
+
+def trace_from_rows(arrays: dict[str, FloatArray], x_true: FloatArray, gamma_best: FloatArray,
+                    eig: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+                    delivered: FloatArray, statuses: dict[str, int], true_works: FloatArray,
+                    estimator: dict[str, float]) -> Trace:
+    """A trial's trace from its rendered steps' rows (`TRACE_ROWS`, one row per step),
+    the true poses, the best renderable torques, the rendered stiffness's samples (steps,
+    smallest and largest symmetric eigenvalue, skew norm, active), the delivered and true
+    work per actuator, the renderer's statuses and the estimator's report: what both
+    engines hand the metrics."""
     work = np.einsum("ij,ij->i", arrays["force"][:-1], np.diff(arrays["q_a"], axis=0))
     energy = np.concatenate(([0.0], np.cumsum(np.nan_to_num(work))))
+    steps, eig_min, eig_max, skew, active = eig
     return Trace(
-        **arrays, x_true=np.asarray([truth[i] for i in rendered], dtype=np.float64),
-        gamma_best=np.asarray(renderer.best, dtype=np.float64)[:len(records)],
-        eig_steps=np.array([e[0] for e in eig], dtype=np.float64),
-        eig_min=np.array([e[1][0] for e in eig]), eig_max=np.array([e[1][-1] for e in eig]),
-        skew=np.array([e[2] for e in eig]),
-        active=np.array([float(e[3]) for e in eig]),
+        **arrays, x_true=x_true, gamma_best=gamma_best, eig_steps=steps, eig_min=eig_min,
+        eig_max=eig_max, skew=skew, active=active,
         delivered_energy=float(delivered.sum()), statuses=statuses,
         true_energy=float(true_works.sum()), estimator=estimator, delivered_works=delivered,
         true_works=true_works, energy=energy)

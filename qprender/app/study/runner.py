@@ -20,6 +20,7 @@ import numpy as np
 
 from ...arrays import FloatArray
 from ...device_description import DeviceFile
+from ...errors import ConfigurationError
 from ...scenarios import Scenario, TrajectoryTracking
 from ...sim import FingerModel
 from ...yamlio import validate_file
@@ -28,7 +29,7 @@ from .analysis import study_tests
 from .config import Study
 from .experiment import finger_modules, simulate, trace_metrics
 from .reachable import reachable_set
-from .results import ReachableSet, StudyResult, Task, TaskResult, Trajectory, rows
+from .results import ReachableSet, StudyResult, Task, TaskResult, Trace, Trajectory, rows
 from .store import TrialStore, trial_key
 from .subjects import sample_hand
 
@@ -169,14 +170,79 @@ def run_task(study: Study, task: Task,
                       trace if task.keep_trace else None)
 
 
-def _worker_task(study: Study, task: Task, centers: dict[str, tuple[FloatArray, FloatArray]],
-                 index: int, parent: int) -> tuple[int, TaskResult]:
-    """`run_task()` in a worker process, which leaves Ctrl-C to the study's own
+#: The engines that run a study's trials: ``batch`` (the trials of one condition and
+#: scenario together, [`qprender.app.study.batched`][qprender.app.study.batched]) and
+#: ``trial`` (one trial at a time through the control loop's objects: the oracle).
+ENGINES = ("batch", "trial")
+#: The most trials one batch runs (its traces are held until it ends).
+BATCH_SIZE = 128
+
+
+def run_batch(study: Study, group: Sequence[Task],
+              centers: dict[str, tuple[FloatArray, FloatArray]]) -> list[TaskResult]:
+    """Run trials that differ only by their subject (one condition, scenario and
+    stiffness) as one batch; a trial the batch flags, or a batch the batch engine cannot
+    run (a plugin strategy or constraint, a user who is not a spring), runs on the trial
+    engine (`run_task()`)."""
+    from .batched import simulate_batch
+
+    task = group[0]
+    modules = finger_modules(study.device.kinematics)
+    hands = [sample_hand(study.spec.population.build(), study.spec.seed, t.subject,
+                         len(modules), modules[0].n) for t in group]
+    factory, duration, active = _scenario(study, task, centers)
+    settings = replace(study.settings, stiffness=task.stiffness)
+    try:
+        traces: list[Trace | None] = simulate_batch(
+            study.device, hands, task.condition, factory, duration, settings, active,
+            study.conditions.get(task.condition))
+    except (ConfigurationError, np.linalg.LinAlgError):
+        traces = [None] * len(group)
+    out = []
+    for t, subjects, trace in zip(group, hands, traces, strict=True):
+        if trace is None:
+            out.append(run_task(study, t, centers))
+        else:
+            out.append(TaskResult(t, subjects, trace_metrics(trace, len(modules)),
+                                  trace if t.keep_trace else None))
+    return out
+
+
+def work_units(todo: Sequence[Task], left: Sequence[int], engine: str) -> list[list[int]]:
+    """The tasks of ``left`` (indices into ``todo``) as units of work: one task each on
+    the trial engine; on the batch engine, the tasks that differ only by their subject
+    together, at most `BATCH_SIZE` a unit."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}: {' or '.join(ENGINES)}")
+    if engine == "trial":
+        return [[i] for i in left]
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i in left:
+        t = todo[i]
+        groups.setdefault((t.experiment, t.trajectory, t.condition, t.stiffness),
+                          []).append(i)
+    return [g[k:k + BATCH_SIZE] for g in groups.values() for k in range(0, len(g), BATCH_SIZE)]
+
+
+def run_unit(study: Study, todo: Sequence[Task], unit: Sequence[int],
+             centers: dict[str, tuple[FloatArray, FloatArray]],
+             engine: str) -> list[tuple[int, TaskResult]]:
+    """(index, result) of each task of a unit of work (`work_units()`)."""
+    if engine == "trial" or len(unit) == 0:
+        return [(i, run_task(study, todo[i], centers)) for i in unit]
+    results = run_batch(study, [todo[i] for i in unit], centers)
+    return list(zip(unit, results, strict=True))
+
+
+def _worker_unit(study: Study, todo: Sequence[Task], unit: Sequence[int],
+                 centers: dict[str, tuple[FloatArray, FloatArray]], engine: str,
+                 parent: int) -> list[tuple[int, TaskResult]]:
+    """`run_unit()` in a worker process, which leaves Ctrl-C to the study's own
     process: a terminal's SIGINT reaches every process of its group, and a worker that
-    died of it would lose its trial instead of letting the parent stop in order."""
+    died of it would lose its trials instead of letting the parent stop in order."""
     if os.getpid() != parent:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return index, run_task(study, task, centers)
+    return run_unit(study, todo, unit, centers, engine)
 
 
 class StudyStopped(Exception):
@@ -196,7 +262,8 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
                   scheduler: str | None = None,
                   progress: Callable[[int, int], None] | None = None,
                   store: TrialStore | None = None,
-                  stop: Callable[[], bool] | None = None) -> StudyResult:
+                  stop: Callable[[], bool] | None = None,
+                  engine: str = "batch") -> StudyResult:
     """Run every trial of ``study`` (as `run_tasks()`) and compute all that the report
     shows: the table of trials, the tracking trajectories with their distance from the
     holdable curve, that curve, and every paired test (adjusted over the study).
@@ -204,7 +271,8 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
     Raises:
         StudyStopped: ``stop()`` turned true before the last trial ended.
     """
-    trials = run_tasks(study, tasks(study), jobs, backend, scheduler, progress, store, stop)
+    trials = run_tasks(study, tasks(study), jobs, backend, scheduler, progress, store, stop,
+                       engine)
     table = rows(trials)
     curve = nominal_reachable(study) if study.spec.tracking is not None else None
     paths: dict[str, Trajectory] = {}
@@ -220,17 +288,22 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
               scheduler: str | None = None,
               progress: Callable[[int, int], None] | None = None,
               store: TrialStore | None = None,
-              stop: Callable[[], bool] | None = None) -> list[TaskResult]:
-    """Run tasks with joblib (``jobs`` processes) or on a Dask cluster; results in task
-    order.
+              stop: Callable[[], bool] | None = None,
+              engine: str = "batch") -> list[TaskResult]:
+    """Run tasks with joblib (``jobs`` processes) or on a Dask cluster, on the ``engine``
+    (`ENGINES`); results in task order.
 
     Args:
         progress: called with (trials done, all trials) after each trial, and once before
             the first with the trials taken from ``store``.
         store: trials it holds are taken from it, not run; each trial run is stored in it
             as it ends.
-        stop: asked after each trial; once true, no further trial is waited for (those
-            in flight are cancelled) and `StudyStopped` is raised.
+        stop: asked after each unit of work (a trial, or a batch of them: its trials are
+            kept first); once true, no further unit is waited for (those in flight are
+            cancelled) and `StudyStopped` is raised.
+        engine: ``"batch"`` runs the trials that differ only by their subject together
+            (`work_units()`), ``"trial"`` one at a time; their metrics are equal (to
+            1e-9 relative), and a trial stored by one is taken by the other.
 
     Raises:
         StudyStopped: ``stop()`` turned true before the last trial ended.
@@ -246,20 +319,22 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
     if progress is not None:
         progress(len(done), len(todo))
     left = [i for i in range(len(todo)) if i not in done]
+    units = work_units(todo, left, engine)
     if backend == "joblib":
-        finished = _run_joblib(study, todo, left, jobs, centers)
+        finished = _run_joblib(study, todo, units, jobs, centers, engine)
     elif backend == "dask":
-        finished = _run_dask(study, todo, left, jobs, scheduler, centers)
+        finished = _run_dask(study, todo, units, jobs, scheduler, centers, engine)
     else:
         raise ValueError(f"unknown backend {backend!r}: joblib or dask")
     stopped = False
     try:
-        for i, result in finished:
-            done[i] = result
-            if store is not None:
-                store.save(keys[i], result)
-            if progress is not None:
-                progress(len(done), len(todo))
+        for unit in finished:  # every trial of a unit that ended is kept, then the stop
+            for i, result in unit:
+                done[i] = result
+                if store is not None:
+                    store.save(keys[i], result)
+                if progress is not None:
+                    progress(len(done), len(todo))
             if stop is not None and stop() and len(done) < len(todo):
                 stopped = True
                 break
@@ -272,34 +347,36 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
     return [done[i] for i in range(len(todo))]
 
 
-def _run_joblib(study: Study, todo: Sequence[Task], left: Sequence[int], jobs: int,
-                centers: dict[str, Any]) -> Generator[tuple[int, TaskResult], None, None]:
-    """(index, result) of each task of ``left`` as it ends; closing the generator cancels
-    the rest."""
+def _run_joblib(study: Study, todo: Sequence[Task], units: Sequence[Sequence[int]],
+                jobs: int, centers: dict[str, Any], engine: str
+                ) -> Generator[list[tuple[int, TaskResult]], None, None]:
+    """The (index, result) of each task of a unit of ``units``, as the unit ends; closing
+    the generator cancels the rest."""
     from joblib import Parallel, delayed
 
-    if not left:
+    if not units:
         return
     parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
-    results = parallel(delayed(_worker_task)(study, todo[i], centers, i, os.getpid())
-                       for i in left)
+    results = parallel(delayed(_worker_unit)(study, todo, unit, centers, engine, os.getpid())
+                       for unit in units)
     try:
         yield from results
     finally:
         results.close()
 
 
-def _run_dask(study: Study, todo: Sequence[Task], left: Sequence[int], jobs: int,
-              scheduler: str | None, centers: dict[str, Any]
-              ) -> Generator[tuple[int, TaskResult], None, None]:
-    """(index, result) of each task of ``left`` as it ends, on a Dask cluster (a local one
-    unless ``scheduler`` names one); closing the generator cancels the rest."""
+def _run_dask(study: Study, todo: Sequence[Task], units: Sequence[Sequence[int]], jobs: int,
+              scheduler: str | None, centers: dict[str, Any], engine: str
+              ) -> Generator[list[tuple[int, TaskResult]], None, None]:
+    """The (index, result) of each task of a unit of ``units``, as the unit ends, on a
+    Dask cluster (a local one unless ``scheduler`` names one); closing the generator
+    cancels the rest."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
         raise RuntimeError("the dask backend needs the optional extra: pip install "
                            "'qprender[dask]'") from exc
-    if not left:
+    if not units:
         return
     cluster = None
     if scheduler is None:
@@ -309,10 +386,10 @@ def _run_dask(study: Study, todo: Sequence[Task], left: Sequence[int], jobs: int
     else:
         client = Client(scheduler)
     try:
-        futures = [client.submit(run_task, study, todo[i], centers, pure=False) for i in left]
-        index = {f.key: i for f, i in zip(futures, left, strict=True)}
+        futures = [client.submit(run_unit, study, todo, unit, centers, engine, pure=False)
+                   for unit in units]
         for future in as_completed(futures):
-            yield index[future.key], future.result()
+            yield future.result()
     finally:
         client.cancel(futures)
         client.close()
