@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from qprender import ActuatorSaturation, EnergyTank, Renderer, RenderState
 from qprender.app.study import runner
-from qprender.app.study.batched import simulate_batch
+from qprender.app.study.batched import BatchTrial, simulate_batch
 from qprender.app.study.config import load_study
 from qprender.app.study.experiment import finger_modules, simulate, trace_metrics
 from qprender.app.study.subjects import sample_hand
@@ -153,18 +153,20 @@ def test_the_batched_renderer_answers_as_the_renderer(name: str, tank: bool,
         batch.applied(applied)
 
 
-def _group(study: Any, experiment: str, condition: str, trajectory: str = "") -> tuple[
-        list[Any], tuple[Any, ...]]:
+def _group(study: Any, experiment: str, conditions: tuple[str, ...],
+           trajectory: str = "") -> tuple[list[BatchTrial], tuple[Any, ...]]:
+    """The trials of one scenario of ``study`` for ``conditions`` (every subject), as a
+    batch, and the scenario's arguments."""
     centers = runner.trajectories(study)
     group = [t for t in runner.tasks(study) if t.experiment == experiment
-             and t.condition == condition and t.trajectory == trajectory]
+             and t.condition in conditions and t.trajectory == trajectory]
     modules = finger_modules(study.device.kinematics)
-    hands = [sample_hand(study.spec.population.build(), study.spec.seed, t.subject,
-                         len(modules), modules[0].n) for t in group]
+    trials = [BatchTrial(sample_hand(study.spec.population.build(), study.spec.seed,
+                                     t.subject, len(modules), modules[0].n), t.condition,
+                         study.conditions.get(t.condition)) for t in group]
     factory, duration, active = runner._scenario(study, group[0], centers)
     settings_ = replace(study.settings, stiffness=group[0].stiffness)
-    args = (factory, duration, settings_, active, study.conditions.get(condition))
-    return hands, args
+    return trials, (factory, duration, settings_, active)
 
 
 def _assert_metrics_equal(batched: Any, trial: Any, fingers: int) -> None:
@@ -174,28 +176,33 @@ def _assert_metrics_equal(batched: Any, trial: Any, fingers: int) -> None:
     assert not unequal
 
 
-@pytest.mark.parametrize(("experiment", "condition", "trajectory"), [
-    ("grasp", "naive", ""),
-    ("cycle", "operational_space_rls_tank", ""),
-    ("tracking", "actuator_space", "beyond"),
-    ("tracking", "operational_space", "inside"),
+def _oracle(study: Any, trial: BatchTrial, args: tuple[Any, ...]) -> Any:
+    factory, duration, settings_, active = args
+    return simulate(study.device, trial.subjects, trial.condition, factory, duration,
+                    settings_, active, trial.section)
+
+
+@pytest.mark.parametrize(("experiment", "conditions", "trajectory"), [
+    ("grasp", ("naive", "operational_space_rls_tank"), ""),
+    ("cycle", ("operational_space_rls", "actuator_space"), ""),
+    ("tracking", ("actuator_space_avg", "force_space"), "beyond"),
+    ("tracking", ("operational_space",), "inside"),
 ])
-def test_the_batch_engine_equals_the_trial_engine(experiment: str, condition: str,
+def test_the_batch_engine_equals_the_trial_engine(experiment: str, conditions: tuple[str, ...],
                                                   trajectory: str) -> None:
-    """Every metric of each trial of a batch equals the trial engine's, for a latched
-    grasp, the closed cycle with the RLS estimate and the tank, and tracking."""
+    """Every metric of each trial of a batch (two conditions, two subjects: four trials,
+    mixed strategies, a tank beside none) equals the trial engine's, for a latched grasp,
+    the closed cycle with the RLS estimate, and tracking."""
     study = load_study(QUICK)
-    hands, (factory, duration, settings_, active, section) = _group(study, experiment,
-                                                                    condition, trajectory)
-    traces = simulate_batch(study.device, hands, condition, factory, duration, settings_,
-                            active, section)
+    trials, args = _group(study, experiment, conditions, trajectory)
+    assert len(trials) == 2 * len(conditions)
+    traces = simulate_batch(study.device, trials, *args)
     assert all(t is not None for t in traces)
-    for hand, trace in zip(hands, traces, strict=True):
-        oracle = simulate(study.device, hand, condition, factory, duration, settings_, active,
-                          section)
+    for trial, trace in zip(trials, traces, strict=True):
+        oracle = _oracle(study, trial, args)
         _assert_metrics_equal(trace, oracle, 1)
-        assert np.array_equal(trace.x_true.shape, oracle.x_true.shape)  # type: ignore[union-attr]
-        assert np.allclose(trace.force, oracle.force, rtol=RTOL, atol=ATOL)  # type: ignore[union-attr]
+        assert trace is not None and trace.x_true.shape == oracle.x_true.shape
+        assert np.allclose(trace.force, oracle.force, rtol=RTOL, atol=ATOL)
 
 
 HAND_STUDY = """device: {device}
@@ -211,36 +218,29 @@ sweep: null
 """
 
 
-@pytest.mark.parametrize("condition", ["force_space", "operational_space_rls"])
-def test_the_batch_engine_equals_the_trial_engine_on_the_hand(tmp_path: Path,
-                                                              condition: str) -> None:
-    """The hand: five fingers a trial, rendered together (one QP of ten joints), every
-    per-finger metric equal."""
+def test_the_batch_engine_equals_the_trial_engine_on_the_hand(tmp_path: Path) -> None:
+    """The hand: five fingers a trial, rendered together (one QP of ten joints; the RLS
+    estimate of the whole hand couples them), every per-finger metric equal."""
     path = tmp_path / "hand-study.yaml"
     path.write_text(HAND_STUDY.format(device=devices_dir() / "hand" / "device.yaml"),
                     encoding="utf-8")
     study = load_study(path)
-    hands, (factory, duration, settings_, active, section) = _group(study, "grasp", condition)
-    traces = simulate_batch(study.device, hands, condition, factory, duration, settings_,
-                            active, section)
-    for hand, trace in zip(hands, traces, strict=True):
+    trials, args = _group(study, "grasp", ("force_space", "operational_space_rls"))
+    traces = simulate_batch(study.device, trials, *args)
+    for trial, trace in zip(trials, traces, strict=True):
         assert trace is not None
-        oracle = simulate(study.device, hand, condition, factory, duration, settings_, active,
-                          section)
-        _assert_metrics_equal(trace, oracle, 5)
+        _assert_metrics_equal(trace, _oracle(study, trial, args), 5)
 
 
 def test_a_trial_does_not_depend_on_its_batch() -> None:
-    """A subject's trial alone and in a batch of three: the same trace, bit for bit."""
-    study = load_study(QUICK)
-    study = study.with_subjects(3)
-    hands, (factory, duration, settings_, active, section) = _group(study, "grasp",
-                                                                    "operational_space_rls")
-    together = simulate_batch(study.device, hands, "operational_space_rls", factory,
-                              duration, settings_, active, section)
-    alone = simulate_batch(study.device, hands[1:2], "operational_space_rls", factory,
-                           duration, settings_, active, section)
-    a, b = together[1], alone[0]
+    """A subject's trial alone and in a batch of six (three subjects, two conditions):
+    the same trace, bit for bit."""
+    study = load_study(QUICK).with_subjects(3)
+    trials, args = _group(study, "grasp", ("operational_space_rls", "force_space"))
+    together = simulate_batch(study.device, trials, *args)
+    index = next(i for i, t in enumerate(trials) if t.condition == "operational_space_rls")
+    alone = simulate_batch(study.device, [trials[index]], *args)
+    a, b = together[index], alone[0]
     assert a is not None and b is not None
     for field in ("x", "x_true", "force", "gamma_act", "gamma_pads", "gamma_best", "eig_min"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
@@ -253,8 +253,7 @@ def test_a_trial_off_the_armed_path_runs_on_the_trial_engine(
     are not and keep their numbers; run_batch then runs the flagged one again on the trial
     engine (its metrics are the trial engine's own)."""
     study = load_study(QUICK)
-    hands, (factory, duration, settings_, active, section) = _group(study, "grasp",
-                                                                    "force_space")
+    trials, args = _group(study, "grasp", ("force_space",))
     real = SimBatch.read
     calls = {"n": 0}
 
@@ -266,12 +265,9 @@ def test_a_trial_off_the_armed_path_runs_on_the_trial_engine(
         return out
 
     monkeypatch.setattr(SimBatch, "read", read)
-    traces = simulate_batch(study.device, hands, "force_space", factory, duration, settings_,
-                            active, section)
+    traces = simulate_batch(study.device, trials, *args)
     assert traces[0] is None and traces[1] is not None
-    oracle = simulate(study.device, hands[1], "force_space", factory, duration, settings_,
-                      active, section)
-    _assert_metrics_equal(traces[1], oracle, 1)
+    _assert_metrics_equal(traces[1], _oracle(study, trials[1], args), 1)
     calls["n"] = 0
     group = [t for t in runner.tasks(study) if t.experiment == "grasp"
              and t.condition == "force_space"]
@@ -280,6 +276,29 @@ def test_a_trial_off_the_armed_path_runs_on_the_trial_engine(
     alone = runner.run_task(study, group[0], runner.trajectories(study))
     np.testing.assert_equal(results[0].metrics, alone.metrics)  # NaN where both are NaN
     assert results[0].metrics["fallbacks"] == 0.0 and calls["n"] >= 300
+
+
+def test_a_batch_it_cannot_run_runs_on_the_trial_engine(monkeypatch: pytest.MonkeyPatch
+                                                       ) -> None:
+    """A strategy the batch does not render (a plugin's): its trials run on the trial
+    engine, one by one, with the same metrics."""
+    from qprender.app.study import batched
+
+    study = load_study(QUICK)
+    group = [t for t in runner.tasks(study) if t.experiment == "grasp"
+             and t.condition == "naive"]
+    real = batched.BatchRenderer
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        real(*args, **kwargs)
+        raise batched.ConfigurationError("strategy", "a batch renders ForceSpace, …; got "
+                                         "PluginStrategy")
+
+    monkeypatch.setattr(batched, "BatchRenderer", refuse)
+    results = runner.run_batch(study, group, runner.trajectories(study))
+    for task, result in zip(group, results, strict=True):
+        alone = runner.run_task(study, task, runner.trajectories(study))
+        np.testing.assert_equal(result.metrics, alone.metrics)
 
 
 def test_the_engines_write_the_same_metrics_csv(study_quick: Path, tmp_path: Path) -> None:
@@ -314,3 +333,30 @@ def test_the_engines_write_the_same_metrics_csv(study_quick: Path, tmp_path: Pat
             if not _close(x, y):
                 unequal.append((key, x, y))
     assert not unequal
+
+
+def test_a_study_on_an_approximate_solver_runs_on_the_trial_engine(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The batch's answers are the exact ones: a study configured with an ADMM solver
+    (osqp, accurate to its tolerances) is not batched, and the command says so."""
+    from typer.testing import CliRunner
+
+    from qprender.app.cli import app
+
+    path = tmp_path / "osqp-study.yaml"
+    path.write_text(HAND_STUDY.format(device=FINGER / "device.yaml").replace(
+        "seed: 0", "seed: 0\nsolver: osqp"), encoding="utf-8")
+    study = load_study(path)
+    alone: list[str] = []
+    real = runner.run_task
+
+    def spy(study_: Any, task: Any, centers: Any) -> Any:
+        alone.append(task.condition)
+        return real(study_, task, centers)
+
+    monkeypatch.setattr(runner, "run_task", spy)
+    results = runner.run_tasks(study, runner.tasks(study), engine="batch")
+    assert len(alone) == len(results) == 4
+    out = CliRunner().invoke(app, ["study", str(path), "--out", str(tmp_path / "out")])
+    assert out.exit_code == 0, out.output
+    assert "solver osqp cannot batch" in " ".join(out.output.split())

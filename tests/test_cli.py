@@ -551,9 +551,16 @@ def test_a_shipped_config_is_taken_by_its_listed_name_from_any_folder(name: str)
     assert result.exit_code == 2 and "no-such-config: file not found" in result.output
 
 
-def test_shell_completion_completes_commands_and_options() -> None:
+def test_shell_completion_completes_commands_and_options(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
     """Failed first: the app was made with add_completion=False (no --install-completion,
-    nothing completed)."""
+    nothing completed). ``--show-completion`` is a flag: Typer detects the shell from the
+    parent process (a "bash" after it is not read), so the test names the shell the way
+    detection would find it; run from a process that is no shell (a job started by a
+    Python launcher), detection found none and the test failed ("Shell  not supported")."""
+    import typer.completion
+
+    monkeypatch.setattr(typer.completion, "_get_shell_name", lambda: "bash")
     def complete(words: str) -> str:
         env = {"_QPRENDER_COMPLETE": "complete_bash", "COMP_WORDS": words,
                "COMP_CWORD": str(len(words.split()) - 1)}
@@ -563,9 +570,7 @@ def test_shell_completion_completes_commands_and_options() -> None:
     assert complete("qprender study --j") == "--jobs\n"
     assert complete("qprender run --no") == "--no-realtime\n--no-log\n"
     assert "--install-completion" in runner.invoke(app, ["--help"]).output
-    script = CliRunner().invoke(app, ["--show-completion", "bash"], prog_name="qprender")
-    # seen once in a serial local run (never in CI, not again in isolation): exit 1; the
-    # message says what Typer said, for the next time
+    script = CliRunner().invoke(app, ["--show-completion"], prog_name="qprender")
     assert script.exit_code == 0 and "_qprender_completion()" in script.output, \
         (script.output, script.exception)
 

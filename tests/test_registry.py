@@ -160,6 +160,57 @@ def test_the_plugin_strategy_closed_form_equals_every_solver(installed: Path,
         assert problem.qp.d == case.n
 
 
+PLUGIN_STUDY = """device: {device}
+seed: 0
+subjects: 2
+conditions:
+  weighted:
+    strategy: {{name: weighted_force_space, weights: [1.0, 4.0]}}
+  rate_limited:
+    strategy: {{name: force_space}}
+    constraints:
+      - {{name: actuator_rate_limit, max_step: 0.05}}
+grasp:
+  conditions: [force_space, weighted, rate_limited]
+  closing_time: 0.3
+  duration: 0.4
+cycle: null
+tracking: null
+sweep: null
+"""
+
+
+def test_a_plugin_condition_runs_on_the_trial_engine_beside_a_batch(
+        installed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batch engine with a plugin's strategy and a constraint it does not batch (a
+    rate limit) in the study: those trials run one at a time on the trial engine (the
+    generic path), the built-in condition's in a batch, and every metric equals the trial
+    engine's run of the whole study."""
+    from qprender.app.study import load_study, run_tasks, tasks
+    from qprender.app.study import runner as study_runner
+
+    path = tmp_path / "plugin-study.yaml"
+    path.write_text(PLUGIN_STUDY.format(device=ROOT / "devices" / "index_finger" /
+                                        "device.yaml"), encoding="utf-8")
+    study = load_study(path)
+    alone: list[str] = []
+    real = study_runner.run_task
+
+    def spy(study_, task, centers):  # type: ignore[no-untyped-def]
+        alone.append(task.condition)
+        return real(study_, task, centers)
+
+    monkeypatch.setattr(study_runner, "run_task", spy)
+    batched = run_tasks(study, tasks(study), engine="batch")
+    assert sorted(alone) == ["rate_limited", "rate_limited", "weighted", "weighted"]
+    one_by_one = run_tasks(study, tasks(study), engine="trial")
+    for a, b in zip(batched, one_by_one, strict=True):
+        assert a.task == b.task
+        for key, value in b.metrics.items():
+            assert np.isclose(a.metrics[key], value, rtol=1e-9, atol=1e-12,
+                              equal_nan=True), (a.task, key)
+
+
 def test_register_adds_a_component_in_process_and_refuses_a_built_in() -> None:
     registry = Registry("strategy", "qprender.test.none", {"force_space": "x:y"})
     registry.register("mine", "qprender.app.schemas.strategies:NaiveSchema")

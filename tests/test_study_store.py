@@ -62,8 +62,8 @@ def stop_after(n: int, ran: list[str]) -> object:
 def test_a_stopped_study_writes_a_partial_report_and_resumes_to_the_uninterrupted_numbers(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, engine: str, kept: int) -> None:
     """Failed first: run_study had no stop and no store; a stopped study kept nothing. The
-    stop is asked after each unit of work: a trial on the trial engine, a batch of the two
-    subjects' trials of a condition on the batch engine (both kept)."""
+    stop is asked after each unit of work: a trial on the trial engine, on the batch engine
+    a batch of a trajectory's four trials (two conditions, two subjects; all kept)."""
     study = load_study(tiny_study(tmp_path))
     whole = tmp_path / "whole"
     run_study(study, whole, engine=engine)
@@ -177,7 +177,8 @@ def test_the_cli_resumes_a_partial_folder_without_force_and_keeps_a_complete_one
         run_study(study, out, stop=stop_after(2, ran))
     resumed = cli.invoke(app, ["study", str(config), "--out", str(out)])
     assert resumed.exit_code == 0, resumed.output
-    assert "resuming: 2 of 8 trials already done" in resumed.output
+    # the batch engine's first unit: a trajectory's four trials (2 conditions, 2 subjects)
+    assert "resuming: 4 of 8 trials already done" in resumed.output
     again = cli.invoke(app, ["study", str(config), "--out", str(out)])
     assert again.exit_code == 2 and "--force" in again.output  # a complete report is kept
     forced = cli.invoke(app, ["study", str(config), "--out", str(out), "--force"])

@@ -151,15 +151,16 @@ class BatchSafety:
         self._armed_periods = 0
 
     def filter(self, desired: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """The set-points to send (B, m) [N], and the trials flagged."""
+        """The set-points to send (B, m) [N], and the trials flagged (one call of
+        [`safety_rows()`][qprender.kernels.batch.safety_rows])."""
+        from ..kernels.batch import safety_rows
+
         lim = self.limits
         ramp = 1.0 if lim.engage_time == 0 else min(
             1.0, self._armed_periods * self.dt / lim.engage_time)
         self._armed_periods += 1
-        flagged = np.asarray(~np.isfinite(desired).all(axis=1), dtype=bool)
-        target = np.clip(desired, -lim.max_force, lim.max_force) * ramp
-        step = lim.max_slew * self.dt
-        out = np.clip(target, self._last - step, self._last + step)
-        out = np.clip(out, -lim.max_force, lim.max_force)
-        self._last = out
-        return out.copy(), flagged
+        out = np.empty_like(self._last)
+        flags = np.zeros(out.shape[0], dtype=np.int64)
+        safety_rows(desired, self._last, ramp, lim.max_force, lim.max_slew * self.dt, out,
+                    flags)
+        return out, flags != 0

@@ -28,7 +28,6 @@ from ..arrays import FloatArray
 from ..errors import ConfigurationError
 from ..kinematics.surrogate_finger import FingerLayout, FingerRows
 from ..sim import Simulator
-from ..sim.finger import RELAXED, UserSpring, relaxed
 from ..sim.noise import SensorNoise
 
 
@@ -100,15 +99,10 @@ class SimBatch:
                             ("sensors", lambda s: s._sensor_table),
                             ("stop_stiffness", lambda s: float(s.finger.stop_stiffness))):
             _same(sims, name, value)
-        if first.actuator != "force_source":
-            raise ConfigurationError("actuator", "a batch steps force-source devices")
+        for s in sims:
+            check_simulator(s)
         layouts = [s._fingers for s in sims]
-        if any(lay is None for lay in layouts):
-            raise ConfigurationError("device", "a batch steps devices of surrogate fingers")
         users = [s._spring() for s in sims]
-        if any(u is None for u in users) or any(s.finger.stiffness.ndim != 1 for s in sims):
-            raise ConfigurationError("user", "a batch steps users who are springs and "
-                                     "fingers with a stiffness per joint")
         B = len(sims)
         self.trials, self.n, self.m = B, n, m
         self.dt, self.substeps = first.dt, first.substeps
@@ -220,6 +214,14 @@ class SimBatch:
         self.t = float(times[self.substeps - 1]) + h
 
 
-def is_spring(user: object) -> bool:
-    """Whether a simulator's user is one a batch can step (a spring, or relaxed)."""
-    return isinstance(user, UserSpring) or user is relaxed or user is RELAXED
+def check_simulator(sim: Simulator) -> None:
+    """Raise `ConfigurationError` unless a batch steps ``sim``: a force-source device of
+    surrogate fingers, a finger stiffness per joint, a user who is a spring (or
+    relaxed)."""
+    if sim.actuator != "force_source":
+        raise ConfigurationError("actuator", "a batch steps force-source devices")
+    if sim._fingers is None:
+        raise ConfigurationError("device", "a batch steps devices of surrogate fingers")
+    if sim._spring() is None or sim.finger.stiffness.ndim != 1:
+        raise ConfigurationError("user", "a batch steps users who are springs and fingers "
+                                 "with a stiffness per joint")

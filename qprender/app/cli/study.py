@@ -21,6 +21,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from ...batch.render import EXACT_SOLVERS
 from ...control.signals import StopSignals
 from ...yamlio import ConfigFileError
 from .. import entry
@@ -101,6 +102,10 @@ def study(
     unit = ("worker" if dask else "process") + ("" if jobs == 1 else ("s" if dask else "es"))
     if note:
         console.print(note, highlight=False)
+    if engine is StudyEngine.BATCH and spec.settings.solver not in EXACT_SOLVERS:
+        console.print(f"solver {spec.settings.solver} cannot batch (the batch engine's "
+                      "answers are the exact ones, as closed-form's or daqp's): every trial "
+                      "runs on the trial engine", highlight=False)
     console.print(f"{spec.path.name}: {spec.spec.subjects} subjects, {total} trials, "
                   f"{jobs} {unit} ({backend_name}, {engine.value} engine)", highlight=False)
     if stored == total:

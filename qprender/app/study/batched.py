@@ -15,6 +15,7 @@ tests/test_batch.py holds every metric of the two engines equal.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,13 +23,15 @@ import numpy as np
 from ...arrays import FloatArray
 from ...batch.control import BatchKinematics, BatchSafety, BatchTargets
 from ...batch.render import (
+    EXACT_SOLVERS,
     BatchRenderer,
-    BatchStrategy,
+    check_constraints,
+    check_strategy,
     rendered_stiffness,
     stiffness_analysis,
     transposed_solve,
 )
-from ...batch.sim import SimBatch
+from ...batch.sim import SimBatch, check_simulator
 from ...constraints import ActuatorSaturation
 from ...control import SafetyLimits
 from ...control.controller import OnlineEstimator
@@ -61,20 +64,58 @@ def _referent(parts: Sequence[TrialParts]) -> Callable[[float], FloatArray] | No
     return first
 
 
-def simulate_batch(base: DeviceDescription, subjects: Sequence[Sequence[Subject]],
-                   condition: str, scenario_factory: Callable[[], Scenario], duration: float,
-                   settings: Settings, active_stiffness: float = 0.0,
-                   section: dict[str, Any] | None = None) -> list[Trace | None]:
-    """Run one trial per entry of ``subjects`` (each a subject's fingers) in closed loop,
-    all in one batch; the arguments are `simulate()`'s. Returns each trial's trace, or
-    ``None`` for a trial that left the armed path (run it with `simulate()`).
+@dataclass(frozen=True)
+class BatchTrial:
+    """One trial of a batch: its subject's fingers, its condition's name and section
+    (``None``: a built-in condition)."""
+
+    subjects: Sequence[Subject]
+    condition: str
+    section: dict[str, Any] | None = None
+
+
+def simulate_batch(base: DeviceDescription, trials: Sequence[BatchTrial],
+                   scenario_factory: Callable[[], Scenario], duration: float,
+                   settings: Settings, active_stiffness: float = 0.0) -> list[Trace | None]:
+    """Run ``trials`` (any mix of subjects and conditions) in closed loop in one batch,
+    on one scenario, duration and settings; the arguments are `simulate()`'s. Returns
+    each trial's trace, or ``None`` for a trial the batch does not run (a plugin's
+    strategy or constraint: `batchable()`; every trial when the study's solver is not
+    one of [`EXACT_SOLVERS`][qprender.batch.render.EXACT_SOLVERS]) or one that left the
+    armed path: run those with `simulate()`.
 
     Raises:
         ConfigurationError: a condition or scenario the batch cannot run (naming what):
             run its trials with `simulate()`.
     """
-    parts = [trial_parts(base, s, condition, scenario_factory, duration, settings,
-                         active_stiffness, section) for s in subjects]
+    made = [trial_parts(base, t.subjects, t.condition, scenario_factory, duration, settings,
+                        active_stiffness, t.section) for t in trials]
+    batched = [i for i, p in enumerate(made) if batchable(p)] \
+        if settings.solver in EXACT_SOLVERS else []
+    out: list[Trace | None] = [None] * len(made)
+    if batched:
+        for i, trace in zip(batched, _run([made[i] for i in batched], settings), strict=True):
+            out[i] = trace
+    return out
+
+
+def batchable(parts: TrialParts) -> bool:
+    """Whether the batch runs this trial (whose solver is one of
+    [`EXACT_SOLVERS`][qprender.batch.render.EXACT_SOLVERS]): its strategy and constraints
+    are ones it renders ([`check_strategy()`][qprender.batch.render.check_strategy],
+    [`check_constraints()`][qprender.batch.render.check_constraints]) and its simulator
+    one it steps ([`check_simulator()`][qprender.batch.sim.check_simulator])."""
+    try:
+        check_strategy(parts.strategy)
+        check_constraints(parts.constraints)
+        check_simulator(parts.sim)
+    except ConfigurationError:
+        return False
+    return True
+
+
+def _run(parts: Sequence[TrialParts], settings: Settings) -> list[Trace | None]:
+    """The batch of ``parts``' trials (each batchable), run to its end."""
     first = parts[0]
     n, m, dt, steps = first.sim.kinematics.n, first.sim.kinematics.m, settings.dt, first.steps
     B = len(parts)
@@ -84,13 +125,12 @@ def simulate_batch(base: DeviceDescription, subjects: Sequence[Sequence[Subject]
                              m, dt)
     best = BatchRenderer([ForceSpace(settings.stiffness) for _ in parts],
                          [[ActuatorSaturation(settings.force_limit)] for _ in parts], n, m, dt)
-    strategy: BatchStrategy = renderer.strategy
+    strategy = renderer.strategy
     targets = BatchTargets([p.scenario for p in parts])
     safety = BatchSafety(SafetyLimits(settings.force_limit), B, m, dt)
-    estimators = [e if isinstance(e, OnlineEstimator) else None
-                  for e in (p.strategy.estimator if isinstance(p.strategy, OperationalSpace)
-                            else None for p in parts)]
-    online = any(e is not None for e in estimators)
+    estimators = [(b, e) for b, e in enumerate(
+        p.strategy.estimator if isinstance(p.strategy, OperationalSpace) else None
+        for p in parts) if isinstance(e, OnlineEstimator)]
     every = settings.passivity_every
     rows = {k: np.empty((steps, B) + ((n,) if k not in ("t", "tank", "force", "q_a")
                                       else (m,) if k in ("force", "q_a") else ()))
@@ -101,6 +141,7 @@ def simulate_batch(base: DeviceDescription, subjects: Sequence[Sequence[Subject]
     eig = [np.empty((len(samples), B)) for _ in range(4)]
     flagged = np.zeros(B, dtype=bool)
     delivered = np.zeros((B, m))
+    zeros = np.zeros((B, m))
     x_prev: FloatArray | None = None
     q_a_prev: FloatArray | None = None
     force_prev: FloatArray | None = None
@@ -109,28 +150,19 @@ def simulate_batch(base: DeviceDescription, subjects: Sequence[Sequence[Subject]
         t = sim.t
         meas = sim.read()
         q, q_a, tau_s, pads = meas[:, :n], meas[:, :m], meas[:, n:n + m], meas[:, n + m:]
-        flagged |= ~np.isfinite(meas).all(axis=1)
-        x, failed = kin.pose(np.where(np.isfinite(q), q, 0.0), x_prev)
+        x, failed = kin.pose(q, x_prev)
         flagged |= failed
         J, failed = kin.jacobian(q, x)
-        flagged |= failed | ~np.isfinite(J).all(axis=(1, 2))
-        J = np.where(flagged[:, None, None], np.eye(n), J)
-        qdot_a = np.zeros((B, m)) if q_a_prev is None else (q_a - q_a_prev) / dt
+        flagged |= failed
+        qdot_a = zeros if q_a_prev is None else (q_a - q_a_prev) / dt
         x_d = targets(t, x)
         gamma_act = transposed_solve(J, tau_s)
-        if online:
-            for b, e in enumerate(estimators):
-                if e is not None:
-                    e.update(x[b], gamma_act[b])
-        K_st = None
-        if strategy.has_pose_variable:
-            try:
-                K_st = strategy.user_stiffness()
-            except Exception:  # an estimate the strategy refuses: those trials are flagged
-                K_st = np.full((B, n, n), np.nan)
+        for b, e in estimators:
+            e.update(x[b], gamma_act[b])
+        K_st = strategy.user_stiffness()
         proxy = renderer.step(x, J, x_d, qdot_a, K_st)
         flagged |= proxy.flagged
-        gamma_best[step] = best.step(x, J, x_d, qdot_a).gamma_r
+        gamma_best[step] = best.step(x, J, x_d, zeros).gamma_r
         if step % every == 0:
             analysis = stiffness_analysis(rendered_stiffness(strategy, x, J, K_st))
             for values, out in zip(analysis, eig, strict=True):
@@ -141,26 +173,36 @@ def simulate_batch(base: DeviceDescription, subjects: Sequence[Sequence[Subject]
         sim.write(force)
         if force_prev is not None and q_a_prev is not None:
             delivered += force_prev * (q_a - q_a_prev)  # as delivered_works sums them
-        for key, value in (("t", t), ("x", x), ("x_d", x_d), ("x_proxy", proxy.x_proxy),
-                           ("gamma_d", proxy.gamma_d), ("gamma_star", proxy.gamma_star),
-                           ("gamma_cmd", proxy.gamma_r), ("gamma_act", gamma_act),
-                           ("gamma_pads", kin.pad_torques(pads, q, x)), ("force", force),
-                           ("q_a", q_a), ("tank", proxy.energy)):
-            rows[key][step] = value
-        x_prev, q_a_prev, force_prev = x, q_a.copy(), force
-    flagged |= sim.failed | (sim.kinematic_faults > 0)
+        rows["t"][step] = t
+        rows["x"][step] = x
+        rows["x_d"][step] = x_d
+        rows["x_proxy"][step] = proxy.x_proxy
+        rows["gamma_d"][step] = proxy.gamma_d
+        rows["gamma_star"][step] = proxy.gamma_star
+        rows["gamma_cmd"][step] = proxy.gamma_r
+        rows["gamma_act"][step] = gamma_act
+        rows["gamma_pads"][step] = kin.pad_torques(pads, q, x)
+        rows["force"][step] = force
+        rows["q_a"][step] = q_a
+        rows["tank"][step] = proxy.energy
+        x_prev, q_a_prev, force_prev = x, q_a, force
+    # a non-finite reading shows in every row it touched; a physics failure in the sim
+    flagged |= ~np.isfinite(rows["q_a"]).all(axis=(0, 2)) | sim.failed | (
+        sim.kinematic_faults > 0)
+    flagged |= ~np.isfinite(rows["gamma_pads"]).all(axis=(0, 2))
     works = sim.actuator_works()
     traces: list[Trace | None] = []
+    by_trial = dict(estimators)
+    steps_at = np.array(list(samples), dtype=np.float64)
     for b in range(B):
         if flagged[b]:
             traces.append(None)
             continue
         arrays = {k: np.ascontiguousarray(v[:, b]) for k, v in rows.items()}
-        steps_at = np.array(list(samples), dtype=np.float64)
         eig_b = (steps_at, eig[0][:, b].copy(), eig[1][:, b].copy(), eig[2][:, b].copy(),
                  eig[3][:, b].astype(np.float64))
         traces.append(trace_from_rows(arrays, truth[:, b].copy(), gamma_best[:, b].copy(),
                                       eig_b, delivered[b].copy(), {"ok": steps},
                                       works[b].copy(),
-                                      identification(estimators[b]) or {}))
+                                      identification(by_trial.get(b)) or {}))
     return traces

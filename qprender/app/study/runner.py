@@ -170,8 +170,8 @@ def run_task(study: Study, task: Task,
                       trace if task.keep_trace else None)
 
 
-#: The engines that run a study's trials: ``batch`` (the trials of one condition and
-#: scenario together, [`qprender.app.study.batched`][qprender.app.study.batched]) and
+#: The engines that run a study's trials: ``batch`` (the trials of one scenario
+#: together, [`qprender.app.study.batched`][qprender.app.study.batched]) and
 #: ``trial`` (one trial at a time through the control loop's objects: the oracle).
 ENGINES = ("batch", "trial")
 #: The most trials one batch runs (its traces are held until it ends).
@@ -180,11 +180,11 @@ BATCH_SIZE = 128
 
 def run_batch(study: Study, group: Sequence[Task],
               centers: dict[str, tuple[FloatArray, FloatArray]]) -> list[TaskResult]:
-    """Run trials that differ only by their subject (one condition, scenario and
-    stiffness) as one batch; a trial the batch flags, or a batch the batch engine cannot
-    run (a plugin strategy or constraint, a user who is not a spring), runs on the trial
-    engine (`run_task()`)."""
-    from .batched import simulate_batch
+    """Run trials of one scenario and stiffness (any subjects and conditions) as one
+    batch; a trial the batch flags, or a batch the batch engine cannot run (a plugin
+    strategy or constraint, a user who is not a spring), runs on the trial engine
+    (`run_task()`)."""
+    from .batched import BatchTrial, simulate_batch
 
     task = group[0]
     modules = finger_modules(study.device.kinematics)
@@ -192,11 +192,12 @@ def run_batch(study: Study, group: Sequence[Task],
                          len(modules), modules[0].n) for t in group]
     factory, duration, active = _scenario(study, task, centers)
     settings = replace(study.settings, stiffness=task.stiffness)
+    trials = [BatchTrial(h, t.condition, study.conditions.get(t.condition))
+              for h, t in zip(hands, group, strict=True)]
     try:
-        traces: list[Trace | None] = simulate_batch(
-            study.device, hands, task.condition, factory, duration, settings, active,
-            study.conditions.get(task.condition))
-    except (ConfigurationError, np.linalg.LinAlgError):
+        traces: list[Trace | None] = simulate_batch(study.device, trials, factory, duration,
+                                                    settings, active)
+    except ConfigurationError:
         traces = [None] * len(group)
     out = []
     for t, subjects, trace in zip(group, hands, traces, strict=True):
@@ -210,8 +211,8 @@ def run_batch(study: Study, group: Sequence[Task],
 
 def work_units(todo: Sequence[Task], left: Sequence[int], engine: str) -> list[list[int]]:
     """The tasks of ``left`` (indices into ``todo``) as units of work: one task each on
-    the trial engine; on the batch engine, the tasks that differ only by their subject
-    together, at most `BATCH_SIZE` a unit."""
+    the trial engine; on the batch engine, the tasks of one scenario and stiffness (every
+    subject and condition) together, at most `BATCH_SIZE` a unit."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}: {' or '.join(ENGINES)}")
     if engine == "trial":
@@ -219,8 +220,7 @@ def work_units(todo: Sequence[Task], left: Sequence[int], engine: str) -> list[l
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i in left:
         t = todo[i]
-        groups.setdefault((t.experiment, t.trajectory, t.condition, t.stiffness),
-                          []).append(i)
+        groups.setdefault((t.experiment, t.trajectory, t.stiffness), []).append(i)
     return [g[k:k + BATCH_SIZE] for g in groups.values() for k in range(0, len(g), BATCH_SIZE)]
 
 
