@@ -20,7 +20,9 @@ holds its last good estimate.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -75,20 +77,21 @@ class Regularizer:
         self.limits = limits or StiffnessLimits()
         self.solver = solver
         self._backend = make_backend(solver)
+        self._structures: dict[int, tuple[Any, ...]] = {}
 
-    def qp(self, K_raw: FloatArray, K_prev: FloatArray | None) -> QP:
-        """The regularisation QP on z = (diagonal, upper off-diagonals, their bounds t)."""
-        lim, n = self.limits, K_raw.shape[0]
+    def _structure(self, n: int) -> tuple[Any, ...]:
+        """What the QP of an n×n estimate has whatever the estimate: the upper triangle's
+        indices, P, the rows (dominance, |K_ij| ≤ t_ij, then the box on each entry) and
+        the bounds of the rows before the box, and the box without a rate limit. Made once
+        per n (the rows of one QP took 170 µs to write here; the solve 40 µs)."""
+        cached = self._structures.get(n)
+        if cached is not None:
+            return cached
+        lim = self.limits
         iu = np.triu_indices(n, 1)
         p = len(iu[0])
         d = n + 2 * p
-        S = 0.5 * (K_raw + K_raw.T)
-        w = 1.0 - lim.blend
-        T = lim.target if lim.target is not None else S
-        goal = w * S + (1.0 - w) * T  # minimiser of w‖K − S‖² + (1 − w)‖K − T‖²
         P = np.diag(np.concatenate((np.ones(n), 2.0 * np.ones(p), 1e-9 * np.ones(p))))
-        q = -P[: n + p, : n + p] @ np.concatenate((np.diag(goal), goal[iu]))
-        q = np.concatenate((q, np.zeros(p)))
         rows, lower, upper = [], [], []
 
         def row(coeffs: dict[int, float], lo: float, hi: float) -> None:
@@ -109,15 +112,31 @@ class Regularizer:
         for k in range(p):  # |K_ij| ≤ t_ij
             row({n + k: 1.0, n + p + k: -1.0}, -np.inf, 0.0)
             row({n + k: -1.0, n + p + k: -1.0}, -np.inf, 0.0)
+        for k in range(n + p):  # the box on each entry (its bounds: per call)
+            row({k: 1.0}, 0.0, 0.0)
         lo = np.concatenate((np.full(n, lim.k_min), np.full(p, -lim.k_max)))
         hi = np.concatenate((np.full(n, lim.k_max), np.full(p, lim.k_max)))
+        fixed = len(lower) - (n + p)
+        cached = (iu, p, d, P, np.array(rows), np.array(lower[:fixed]),
+                  np.array(upper[:fixed]), lo, hi)
+        self._structures[n] = cached
+        return cached
+
+    def qp(self, K_raw: FloatArray, K_prev: FloatArray | None) -> QP:
+        """The regularisation QP on z = (diagonal, upper off-diagonals, their bounds t)."""
+        lim, n = self.limits, K_raw.shape[0]
+        iu, p, d, P, G, fixed_lower, fixed_upper, lo, hi = self._structure(n)
+        S = 0.5 * (K_raw + K_raw.T)
+        w = 1.0 - lim.blend
+        T = lim.target if lim.target is not None else S
+        goal = w * S + (1.0 - w) * T  # minimiser of w‖K − S‖² + (1 − w)‖K − T‖²
+        q = -P[: n + p, : n + p] @ np.concatenate((np.diag(goal), goal[iu]))
+        q = np.concatenate((q, np.zeros(p)))
         if K_prev is not None and lim.max_step is not None:
             prev = np.concatenate((np.diag(K_prev), K_prev[iu]))
             lo, hi = np.maximum(lo, prev - lim.max_step), np.minimum(hi, prev + lim.max_step)
-        for k in range(n + p):
-            row({k: 1.0}, float(lo[k]), float(hi[k]))
-        return QP(P, q, np.zeros((0, d)), np.zeros(0), np.array(rows), np.array(lower),
-                  np.array(upper))
+        return QP(P.copy(), q, np.zeros((0, d)), np.zeros(0), G.copy(),
+                  np.concatenate((fixed_lower, lo)), np.concatenate((fixed_upper, hi)))
 
     def regularize(self, K_raw: ArrayLike, K_prev: ArrayLike | None = None) -> FloatArray | None:
         """The regularised estimate, or ``None`` when the raw one is unusable (NaN) or the
@@ -224,6 +243,59 @@ class DifferenceQuotient(_Estimator):
         self._last = (np.where(moved, xv, self._last[0]), np.where(moved, gv, self._last[1]))
 
 
+class RlsRows:
+    """The state of B recursive least-squares estimators, one row each, which
+    [`rls_rows()`][qprender.kernels.estimators.rls_rows] updates in one call: a lone
+    `RecursiveLeastSquares` is a row of its own, and `stack()` makes one state of
+    several (the batch engine's), each estimator then reading and writing its row.
+
+    Attributes:
+        theta: (B, n + 1, n): K's columns, then the offset b. P: (B, n + 1, n + 1).
+        mean, last: the pose's mean and the last pose taken (B, n). cov: (B, n, n).
+        flags: `HAS_LAST` | `HAS_MEAN` per row. peak, excitation: (B,) [rad²].
+        forgetting, window, min_dx: each row's parameters (B,).
+    """
+
+    def __init__(self, rows: int, n: int) -> None:
+        from .kernels import estimators
+
+        self._kernel = estimators.rls_rows
+        self.theta, self.P = np.zeros((rows, n + 1, n)), np.zeros((rows, n + 1, n + 1))
+        self.mean, self.last = np.zeros((rows, n)), np.zeros((rows, n))
+        self.cov = np.zeros((rows, n, n))
+        self.flags = np.zeros(rows, dtype=np.int64)
+        self.peak, self.excitation = np.zeros(rows), np.zeros(rows)
+        self.forgetting, self.window, self.min_dx = np.ones(rows), np.ones(rows), np.zeros(rows)
+        self.status = np.zeros(rows, dtype=np.int64)
+        self.x, self.gamma = np.zeros((rows, n)), np.zeros((rows, n))
+        self._scratch = np.zeros((2, n + 1))
+
+    _STATE = ("theta", "P", "mean", "last", "cov", "flags", "peak", "excitation",
+              "forgetting", "window", "min_dx")
+
+    @classmethod
+    def stack(cls, estimators: Sequence[RecursiveLeastSquares]) -> RlsRows:
+        """One state of ``estimators`` (same n), each one's row copied in; from now on
+        each estimator is that row (its own `update()` still works, on its row)."""
+        n = estimators[0].raw.shape[0]
+        out = cls(len(estimators), n)
+        for b, e in enumerate(estimators):
+            rows, i = e._rows, e._row
+            for name in cls._STATE:
+                getattr(out, name)[b] = getattr(rows, name)[i]
+            e._rows, e._row = out, b
+        return out
+
+    def update(self, rows: slice = slice(None)) -> None:
+        """One sample of every row of ``rows`` (default: all): `x` and `gamma` (B, n)
+        in; `status` and the state out."""
+        self._kernel(self.x[rows], self.gamma[rows], self.forgetting[rows],
+                     self.window[rows], self.min_dx[rows], self.theta[rows], self.P[rows],
+                     self.mean[rows], self.cov[rows], self.last[rows], self.flags[rows],
+                     self.excitation[rows], self.peak[rows], self.status[rows],
+                     self._scratch)
+
+
 class RecursiveLeastSquares(_Estimator):
     """Recursive least squares on γ = K x + b (full matrix K and an offset b), with a
     forgetting factor.
@@ -233,7 +305,9 @@ class RecursiveLeastSquares(_Estimator):
     (exponentially weighted) must be at least ``min_excitation`` [rad²]; a 2×2 K_st from
     motion along one direction is not identified. Updates without new information (NaN, or
     a pose change below ``min_dx``) are skipped, so the covariance of the estimate does not
-    wind up.
+    wind up. The update is compiled
+    ([`rls_rows()`][qprender.kernels.estimators.rls_rows]) on the estimator's row of an
+    `RlsRows` state.
 
     Args:
         initial: starting estimate [N·m/rad].
@@ -253,13 +327,18 @@ class RecursiveLeastSquares(_Estimator):
             raise ConfigurationError("forgetting", f"must be in (0, 1] (got {forgetting})")
         n = self._K.shape[0]
         self.forgetting, self.min_excitation, self.min_dx = forgetting, min_excitation, min_dx
-        self._window = 1.0 - 1.0 / max(int(excitation_window), 2)
-        self._theta = np.vstack((self._K.T, np.zeros((1, n))))  # rows: K columns, then b
-        self._P = np.eye(n + 1) * 1e3
-        self._mean: FloatArray | None = None
-        self._cov = np.zeros((n, n))
-        self._last_x: FloatArray | None = None
-        self.peak_excitation = 0.0  #: the largest excitation seen so far [rad²]
+        self._rows, self._row = RlsRows(1, n), 0
+        rows = self._rows
+        rows.theta[0] = np.vstack((self._K.T, np.zeros((1, n))))  # rows: K columns, then b
+        rows.P[0] = np.eye(n + 1) * 1e3
+        rows.forgetting[0] = forgetting
+        rows.window[0] = 1.0 - 1.0 / max(int(excitation_window), 2)
+        rows.min_dx[0] = min_dx
+
+    @property
+    def peak_excitation(self) -> float:
+        """The largest excitation seen so far [rad²]."""
+        return float(self._rows.peak[self._row])
 
     def identification(self) -> dict[str, float]:
         out = super().identification()
@@ -271,38 +350,36 @@ class RecursiveLeastSquares(_Estimator):
     def raw(self) -> FloatArray:
         """The unregularised least-squares K [N·m/rad]."""
         n = self._K.shape[0]
-        K: FloatArray = self._theta[:n].T.copy()
+        K: FloatArray = self._rows.theta[self._row, :n].T.copy()
         return K
 
     @property
     def excitation(self) -> float:
         """Smallest eigenvalue of the recent pose covariance [rad²]."""
-        return float(np.linalg.eigvalsh(self._cov)[0])
+        return float(np.linalg.eigvalsh(self._rows.cov[self._row])[0])
 
     def update(self, x: ArrayLike, gamma: ArrayLike) -> None:
-        xv, gv = np.asarray(x, dtype=np.float64), np.asarray(gamma, dtype=np.float64)
-        if not (np.isfinite(xv).all() and np.isfinite(gv).all()):
+        rows, i = self._rows, self._row
+        n = self._K.shape[0]
+        rows.x[i] = np.broadcast_to(np.asarray(x, dtype=np.float64).reshape(-1), (n,))
+        rows.gamma[i] = np.broadcast_to(np.asarray(gamma, dtype=np.float64).reshape(-1),
+                                        (n,))
+        rows.update(slice(i, i + 1))
+        self.taken(int(rows.status[i]))
+
+    def taken(self, status: int) -> None:
+        """What follows the kernel's update of this estimator's row (its ``status``):
+        the counters, and the raw estimate regularised when the motion excites it
+        enough."""
+        from .kernels.estimators import NOT_FINITE, SKIPPED
+
+        if status == NOT_FINITE:
             self.held += 1
             return
         self.samples += 1
-        if self._last_x is not None and np.max(np.abs(xv - self._last_x)) < self.min_dx:
+        if status == SKIPPED:
             return
-        self._last_x = xv
-        lam, w = self.forgetting, self._window
-        if self._mean is None:
-            self._mean = xv.copy()
-        self._mean = w * self._mean + (1 - w) * xv
-        dev = xv - self._mean
-        self._cov = w * self._cov + (1 - w) * np.outer(dev, dev)
-        phi = np.append(xv, 1.0)
-        Pphi = self._P @ phi
-        gain = Pphi / (lam + phi @ Pphi)
-        self._theta += np.outer(gain, gv - phi @ self._theta)
-        self._P = (self._P - np.outer(gain, Pphi)) / lam
-        self._P = 0.5 * (self._P + self._P.T)
-        excitation = self.excitation
-        self.peak_excitation = max(self.peak_excitation, excitation)
-        if excitation < self.min_excitation:
+        if float(self._rows.excitation[self._row]) < self.min_excitation:
             self.held += 1
             return
         self._accept(self.raw)

@@ -376,3 +376,22 @@ def test_a_hand_of_surrogate_fingers_is_one_call_that_equals_each_finger() -> No
         hand.forward(np.where(np.arange(10) == 2, np.nan, q0))
     mixed = Hand([SurrogateFinger(), ConstantJacobian(np.eye(2), 1)])
     assert mixed._rows is None and mixed.forward(np.zeros(4)).shape == (4,)
+
+
+def test_a_fingers_input_range_is_swept_once_per_geometry() -> None:
+    """The input range of a geometry is swept once in a process (a study makes the same
+    subject's finger for every trial): a second finger gets the first one's numbers, equal
+    to a fresh sweep, and its own copy."""
+    from dataclasses import replace
+
+    from qprender.kinematics import surrogate_finger as sf
+
+    geometry = replace(sf.FingerGeometry.default(), L1=0.0437)
+    first = sf.SurrogateFinger(geometry)
+    assert (geometry, first.tol, first.max_iter) in sf._INPUT_RANGES
+    second = sf.SurrogateFinger(geometry)
+    fresh = second._input_range()
+    for a, b in zip(second.q_range, fresh, strict=True):
+        assert np.array_equal(a, b)
+    second._q_lo[0] = -1.0  # its own copy
+    assert first._q_lo[0] != -1.0

@@ -226,3 +226,145 @@ def test_operational_space_takes_an_estimator() -> None:
 def test_bad_limits_are_rejected(bad: dict) -> None:
     with pytest.raises(qr.ConfigurationError):
         StiffnessLimits(**bad)
+
+
+class _NumpyRls:
+    """The numpy form of one RLS update (what RecursiveLeastSquares.update computed before
+    the kernel): the oracle of qprender.kernels.estimators.rls_rows."""
+
+    def __init__(self, K0: np.ndarray, forgetting: float, window: int, min_dx: float) -> None:
+        n = K0.shape[0]
+        self.lam, self.w, self.min_dx = forgetting, 1.0 - 1.0 / max(window, 2), min_dx
+        self.theta = np.vstack((K0.T, np.zeros((1, n))))
+        self.P = np.eye(n + 1) * 1e3
+        self.mean: np.ndarray | None = None
+        self.cov = np.zeros((n, n))
+        self.last: np.ndarray | None = None
+        self.peak = 0.0
+
+    def update(self, x: np.ndarray, g: np.ndarray) -> str:
+        if not (np.isfinite(x).all() and np.isfinite(g).all()):
+            return "not_finite"
+        if self.last is not None and np.max(np.abs(x - self.last)) < self.min_dx:
+            return "skipped"
+        self.last = x
+        if self.mean is None:
+            self.mean = x.copy()
+        self.mean = self.w * self.mean + (1 - self.w) * x
+        dev = x - self.mean
+        self.cov = self.w * self.cov + (1 - self.w) * np.outer(dev, dev)
+        phi = np.append(x, 1.0)
+        Pphi = self.P @ phi
+        gain = Pphi / (self.lam + phi @ Pphi)
+        self.theta += np.outer(gain, g - phi @ self.theta)
+        self.P = (self.P - np.outer(gain, Pphi)) / self.lam
+        self.P = 0.5 * (self.P + self.P.T)
+        self.peak = max(self.peak, float(np.linalg.eigvalsh(self.cov)[0]))
+        return "taken"
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.sampled_from([2, 4]), seed=st.integers(0, 10_000),
+       forgetting=st.floats(0.9, 1.0), steps=st.integers(1, 60))
+def test_the_compiled_rls_update_is_the_numpy_one(n: int, seed: int, forgetting: float,
+                                                  steps: int) -> None:
+    """Every field of the compiled update (θ, P, the pose mean and covariance, the peak
+    excitation, which samples it takes) against the numpy form, to 1e-12 relative, on
+    random poses with repeats (skipped samples) and NaN (held ones)."""
+    from qprender.kernels.estimators import NOT_FINITE, SKIPPED
+    from qprender.stiffness import RecursiveLeastSquares
+
+    rng = np.random.default_rng(seed)
+    K0 = np.eye(n) * 0.04
+    est = RecursiveLeastSquares(K0, forgetting=forgetting, excitation_window=50)
+    oracle = _NumpyRls(est._rows.theta[0, :n].T.copy(), forgetting, 50, est.min_dx)
+    x = rng.uniform(0.1, 0.8, n)
+    for _ in range(steps):
+        kind = rng.integers(0, 10)
+        if kind == 0:
+            x_s = np.full(n, np.nan)
+        elif kind == 1:
+            x_s = x + 1e-6  # below min_dx: skipped
+        else:
+            x = rng.uniform(0.1, 0.8, n)
+            x_s = x
+        g = rng.normal(0.0, 0.05, n)
+        want = oracle.update(x_s, g)
+        rows = est._rows
+        rows.x[0], rows.gamma[0] = x_s, g
+        rows.update()
+        got = {NOT_FINITE: "not_finite", SKIPPED: "skipped"}.get(int(rows.status[0]), "taken")
+        assert got == want
+        for name, value in (("theta", oracle.theta), ("P", oracle.P), ("cov", oracle.cov)):
+            assert np.allclose(getattr(rows, name)[0], value, rtol=1e-12,
+                               atol=1e-12 * max(1.0, float(np.abs(value).max()))), name
+        assert np.isclose(rows.peak[0], oracle.peak, rtol=1e-9, atol=1e-15)
+
+
+def _qp_oracle(lim: object, K_raw: np.ndarray, K_prev: np.ndarray | None) -> tuple[
+        np.ndarray, ...]:
+    """The regularisation QP written row by row each call (the form Regularizer.qp had
+    before it kept the rows per n): its oracle."""
+    n = K_raw.shape[0]
+    iu = np.triu_indices(n, 1)
+    p = len(iu[0])
+    d = n + 2 * p
+    S = 0.5 * (K_raw + K_raw.T)
+    w = 1.0 - lim.blend  # type: ignore[attr-defined]
+    T = lim.target if lim.target is not None else S  # type: ignore[attr-defined]
+    goal = w * S + (1.0 - w) * T
+    P = np.diag(np.concatenate((np.ones(n), 2.0 * np.ones(p), 1e-9 * np.ones(p))))
+    q = np.concatenate((-P[: n + p, : n + p] @ np.concatenate((np.diag(goal), goal[iu])),
+                        np.zeros(p)))
+    rows, lower, upper = [], [], []
+    pair = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(*iu, strict=True))}
+    for i in range(n):
+        r = np.zeros(d)
+        r[i] = 1.0
+        for j in range(n):
+            if j != i:
+                r[n + p + pair[(min(i, j), max(i, j))]] = -1.0
+        rows.append(r)
+        lower.append(lim.margin)  # type: ignore[attr-defined]
+        upper.append(np.inf)
+    for k in range(p):
+        for sign in (1.0, -1.0):
+            r = np.zeros(d)
+            r[n + k], r[n + p + k] = sign, -1.0
+            rows.append(r)
+            lower.append(-np.inf)
+            upper.append(0.0)
+    lo = np.concatenate((np.full(n, lim.k_min), np.full(p, -lim.k_max)))  # type: ignore[attr-defined]
+    hi = np.concatenate((np.full(n, lim.k_max), np.full(p, lim.k_max)))  # type: ignore[attr-defined]
+    if K_prev is not None and lim.max_step is not None:  # type: ignore[attr-defined]
+        prev = np.concatenate((np.diag(K_prev), K_prev[iu]))
+        lo = np.maximum(lo, prev - lim.max_step)  # type: ignore[attr-defined]
+        hi = np.minimum(hi, prev + lim.max_step)  # type: ignore[attr-defined]
+    for k in range(n + p):
+        r = np.zeros(d)
+        r[k] = 1.0
+        rows.append(r)
+        lower.append(float(lo[k]))
+        upper.append(float(hi[k]))
+    return P, q, np.array(rows), np.array(lower), np.array(upper)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.sampled_from([2, 3, 10]), seed=st.integers(0, 1000),
+       step=st.sampled_from([None, 0.01]), blend=st.sampled_from([0.0, 0.3]))
+def test_the_regularisation_qp_is_the_one_written_row_by_row(
+        n: int, seed: int, step: float | None, blend: float) -> None:
+    """The rows kept per n give the same QP, bit for bit, as writing them each call."""
+    from qprender.stiffness import Regularizer, StiffnessLimits
+
+    rng = np.random.default_rng(seed)
+    limits = StiffnessLimits(max_step=step, blend=blend,
+                             target=np.eye(n) * 0.5 if blend else None)
+    reg = Regularizer(limits)
+    for _ in range(3):  # the kept structure serves every call
+        K_raw, K_prev = rng.normal(0.05, 0.05, (n, n)), rng.normal(0.05, 0.05, (n, n))
+        qp = reg.qp(K_raw, K_prev)
+        P, q, G, lower, upper = _qp_oracle(limits, K_raw, K_prev)
+        for got, want in ((qp.P, P), (qp.q, q), (qp.G, G), (qp.lower, lower),
+                          (qp.upper, upper)):
+            assert np.array_equal(got, want)

@@ -198,8 +198,9 @@ class SimBatch:
             t += h
         if not self._relaxed:
             assert self._referent is not None
+            by_trial = self._referents.reshape(self.substeps, self.trials, self.n)
             for i in range(self.substeps):
-                self._referents[i] = np.tile(self._referent(float(times[i])), self.trials)
+                by_trial[i] = self._referent(float(times[i]))  # every trial's the same
         lay = self.layout
         rows = lay.rows
         self._period_rows(rows.P, rows.cache, lay.q_rows, lay.x_rows, lay.trials, self.q,

@@ -71,6 +71,12 @@ def _si(value: float | tuple[float, ...] | list[float], factor: float | None
     return tuple(one(v) for v in value) if isinstance(value, tuple | list) else one(value)
 
 
+#: Input ranges already swept, by (geometry, tol, max_iter) (`SurrogateFinger`), and how
+#: many are kept.
+_INPUT_RANGES: dict[tuple[Any, float, int], tuple[FloatArray, FloatArray]] = {}
+_INPUT_RANGES_KEPT = 4096
+
+
 @dataclass(frozen=True)
 class FingerGeometry:
     """Parameters of the surrogate finger module, in SI [m, rad]: link lengths ``L1``,
@@ -239,7 +245,7 @@ class SurrogateFinger(Kinematics):
             np.array(g.beta), np.array(g.h) / _MM, alpha, d2, R, psi, branch, self._bounds,
             tol, max_iter, self._L1_m))
         self._q_guess = np.zeros(2)  # the inverse's warm start [mm, rad]
-        self._q_lo, self._q_hi = self._input_range()
+        self._q_lo, self._q_hi = self._cached_input_range()
 
     # --- interface ---------------------------------------------------------------------
     @property
@@ -435,6 +441,21 @@ class SurrogateFinger(Kinematics):
                 f"pose {np.array2string(deg, precision=2)}° is outside the workspace "
                 f"{np.degrees(self._x_lo).tolist()}–{np.degrees(self._x_hi).tolist()}° "
                 f"(± {np.degrees(self._margin):g}°)", q=q, x=pose)
+
+    def _cached_input_range(self) -> tuple[FloatArray, FloatArray]:
+        """`_input_range()`, computed once per geometry, tolerance and iteration limit in
+        a process (a study makes the same subject's finger for every one of its trials;
+        the sweep leaves no state behind, so a copy of its result is the same finger)."""
+        key = (self.geometry, self.tol, self.max_iter)
+        try:
+            cached = _INPUT_RANGES.get(key)
+        except TypeError:  # a geometry with unhashable fields: computed each time
+            return self._input_range()
+        if cached is None:
+            cached = self._input_range()
+            if len(_INPUT_RANGES) < _INPUT_RANGES_KEPT:
+                _INPUT_RANGES[key] = cached
+        return cached[0].copy(), cached[1].copy()
 
     def _input_range(self) -> tuple[FloatArray, FloatArray]:
         """Input-joint range over the workspace box (a warm-started sweep)."""

@@ -39,7 +39,7 @@ from ...device_description import DeviceDescription
 from ...errors import ConfigurationError
 from ...scenarios import Scenario
 from ...sim.finger import UserSpring
-from ...stiffness import identification
+from ...stiffness import RecursiveLeastSquares, RlsRows, identification
 from ...strategies import ForceSpace, OperationalSpace
 from .experiment import TRACE_ROWS, TrialParts, trace_from_rows, trial_parts
 from .results import Trace
@@ -131,6 +131,12 @@ def _run(parts: Sequence[TrialParts], settings: Settings) -> list[Trace | None]:
     estimators = [(b, e) for b, e in enumerate(
         p.strategy.estimator if isinstance(p.strategy, OperationalSpace) else None
         for p in parts) if isinstance(e, OnlineEstimator)]
+    # the RLS estimates as rows of one state, updated in one call; any other estimator
+    # is fed trial by trial
+    rls = [(b, e) for b, e in estimators if isinstance(e, RecursiveLeastSquares)]
+    others = [(b, e) for b, e in estimators if not isinstance(e, RecursiveLeastSquares)]
+    rls_rows = RlsRows.stack([e for _, e in rls]) if rls else None
+    rls_index = np.array([b for b, _ in rls], dtype=np.int64)
     every = settings.passivity_every
     rows = {k: np.empty((steps, B) + ((n,) if k not in ("t", "tank", "force", "q_a")
                                       else (m,) if k in ("force", "q_a") else ()))
@@ -157,8 +163,14 @@ def _run(parts: Sequence[TrialParts], settings: Settings) -> list[Trace | None]:
         qdot_a = zeros if q_a_prev is None else (q_a - q_a_prev) / dt
         x_d = targets(t, x)
         gamma_act = transposed_solve(J, tau_s)
-        for b, e in estimators:
-            e.update(x[b], gamma_act[b])
+        if rls_rows is not None:
+            rls_rows.x[...] = x[rls_index]
+            rls_rows.gamma[...] = gamma_act[rls_index]
+            rls_rows.update()
+            for i, (_, estimate) in enumerate(rls):
+                estimate.taken(int(rls_rows.status[i]))
+        for b, other in others:
+            other.update(x[b], gamma_act[b])
         K_st = strategy.user_stiffness()
         proxy = renderer.step(x, J, x_d, qdot_a, K_st)
         flagged |= proxy.flagged
