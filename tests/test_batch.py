@@ -183,16 +183,14 @@ def _oracle(study: Any, trial: BatchTrial, args: tuple[Any, ...]) -> Any:
 
 
 @pytest.mark.parametrize(("experiment", "conditions", "trajectory"), [
-    ("grasp", ("naive", "operational_space_rls_tank"), ""),
-    ("cycle", ("operational_space_rls", "actuator_space"), ""),
-    ("tracking", ("actuator_space_avg", "force_space"), "beyond"),
-    ("tracking", ("operational_space",), "inside"),
+    ("cycle", ("operational_space_rls_tank", "actuator_space", "naive"), ""),
 ])
 def test_the_batch_engine_equals_the_trial_engine(experiment: str, conditions: tuple[str, ...],
                                                   trajectory: str) -> None:
-    """Every metric of each trial of a batch (two conditions, two subjects: four trials,
-    mixed strategies, a tank beside none) equals the trial engine's, for a latched grasp,
-    the closed cycle with the RLS estimate, and tracking."""
+    """Every metric and the force trace of each trial of one batch (three conditions, two
+    subjects: six trials, mixed strategies, a tank and an RLS estimate beside none) equal
+    the trial engine's, on the closed cycle. (Every other scenario and condition of
+    study-quick is compared through metrics.csv below.)"""
     study = load_study(QUICK)
     trials, args = _group(study, experiment, conditions, trajectory)
     assert len(trials) == 2 * len(conditions)

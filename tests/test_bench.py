@@ -59,3 +59,43 @@ def test_a_short_soak_finds_no_unsafe_command_and_memory_stays_flat() -> None:
     assert report.injected_faults > 50 and report.safe_states > 0
     assert report.ok(), report
     assert report.rss_end_mb - report.rss_start_mb <= 20.0
+
+
+TINY_STUDY = """device: {device}
+seed: 0
+subjects: 2
+grasp:
+  conditions: [force_space, operational_space_rls]
+  closing_time: 0.3
+  duration: 0.4
+cycle: null
+tracking: null
+sweep: null
+"""
+
+
+def test_the_study_bench_times_both_engines_per_condition(tmp_path: Path) -> None:
+    """qprender bench --study: a row per condition with both engines' trial-seconds per
+    wall second (measured, so only > 0 is asserted), the whole study's wall time, and the
+    files; a missing config and two modes at once are refused, naming the option."""
+    from qprender.resources import devices_dir
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY_STUDY.format(device=devices_dir() / "index_finger" / "device.yaml"))
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["bench", "--study", str(config), "--jobs", "1",
+                                      "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "study.json").read_text())
+    assert report["trials"] == 4 and report["wall_s"] > 0
+    assert [r["condition"] for r in report["rows"]] == ["force_space", "operational_space_rls"]
+    for row in report["rows"]:
+        assert row["trials"] == 2 and row["batch_rate"] > 0 and row["trial_rate"] > 0
+        assert abs(row["trial_seconds"] - 0.8) < 1e-9
+    assert "| grasp | force_space | 2 |" in (out / "study.md").read_text()
+    missing = CliRunner().invoke(app, ["bench", "--study", str(tmp_path / "nope.yaml"),
+                                       "--out", str(tmp_path / "o2")])
+    assert missing.exit_code == 2 and "nope.yaml" in " ".join(missing.output.split())
+    both = CliRunner().invoke(app, ["bench", "--study", str(config), "--soak", "1",
+                                    "--out", str(tmp_path / "o3")])
+    assert both.exit_code == 2 and "choose one" in both.output

@@ -443,9 +443,12 @@ def test_the_compiled_period_is_the_general_substeps_bit_for_bit(device: str,
     np.testing.assert_array_equal(fast.read().q_a, general.read().q_a)
 
 
-def test_other_users_and_coupled_fingers_take_the_general_path() -> None:
-    """A user torque that is not a spring, or a finger stiffness matrix, is stepped a
-    substep at a time (the compiled period is for what it can hold)."""
+def test_other_users_and_fingers_coupled_across_take_the_general_path() -> None:
+    """A user torque that is not a spring, or a stiffness that couples two fingers of a
+    hand, is stepped a substep at a time (the compiled period is for what it can hold: a
+    finger's own joints coupled it steps)."""
+    from scipy.linalg import block_diag
+
     from qprender.sim import UserSpring
 
     def pushing(t: float, x: np.ndarray) -> np.ndarray:
@@ -456,4 +459,39 @@ def test_other_users_and_coupled_fingers_take_the_general_path() -> None:
     lo, hi = FINGER.kinematics.x_range
     coupled = FingerModel(np.array([[0.04, 0.01], [0.01, 0.04]]), np.full(2, 0.005),
                           lo + 0.3 * (hi - lo), lo, hi)
-    assert Simulator(FINGER, finger=coupled)._compiled_period(1e-4) is False
+    assert Simulator(FINGER, finger=coupled)._compiled_period(1e-4) is True
+    lo, hi = HAND.kinematics.x_range
+    K = block_diag(*[np.array([[0.04, 0.01], [0.01, 0.04]])] * 5)
+    K[1, 2] = K[2, 1] = 0.005  # finger 0's PIP to finger 1's MCP
+    across = FingerModel(K, np.full(10, 0.005), lo + 0.3 * (hi - lo), lo, hi)
+    assert Simulator(HAND, finger=across)._compiled_period(1e-4) is False
+
+
+@pytest.mark.parametrize("device", ["finger", "hand"])
+def test_the_compiled_period_steps_a_fingers_coupled_joints(device: str) -> None:
+    """A stiffness that couples a finger's two joints (a hypertonic subject's): the
+    compiled period against the general path, to 1e-12 (numpy sums K (x − x₀) in its own
+    order), over commands that reverse and the joint stops; and replacing the finger
+    between periods (a soak does) is seen by the next one."""
+    from scipy.linalg import block_diag
+
+    desc = HAND if device == "hand" else FINGER
+    m, n = desc.kinematics.m, desc.kinematics.n
+    lo, hi = desc.kinematics.x_range
+    K = block_diag(*[np.array([[0.08, 0.03], [0.03, 0.2]])] * (n // 2))
+    finger = FingerModel(K, np.full(n, 0.005), lo + 0.3 * (hi - lo), lo, hi)
+    fast, general = (Simulator(desc, seed=4, finger=finger) for _ in range(2))
+    general._fingers = None  # the general path
+    for k in range(1500):
+        if k == 700:  # a stiffer finger from now on, in both
+            for sim in (fast, general):
+                sim.finger = dataclasses.replace(finger, stiffness=2.0 * K)
+        force = 25.0 * np.sin(0.004 * k + np.arange(m)) * (1 if k < 1000 else -1)
+        cmd = command("force", list(force))
+        fast.write(cmd)
+        general.write(cmd)
+        a, b = fast.truth(), general.truth()
+        for name in ("x", "q", "tau_a", "gamma_dev"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-12,
+                                       atol=1e-12, err_msg=f"{name} at period {k}")
+    assert fast._stiffness_rows is not None and fast._stiffness_rows is not False

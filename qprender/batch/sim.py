@@ -11,8 +11,9 @@ kernels a single simulator calls (a trial's numbers do not depend on the batch i
 tests/test_batch.py). A trial whose physics fails (a singular Jacobian, a kinematic fault)
 is flagged in `failed` and its numbers are no longer meaningful; the other trials go on.
 
-What a batch steps: force-source devices of surrogate fingers, each finger's stiffness per
-joint, users who are springs to one referent pose shared by the batch (or relaxed).
+What a batch steps: force-source devices of surrogate fingers, a stiffness that couples
+the joints of one finger at most, users who are springs to one referent pose shared by the
+batch (or relaxed).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from ..errors import ConfigurationError
 from ..kinematics.surrogate_finger import FingerLayout, FingerRows
 from ..sim import Simulator
 from ..sim.noise import SensorNoise
+from ..sim.simulator import stiffness_rows
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,9 @@ class SimBatch:
         self.gamma_u, self.ldot = flat(lambda s: s._gamma_user), flat(lambda s: s._ldot)
         self.works = np.zeros(B * m)
         self.command = np.zeros(B * m)
-        self._K = flat(lambda s: s.finger.stiffness)
+        blocks = [stiffness_rows(s.finger.stiffness, lay.x_rows)
+                  for s, lay in zip(sims, layouts, strict=True) if lay is not None]
+        self._K = np.concatenate([np.asarray(k, dtype=np.float64) for k in blocks])
         self._rest, self._D = flat(lambda s: s.finger.rest), flat(lambda s: s.finger.damping)
         self._lower, self._upper = flat(lambda s: s.finger.lower), flat(lambda s: s.finger.upper)
         self._stop_k = float(first.finger.stop_stiffness)
@@ -217,12 +221,14 @@ class SimBatch:
 
 def check_simulator(sim: Simulator) -> None:
     """Raise `ConfigurationError` unless a batch steps ``sim``: a force-source device of
-    surrogate fingers, a finger stiffness per joint, a user who is a spring (or
-    relaxed)."""
+    surrogate fingers, a stiffness that couples the joints of one finger at most, a user
+    who is a spring (or relaxed)."""
     if sim.actuator != "force_source":
         raise ConfigurationError("actuator", "a batch steps force-source devices")
     if sim._fingers is None:
         raise ConfigurationError("device", "a batch steps devices of surrogate fingers")
-    if sim._spring() is None or sim.finger.stiffness.ndim != 1:
-        raise ConfigurationError("user", "a batch steps users who are springs and fingers "
-                                 "with a stiffness per joint")
+    if sim._spring() is None:
+        raise ConfigurationError("user", "a batch steps users who are springs (or relaxed)")
+    if stiffness_rows(sim.finger.stiffness, sim._fingers.x_rows) is False:
+        raise ConfigurationError("finger.stiffness", "a batch steps fingers whose stiffness "
+                                 "couples the joints of one finger at most")

@@ -309,8 +309,11 @@ def _np_max0(a: float) -> float:
 _S2 = types.Array(types.int64, 2, "A")
 
 
+_V3 = types.Array(types.float64, 3, "A", readonly=True)
+
+
 @numba.njit((_M, _WM, _I2, _I2, _I2, _W, _W, _W, _V, types.float64, types.float64,
-             _V, _V, _V, _V, types.float64, _V, types.boolean, _V, _M, _W, _W, _W, _W,
+             _V3, _V, _V, _V, types.float64, _V, types.boolean, _V, _M, _W, _W, _W, _W,
              _W3, _WM, _S, _S2, _WM, _S, _WM), cache=True, nogil=True)
 def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any, trials: Any,
                              q: Any, x: Any, tau: Any, command: Any, alpha: float, h: float,
@@ -324,7 +327,8 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any, trial
     referent ([`UserSpring`][qprender.sim.finger.UserSpring]), as
     `qprender.sim.Simulator._substep()` takes each: J of every finger at (q, x) and its LU
     with LAPACK's partial pivoting and reciprocal scaling; the user's torque k (x_r − x), the
-    finger's −K (x − x₀) + γ_stop; the actuator force's lag; the device torque
+    finger's −K (x − x₀) + γ_stop (K: each row's 2×2 block (rows, 2, 2); a diagonal one
+    gives −K_j (x_j − x₀_j) exactly); the actuator force's lag; the device torque
     γ = J⁻ᵀ[τ; 0], ẋ = (f + γ)/D, q̇ = J⁻¹ẋ; the actuator work; q + h·q̇ and its forward
     kinematics from x (a finger that fails it keeps its whole device's last state: a
     kinematic fault).
@@ -375,8 +379,13 @@ def force_source_period_rows(P: Any, cache: Any, q_rows: Any, x_rows: Any, trial
                 break
             for j in range(j0, j1):
                 gamma_u[j] = 0.0 if relaxed else user_k[j] * (referents[step, j] - x[j])
-                stop = stop_k * (_np_max0(lower[j] - x[j]) - _np_max0(x[j] - upper[j]))
-                f[j] = gamma_u[j] + (-K[j] * (x[j] - rest[j]) + stop)
+            for r in range(r0, r1):  # the finger's passive torque: −K_r (x − x₀) + γ_stop
+                i0, i1 = x_rows[r, 0], x_rows[r, 1]
+                d0, d1 = x[i0] - rest[i0], x[i1] - rest[i1]
+                for a in range(2):
+                    j = i0 if a == 0 else i1
+                    stop = stop_k * (_np_max0(lower[j] - x[j]) - _np_max0(x[j] - upper[j]))
+                    f[j] = gamma_u[j] + (-(K[r, a, 0] * d0 + K[r, a, 1] * d1) + stop)
             for j in range(a0, a1):
                 tau[j] = tau[j] + alpha * (command[j] - tau[j])
             for r in range(r0, r1):

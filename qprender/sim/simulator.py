@@ -22,7 +22,7 @@ import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -62,6 +62,27 @@ class SimTruth:
     gamma_user: FloatArray
     stroke_speed: FloatArray
     J: FloatArray
+
+
+def stiffness_rows(K: FloatArray, x_rows: Any) -> FloatArray | bool:
+    """The finger stiffness as each finger row's 2×2 block (rows, 2, 2): the diagonal of a
+    stiffness per joint, or the blocks of a matrix whose entries outside them are all zero
+    (a subject's coupled joints); ``False`` for a matrix that couples two fingers."""
+    rows = np.asarray(x_rows)
+    out = np.zeros((rows.shape[0], 2, 2))
+    if K.ndim == 1:
+        for r, (i0, i1) in enumerate(rows):
+            out[r, 0, 0], out[r, 1, 1] = K[i0], K[i1]
+        out.setflags(write=False)
+        return out
+    inside = np.zeros(K.shape, dtype=bool)
+    for r, idx in enumerate(rows):
+        out[r] = K[np.ix_(idx, idx)]
+        inside[np.ix_(idx, idx)] = True
+    if np.any(K[~inside] != 0.0):
+        return False
+    out.setflags(write=False)
+    return out
 
 
 class Simulator(Device):
@@ -114,6 +135,7 @@ class Simulator(Device):
         self.description = desc
         self.actuator = actuator
         lo, hi = kin.x_range
+        self._stiffness_rows: FloatArray | bool | None = None
         self.finger = finger or FingerModel.default(kin.n, lo, hi)
         if self.finger.rest.shape != (kin.n,):
             raise ConfigurationError("finger", f"needs {kin.n} joints", self.finger)
@@ -197,6 +219,19 @@ class Simulator(Device):
         #: every substep [J]: the ground truth that energy measured from sensors estimates
         self.actuator_works: FloatArray = np.zeros(m)
 
+    @property
+    def finger(self) -> FingerModel:
+        """The finger's passive model (it may be replaced between periods: a soak changes
+        the stiffness)."""
+        return self._finger
+
+    @finger.setter
+    def finger(self, model: FingerModel) -> None:
+        self._finger = model
+        #: its stiffness as each finger row's 2×2 block, made at the next period (False:
+        #: a stiffness that couples fingers, which the compiled period does not step)
+        self._stiffness_rows = None
+
     # --- the device interface ----------------------------------------------------------
     def _read(self) -> Measurement:
         kin, m, n = self._physics, self._physics.m, self._physics.n
@@ -269,13 +304,18 @@ class Simulator(Device):
 
     def _compiled_period(self, h: float) -> bool:
         """The period's substeps in one compiled call
-        ([`force_source_period_rows()`][qprender.kernels.finger.force_source_period_rows]), when
-        the device is
-        force-source surrogate fingers, the user a `UserSpring` and the finger's
-        stiffness per joint; False (nothing done) otherwise. The same numbers as
-        `_substep()` taken ``substeps`` times (tests/test_sim.py)."""
+        ([`force_source_period_rows()`][qprender.kernels.finger.force_source_period_rows]),
+        when the device is force-source surrogate fingers, the user a `UserSpring` and the
+        finger's stiffness couples the joints of one finger at most (`stiffness_rows()`);
+        False (nothing done) otherwise. The same numbers as `_substep()` taken
+        ``substeps`` times (tests/test_sim.py: bit for bit with a stiffness per joint, to
+        1e-12 with coupled joints, whose K (x − x₀) numpy sums in its own order)."""
         layout, spring, finger = self._fingers, self._spring(), self.finger
-        if layout is None or spring is None or finger.stiffness.ndim != 1:
+        if layout is None or spring is None:
+            return False
+        if self._stiffness_rows is None:  # made at the first period
+            self._stiffness_rows = stiffness_rows(finger.stiffness, layout.x_rows)
+        if self._stiffness_rows is False:
             return False
         n, rows = self._physics.n, layout.rows
         times, t = self._times, self._t
@@ -302,7 +342,7 @@ class Simulator(Device):
             self._gamma_dev, self._gamma_user, self._ldot = gamma_dev, gamma_u, ldot
         self._period_rows(rows.P, rows.cache, layout.q_rows, layout.x_rows, self._trials,
                           q, x, tau,
-                          self._command, alpha, h, finger.stiffness, finger.rest,
+                          self._command, alpha, h, self._stiffness_rows, finger.rest,
                           finger.lower, finger.upper, float(finger.stop_stiffness),
                           finger.damping, relaxed_user, user_k, self._referents,
                           self.actuator_works, gamma_dev, gamma_u, ldot, self._J_rows,

@@ -30,6 +30,11 @@ def bench(
     bench_soak: Annotated[float | None, typer.Option(
         help="instead: the bench soak, this many real seconds (600: ten minutes) on the "
              "two-process SLCAN bench, with faults injected on the wire")] = None,
+    study: Annotated[str | None, typer.Option(
+        help="instead: a study's throughput (a config path or a shipped one's name, e.g. "
+             "index_finger/study): each condition's trials as one batch beside the trial "
+             "engine on its first subject, then the whole study on the batch engine")] = None,
+    jobs: Annotated[int, typer.Option(help="processes for --study")] = 2,
     force: Force = False,
 ) -> None:
     """Time Renderer.step for every strategy × solver × problem × constraints, check every
@@ -39,8 +44,11 @@ def bench(
 
     from ...resources import benchmark_module
 
-    if soak is not None and bench_soak is not None:
-        raise fail(2, "--soak and --bench-soak: choose one")
+    if sum(x is not None for x in (soak, bench_soak, study)) > 1:
+        raise fail(2, "--soak, --bench-soak and --study: choose one")
+    if study is not None:
+        _study_bench(study, jobs, out, force)
+        return
     for option, seconds, module in (("--soak", soak, "soak"),
                                     ("--bench-soak", bench_soak, "bench_soak")):
         if seconds is None:
@@ -170,3 +178,44 @@ def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
                       f"{r.lateness_max_us:.0f}", f"{r.compute_p99_us:.0f}")
     return table
 
+
+
+def _study_bench(config: str, jobs: int, out: Path, force: bool) -> None:
+    """``qprender bench --study``: benchmarks/study.py's report, printed and written."""
+    import json
+
+    from ...resources import benchmark_module, resolve_config
+    from ...yamlio import ConfigFileError
+
+    if jobs < 1:
+        raise fail(2, f"--jobs: must be ≥ 1 for --study (got {jobs})")
+    try:
+        path = resolve_config(config)
+    except ConfigFileError as exc:
+        raise fail(2, str(exc)) from None
+    output_folder(out, "--out", ("study.json", "study.csv", "study.md"), force)
+    bench_study: Any = benchmark_module("study")
+    with console.status(f"timing {path.name}'s trials on both engines"):
+        try:
+            report = bench_study.bench_study(path, jobs)
+        except ConfigFileError as exc:
+            raise fail(2, str(exc)) from None
+    table = Table(title=f"{path.name}: trial-seconds per wall second, one core",
+                  box=box.SIMPLE_HEAD)
+    for col in ("experiment", "condition", "trials", "batch", "trial", "×"):
+        table.add_column(col, justify="left" if col in ("experiment", "condition") else "right")
+    for r in report.rows:
+        where = r.experiment + (f" {r.trajectory}" if r.trajectory else "") + (
+            f" k={r.stiffness:g}" if r.experiment == "sweep" else "")
+        table.add_row(where, r.condition, str(r.trials), f"{r.batch_rate:.1f}",
+                      f"{r.trial_rate:.2f}", f"{r.speedup:.0f}")
+    console.print(table)
+    console.print(f"the whole study, batch engine, {jobs} processes: {report.wall_s:.1f} s "
+                  f"wall for {report.trial_seconds:.0f} trial-seconds ({report.rate:.0f} per "
+                  "s)", highlight=False)
+    write_text(out / "study.json", json.dumps({**{k: v for k, v in vars(report).items()
+                                                  if k != "rows"}, "rows": report.table()},
+                                              indent=1))
+    write_csv(out / "study.csv", report.table())
+    write_text(out / "study.md", bench_study.to_markdown(report))
+    console.print(f"wrote {out}/study.json, study.csv, study.md", highlight=False)

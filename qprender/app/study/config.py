@@ -132,6 +132,11 @@ class ExplicitTrajectory(StrictModel):
     amplitude_deg: AnglePair
 
 
+#: A tracking trajectory's name, and both in report order.
+Trajectory = Literal["inside", "beyond"]
+TRAJECTORIES: tuple[Trajectory, ...] = ("inside", "beyond")
+
+
 class TrackingConfig(StrictModel):
     """Trajectory tracking (paper §IV-C), relaxed user."""
 
@@ -144,6 +149,16 @@ class TrackingConfig(StrictModel):
     inside: InsideTrajectory = InsideTrajectory()
     beyond: ExplicitTrajectory = ExplicitTrajectory(center_deg=[25.0, 30.0],
                                                     amplitude_deg=[15.0, 20.0])
+    #: the trajectories tracked (default both; a population study takes 'inside' alone)
+    trajectories: Annotated[list[Trajectory], Field(min_length=1)] = Field(
+        default_factory=lambda: list(TRAJECTORIES))
+
+    @field_validator("trajectories")
+    @classmethod
+    def _distinct(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"each trajectory once (got {value})")
+        return value
 
 
 class SweepConfig(StrictModel):

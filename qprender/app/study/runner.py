@@ -46,7 +46,7 @@ def tasks(study: Study) -> list[Task]:
         out += [Task("cycle", "", c, i, s.stiffness) for c in s.cycle.conditions
                 for i in subjects]
     if s.tracking is not None:
-        out += [Task("tracking", traj, c, i, s.stiffness) for traj in ("inside", "beyond")
+        out += [Task("tracking", traj, c, i, s.stiffness) for traj in s.tracking.trajectories
                 for c in s.tracking.conditions for i in subjects]
     if s.sweep is not None:
         out += [Task("sweep", s.sweep.trajectory, c, i, k) for k in s.sweep.stiffness
@@ -77,16 +77,23 @@ def inside_trajectory(study: Study, curve: ReachableSet) -> tuple[FloatArray, Fl
 
 def trajectories(study: Study, curve: ReachableSet | None = None) -> dict[
         str, tuple[FloatArray, FloatArray]]:
-    """(center, amplitude) [rad] of the tracking trajectories 'inside' (along ``curve``,
-    by default the nominal subject's reachable curve) and 'beyond'; empty without
-    tracking."""
+    """(center, amplitude) [rad] of the trajectories the study tracks or sweeps: 'inside'
+    (along ``curve``, by default the nominal subject's reachable curve) and 'beyond';
+    empty without tracking."""
     tracking = study.spec.tracking
     if tracking is None:
         return {}
+    used = set(tracking.trajectories)
+    if study.spec.sweep is not None:
+        used.add(study.spec.sweep.trajectory)
     curve = nominal_reachable(study) if curve is None else curve
-    return {"inside": inside_trajectory(study, curve),
-            "beyond": (np.radians(tracking.beyond.center_deg),
-                       np.radians(tracking.beyond.amplitude_deg))}
+    out: dict[str, tuple[FloatArray, FloatArray]] = {}
+    if "inside" in used:
+        out["inside"] = inside_trajectory(study, curve)
+    if "beyond" in used:
+        out["beyond"] = (np.radians(tracking.beyond.center_deg),
+                         np.radians(tracking.beyond.amplitude_deg))
+    return out
 
 
 def _scenario(study: Study, task: Task,
@@ -278,7 +285,10 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
     paths: dict[str, Trajectory] = {}
     if curve is not None:
         sine = np.sin(np.linspace(0, 2 * np.pi, 100))[:, None]
+        tracked = study.spec.tracking.trajectories if study.spec.tracking is not None else []
         for name, (center, amplitude) in trajectories(study, curve).items():
+            if name not in tracked:
+                continue  # the sweep's alone: no tracking trials to report
             distance = curve.distance(center[None, :] + amplitude[None, :] * sine)
             paths[name] = Trajectory(center, amplitude, float(distance.max()))
     return StudyResult(study, trials, table, paths, curve, study_tests(study, table, list(paths)))
