@@ -226,3 +226,26 @@ def test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe(
     if ctrl.safety.mode is SafetyMode.SAFE:
         safe_at = next(i for i, r in enumerate(ctrl.records) if r.mode is SafetyMode.SAFE)
         assert all(not c.enable and np.all(c.value == 0.0) for c in device.sent[safe_at:])
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), m=st.integers(1, 5),
+       engage=st.sampled_from([0.0, 0.05, 0.2]), slew=st.floats(10.0, 10_000.0))
+def test_the_armed_path_is_its_numpy_form(seed: int, m: int, engage: float,
+                                          slew: float) -> None:
+    """The armed path (compiled, qprender.kernels.batch.safety_rows) against its numpy
+    form, bit for bit: the clip to ±max_force, the engage ramp, the slew limit from the
+    last set-point, the clip again, over random set-points beyond the limit."""
+    rng = np.random.default_rng(seed)
+    dt, limit = 1e-3, 25.0
+    filt = SafetyFilter(SafetyLimits(limit, max_slew=slew, engage_time=engage), m, dt)
+    last = np.zeros(m)
+    for periods in range(300):
+        desired = rng.uniform(-40.0, 40.0, m)
+        ramp = 1.0 if engage == 0 else min(1.0, periods * dt / engage)
+        target = np.clip(desired, -limit, limit) * ramp
+        want = np.clip(np.clip(target, last - slew * dt, last + slew * dt), -limit, limit)
+        got = filt.filter(0.0, desired)
+        assert got.mode is SafetyMode.ARMED
+        np.testing.assert_array_equal(got.force, want)
+        last = want

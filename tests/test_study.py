@@ -56,6 +56,21 @@ def test_rms_ratio_on_a_hand_computed_trace() -> None:
     assert overall == pytest.approx(math.sqrt(0.5 / 2.5), rel=1e-15)
 
 
+def test_a_reference_of_round_off_has_no_ratio() -> None:
+    """A reference that is zero but for round-off (1e-17 N·m: a proxy torque before any
+    contact) gives NaN, not a ratio of 1e14 that measures the round-off (seen: two engines'
+    fsr_error of 1.5e14 and 7.9e14 for the same trial); a small real one keeps its ratio."""
+    rng = np.random.default_rng(0)
+    error = rng.normal(0.0, 1e-3, (200, 3))
+    reference = np.column_stack((rng.normal(0.0, 0.05, 200), rng.normal(0.0, 1e-17, 200),
+                                 rng.normal(0.0, 1e-4, 200)))
+    per_joint, overall = rms_ratio(error, reference)
+    assert np.isnan(per_joint[1]) and np.isfinite(per_joint[[0, 2]]).all()
+    assert np.isfinite(overall)
+    alone, whole = rms_ratio(error[:, 1:2], reference[:, 1:2])  # a finger of round-off
+    assert np.isnan(alone[0]) and np.isnan(whole)
+
+
 def test_rms_ratio_of_a_zero_reference_is_nan_not_inf() -> None:
     per_joint, overall = rms_ratio([[1.0, 1.0], [1.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]])
     assert math.isnan(per_joint[0]) and per_joint[1] == 1.0

@@ -5,11 +5,13 @@ Each piece is the per-trial one over a batch: `BatchKinematics` calls the compil
 ([`qprender.kernels.finger`][qprender.kernels.finger]) on every trial's fingers with each
 trial's own warm start, as [`SurrogateFinger.forward`][qprender.kinematics.SurrogateFinger]
 and [`Hand.forward`][qprender.kinematics.Hand] do; `BatchTargets` computes the built-in
-scenarios' targets as their ``target`` does (any other scenario is asked trial by trial);
+scenarios' targets with the functions their ``target`` calls (any other scenario is asked
+trial by trial);
 `BatchSafety` is [`SafetyFilter`][qprender.control.SafetyFilter]'s armed path (the engage
-ramp, the clip and the slew limit). Whatever would take a trial off that path (a
-non-finite reading, a failed closure, a non-finite command) flags the trial instead:
-the caller runs a flagged trial through the per-trial loop, which has every reaction.
+ramp, the clip and the slew limit), by the filter's own code. Whatever would take a trial
+off that path (a non-finite reading, a failed closure, a non-finite command) flags the
+trial instead: the caller runs a flagged trial through the per-trial loop, which has every
+reaction.
 """
 
 from __future__ import annotations
@@ -20,10 +22,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..arrays import FloatArray
-from ..control.safety import SafetyLimits
+from ..control.safety import SafetyFilter, SafetyLimits
 from ..kernels.finger import L1_M
 from ..kinematics import Kinematics
 from ..scenarios import GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
+from ..scenarios.grasp_and_release import walled
+from ..scenarios.trajectory_tracking import sinusoid
+from ..scenarios.virtual_grasp import latched, touches
 from .sim import BatchLayout, stack_layouts
 
 _MM = 1e-3  # m per mm
@@ -124,43 +129,30 @@ class BatchTargets:
     def __call__(self, t: float, x: FloatArray) -> FloatArray:
         """The targets (B, n) at time t [s] and poses x (B, n)."""
         if self.kind is VirtualGrasp:
-            self.contact |= np.any(x >= self.limits, axis=1)
-            out: FloatArray = np.where(self.contact[:, None], self.limits, x)
-            return out
+            self.contact |= touches(x, self.limits)
+            return latched(x, self.limits, self.contact)
         if self.kind is GraspAndRelease:
-            self.contact |= np.any(x >= self.limits, axis=1)
-            out = np.asarray(np.minimum(x, self.limits), dtype=np.float64)
-            return out
+            self.contact |= touches(x, self.limits)
+            return walled(x, self.limits)
         if self.kind is TrajectoryTracking:
-            out = np.asarray(self.center + self.amplitude * np.sin(
-                2 * np.pi * t / self.period + self.phase), dtype=np.float64)
-            return out
+            return sinusoid(self.center, self.amplitude, self.period, self.phase, t)
         return np.stack([np.asarray(s.target(t, x[b]), dtype=np.float64)
                          for b, s in enumerate(self.scenarios)])
 
 
 class BatchSafety:
-    """[`SafetyFilter`][qprender.control.SafetyFilter]'s armed path over B trials: the
-    set-point clipped to ±max_force, scaled by the engage ramp, moved at most
-    max_slew·dt from the last one, clipped again. A non-finite set-point (the filter's
+    """[`SafetyFilter`][qprender.control.SafetyFilter]'s armed path over B trials, by the
+    filter's own [`armed_rows()`][qprender.control.SafetyFilter.armed_rows] (one ramp for
+    the batch, each trial's last set-point its row). A non-finite set-point (the filter's
     ``non_finite_command`` hold) flags its trial instead."""
 
     def __init__(self, limits: SafetyLimits, trials: int, m: int, dt: float) -> None:
-        self.limits, self.dt = limits, dt
+        self._filter = SafetyFilter(limits, m, dt)
         self._last = np.zeros((trials, m))
-        self._armed_periods = 0
 
     def filter(self, desired: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """The set-points to send (B, m) [N], and the trials flagged (one call of
-        [`safety_rows()`][qprender.kernels.batch.safety_rows])."""
-        from ..kernels.batch import safety_rows
-
-        lim = self.limits
-        ramp = 1.0 if lim.engage_time == 0 else min(
-            1.0, self._armed_periods * self.dt / lim.engage_time)
-        self._armed_periods += 1
+        """The set-points to send (B, m) [N], and the trials flagged."""
         out = np.empty_like(self._last)
         flags = np.zeros(out.shape[0], dtype=np.int64)
-        safety_rows(desired, self._last, ramp, lim.max_force, lim.max_slew * self.dt, out,
-                    flags)
+        self._filter.armed_rows(desired, self._last, out, flags)
         return out, flags != 0

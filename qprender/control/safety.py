@@ -28,11 +28,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..arrays import FloatArray
 from ..errors import ConfigurationError
-from ..linalg import clip
 
 
 class Fault(str, enum.Enum):
@@ -182,6 +181,9 @@ class SafetyFilter:
         self._faults = WindowCount(limits.fault_window)
         self._misses = WindowCount(limits.fault_window)
         self._consecutive = 0
+        from ..kernels.batch import safety_rows  # compiled (or loaded) here, not in a period
+
+        self._rows = safety_rows
         self.rearm()
 
     def subscribe(self, callback: Callable[[SafetyEvent], None]) -> None:
@@ -274,11 +276,22 @@ class SafetyFilter:
             return FilterOutput(self._last.copy(), True, SafetyMode.HOLDING, faults)
         self._held = 0
         self.mode = SafetyMode.ARMED
+        last = np.array(self._last, dtype=np.float64).reshape(1, self.m)
+        out = np.empty((1, self.m))
+        self.armed_rows(force.reshape(1, self.m), last, out, np.zeros(1, dtype=np.int64))
+        self._last = out[0]
+        return FilterOutput(out[0].copy(), True, SafetyMode.ARMED, faults)
+
+    def armed_rows(self, desired: FloatArray, last: FloatArray, out: FloatArray,
+                   flags: NDArray[np.int64]) -> None:
+        """The armed path for rows of set-points (B, m): each clipped to ±max_force,
+        times the engage ramp, moved at most max_slew·dt from its row of ``last`` (updated
+        in place), clipped again, into ``out``; a non-finite one sets its row's flag
+        (`filter()` holds before it gets here). This filter's own row is B = 1; the study's
+        batch engine passes its B trials (one ramp: they were armed together). One call of
+        the compiled [`safety_rows()`][qprender.kernels.batch.safety_rows]; the ramp
+        advances by one period."""
+        lim = self.limits
         ramp = self.ramp
         self._armed_periods += 1
-        target = clip(force, -lim.max_force, lim.max_force) * ramp
-        step = lim.max_slew * self.dt
-        out = clip(target, self._last - step, self._last + step)
-        out = clip(out, -lim.max_force, lim.max_force)
-        self._last = out
-        return FilterOutput(out.copy(), True, SafetyMode.ARMED, faults)
+        self._rows(desired, last, ramp, lim.max_force, lim.max_slew * self.dt, out, flags)

@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..arrays import FloatArray
-from .virtual_grasp import LIMITS, SQUEEZE, START, VirtualGrasp
+from .virtual_grasp import LIMITS, SQUEEZE, START, VirtualGrasp, touches
 
 
 class GraspAndRelease(VirtualGrasp):
@@ -49,7 +49,12 @@ class GraspAndRelease(VirtualGrasp):
         return ref
 
     def target(self, t: float, x: FloatArray) -> FloatArray:
-        if self.contact_time is None and np.any(x >= self.limits):
+        if self.contact_time is None and touches(x, self.limits):
             self.contact_time = t
-        out: FloatArray = np.minimum(x, self.limits)
-        return out
+        return walled(x, self.limits)
+
+
+def walled(x: FloatArray, limits: FloatArray) -> FloatArray:
+    """x_d of the wall: min(x, x_lim) (one trial's (n,) or a batch's (B, n))."""
+    out: FloatArray = np.minimum(x, limits)
+    return out

@@ -35,6 +35,13 @@ class TrajectoryTracking(Scenario):
         self.duration = period * cycles
 
     def target(self, t: float, x: FloatArray) -> FloatArray:
-        xd: FloatArray = self.center + self.amplitude * np.sin(
-            2 * np.pi * t / self.period + self.phase)
-        return xd
+        return sinusoid(self.center, self.amplitude, self.period, self.phase, t)
+
+
+def sinusoid(center: ArrayLike, amplitude: ArrayLike, period: ArrayLike, phase: ArrayLike,
+             t: float) -> FloatArray:
+    """center + amplitude · sin(2π t / period + phase): one trial's (n,) or a batch's
+    (B, n) targets (``period`` then (B, 1)) [rad]."""
+    out: FloatArray = np.asarray(center) + np.asarray(amplitude) * np.sin(
+        2 * np.pi * t / np.asarray(period) + np.asarray(phase))
+    return out

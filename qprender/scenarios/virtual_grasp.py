@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -60,12 +61,9 @@ class VirtualGrasp(Scenario):
         return ref
 
     def target(self, t: float, x: FloatArray) -> FloatArray:
-        if self.contact_time is None and np.any(x >= self.limits):
+        if self.contact_time is None and touches(x, self.limits):
             self.contact_time = t
-        if self.contact_time is None:
-            return np.array(x, dtype=np.float64)
-        limits: FloatArray = self.limits.copy()
-        return limits
+        return latched(x, self.limits, self.contact_time is not None)
 
     def user_torque(self, t: float, x: FloatArray) -> FloatArray:
         torque: FloatArray = self.active_stiffness * (self.referent(t) - x)
@@ -76,3 +74,18 @@ class VirtualGrasp(Scenario):
         if type(self).user_torque is VirtualGrasp.user_torque:
             return UserSpring(self.active_stiffness, self.referent)
         return self.user_torque
+
+
+def touches(x: FloatArray, limits: FloatArray) -> Any:
+    """Whether any joint is at or past its limit: one trial's (n,) → bool, a batch's
+    (B, n) → (B,)."""
+    return np.any(x >= limits, axis=-1)
+
+
+def latched(x: FloatArray, limits: FloatArray, contact: Any) -> FloatArray:
+    """x_d of the latched grasp: the limits once in contact, else the pose itself (one
+    trial's (n,) with a bool, or a batch's (B, n) with (B,))."""
+    touching = np.asarray(contact)
+    out: FloatArray = np.where(touching[..., None] if touching.ndim else touching, limits,
+                               x).astype(np.float64)
+    return out

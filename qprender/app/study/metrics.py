@@ -40,20 +40,35 @@ def rms(values: ArrayLike, axis: int | None = 0) -> FloatArray:
     return out
 
 
+#: A joint whose reference RMS is at most this fraction of the largest joint's, or at most
+#: `REFERENCE_ATOL`, has no reference: its ratio is NaN. A reference that is zero but for
+#: round-off (a proxy torque of 1e-17 N·m before any contact) would otherwise give a ratio
+#: of 1e14 that measures only the round-off (and differs between two eliminations of the
+#: same system: seen between the study's engines).
+REFERENCE_FLOOR = 1e-9
+#: The absolute floor of a reference's RMS [N·m or rad]: far below any torque or pose a
+#: trial renders (1e-4–1), far above round-off (1e-17).
+REFERENCE_ATOL = 1e-12
+
+
 def rms_ratio(error: ArrayLike, reference: ArrayLike) -> tuple[FloatArray, float]:
     """RMS(error)/RMS(reference) per joint (columns of (T, n) arrays) and overall.
 
-    Returns NaN where the reference's RMS is 0.
+    Returns NaN where the reference's RMS is at most `REFERENCE_ATOL` or
+    `REFERENCE_FLOOR` of the largest joint's (0, or round-off: no reference).
     """
     e = np.atleast_2d(np.asarray(error, dtype=np.float64))
     r = np.atleast_2d(np.asarray(reference, dtype=np.float64))
     if e.shape != r.shape:
         raise ValueError(f"error and reference shapes differ: {e.shape} vs {r.shape}")
     num, den = rms(e), rms(r)
+    largest = float(np.max(den, initial=0.0)) if np.all(np.isfinite(den)) else np.inf
+    has = den > max(REFERENCE_FLOOR * largest, REFERENCE_ATOL)
     with np.errstate(invalid="ignore", divide="ignore"):
-        per_joint = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+        per_joint = np.where(has, num / np.where(has, den, 1.0), np.nan)
         total_den = float(rms(r, axis=None))
-        overall = float(rms(e, axis=None)) / total_den if total_den > 0 else float("nan")
+        overall = (float(rms(e, axis=None)) / total_den if total_den > REFERENCE_ATOL
+                   else float("nan"))
     return per_joint, overall
 
 
