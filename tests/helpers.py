@@ -37,6 +37,19 @@ RUN_CONFIGS = sorted(p for d in DEVICE_NAMES for p in (DEVICES / d / "configs").
                      if "study" not in p.stem and "bench" not in p.stem)
 #: the shipped ForceSpace grasp's run file, as text (the base of every edited config)
 GOOD = (FINGER_CONFIGS / "grasp-force-space.yaml").read_text()
+#: A study of four short grasp trials (two subjects, ForceSpace and OperationalSpace-RLS),
+#: its device to be filled in (``.format(device=...)``).
+TINY_GRASP_STUDY = """device: {device}
+seed: 0
+subjects: 2
+grasp:
+  conditions: [force_space, operational_space_rls]
+  closing_time: 0.3
+  duration: 0.4
+cycle: null
+tracking: null
+sweep: null
+"""
 
 
 def write_run(tmp_path: Path, text: str) -> Path:

@@ -35,6 +35,8 @@ from qprender.resources import devices_dir
 from qprender.sim import FingerModel, Simulator, UserSpring
 from qprender.strategies import ActuatorSpace, ForceSpace, Naive, OperationalSpace
 
+from .helpers import TINY_GRASP_STUDY
+
 FINGER = devices_dir() / "index_finger"
 QUICK = FINGER / "configs" / "study-quick.yaml"
 #: what "equal" means between the engines (issue 24)
@@ -203,24 +205,11 @@ def test_the_batch_engine_equals_the_trial_engine(experiment: str, conditions: t
         assert np.allclose(trace.force, oracle.force, rtol=RTOL, atol=ATOL)
 
 
-HAND_STUDY = """device: {device}
-seed: 0
-subjects: 2
-grasp:
-  conditions: [force_space, operational_space_rls]
-  closing_time: 0.3
-  duration: 0.4
-cycle: null
-tracking: null
-sweep: null
-"""
-
-
 def test_the_batch_engine_equals_the_trial_engine_on_the_hand(tmp_path: Path) -> None:
     """The hand: five fingers a trial, rendered together (one QP of ten joints; the RLS
     estimate of the whole hand couples them), every per-finger metric equal."""
     path = tmp_path / "hand-study.yaml"
-    path.write_text(HAND_STUDY.format(device=devices_dir() / "hand" / "device.yaml"),
+    path.write_text(TINY_GRASP_STUDY.format(device=devices_dir() / "hand" / "device.yaml"),
                     encoding="utf-8")
     study = load_study(path)
     trials, args = _group(study, "grasp", ("force_space", "operational_space_rls"))
@@ -342,7 +331,7 @@ def test_a_study_on_an_approximate_solver_runs_on_the_trial_engine(
     from qprender.app.cli import app
 
     path = tmp_path / "osqp-study.yaml"
-    path.write_text(HAND_STUDY.format(device=FINGER / "device.yaml").replace(
+    path.write_text(TINY_GRASP_STUDY.format(device=FINGER / "device.yaml").replace(
         "seed: 0", "seed: 0\nsolver: osqp"), encoding="utf-8")
     study = load_study(path)
     alone: list[str] = []

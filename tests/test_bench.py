@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 from qprender.app.cli import app
 from qprender.solvers.registry import distinct_solvers
 
+from .helpers import TINY_GRASP_STUDY
+
 #: Solvers that are exact by construction: every answer must agree.
 EXACT = {"closed-form", "daqp", "qpsolvers:daqp", "quadprog"}
 
@@ -61,19 +63,6 @@ def test_a_short_soak_finds_no_unsafe_command_and_memory_stays_flat() -> None:
     assert report.rss_end_mb - report.rss_start_mb <= 20.0
 
 
-TINY_STUDY = """device: {device}
-seed: 0
-subjects: 2
-grasp:
-  conditions: [force_space, operational_space_rls]
-  closing_time: 0.3
-  duration: 0.4
-cycle: null
-tracking: null
-sweep: null
-"""
-
-
 def test_the_study_bench_times_both_engines_per_condition(tmp_path: Path) -> None:
     """qprender bench --study: a row per condition with both engines' trial-seconds per
     wall second (measured, so only > 0 is asserted), the whole study's wall time, and the
@@ -81,7 +70,8 @@ def test_the_study_bench_times_both_engines_per_condition(tmp_path: Path) -> Non
     from qprender.resources import devices_dir
 
     config = tmp_path / "tiny.yaml"
-    config.write_text(TINY_STUDY.format(device=devices_dir() / "index_finger" / "device.yaml"))
+    config.write_text(TINY_GRASP_STUDY.format(device=devices_dir() / "index_finger" /
+                                              "device.yaml"))
     out = tmp_path / "out"
     result = CliRunner().invoke(app, ["bench", "--study", str(config), "--jobs", "1",
                                       "--out", str(out)])

@@ -201,11 +201,15 @@ def test_a_resumed_study_estimates_the_time_left_from_the_trials_it_runs() -> No
 
 def start_study(config: Path, out: Path, jobs: int) -> subprocess.Popen[str]:
     """``qprender study`` in its own process group (a terminal's foreground group: its
-    workers are in it too), its output a pipe (a line per trial on the tiny study)."""
+    workers are in it too), its output a pipe (a line per trial on the tiny study). On the
+    trial engine, whose unit of work is one trial: on the batch engine the tiny study is
+    two batches of four trials that end together in 3 s, before a signal sent after the
+    first could find anything in flight (seen: exit 0, a complete report)."""
     return subprocess.Popen(
         [sys.executable, "-m", "qprender", "study", str(config), "--out", str(out),
-         "--jobs", str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True, env={**os.environ, "COLUMNS": "80"})
+         "--jobs", str(jobs), "--engine", "trial"], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "COLUMNS": "80"})
 
 
 def wait_for_trials(proc: subprocess.Popen[str], timeout: float = 120.0) -> str:

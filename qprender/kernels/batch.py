@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numba import types
 
-from .compiled import _solve_in_place
+from .compiled import _kkt, _solve_in_place
 
 #: Strategy codes of `render_rows()`.
 FORCE_SPACE, OPERATIONAL_SPACE, ACTUATOR_SPACE, ACTUATOR_SPACE_FIXED, NAIVE = range(5)
@@ -132,30 +132,6 @@ def _terms(kind: int, m: int, J: Any, x: Any, x_d: Any, K_i: Any, k_bar: float, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _kkt(P: Any, A: Any, M: Any, d: int, p: int, m: int, with_map: bool, K: Any) -> int:
-    """[[P, Cᵀ], [C, 0]] into K's leading block, C = A, or [A; M] ``with_map``: its
-    order."""
-    r = p + (m if with_map else 0)
-    k = d + r
-    for i in range(k):
-        for j in range(k):
-            K[i, j] = 0.0
-    for i in range(d):
-        for j in range(d):
-            K[i, j] = P[i, j]
-    for i in range(p):
-        for j in range(d):
-            K[d + i, j] = A[i, j]
-            K[j, d + i] = A[i, j]
-    if with_map:
-        for i in range(m):
-            for j in range(d):
-                K[d + p + i, j] = M[i, j]
-                K[j, d + p + i] = M[i, j]
-    return k
-
-
-@numba.njit(cache=True, nogil=True)
 def _optimum(P: Any, q: Any, A: Any, b: Any, M: Any, d: int, p: int, m: int, K: Any,
              rhs: Any, z0: Any) -> bool:
     """z₀ = argmin ½zᵀPz + qᵀz s.t. A z = b into z0[:d]; False when the KKT system is
@@ -203,27 +179,29 @@ def _transposed(J: Any, tau: Any, m: int, K: Any, rhs: Any, out: Any) -> bool:
 
 
 @numba.njit(cache=True, nogil=True)
-def _rcond(J: Any, K: Any, rhs: Any) -> float:
-    """1/(‖J‖₁‖J⁻¹‖₁), 0 when J is singular."""
-    n = J.shape[0]
+def _norm_1(A: Any, n: int) -> float:
+    """The 1-norm of A's leading n×n block: its largest column sum of |a_ij|."""
     norm = 0.0
     for j in range(n):
         s = 0.0
         for i in range(n):
-            s += abs(J[i, j])
+            s += abs(A[i, j])
         norm = max(norm, s)
+    return norm
+
+
+@numba.njit(cache=True, nogil=True)
+def _rcond(J: Any, K: Any, rhs: Any) -> float:
+    """1/(‖J‖₁‖J⁻¹‖₁), 0 when J is singular."""
+    n = J.shape[0]
+    norm = _norm_1(J, n)
     for i in range(n):
         for j in range(n):
             K[i, j] = J[i, j]
             rhs[i, j] = 1.0 if i == j else 0.0
     if not _solve_in_place(K[:n, :n], rhs[:n, :n]):
         return 0.0
-    inv = 0.0
-    for j in range(n):
-        s = 0.0
-        for i in range(n):
-            s += abs(rhs[i, j])
-        inv = max(inv, s)
+    inv = _norm_1(rhs, n)
     if norm == 0.0 or not math.isfinite(inv) or inv == 0.0:
         return 0.0
     return 1.0 / (norm * inv)

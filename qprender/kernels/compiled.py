@@ -227,22 +227,36 @@ def _solve_in_place(a: Any, b: Any) -> bool:
     return True
 
 
+@numba.njit(cache=True, nogil=True)
+def _kkt(P: Any, A: Any, M: Any, d: int, p: int, m: int, with_map: bool, K: Any) -> int:
+    """[[P, Cᵀ], [C, 0]] into K's leading block, C = A, or [A; M] ``with_map``: its
+    order."""
+    r = p + (m if with_map else 0)
+    k = d + r
+    for i in range(k):
+        for j in range(k):
+            K[i, j] = 0.0
+    for i in range(d):
+        for j in range(d):
+            K[i, j] = P[i, j]
+    for i in range(p):
+        for j in range(d):
+            K[d + i, j] = A[i, j]
+            K[j, d + i] = A[i, j]
+    if with_map:
+        for i in range(m):
+            for j in range(d):
+                K[d + p + i, j] = M[i, j]
+                K[j, d + p + i] = M[i, j]
+    return k
+
+
 @numba.njit((_M, _M, _M), cache=True, nogil=True)
 def _kkt_solution(P: Any, A: Any, M: Any) -> Any:
     d, p, m = P.shape[0], A.shape[0], M.shape[0]
     k = d + p + m
-    kkt = np.zeros((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M]
-    for i in range(d):
-        for j in range(d):
-            kkt[i, j] = P[i, j]
-    for i in range(p):
-        for j in range(d):
-            kkt[d + i, j] = A[i, j]
-            kkt[j, d + i] = A[i, j]
-    for i in range(m):
-        for j in range(d):
-            kkt[d + p + i, j] = M[i, j]
-            kkt[j, d + p + i] = M[i, j]
+    kkt = np.empty((k, k))  # [[P, Cᵀ], [C, 0]], C = [A; M]
+    _kkt(P, A, M, d, p, m, True, kkt)
     rhs = np.zeros((k, m))  # [0; 0; I]
     for j in range(m):
         rhs[d + p + j, j] = 1.0
