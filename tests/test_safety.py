@@ -233,7 +233,7 @@ def test_fuzzed_measurements_and_targets_never_reach_the_device_unsafe(
        engage=st.sampled_from([0.0, 0.05, 0.2]), slew=st.floats(10.0, 10_000.0))
 def test_the_armed_path_is_its_numpy_form(seed: int, m: int, engage: float,
                                           slew: float) -> None:
-    """The armed path (compiled, qprender.kernels.batch.safety_rows) against its numpy
+    """The armed path (compiled, qprender.kernels.safety.safety_rows) against its numpy
     form, bit for bit: the clip to ±max_force, the engage ramp, the slew limit from the
     last set-point, the clip again, over random set-points beyond the limit."""
     rng = np.random.default_rng(seed)

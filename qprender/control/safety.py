@@ -181,7 +181,7 @@ class SafetyFilter:
         self._faults = WindowCount(limits.fault_window)
         self._misses = WindowCount(limits.fault_window)
         self._consecutive = 0
-        from ..kernels.batch import safety_rows  # compiled (or loaded) here, not in a period
+        from ..kernels.safety import safety_rows  # compiled (or loaded) here, not in a period
 
         self._rows = safety_rows
         self.rearm()
@@ -289,7 +289,7 @@ class SafetyFilter:
         in place), clipped again, into ``out``; a non-finite one sets its row's flag
         (`filter()` holds before it gets here). This filter's own row is B = 1; the study's
         batch engine passes its B trials (one ramp: they were armed together). One call of
-        the compiled [`safety_rows()`][qprender.kernels.batch.safety_rows]; the ramp
+        the compiled [`safety_rows()`][qprender.kernels.safety.safety_rows]; the ramp
         advances by one period."""
         lim = self.limits
         ramp = self.ramp

@@ -1,14 +1,14 @@
 """Compiled kernels of the batched loop: the built-in strategies' QPs solved over a batch of
-states, and the safety filter's armed path, into the caller's arrays.
+states, into the caller's arrays.
 
 [`render_rows()`][qprender.kernels.batch.render_rows] is, for each state b of the batch,
-what [`BatchRenderer.step`][qprender.batch.render.BatchRenderer.step] computes with numpy
-(the strategy's terms, the equality-only optimum z₀ and the command family W from their KKT
-systems, the exact clip into the saturation and tank box, the rendered and proxy torques),
-then the safety filter's ramp, clip and slew limit when asked; numpy's forms stay in
-tests/test_batch.py as the oracle (1e-12 relative: two eliminations of the same small
-systems). The systems are solved by Gaussian elimination with partial pivoting
-([`_solve_in_place`][qprender.kernels.compiled]); nothing is allocated per state.
+one rendering step of [`BatchRenderer`][qprender.batch.render.BatchRenderer]: the
+strategy's terms, the equality-only optimum z₀ and the command family W from their KKT
+systems, the exact clip into the saturation and tank box, the rendered and proxy torques.
+The per-state [`Renderer`][qprender.Renderer] (numpy, the closed-form backend) is the oracle
+in tests/test_batch.py (within 1e-9 relative: two eliminations of the same small
+systems). The systems are solved by Gaussian elimination with partial pivoting (the
+renderer's own, `qprender.kernels.compiled`); nothing is allocated per state.
 
 Compiled eagerly with ``cache=True`` when this module is imported (the batch engine imports
 it when it is made, never inside a period).
@@ -357,25 +357,6 @@ def stiffness_rows(kinds: Any, m: int, J: Any, x: Any, K_i: Any, k_bar: Any, k_q
                 R[s, i, j] = col[i]
 
 
-@numba.njit((_R2, _B2, _F, _F, _F, _B2, _I1), cache=True, nogil=True)
-def safety_rows(desired: Any, last: Any, ramp: float, max_force: float, step: float,
-                out: Any, flags: Any) -> None:
-    """The safety filter's armed path of every state: the set-point clipped to
-    ±max_force, times the engage ramp, at most ``step`` from the last one, clipped again
-    (``last`` updated in place); a non-finite set-point sets bit `FLAG_NON_FINITE`."""
-    B, m = desired.shape
-    for s in range(B):
-        for i in range(m):
-            v = desired[s, i]
-            if not math.isfinite(v):
-                flags[s] |= FLAG_NON_FINITE
-            target = min(max(v, -max_force), max_force) * ramp
-            v = min(max(target, last[s, i] - step), last[s, i] + step)
-            v = min(max(v, -max_force), max_force)
-            last[s, i] = v
-            out[s, i] = v
-
-
 @numba.njit((_R3, _R2, types.int64, _B2), cache=True, nogil=True)
 def transposed_rows(J: Any, tau: Any, m: int, out: Any) -> None:
     """γ = J⁻ᵀ [τ; 0] of every state: J (B, n, n), τ (B, m) → out (B, n) (NaN where J is
@@ -388,5 +369,5 @@ def transposed_rows(J: Any, tau: Any, m: int, out: Any) -> None:
                 out[s, i] = math.nan
 
 
-for _kernel in (render_rows, stiffness_rows, safety_rows, transposed_rows):
+for _kernel in (render_rows, stiffness_rows, transposed_rows):
     _kernel.disable_compile()  # another argument type is an error, never a compilation
