@@ -245,11 +245,15 @@ def paced_soak(tmp_path: Path, judging: str | None = None) -> bench_soak.BenchSo
     a host already in it is flagged whatever it does, so nothing is judged). Every
     attempt's safety promises are asserted (never retried: a command outside the limits,
     an out-of-range latch, an unrefused spoof fail at once); only what a starved host, or
-    the draw of the injections, cannot give waits for another attempt."""
+    the draw of the injections, cannot give waits for another attempt (with its own
+    seed)."""
     config = bench_config(tmp_path)
     report = None
-    for _ in range(ATTEMPTS):
-        report = bench_soak.bench_soak(4.0, seed=1, fault_rate=0.05, config=config,
+    for attempt in range(ATTEMPTS):
+        # each attempt draws its own injections (with one seed every attempt drew the same
+        # ones: seen in a clean clone, three attempts whose stale-bit injections all came
+        # while the host was in the safe state, so none could be judged)
+        report = bench_soak.bench_soak(4.0, seed=1 + attempt, fault_rate=0.05, config=config,
                                        workdir=tmp_path)
         assert report.commands_out_of_limits == 0
         assert report.firmware_out_of_range == 0
