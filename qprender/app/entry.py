@@ -371,9 +371,9 @@ def run_study(config: str | os.PathLike[str], out: str | os.PathLike[str] = "qpr
         cycles: tracking cycles (``None``: the configuration's).
         force: ``out`` may hold files of another study, which are replaced.
         fresh: forget the trials kept from an earlier run and run every one.
-        engine: ``"batch"`` (the default: the trials that differ only by their subject
-            run together) or ``"trial"`` (one trial at a time through the control loop's
-            objects); their metrics are equal to 1e-9.
+        engine: ``"batch"`` (the default: a scenario's trials, every subject and
+            condition, run together) or ``"trial"`` (one trial at a time through the
+            control loop's objects); their metrics are equal to 1e-9.
         progress: called with (trials done, trials) as each ends.
 
     Raises:

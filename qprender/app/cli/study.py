@@ -62,8 +62,8 @@ def study(
     scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler address (default: "
                                                   "a local cluster)")] = None,
     engine: Annotated[StudyEngine, typer.Option(
-        help="batch: the trials that differ only by their subject run together; trial: "
-             "one at a time (the same metrics, to 1e-9)")] = StudyEngine.BATCH,
+        help="batch: a scenario's trials (every subject and condition) run together; "
+             "trial: one at a time (the same metrics, to 1e-9)")] = StudyEngine.BATCH,
     out: Annotated[Path, typer.Option(help="folder for tables, figures and summary")] = Path(
         "qprender-study"),
     force: Force = False,

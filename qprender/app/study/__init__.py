@@ -46,7 +46,7 @@ def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
             finished trials' metrics.csv and a summary.md marked partial) and raises
             [`StudyStopped`][qprender.app.study.runner.StudyStopped].
         resume: ``False`` forgets the stored trials first and runs every trial.
-        engine: ``"batch"`` (the trials of a condition and scenario together) or
+        engine: ``"batch"`` (a scenario's trials together, every subject and condition) or
             ``"trial"`` (one at a time); see
             [`run_tasks()`][qprender.app.study.runner.run_tasks].
 

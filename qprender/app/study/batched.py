@@ -1,4 +1,4 @@
-"""The study's batch engine: the trials of one condition and scenario (one per subject) run
+"""The study's batch engine: the trials of one scenario (any subjects and conditions) run
 together, one call per piece of the period for the whole batch
 ([`qprender.batch`][qprender.batch]).
 
@@ -6,9 +6,10 @@ Each trial is made exactly as the trial engine makes it
 ([`trial_parts()`][qprender.app.study.experiment.trial_parts]: the subject's device and
 finger, the condition, the simulator with the subject's seed); the batch takes over their
 state and steps them together, and each trial's trace is assembled from its rows by the
-function the trial engine uses. A trial that leaves the controller's armed path (a
-fault, a renderer fallback, a degenerate state, a kinematic fault of the physics) is
-reported as ``None``: the caller runs it on the trial engine, which has every reaction.
+function the trial engine uses. A trial the batch does not render (`batchable()`), or
+one that leaves the controller's armed path (a fault, a renderer fallback, a degenerate
+state, a kinematic fault of the physics), is reported as ``None``: the caller runs it on
+the trial engine, which has every reaction.
 tests/test_batch.py holds every metric of the two engines equal.
 """
 

@@ -311,9 +311,9 @@ def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = 
         stop: asked after each unit of work (a trial, or a batch of them: its trials are
             kept first); once true, no further unit is waited for (those in flight are
             cancelled) and `StudyStopped` is raised.
-        engine: ``"batch"`` runs the trials that differ only by their subject together
-            (`work_units()`), ``"trial"`` one at a time; their metrics are equal (to
-            1e-9 relative), and a trial stored by one is taken by the other.
+        engine: ``"batch"`` runs a scenario's trials together (`work_units()`),
+            ``"trial"`` one at a time; their metrics are equal (to 1e-9 relative), and a
+            trial stored by one is taken by the other.
 
     Raises:
         StudyStopped: ``stop()`` turned true before the last trial ended.
