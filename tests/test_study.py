@@ -517,3 +517,24 @@ def test_a_study_names_a_shipped_device_or_a_file_and_says_which_it_is_not(
     out = result.output.replace("\n", " ")
     assert "study-named.yaml:1: device: 'thumb': no such file here, and not a shipped device" in out
     assert "hand, index_finger" in out
+
+
+def test_tracking_names_its_trajectories_once_each(tmp_path: Path) -> None:
+    """tracking.trajectories: 'inside' alone runs only its trials (and reports only it);
+    a name twice or an unknown one is refused naming the field, once."""
+    from qprender.yamlio import ConfigFileError
+
+    head = f"device: {ROOT / 'devices' / 'index_finger' / 'device.yaml'}\nsubjects: 2\n" \
+           "grasp: null\ncycle: null\nsweep: null\ntracking:\n  trajectories: "
+    path = tmp_path / "s.yaml"
+    path.write_text(head + "[inside]\n")
+    study = load_study(path)
+    assert {t.trajectory for t in tasks(study)} == {"inside"}
+    for bad, says in (("[inside, inside]", "each trajectory once"),
+                      ("[sideways]", "'inside' or 'beyond'")):
+        path.write_text(head + bad + "\n")
+        with pytest.raises(ConfigFileError) as err:
+            load_study(path)
+        message = str(err.value)
+        assert "tracking.trajectories" in message and says in message
+        assert message.count("(got") <= 1

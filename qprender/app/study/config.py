@@ -157,7 +157,7 @@ class TrackingConfig(StrictModel):
     @classmethod
     def _distinct(cls, value: list[str]) -> list[str]:
         if len(set(value)) != len(value):
-            raise ValueError(f"each trajectory once (got {value})")
+            raise ValueError("each trajectory once")
         return value
 
 
