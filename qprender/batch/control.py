@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from ..arrays import FloatArray
 from ..control.safety import SafetyFilter, SafetyLimits
-from ..kernels.finger import L1_M
+from ..kernels.finger import L1_M, closure_rows
 from ..kinematics import Kinematics
 from ..scenarios import GraspAndRelease, Scenario, TrajectoryTracking, VirtualGrasp
 from ..scenarios.grasp_and_release import walled
@@ -91,8 +91,6 @@ class BatchKinematics:
         np.take(q.reshape(-1), lay.q_rows, out=q_mm)
         q_mm[:, 0] /= _MM
         np.take(x.reshape(-1), lay.x_rows, out=rows.x)
-        from ..kernels.finger import closure_rows
-
         closure_rows(rows.P, q_mm, rows.x, rows.H, self._values, rows.status)
         c1, c2 = self._values[:, 2] * _MM, self._values[:, 3] * _MM
         F = forces.reshape(-1, 2)

@@ -32,7 +32,6 @@ from ..errors import ConfigurationError
 from ..passivity import PSD_RTOL
 from ..projection import SEPARABLE_RTOL
 from ..state import RCOND_DEGENERATE
-from ..stiffness import _Estimator
 from ..strategies import ActuatorSpace, ForceSpace, Naive, OperationalSpace, Strategy
 from ..strategies.base import MAX_TARGET
 from ..strategies.operational_space import MAX_USER_STIFFNESS
@@ -137,13 +136,10 @@ class BatchStrategies:
         estimate (NaN where the strategy refuses it: the trial is flagged); zeros for the
         strategies without one."""
         for b, s in self._estimated:
-            estimate = s.estimator
-            if isinstance(estimate, _Estimator):  # a built-in one: its estimate as it is
-                self._K_st[b] = estimate._K  # (regularised: finite, symmetric, bounded)
-                continue
-            try:
-                self._K_st[b] = s.user_stiffness(self.n)
-            except Exception:  # NaN, inf or an absurd estimate: the trial is flagged
+            assert s.estimator is not None
+            try:  # the magnitude is checked by the kernel (the trial's flag), not here
+                self._K_st[b] = s.estimator.current()
+            except Exception:  # a wrong shape, an estimator that fails: the trial is flagged
                 self._K_st[b] = np.nan
         return self._K_st
 

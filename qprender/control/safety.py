@@ -184,6 +184,7 @@ class SafetyFilter:
         from ..kernels.safety import safety_rows  # compiled (or loaded) here, not in a period
 
         self._rows = safety_rows
+        self._flag = np.zeros(1, dtype=np.int64)  # the armed step's row flag (held before)
         self.rearm()
 
     def subscribe(self, callback: Callable[[SafetyEvent], None]) -> None:
@@ -276,11 +277,10 @@ class SafetyFilter:
             return FilterOutput(self._last.copy(), True, SafetyMode.HOLDING, faults)
         self._held = 0
         self.mode = SafetyMode.ARMED
-        last = np.array(self._last, dtype=np.float64).reshape(1, self.m)
         out = np.empty((1, self.m))
-        self.armed_rows(force.reshape(1, self.m), last, out, np.zeros(1, dtype=np.int64))
-        self._last = out[0]
-        return FilterOutput(out[0].copy(), True, SafetyMode.ARMED, faults)
+        self.armed_rows(force.reshape(1, self.m), self._last.reshape(1, self.m), out,
+                        self._flag)  # self._last moves to out[0] in place
+        return FilterOutput(out[0], True, SafetyMode.ARMED, faults)
 
     def armed_rows(self, desired: FloatArray, last: FloatArray, out: FloatArray,
                    flags: NDArray[np.int64]) -> None:

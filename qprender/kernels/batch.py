@@ -24,14 +24,14 @@ import numpy as np
 from numba import types
 
 from .compiled import _kkt, _solve_in_place
+from .safety import FLAG_NON_FINITE  # one bit for a non-finite command, either kernel
 
 #: Strategy codes of `render_rows()`.
 FORCE_SPACE, OPERATIONAL_SPACE, ACTUATOR_SPACE, ACTUATOR_SPACE_FIXED, NAIVE = range(5)
 #: A tank bound smaller than this [N or N·m] is 0 (the tank's own FORCE_FLOOR).
 TANK_FLOOR = 1e-9
 #: Flag bits of a state the kernel did not render exactly.
-FLAG_TARGET, FLAG_DEGENERATE, FLAG_COUPLED, FLAG_NON_FINITE, FLAG_SINGULAR = (
-    1, 2, 4, 8, 16)
+FLAG_TARGET, FLAG_DEGENERATE, FLAG_COUPLED, FLAG_SINGULAR = 1, 2, 4, 16
 
 # inputs: read-only float64 of any layout (a writable or C-ordered array passes without a
 # conversion); outputs: writable

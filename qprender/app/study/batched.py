@@ -139,9 +139,8 @@ def _run(parts: Sequence[TrialParts], settings: Settings) -> list[Trace | None]:
     rls_rows = RlsRows.stack([e for _, e in rls]) if rls else None
     rls_index = np.array([b for b, _ in rls], dtype=np.int64)
     every = settings.passivity_every
-    rows = {k: np.empty((steps, B) + ((n,) if k not in ("t", "tank", "force", "q_a")
-                                      else (m,) if k in ("force", "q_a") else ()))
-            for k in TRACE_ROWS}
+    widths = {"t": (), "tank": (), "force": (m,), "q_a": (m,)}  # the others: n joints
+    rows = {k: np.empty((steps, B, *widths.get(k, (n,)))) for k in TRACE_ROWS}
     truth = np.empty((steps, B, n))
     gamma_best = np.empty((steps, B, n))
     samples = range(0, steps, every)
