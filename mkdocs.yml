@@ -57,6 +57,7 @@ nav:
       - Solvers and the guard: solvers.md
       - The simulator: simulator.md
       - The control loop: control-loop.md
+      - Logs, Foxglove and the live view: foxglove.md
       - Safety: safety.md
       - CAN protocol and device: can-protocol.md
       - Plugins: plugins.md
@@ -69,5 +70,5 @@ nav:
       - Solvers: api/solvers.md
       - Devices and kinematics: api/devices.md
       - The control loop: api/control.md
-      - One call, configuration, registries, logs: api/application.md
+      - One call, configuration, registries, logs, live view: api/application.md
   - Changelog: changelog.md

@@ -160,6 +160,11 @@ class LogWriteError(QPRenderError, OSError):
     first failed write; the log writes nothing after it."""
 
 
+class LiveViewError(QPRenderError, OSError):
+    """The live view's server cannot start (its port is in use or not allowed): raised
+    before the first period, never during a run."""
+
+
 class LogFormatError(QPRenderError, ValueError):
     """A file that is not a qprender MCAP log."""
 

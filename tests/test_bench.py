@@ -89,3 +89,19 @@ def test_the_study_bench_times_both_engines_per_condition(tmp_path: Path) -> Non
     both = CliRunner().invoke(app, ["bench", "--study", str(config), "--soak", "1",
                                     "--out", str(tmp_path / "o3")])
     assert both.exit_code == 2 and "choose one" in both.output
+
+
+def test_the_live_bench_times_the_three_ways_and_its_client_receives() -> None:
+    """qprender bench --live: one row per way (no log, log, log + live view), each with
+    the steps it ran and its times (measured, so only > 0 is asserted); the client of the
+    live view, another process, received messages, and only there. Paced: it needs the
+    loopback interface and half a second per way."""
+    from qprender.resources import benchmark_module
+
+    rows = benchmark_module("live").bench_live(0.5, rounds=1)
+    assert [r.way for r in rows] == ["no log", "log", "log + live view"]
+    for row in rows:
+        assert row.steps > 0 and row.step_p99_us > 0 and row.listeners_p99_us > 0
+    assert [r.received > 0 for r in rows] == [False, False, True]
+    refused = CliRunner().invoke(app, ["bench", "--live", "0"])
+    assert refused.exit_code == 2 and "--live" in refused.output

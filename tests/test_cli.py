@@ -72,6 +72,17 @@ def test_plot_and_export(tmp_path: Path) -> None:
 
     table = pq.read_table(pq_path)
     assert table.num_rows == 300 and "gamma_r[1]" in table.column_names
+    # every channel, one file each: a channel without messages keeps its header
+    result = runner.invoke(app, ["export", str(log), "--csv", str(tmp_path / "all"),
+                                 "--parquet", str(tmp_path / "pq"), "--all"])
+    assert result.exit_code == 0, result.output
+    files = {p.name: p.read_text().splitlines() for p in (tmp_path / "all").iterdir()}
+    assert sorted(files) == ["control.csv", "device.csv", "safety.csv", "solver.csv"]
+    assert len(files["solver.csv"]) == 301 and files["solver.csv"][0].startswith("t,solver")
+    assert files["safety.csv"] == ["t,host_t,fault,action,detail"]
+    solver = pq.read_table(tmp_path / "pq" / "solver.parquet")
+    assert solver.schema.field("solve_time_us").metadata[b"unit"] == "µs".encode()
+    assert solver.schema.metadata[b"channel"] == b"/solver"
     assert runner.invoke(app, ["export", str(log)]).exit_code == 2
     assert runner.invoke(app, ["plot", str(tmp_path / "none.mcap")]).exit_code == 2
 

@@ -16,6 +16,7 @@ REEXPORTS = {
     "qprender.can.protocol": "ProtocolError",
     "qprender.can.calibration": "CalibrationError",
     "qprender.app.log": "LogFormatError",
+    "qprender.app.live": "LiveViewError",
     "qprender.yamlio": "ConfigFileError",
     "qprender.control.scheduling": "SchedulingError",
     "qprender.registry": "PluginError",

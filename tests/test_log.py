@@ -165,7 +165,9 @@ def _grasp_log(path: Path, steps: int, **kwargs: object) -> Controller:
 def test_log_times_are_the_run_date_plus_the_device_clock(tmp_path: Path) -> None:
     """Foxglove shows the log time: the wall-clock date of the run, advancing with the
     device's clock (1 ms per step here however fast the simulation ran), strictly
-    increasing; the publish time is the measurement's own time."""
+    increasing; the publish time is the log time (foxglove-sdk sets both), and every message
+    carries the measurement's own time in ``t``."""
+    import json
     import time
 
     from mcap.reader import make_reader
@@ -181,7 +183,8 @@ def test_log_times_are_the_run_date_plus_the_device_clock(tmp_path: Path) -> Non
     assert np.all(np.diff(log_times) > 0)
     np.testing.assert_allclose(np.diff(log_times), 1e6, atol=2)  # the 1 ms period [ns]
     t = np.array([r.t for r in ctrl.records])
-    np.testing.assert_array_equal([m.publish_time for m in control], np.round(t * 1e9))
+    assert [m.publish_time for m in control] == [m.log_time for m in control]
+    np.testing.assert_array_equal([json.loads(m.data)["t"] for m in control], t)
 
 
 def test_the_device_description_is_stored_whole(tmp_path: Path) -> None:
@@ -288,9 +291,11 @@ def _strict(text: str) -> object:
     return json.loads(text, parse_constant=refuse)
 
 
-def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> None:
-    """Every message of every channel validates against the JSON schema the log itself
-    stores for that channel (jsonschema, draft 2020-12), and is strict JSON: ForceSpace
+def test_every_message_is_valid_against_its_own_schema(tmp_path: Path) -> None:
+    """Every message of every JSON channel validates against the JSON schema the log itself
+    stores for that channel (jsonschema, draft 2020-12), and is strict JSON; every message
+    of a well-known channel (/log, /tf, /scene) decodes with the protobuf schema the log
+    stores, and says what it should (levels, frames, one entity per pose): ForceSpace
     (no proxy pose), OperationalSpace, ActuatorSpace (no proxy torque), steps that did not
     render (a NaN measurement time, a fault before the renderer), safety and device
     events. Failed first: every /control message of a ForceSpace run failed its schema
@@ -299,6 +304,7 @@ def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> No
 
     import jsonschema
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
 
     from qprender.control import Fault
     from qprender.control.safety import SafetyEvent
@@ -314,7 +320,8 @@ def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> No
                           SafetyFilter(SafetyLimits(max_force=25.0), 1, 1e-3))
         ctrl.start()
         path = tmp_path / f"{name}.mcap"
-        with RunLog(path, {"strategy": name}, flush_interval=0.0) as log:
+        with RunLog(path, {"strategy": name}, flush_interval=0.0,
+                    chains=DEVICE.kinematics.chains()) as log:
             for k in range(300):
                 record = ctrl.step()
                 if k == 100:  # a step that did not render, with no device time
@@ -325,21 +332,45 @@ def test_every_message_is_json_that_its_own_schema_accepts(tmp_path: Path) -> No
                                   float("nan"), "no frame"))
             log.device_event(DeviceEvent(0.3, "final disable frame sent to every node"))
         seen: dict[str, int] = {}
+        decoded: dict[str, list[object]] = {"/log": [], "/tf": [], "/scene": []}
+        factory = DecoderFactory()
         with path.open("rb") as f:
             for schema, channel, message in make_reader(f).iter_messages():
-                assert schema is not None and schema.encoding == "jsonschema"
+                assert schema is not None
+                seen[channel.topic] = seen.get(channel.topic, 0) + 1
+                if schema.encoding == "protobuf":
+                    decode = factory.decoder_for(channel.message_encoding, schema)
+                    assert decode is not None, channel.topic
+                    decoded[channel.topic].append(decode(message.data))
+                    continue
+                assert schema.encoding == "jsonschema", channel.topic
                 validator = jsonschema.Draft202012Validator(_strict(schema.data.decode()))
                 payload = _strict(message.data.decode())
                 errors = [e.message for e in validator.iter_errors(payload)]
                 assert not errors, (name, channel.topic, errors[:3])
-                seen[channel.topic] = seen.get(channel.topic, 0) + 1
         assert seen["/control"] == 300 and seen["/safety"] >= 1 and seen["/device"] == 1
         assert seen["/solver"] == 299  # one per rendered step
+        logs = decoded["/log"]
+        assert [m.name for m in logs].count("qprender.device") == 1  # type: ignore[attr-defined]
+        assert logs[-2].level == 4 and "link_lost: safe state" in logs[-2].message  # type: ignore[attr-defined]
+        # the joints' frames at 50 Hz of device time (0.3 s); the drawing once (it is
+        # sent again each second of device time)
+        assert 14 <= seen["/tf"] <= 16 and seen["/scene"] == 1
+        frames = {t.child_frame_id for t in decoded["/tf"][0].transforms}  # type: ignore[attr-defined]
+        assert {"finger/base", "finger/MCP", "finger/PIP", "finger/tip",
+                "target/finger/tip"} <= frames
+        assert {t.child_frame_id for t in decoded["/tf"][1].transforms} == {  # type: ignore[attr-defined]
+            f"{prefix}finger/{joint}" for joint in ("MCP", "PIP")
+            for prefix in ("", "target/", "proxy/")[:3 if name == "operational_space" else 2]}
+        entities = {e.id for e in decoded["/scene"][0].entities}  # type: ignore[attr-defined]
+        poses = ("", "target/", "proxy/")[:3 if name == "operational_space" else 2]
+        assert entities == {f"{p}finger/{j}" for p in poses for j in ("MCP", "PIP")}
 
 
 def test_the_header_names_the_version_the_metadata_the_device_and_export_the_units(
         tmp_path: Path) -> None:
-    """Failed first: the MCAP header's library was "qprender" with no version, the device's
+    """Failed first: the MCAP header's library was "qprender" with no version (it names
+    foxglove-sdk now, qprender's version is in the metadata), the device's
     name was not in the metadata, and the exported Parquet had neither units nor
     provenance."""
     from mcap.reader import make_reader
@@ -352,7 +383,9 @@ def test_the_header_names_the_version_the_metadata_the_device_and_export_the_uni
     assert runner.invoke(app, ["run", "--duration", "0.05", "--log", str(log)]).exit_code == 0
     with log.open("rb") as f:
         reader = make_reader(f)
-        assert reader.get_header().library == f"qprender {qr.__version__}"
+        assert reader.get_header().library.startswith("foxglove-sdk")  # the writer's
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["qprender"]["version"] == qr.__version__
         device = next(m for m in reader.iter_metadata() if m.name == "device")
     assert device.metadata["name"] == DEVICE.name
     out = tmp_path / "run.parquet"

@@ -35,6 +35,7 @@ from ..stiffness import identification
 from .assembly import build_controller, build_device
 from .bus_options import BusOptions
 from .config import Run, load_config
+from .live import LiveView
 from .log import RunLog
 from .schemas.base import MAX_SECONDS
 
@@ -119,6 +120,7 @@ class OpenRun:
         log: the MCAP log being written (``None``: none).
         pace: the loop is paced at the control rate (always on hardware).
         stack: closes the device (sending its final zero-force frame).
+        live: the live view serving the run's channels (``None``: none).
     """
 
     config: Run
@@ -129,12 +131,13 @@ class OpenRun:
     log: RunLog | None
     pace: bool
     stack: ExitStack
+    live: LiveView | None = None
 
 
 def open_run(config: ConfigLike | None = None, duration: float | None = None,
              seed: int | None = 0, log: str | os.PathLike[str] | None = None, *,
              realtime: bool | None = None, records: bool = False,
-             force: bool = False) -> OpenRun:
+             force: bool = False, live: int | None = None) -> OpenRun:
     """Load ``config``, open its device and assemble its loop, checking every input before
     the device is opened (see `run()` for the arguments).
 
@@ -152,6 +155,8 @@ def open_run(config: ConfigLike | None = None, duration: float | None = None,
         cfg.duration = duration
     log_path = None if log is None else outputs.output_file(Path(log), "log", force)
     stack = ExitStack()
+    run_log: RunLog | None = None
+    view: LiveView | None = None
     try:
         device, sim = build_device(cfg, seed, stack)
         controller = build_controller(cfg, device, sim)
@@ -169,15 +174,23 @@ def open_run(config: ConfigLike | None = None, duration: float | None = None,
             "file": str(cfg.path), "config": cfg.spec.model_dump(mode="json"),
             "duration": cfg.duration, "seed": None if sim is None else sim.seed,
             **provenance(cfg, device)}, device_description=cfg.device.path,
-            device_name=cfg.device.name,
+            device_name=cfg.device.name, chains=cfg.device.kinematics.chains(),
             message_database=(None if cfg.dbc is None else
                               (cfg.dbc, message_database(cfg, device))))
+        if live is not None:  # the run's channels, served until the listeners stop
+            view = LiveView(cfg.device.kinematics.chains(), live)
+            controller.add_listener(view.channels)
     except BaseException:  # before the first period: nothing was commanded
         stack.close()
+        if view is not None:
+            view.stop()
+        if run_log is not None:  # it holds no step: nothing to keep
+            run_log.close()
+            run_log.path.unlink(missing_ok=True)
         raise
     if run_log is not None:
         controller.add_listener(run_log)  # every step and event, as it happens
-    return OpenRun(cfg, device, sim, controller, summary, run_log, pace, stack)
+    return OpenRun(cfg, device, sim, controller, summary, run_log, pace, stack, view)
 
 
 @dataclass(frozen=True)

@@ -1,20 +1,16 @@
-"""Run logs in MCAP with JSON-schema channels (the Foxglove convention), and reading them back.
+"""Run logs in MCAP, and reading them back.
 
-Channels: ``/control`` (one message per control step: t, x, x_d, `x*`, γ_d, `γ*`, γ_r, `τ_a*`,
-τ_a sensed, the command, status, mode, faults), ``/solver`` (solver, status, iterations,
-build and solve time), ``/safety`` (every safety event with its cause) and ``/device``
-(what the device did outside the steps: the handshake, the final disable frame). Every
-message carries the measurement's time ``t`` and the host's monotonic clock ``host_t``.
-
-Times. A message's *log time* is the wall-clock time at which the log was opened plus the
-measurement's time since the first message (so a viewer such as Foxglove shows the run's
-real date and plays it back on the device's clock), made strictly increasing in write
-order: a log reads back in step order whatever the device's clock did. Its *publish time*
-is the measurement's own time ``t``.
+`RunLog` writes the run's channels ([`qprender.app.channels`][qprender.app.channels]:
+``/control``, ``/solver``, ``/safety``, ``/device`` as JSON with their JSON schemas;
+``/log``, ``/tf``, ``/scene`` in Foxglove's well-known schemas) with foxglove-sdk's MCAP
+writer. A message's log time (and its publish time, which the SDK makes the same) is the
+run's date plus the measurement's time ``t`` since the first message; ``t`` itself is in
+every JSON message.
 
 Metadata: ``config`` (the resolved configuration as JSON under ``resolved_json``, and its
-SHA-256), ``qprender`` (the version) and ``device`` (the description file's path, SHA-256
-and full text).
+SHA-256), ``qprender`` (the version: the MCAP header's ``library`` names the SDK that
+wrote the file) and ``device`` (the description file's path, SHA-256, full text and the
+device's name).
 
 The writer flushes (finishes the chunk and flushes the file) at least every
 ``flush_interval`` seconds of wall time, so a crash loses at most that much. A log whose run
@@ -27,8 +23,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
-import re
 import struct
 import time
 from dataclasses import dataclass, field
@@ -36,190 +30,137 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import foxglove
 import numpy as np
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
 from .. import __version__
 from ..can.protocol import DatabaseIdentity
-from ..control.controller import StepRecord
-from ..control.listener import Listener, LoopEvent
-from ..control.safety import SafetyEvent
-from ..device import DeviceEvent
 from ..errors import LogFormatError as LogFormatError  # defined in the one hierarchy, used here
 from ..errors import LogWriteError
+from ..kinematics import FingerChain
 from ..outputs import atomic_path
+from .channels import SCHEMAS, RunChannels, control_fields, fields
 
-#: a vector; a non-finite entry is null (JSON has no NaN or infinity)
-_VEC = {"type": "array", "items": {"type": ["number", "null"]}}
-#: a vector of the renderer's, null when the step did not render (a fault before it)
-_RENDERED = {"type": ["array", "null"], "items": {"type": ["number", "null"]}}
-#: the time base of the measurements, a device's own: the simulated time, or the host's
-#: monotonic clock for a CAN device; null when there was none (a lost link)
-_DEVICE_T = {"type": ["number", "null"],
-             "description": "the device's time base [s] (simulated time, or the host's "
-                            "monotonic clock on CAN)"}
-
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "/control": {
-        "title": "qprender.ControlStep",
-        "type": "object",
-        "properties": {
-            "t": {**_DEVICE_T, "description": "the measurement's time, on the device's time "
-                                              "base [s]"},
-            "host_t": {"type": ["number", "null"], "description": "host monotonic clock [s]"},
-            "x": {**_VEC, "description": "finger pose [rad]"},
-            "x_d": {**_VEC, "description": "desired pose [rad]"},
-            "x_star": {**_RENDERED, "description": "proxy pose [rad] (OperationalSpace; "
-                                                   "null for the other strategies)"},
-            "gamma_d": {**_RENDERED, "description": "desired torque [N·m]"},
-            "z": {**_RENDERED,
-                  "description": "the strategy's decision variable (γ* for ForceSpace)"},
-            "gamma_r": {**_RENDERED, "description": "rendered torque J⁻ᵀ[τ_a; 0] [N·m]"},
-            "gamma_star": {**_RENDERED, "description": "the strategy's proxy torque γ* [N·m] "
-                                                       "(null for ActuatorSpace, Naive)"},
-            "tau_a_star": {**_RENDERED, "description": "renderer's actuator force [N]"},
-            "tau_a_sensed": {**_VEC, "description": "actuator force sensor [N]"},
-            "q_a": {**_VEC, "description": "actuator stroke sensor [m]"},
-            "force": {**_VEC, "description": "force set-point after the safety filter [N]"},
-            "command": {**_VEC, "description": "value sent: a force, or a geared actuator's PWM "
-                                               "duty [N or duty]"},
-            "enable": {"type": "boolean"},
-            "status": {"type": ["string", "null"], "description": "renderer status"},
-            "mode": {"type": "string", "description": "safety filter mode"},
-            "faults": {"type": "array", "items": {"type": "string"}},
-            "detail": {"type": "string", "description": "the error a fault came from"},
-        },
-    },
-    "/solver": {
-        "title": "qprender.SolverStep",
-        "type": "object",
-        "properties": {
-            "t": _DEVICE_T, "solver": {"type": "string"},
-            "status": {"type": "string"}, "iterations": {"type": ["integer", "null"]},
-            "build_time_us": {"type": "number"}, "solve_time_us": {"type": "number"},
-            "compute_time_us": {"type": "number", "description": "the whole control step"},
-        },
-    },
-    "/safety": {
-        "title": "qprender.SafetyEvent",
-        "type": "object",
-        "properties": {"t": _DEVICE_T, "host_t": {"type": ["number", "null"]},
-                       "fault": {"type": "string"}, "action": {"type": "string"},
-                       "detail": {"type": "string"}},
-    },
-    "/device": {
-        "title": "qprender.DeviceEvent",
-        "type": "object",
-        "properties": {"t": _DEVICE_T,
-                       "what": {"type": "string"},
-                       "fault": {"type": "boolean",
-                                 "description": "something went wrong (reported by run)"}},
-    },
-}
+__all__ = ["SCHEMAS", "LogData", "LogFormatError", "RunLog", "control_fields", "fields",
+           "read_log", "recover"]
 
 
-def control_fields() -> dict[str, tuple[str, str]]:
-    """Each ``/control`` field's (description, unit) from the log's schema: the unit is
-    the description's last bracket (``"finger pose [rad]"`` → ``"rad"``), "" when it has
-    none."""
-    out: dict[str, tuple[str, str]] = {}
-    for key, spec in SCHEMAS["/control"]["properties"].items():
-        text = str(spec.get("description", ""))
-        unit = re.findall(r"\[([^\]]*)\]", text)
-        out[key] = (text, unit[-1] if unit else "")
-    return out
+class _File:
+    """The log's file as foxglove-sdk's writer sees it: the first write that failed is kept
+    (the SDK would only print it) and raised again, which stops the writer."""
+
+    def __init__(self, path: Path) -> None:
+        self._f: IO[bytes] = path.open("wb")
+        self.error: OSError | None = None
+
+    def _failed(self, exc: OSError) -> OSError:
+        self.error = self.error or exc
+        return exc
+
+    def write(self, data: bytes | bytearray) -> int:
+        try:
+            return self._f.write(data)
+        except OSError as exc:  # a full disk
+            raise self._failed(exc) from None
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        try:
+            return self._f.seek(offset, whence)  # flushes the file's buffer first
+        except OSError as exc:
+            raise self._failed(exc) from None
+
+    def flush(self) -> None:
+        try:
+            self._f.flush()
+        except OSError as exc:
+            raise self._failed(exc) from None
+
+    def close(self) -> None:
+        try:
+            self._f.close()
+        except OSError as exc:  # the last buffered bytes could not be written
+            self._failed(exc)
 
 
-def _num(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
-
-
-def _vec(a: Any) -> list[float | None] | None:
-    if a is None:
-        return None
-    return [float(v) if math.isfinite(float(v)) else None for v in np.ravel(a)]
-
-
-class RunLog(Listener):
-    """Writes one run to an MCAP file. Use as a context manager, or call `close()`; as
-    a controller's listener ([`StepListener`][qprender.control.listener.StepListener]) it logs every
-    step and event it is handed and closes when the listeners are stopped.
+class RunLog(RunChannels):
+    """Writes one run to an MCAP file (foxglove-sdk's writer, on the run's channels: see
+    [`qprender.app.channels`][qprender.app.channels]). Use as a context manager, or call
+    `close()`; as a controller's listener
+    ([`StepListener`][qprender.control.listener.StepListener]) it logs every step and event it
+    is handed and closes when the listeners are stopped. A live view
+    ([`LiveView`][qprender.app.live.LiveView]) may serve the same channels.
 
     Args:
-        path: the .mcap file (its folder is created).
+        path: the .mcap file (its folder is created; an existing file is replaced).
         config: the resolved configuration (stored as JSON metadata with its SHA-256).
         flush_interval: largest wall time between flushes [s].
         device_description: the device description file, stored whole as metadata.
         device_name: the device's name (its description's ``name``), in the same metadata.
         message_database: the CAN message database's path and identity (metadata ``dbc``:
             its SHA-256, VERSION and the two CRC-32 the handshake compares).
+        chains: the device's fingers, drawn on ``/tf`` and ``/scene``
+            (`Kinematics.chains()`).
     """
 
     def __init__(self, path: str | Path, config: dict[str, Any],
                  flush_interval: float = 0.25,
                  device_description: str | Path | None = None,
                  message_database: tuple[Path, DatabaseIdentity | None] | None = None,
-                 device_name: str | None = None) -> None:
+                 device_name: str | None = None,
+                 chains: tuple[FingerChain, ...] = ()) -> None:
+        super().__init__(chains)
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = self.path.open("wb")
-        self._writer = Writer(self._file)
-        self._writer.start(profile="", library=f"qprender {__version__}")
-        self._channels: dict[str, int] = {}
-        for topic, schema in SCHEMAS.items():
-            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
-                                               data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+        self._file = _File(self.path)
+        # LZ4: a flush (in the control thread, every flush_interval) finishes its chunk in
+        # about a tenth of zstd's time, for files about 1.5× larger
+        self._writer = foxglove.open_mcap(self._file, context=self.context,
+                                          writer_options=MCAPWriteOptions(
+                                              compression=MCAPCompression.Lz4))
         text = json.dumps(config, sort_keys=True, default=str)
         self.config_hash = hashlib.sha256(text.encode()).hexdigest()
-        self._writer.add_metadata("config", {"resolved_json": text, "sha256": self.config_hash})
-        self._writer.add_metadata("qprender", {"version": __version__})
+        self._metadata("config", {"resolved_json": text, "sha256": self.config_hash})
+        self._metadata("qprender", {"version": __version__})
         if device_description is not None:
             raw = Path(device_description).read_bytes()
-            self._writer.add_metadata("device", {
+            self._metadata("device", {
                 "path": str(device_description), "sha256": hashlib.sha256(raw).hexdigest(),
                 "description": raw.decode("utf-8", errors="replace"),
                 **({} if device_name is None else {"name": device_name})})
         dbc, identity = message_database or (None, None)
         if identity is not None:
-            self._writer.add_metadata("dbc", {
+            self._metadata("dbc", {
                 "path": str(dbc), "sha256": identity.sha256, "version": identity.version,
                 "version_crc32": f"{identity.version_hash:08x}",
                 "layout_crc32": f"{identity.layout_hash:08x}"})
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
-        self._seq = 0
-        self._origin = time.time_ns()  # the wall-clock date of the run's first message
-        self._t0: float | None = None  # the first message's measurement time
-        self._stamp = 0
         self._closed = False
         #: why the log stopped being written ("" while it is written)
         self.error = ""
 
-    def _add(self, topic: str, t: float, payload: dict[str, Any]) -> None:
-        # log time: the opening's wall clock + the device time since the first message,
-        # strictly increasing in write order (a clock that jumps back, or a NaN time, cannot
-        # reorder the log); publish time: the measurement's own time
-        finite = math.isfinite(t)
-        if self._t0 is None and finite:
-            self._t0 = t
-        offset = round((t - self._t0) * 1e9) if finite and self._t0 is not None else 0
-        self._stamp = max(self._stamp + 1, self._origin + offset)
-        published = max(round(t * 1e9), 0) if finite else 0
-        if self.error:
-            return  # it failed before: nothing more is written
+    def _metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record; a failed write is kept for the first message to raise."""
+        with contextlib.suppress(RuntimeError):  # the SDK's error: the file's is kept
+            self._writer.write_metadata(name, data)
+
+    def _open(self) -> bool:
+        return not self.error  # it failed before: nothing more is written
+
+    def _published(self) -> None:
+        now = time.monotonic()
         try:
-            self._writer.add_message(self._channels[topic], self._stamp,
-                                     json.dumps(payload).encode(), published, self._seq)
-            self._seq += 1
-            now = time.monotonic()
             if now - self._last_flush >= self.flush_interval:
                 self._writer.flush()
                 self._last_flush = now
-        except (OSError, ValueError) as exc:  # a full disk, a closed file
-            self._failed(exc)
+        except RuntimeError:  # the SDK's error for a write that failed: the file's is kept
+            pass
+        if self._file.error is not None:
+            self._failed(self._file.error)
 
     def _failed(self, exc: BaseException) -> None:
         self.error = f"{type(exc).__name__}: {exc}"
@@ -235,54 +176,11 @@ class RunLog(Listener):
             return "the file was removed while the run wrote it (its folder is gone)"
         return ""
 
-    def step(self, r: StepRecord) -> None:
-        """Log one control step (and its solver timing)."""
-        p = r.proxy
-        self._add("/control", r.t, {
-            "t": _num(r.t), "x": _vec(r.x), "x_d": _vec(r.x_d),
-            "x_star": _vec(None if p is None else p.x), "gamma_d": _vec(None if p is None else
-                                                                       p.gamma_d),
-            "z": _vec(None if p is None else p.z),
-            "gamma_r": _vec(None if p is None else p.gamma_r),
-            "gamma_star": _vec(None if p is None else p.gamma_star),
-            "tau_a_star": _vec(None if p is None else p.tau_a),
-            "tau_a_sensed": _vec(r.tau_sensed), "q_a": _vec(r.q_a), "force": _vec(r.force),
-            "command": _vec(r.command.value), "enable": bool(r.command.enable),
-            "status": None if p is None else p.status.value, "mode": r.mode.value,
-            "faults": sorted(f.value for f in r.faults), "detail": r.detail,
-            "host_t": _num(r.host_t),
-        })
-        if p is not None:
-            self._add("/solver", r.t, {
-                "t": _num(r.t), "solver": p.solver, "status": p.status.value,
-                "iterations": p.iterations, "build_time_us": p.build_time * 1e6,
-                "solve_time_us": p.solve_time * 1e6, "compute_time_us": r.compute_time * 1e6,
-            })
-
-    def on_step(self, record: StepRecord) -> None:
-        """The listener interface: `step()`."""
-        self.step(record)
-
-    def on_event(self, event: LoopEvent) -> None:
-        """The listener interface: `event()` or `device_event()`."""
-        if isinstance(event, SafetyEvent):
-            self.event(event)
-        else:
-            self.device_event(event)
-
     def stop(self) -> None:
-        """The listener interface: `close()`."""
+        """The listener interface: `close()` (and what else waits for the end: a live
+        view)."""
         self.close()
-
-    def event(self, e: SafetyEvent) -> None:
-        """Log one safety event."""
-        self._add("/safety", e.t, {"t": _num(e.t), "host_t": _num(e.host_t),
-                                   "fault": e.fault.value,
-                                   "action": e.action, "detail": e.detail})
-
-    def device_event(self, e: DeviceEvent) -> None:
-        """Log what the device did outside the steps (the handshake, the final frame)."""
-        self._add("/device", e.t, {"t": _num(e.t), "what": e.what, "fault": e.fault})
+        super().stop()
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent, never raises: a failure is
@@ -291,15 +189,14 @@ class RunLog(Listener):
             return
         self._closed = True
         try:
-            if not self.error:
-                self._writer.finish()
-        except (OSError, ValueError) as exc:
-            self.error = f"{type(exc).__name__}: {exc}"
+            self._writer.close()
+        except RuntimeError as exc:
+            self.error = self.error or f"{type(exc).__name__}: {exc}"
         finally:
-            try:
-                self._file.close()
-            except OSError as exc:  # the last buffered bytes could not be written
-                self.error = self.error or f"{type(exc).__name__}: {exc}"
+            self._file.close()
+            failure = self._file.error
+            if failure is not None and not self.error:
+                self.error = f"{type(failure).__name__}: {failure}"
 
     def __enter__(self) -> RunLog:
         return self
@@ -330,15 +227,24 @@ class LogData:
     def steps(self) -> int:
         return len(self.control.get("t", []))
 
+    def channel(self, topic: str) -> dict[str, np.ndarray]:
+        """One JSON channel's messages as one array per field (``"/control"``,
+        ``"/solver"``, ``"/safety"``, ``"/device"``)."""
+        if topic not in SCHEMAS:
+            raise KeyError(f"{topic}: not a channel of the log (its channels: "
+                           f"{', '.join(SCHEMAS)})")
+        return {"/control": self.control, "/solver": self.solver}.get(topic) \
+            or _stack(self.safety if topic == "/safety" else self.device, topic)
 
-def _stack(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+
+def _stack(rows: list[dict[str, Any]], topic: str = "/control") -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     if not rows:
         return out
     for key in rows[0]:
         values = [row[key] for row in rows]
         first = next((v for v in values if v is not None), None)
-        kind = SCHEMAS["/control"]["properties"].get(key, {}).get("type")
+        kind = SCHEMAS[topic]["properties"].get(key, {}).get("type")
         if first is None and "array" in (kind if isinstance(kind, list) else [kind]):
             out[key] = np.full((len(values), 0), np.nan)  # a vector that is never present
         elif isinstance(first, list) and any(isinstance(e, str) for v in values if v
@@ -406,8 +312,8 @@ def read_log(path: str | Path) -> LogData:
         except _CUT:
             truncated = True  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
-    return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"]), rows["/safety"],
-                   rows["/device"], version, truncated, device, dbc)
+    return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"], "/solver"),
+                   rows["/safety"], rows["/device"], version, truncated, device, dbc)
 
 
 def recover(source: str | Path, target: str | Path) -> int:

@@ -9,6 +9,7 @@ input joints, actuated first (a linear stroke [m] or an angle [rad]), then passi
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,6 +20,27 @@ from ..state import RenderState
 
 if TYPE_CHECKING:
     from .surrogate_finger import FingerLayout
+
+
+@dataclass(frozen=True)
+class FingerChain:
+    """A finger drawn as a planar serial chain (for a viewer's 3D scene, not for control):
+    its joints in order from the palm, each turning the links after it about the chain's
+    axis by its angle in x, each followed by a link.
+
+    Attributes:
+        name: the finger's name (a frame's prefix: ``"finger"``, ``"finger2"``).
+        joints: each joint's index in x, from the palm out.
+        names: each joint's human name (``"MCP"``, ``"PIP"``).
+        lengths: the link after each joint [m] (the last ends at the fingertip).
+        offset: the chain's base across the hand [m] (fingers side by side).
+    """
+
+    name: str
+    joints: tuple[int, ...]
+    names: tuple[str, ...]
+    lengths: tuple[float, ...]
+    offset: float = 0.0
 
 
 class Kinematics(ABC):
@@ -77,6 +99,11 @@ class Kinematics(ABC):
         Raises:
             KinematicsError: no converged solution, or x outside the workspace.
         """
+
+    def chains(self) -> tuple[FingerChain, ...]:
+        """The device's fingers as planar chains, for drawing; ``()`` (the default) when the
+        model has none to give (a viewer then shows no finger)."""
+        return ()
 
     #: Number of pressure pads (FSRs) the device has; `pad_forces()` returns that many.
     pads: int = 0

@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike
 
 from ..arrays import FloatArray
 from ..errors import ConfigurationError
-from .base import Kinematics
+from .base import FingerChain, Kinematics
 from .surrogate_finger import FingerLayout, FingerRows, SurrogateFinger
 
 
@@ -57,6 +57,20 @@ class Hand(Kinematics):
     @property
     def n(self) -> int:
         return self._n
+
+    #: The spacing of the fingers' bases across the hand, for drawing [m].
+    FINGER_SPACING = 0.02
+
+    def chains(self) -> tuple[FingerChain, ...]:
+        """Each finger's chains, side by side (`FINGER_SPACING` apart), named
+        ``finger0``, ``finger1``, … with their joints' indices in the hand's x."""
+        out: list[FingerChain] = []
+        for i, (finger, idx) in enumerate(zip(self.fingers, self._x_idx, strict=True)):
+            for chain in finger.chains():
+                out.append(FingerChain(f"finger{i}", tuple(int(idx[j]) for j in chain.joints),
+                                       chain.names, chain.lengths,
+                                       i * self.FINGER_SPACING + chain.offset))
+        return tuple(out)
 
     @property
     def m(self) -> int:

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..arrays import FloatArray
 from ..errors import KinematicsError
-from .base import Kinematics
+from .base import FingerChain, Kinematics
 
 _MM = 1e-3  # m per mm
 
@@ -260,6 +260,11 @@ class SurrogateFinger(Kinematics):
     @property
     def m(self) -> int:
         return 1
+
+    def chains(self) -> tuple[FingerChain, ...]:
+        """The proximal (L1) and middle (L2) phalanges from the MCP and PIP joints."""
+        g = self.geometry
+        return (FingerChain("finger", (0, 1), ("MCP", "PIP"), (g.L1, g.L2)),)
 
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
         """Newton on x from the warm start (``x_guess``, else the last solution); when it

@@ -35,6 +35,10 @@ def bench(
              "index_finger/study): each condition's trials as one batch beside the trial "
              "engine on its first subject, then the whole study on the batch engine")] = None,
     jobs: Annotated[int, typer.Option(help="processes for --study")] = 2,
+    live: Annotated[float | None, typer.Option(
+        help="instead: the live view's cost, this many real seconds per way and round: "
+             "the default run paced at 500 Hz with no log, the log, and the log with the "
+             "live view and a Foxglove client")] = None,
     force: Force = False,
 ) -> None:
     """Time Renderer.step for every strategy × solver × problem × constraints, check every
@@ -44,10 +48,13 @@ def bench(
 
     from ...resources import benchmark_module
 
-    if sum(x is not None for x in (soak, bench_soak, study)) > 1:
-        raise fail(2, "--soak, --bench-soak and --study: choose one")
+    if sum(x is not None for x in (soak, bench_soak, study, live)) > 1:
+        raise fail(2, "--soak, --bench-soak, --study and --live: choose one")
     if study is not None:
         _study_bench(study, jobs, out, force)
+        return
+    if live is not None:
+        _live_bench(live, out, force)
         return
     for option, seconds, module in (("--soak", soak, "soak"),
                                     ("--bench-soak", bench_soak, "bench_soak")):
@@ -178,6 +185,32 @@ def _pacing_table(rows: list[Any], ratio: float | None) -> Table:
                       f"{r.lateness_max_us:.0f}", f"{r.compute_p99_us:.0f}")
     return table
 
+
+
+def _live_bench(seconds: float, out: Path, force: bool) -> None:
+    """``qprender bench --live``: benchmarks/live.py's rows, printed and written."""
+    from dataclasses import asdict
+
+    from ...resources import benchmark_module
+
+    if not seconds > 0:
+        raise fail(2, f"--live: must be > 0 s (got {seconds})")
+    output_folder(out, "--out", ("live.json", "live.csv"), force)
+    bench_live: Any = benchmark_module("live")
+    with console.status("the default run three ways, two rounds"):
+        rows = bench_live.bench_live(seconds)
+    table = Table(title="the live view's cost, paced at 500 Hz [µs]", box=box.SIMPLE_HEAD)
+    for col in ("way", "steps", "step p50", "step p99", "listeners p50", "listeners p99",
+                "lateness p99", "misses", "received"):
+        table.add_column(col, justify="left" if col == "way" else "right")
+    for r in rows:
+        table.add_row(r.way, str(r.steps), f"{r.step_median_us:.0f}", f"{r.step_p99_us:.0f}",
+                      f"{r.listeners_median_us:.0f}", f"{r.listeners_p99_us:.0f}",
+                      f"{r.lateness_p99_us:.0f}", str(r.deadline_misses), str(r.received))
+    console.print(table)
+    write_text(out / "live.json", bench_live.to_json(rows))
+    write_csv(out / "live.csv", [asdict(r) for r in rows])
+    console.print(f"wrote {out}/live.json, live.csv", highlight=False)
 
 
 def _study_bench(config: str, jobs: int, out: Path, force: bool) -> None:

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 
 from ...outputs import atomic_path
-from ..log import LogData, LogFormatError, control_fields, read_log
+from ..log import SCHEMAS, LogData, LogFormatError, fields, read_log
 from ..log import recover as recover_log
 from .common import Force, app, console, errors, fail, output_file, output_folder
 
@@ -31,15 +31,26 @@ def plot(
         console.print(f"wrote {path}", highlight=False)
 
 
+#: The channels `export` writes: every JSON channel of the log (``/log``, ``/tf`` and
+#: ``/scene`` are views of the same events and poses, for Foxglove).
+CHANNELS = tuple(topic.lstrip("/") for topic in SCHEMAS)
+
+
 @app.command()
 def export(
     log: Annotated[Path, typer.Argument(help="an MCAP log of qprender run")],
-    csv: Annotated[Path | None, typer.Option(help="write the control steps as CSV")] = None,
-    parquet: Annotated[Path | None, typer.Option(help="write them as Parquet (needs "
-                                                      "pyarrow)")] = None,
+    csv: Annotated[Path | None, typer.Option(
+        help="write the control steps as CSV (with --all: a folder, one CSV per "
+             "channel)")] = None,
+    parquet: Annotated[Path | None, typer.Option(
+        help="write them as Parquet, with units and the run's metadata (needs pyarrow; "
+             "with --all: a folder)")] = None,
+    every: Annotated[bool, typer.Option(
+        "--all", help=f"every channel ({', '.join(CHANNELS)}), one file each")] = False,
     force: Force = False,
 ) -> None:
-    """Export the control steps of a log as CSV or Parquet (one column per entry)."""
+    """Export a log's control steps (or, with --all, every channel) as CSV or Parquet: one
+    column per entry, vectors as name[i]."""
     if csv is None and parquet is None:
         raise fail(2, "say where: --csv PATH or --parquet PATH")
     if parquet is not None:
@@ -49,23 +60,26 @@ def export(
         except ImportError:
             raise fail(2, "--parquet needs pyarrow: pip install 'qprender[parquet]'") from None
     _exists(log)
-    for option, path in (("--csv", csv), ("--parquet", parquet)):
-        if path is not None:
-            output_file(path, option, force)
+    targets: dict[str, list[tuple[str, Path]]] = {}  # format → (channel, file)
+    for option, path, suffix in (("--csv", csv, ".csv"), ("--parquet", parquet, ".parquet")):
+        if path is None:
+            continue
+        if every:
+            folder = output_folder(path, option, [c + suffix for c in CHANNELS], force)
+            targets[suffix] = [(c, folder / (c + suffix)) for c in CHANNELS]
+        else:
+            targets[suffix] = [("control", output_file(path, option, force))]
     data = _read(log)
-    header, table = _columns(data)
-    if csv is not None:
-        import csv as csv_module
-
-        with atomic_path(csv) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
-            writer = csv_module.writer(f)
-            writer.writerow(header)
-            writer.writerows(zip(*table, strict=True))
-        console.print(f"wrote {csv} ({data.steps} rows)", highlight=False)
-    if parquet is not None:
-        with atomic_path(parquet) as tmp:
-            pq.write_table(_parquet_table(pa, log, data, header, table), tmp)
-        console.print(f"wrote {parquet} ({data.steps} rows)", highlight=False)
+    for suffix, files in targets.items():
+        for channel, path in files:
+            header, table = _columns(data.channel("/" + channel), "/" + channel)
+            rows = len(table[0]) if table else 0
+            if suffix == ".csv":
+                _write_csv(path, header, table)
+            else:
+                with atomic_path(path) as tmp:
+                    pq.write_table(_parquet_table(pa, log, data, channel, header, table), tmp)
+            console.print(f"wrote {path} ({rows} rows)", highlight=False)
 
 
 @app.command()
@@ -99,30 +113,43 @@ def recover(
     console.print(f"wrote {target} ({copied} messages)", highlight=False)
 
 
-def _parquet_table(pa: Any, log: Path, data: LogData, header: list[str],
+def _write_csv(path: Path, header: list[str], table: list[list[Any]]) -> None:
+    import csv
+
+    with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(zip(*table, strict=True))
+
+
+def _parquet_table(pa: Any, log: Path, data: LogData, channel: str, header: list[str],
                    table: list[list[Any]]) -> Any:
-    """The columns as an Arrow table whose fields carry their unit and description (from
-    the log's schema) and whose metadata say where they came from: the log, qprender's
-    version, the configuration's SHA-256 and the device's name."""
-    fields = control_fields()
+    """A channel's columns as an Arrow table whose fields carry their unit and description
+    (from the log's schema) and whose metadata say where they came from: the log, the
+    channel, qprender's version, the configuration's SHA-256 and the device's name."""
+    described = fields("/" + channel)
     columns = []
     for name, values in zip(header, table, strict=True):
-        description, unit = fields.get(name.split("[")[0], ("", ""))
+        description, unit = described.get(name.split("[")[0], ("", ""))
         column = pa.array(values)
         columns.append(pa.field(name, column.type, metadata={
             "unit": unit, "description": description}))
     metadata = {"source": str(log), "qprender": data.version,
                 "config_sha256": data.config.get("sha256", ""),
-                "device": data.description.get("name", ""), "channel": "/control"}
+                "device": data.description.get("name", ""), "channel": "/" + channel}
     return pa.Table.from_arrays([pa.array(v) for v in table],
                                 schema=pa.schema(columns, metadata=metadata))
 
 
-def _columns(data: LogData) -> tuple[list[str], list[list[Any]]]:
-    """Flat columns of the control channel: vectors become name[i]."""
+def _columns(channel: dict[str, Any], topic: str) -> tuple[list[str], list[list[Any]]]:
+    """Flat columns of a channel: vectors become name[i]; a channel without messages, its
+    schema's fields with no rows."""
+    if not channel:
+        names = list(SCHEMAS[topic]["properties"])
+        return names, [[] for _ in names]
     header: list[str] = []
     table: list[list[Any]] = []
-    for key, values in data.control.items():
+    for key, values in channel.items():
         if values.ndim == 2:
             for i in range(values.shape[1]):
                 header.append(f"{key}[{i}]")

@@ -33,6 +33,8 @@ from ...solvers import available_solvers
 from ...yamlio import ConfigFileError, is_study, read_yaml
 from .. import entry
 from ..config import Run
+from ..layout import LAYOUT_FILE
+from ..live import DEFAULT_PORT, LiveViewError
 from ..log import RunLog
 from ..schemas import REGISTRIES
 from .common import (
@@ -114,6 +116,10 @@ def run(
     force: Annotated[bool, typer.Option("--force", help="overwrite the --log (and "
                                                          "--can-log) file if it "
                                                          "exists")] = False,
+    live: Annotated[bool, typer.Option(
+        "--live", help="serve the run live to Foxglove (WebSocket, 127.0.0.1)")] = False,
+    port: Annotated[int, typer.Option(help="the live view's port (0: any free one)")]
+        = DEFAULT_PORT,
     interface: Interface = None,
     channel: Channel = None,
     bitrate: Bitrate = None,
@@ -122,6 +128,8 @@ def run(
     can_log: CanLog = None,
 ) -> None:
     """Run the control loop of a configuration, log it, and print a summary."""
+    if not 0 <= port <= 65535:
+        raise fail(2, f"--port: must be 0-65535 (got {port})")
     cfg = load_run(config, bus_options(interface, channel, bitrate, bus_kwargs,
                                        python_can_config, can_log))
     checked_can_log(cfg, can_log is not None, force)
@@ -129,9 +137,12 @@ def run(
     log_path = None if no_log else output_file(log or _default_log(cfg), "--log", force)
     try:
         opened = entry.open_run(cfg, duration, seed, log_path, realtime=realtime,
-                                force=True)  # --log was checked with --force above
+                                force=True,  # --log was checked with --force above
+                                live=port if live else None)
     except CalibrationError as exc:
         raise fail(2, str(exc)) from None
+    except LiveViewError as exc:
+        raise fail(2, f"--port: {exc}") from None
     except ValueError as exc:  # realtime: the only one left after the checks above
         raise fail(2, f"--{exc}") from None
     except QPRenderError as exc:
@@ -143,6 +154,10 @@ def run(
                   f"{cfg.device.name}, {cfg.spec.scenario.name}, solver {cfg.solver}, "
                   f"{cfg.duration:g} s at {1 / cfg.dt:g} Hz"
                   f"{' (real time)' if pace else ' (simulated clock)'}", highlight=False)
+    if opened.live is not None:
+        console.print(f"live: {opened.live.url} (Foxglove: Open connection → Foxglove "
+                      f"WebSocket; layout: {LAYOUT_FILE} in the repository, or python -m "
+                      "qprender.app.layout FILE)", highlight=False)
     signals = StopSignals(late="ignore")  # after the loop: only the report is left
     try:
         with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
