@@ -80,15 +80,98 @@ def test_bench_plot_draws_points_on_one_log_axis_and_names_the_machine(
     _inside(fig)
 
 
+def _readable(fig: Figure, path: Path, largest: tuple[int, int] = (2000, 2000)) -> None:
+    """The saved PNG is no larger than ``largest`` pixels (width, height), and no text
+    of the figure is smaller than the style's minimum (read from the artists)."""
+    from matplotlib.image import imread
+
+    from qprender.app.style import MIN_FONT_PT, small_texts
+
+    height, width = imread(path).shape[:2]
+    assert width <= largest[0] and height <= largest[1], (path.name, width, height)
+    assert not small_texts(fig), (path.name, MIN_FONT_PT, small_texts(fig)[:5])
+
+
 def test_the_run_plots_say_what_they_draw(saved: dict[str, Figure], tmp_path: Path) -> None:
+    """Failed first (issue 27): a 10-panel strip named joint 0…9 for the hand, 15 series
+    under one legend, γ* hidden under γ_r, no title naming the run, a linear step-time
+    axis without the control period, 8 pt legends."""
     log = tmp_path / "run.mcap"
     runner = CliRunner()
-    assert runner.invoke(app, ["run", "--duration", "0.3", "--log", str(log)]).exit_code == 0
+    assert runner.invoke(app, ["run", "--duration", "1.3", "--log", str(log)]).exit_code == 0
     assert runner.invoke(app, ["plot", str(log), "--out", str(tmp_path)]).exit_code == 0
     title = saved["energy.png"].axes[0].get_title()
     assert "user put in" not in title and "delivered" in title
-    for fig in saved.values():
+    for name, fig in saved.items():
         _inside(fig)
+        _readable(fig, tmp_path / name)
+        assert "grasp-force-space.yaml: force_space on daqp" in fig.get_suptitle(), name
+    angles = saved["angles.png"]
+    assert [ax.get_title() for ax in angles.axes] == ["index MCP", "index PIP"]
+    torques = {line.get_label(): line for line in saved["torques.png"].axes[0].get_lines()}
+    star = next(line for label, line in torques.items() if label.startswith("proxy γ*"))
+    assert star.get_marker() == "o" and star.get_zorder() > torques["rendered γ_r"].get_zorder()
+    assert "equals γ_r" in saved["torques.png"].get_suptitle()  # ForceSpace: γ* = γ_r
+    assert any(label.startswith("first contact") for label in torques)
+    steps = saved["step_times.png"].axes[0]
+    assert steps.get_xscale() == "log"
+    assert any(line.get_label() == "control period 1000 µs" for line in steps.get_lines())
+
+
+def test_a_hand_is_plotted_as_a_grid_of_fingers_by_joints(saved: dict[str, Figure],
+                                                          tmp_path: Path) -> None:
+    log = tmp_path / "hand.mcap"
+    config = devices_dir() / "hand" / "configs" / "grasp-force-space.yaml"
+    runner = CliRunner()
+    assert runner.invoke(app, ["run", str(config), "--duration", "0.3", "--log",
+                               str(log)]).exit_code == 0
+    assert runner.invoke(app, ["plot", str(log), "--out", str(tmp_path)]).exit_code == 0
+    angles = saved["angles.png"]
+    assert angles.axes[0].get_subplotspec().get_gridspec().get_geometry() == (5, 2)
+    assert [ax.get_title() for ax in angles.axes[:4]] == [
+        "finger 1 MCP", "finger 1 PIP", "finger 2 MCP", "finger 2 PIP"]
+    actuator = saved["actuator.png"]
+    visible = [ax for ax in actuator.axes if ax.get_visible()]
+    assert len(visible) == 5 and all(len(ax.get_lines()) == 3 for ax in visible)
+    for name, fig in saved.items():
+        _inside(fig)
+        _readable(fig, tmp_path / name)
+
+
+def test_the_headline_figure_draws_every_subject_and_each_paired_difference(
+        saved: dict[str, Figure], tmp_path: Path) -> None:
+    """The study's headline figure from made-up per-subject values: per trajectory, the
+    two error panels hold a dot per subject and condition and one CI per condition; the
+    difference panels a dot per subject and the test's CI, sign-corrected when the test
+    was written the other way round, with its adjusted p; no text under the minimum."""
+    from qprender.app.study import figures
+    from qprender.app.study.metrics import adjust, all_pairs
+
+    rng = np.random.default_rng(1)
+    conditions = ("force_space", "operational_space", "naive")
+    values = {m: {c: (0.5 + 0.1 * k + 0.02 * rng.standard_normal(6)).tolist()
+                  for k, c in enumerate(conditions)} for m in ("torque_error", "pose_error")}
+    tests = {m: adjust(all_pairs(values[m], m)) for m in values}
+    tests["pose_error"] = [dataclasses.replace(t, a=t.b, b=t.a, mean_difference=-t.mean_difference,
+                                               ci_low=-t.ci_high, ci_high=-t.ci_low)
+                           for t in tests["pose_error"]]  # written as (b, a)
+    path = tmp_path / "headline.png"
+    figures.headline({"inside": values}, {"inside": tests}, "force_space", "made up", path)
+    fig = saved["headline.png"]
+    _inside(fig)
+    _readable(fig, path)
+    errors, differences = fig.axes[0], fig.axes[2]
+    assert sum(len(c.get_offsets()) for c in errors.collections
+               if c.get_offsets().shape[0] == 6) == 6 * len(conditions)
+    assert [t.get_text() for t in errors.get_xticklabels()] == [
+        "ForceSpace", "OperationalSpace, true K_st", "Naive"]
+    for metric, ax in (("torque_error", differences), ("pose_error", fig.axes[3])):
+        for k, name in enumerate(conditions[1:]):
+            expected = float(np.mean(np.subtract(values[metric][name],
+                                                 values[metric]["force_space"])))
+            marker = [line for line in ax.get_lines() if line.get_marker() == "D"][k]
+            assert marker.get_ydata()[0] == pytest.approx(expected, rel=1e-12)
+        assert sum(t.get_text().startswith("p_adj") for t in ax.texts) == 2
 
 
 @pytest.mark.slow
@@ -105,6 +188,9 @@ def test_the_study_figures(saved: dict[str, Figure], study_quick: Path,
     assert "all 64 trials already done" in " ".join(result.output.split())
     for name in ("grasp_passivity.png", "fsr_check.png", "reachable.png", "grasp_traces.png"):
         _inside(saved[name])
+    for name, fig in saved.items():  # every figure of the report, the headline's too
+        _readable(fig, tmp_path / name, largest=(2400, 2400))
+    assert "headline.png" in saved
     for ax in saved["fsr_check.png"].axes[-2:]:  # the bottom row has its time axis
         assert ax.get_xlabel() == "t [s]"
     for ax in saved["reachable.png"].axes:  # the target grey or black, the conditions not

@@ -44,6 +44,7 @@ from ..errors import LogWriteError
 from ..kinematics import FingerChain
 from ..outputs import atomic_path
 from .channels import SCHEMAS, RunChannels, control_fields, fields
+from .style import joint_labels
 
 __all__ = ["SCHEMAS", "LogData", "LogFormatError", "RunLog", "control_fields", "fields",
            "read_log", "recover"]
@@ -125,6 +126,9 @@ class RunLog(RunChannels):
         self.config_hash = hashlib.sha256(text.encode()).hexdigest()
         self._metadata("config", {"resolved_json": text, "sha256": self.config_hash})
         self._metadata("qprender", {"version": __version__})
+        if chains:  # the joints as figures name them, in x's order
+            n = 1 + max(j for chain in chains for j in chain.joints)
+            self._metadata("joints", {"labels": json.dumps(joint_labels(chains, n))})
         if device_description is not None:
             raw = Path(device_description).read_bytes()
             self._metadata("device", {
@@ -222,6 +226,8 @@ class LogData:
     description: dict[str, str] = field(default_factory=dict)
     #: the CAN message database the run spoke: path, sha256, version and its CRC-32s
     dbc: dict[str, str] = field(default_factory=dict)
+    #: each joint's human name (``"index MCP"``), in x's order; empty in a log without them
+    joints: list[str] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -285,6 +291,7 @@ def read_log(path: str | Path) -> LogData:
     device: dict[str, str] = {}
     dbc: dict[str, str] = {}
     version = ""
+    joints: list[str] = []
     truncated = False
     with Path(path).open("rb") as f:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
@@ -302,6 +309,8 @@ def read_log(path: str | Path) -> LogData:
                     dbc = dict(record.metadata)
                 elif record.name == "qprender":
                     version = record.metadata.get("version", "")
+                elif record.name == "joints":
+                    joints = list(json.loads(record.metadata.get("labels", "[]")))
         except _CUT:
             pass  # a truncated file: the metadata record comes after the messages
         f.seek(0)
@@ -313,7 +322,7 @@ def read_log(path: str | Path) -> LogData:
             truncated = True  # the unflushed tail of a crashed run
     # the file's order is the order of the steps (log times increase in write order)
     return LogData(config, _stack(rows["/control"]), _stack(rows["/solver"], "/solver"),
-                   rows["/safety"], rows["/device"], version, truncated, device, dbc)
+                   rows["/safety"], rows["/device"], version, truncated, device, dbc, joints)
 
 
 def recover(source: str | Path, target: str | Path) -> int:

@@ -34,6 +34,7 @@ class FingerChain:
         names: each joint's human name (``"MCP"``, ``"PIP"``).
         lengths: the link after each joint [m] (the last ends at the fingertip).
         offset: the chain's base across the hand [m] (fingers side by side).
+        label: the finger as a reader names it (``"index"``, ``"finger 3"``), for figures.
     """
 
     name: str
@@ -41,6 +42,7 @@ class FingerChain:
     names: tuple[str, ...]
     lengths: tuple[float, ...]
     offset: float = 0.0
+    label: str = ""
 
 
 class Kinematics(ABC):

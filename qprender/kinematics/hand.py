@@ -63,13 +63,15 @@ class Hand(Kinematics):
 
     def chains(self) -> tuple[FingerChain, ...]:
         """Each finger's chains, side by side (`FINGER_SPACING` apart), named
-        ``finger0``, ``finger1``, … with their joints' indices in the hand's x."""
+        ``finger0``, ``finger1``, … (labelled ``finger 1``, ``finger 2``, …) with their
+        joints' indices in the hand's x."""
         out: list[FingerChain] = []
         for i, (finger, idx) in enumerate(zip(self.fingers, self._x_idx, strict=True)):
             for chain in finger.chains():
                 out.append(FingerChain(f"finger{i}", tuple(int(idx[j]) for j in chain.joints),
                                        chain.names, chain.lengths,
-                                       i * self.FINGER_SPACING + chain.offset))
+                                       i * self.FINGER_SPACING + chain.offset,
+                                       label=f"finger {i + 1}"))
         return tuple(out)
 
     @property

@@ -264,7 +264,7 @@ class SurrogateFinger(Kinematics):
     def chains(self) -> tuple[FingerChain, ...]:
         """The proximal (L1) and middle (L2) phalanges from the MCP and PIP joints."""
         g = self.geometry
-        return (FingerChain("finger", (0, 1), ("MCP", "PIP"), (g.L1, g.L2)),)
+        return (FingerChain("finger", (0, 1), ("MCP", "PIP"), (g.L1, g.L2), label="index"),)
 
     def forward(self, q: ArrayLike, x_guess: ArrayLike | None = None) -> FloatArray:
         """Newton on x from the warm start (``x_guess``, else the last solution); when it

@@ -11,9 +11,23 @@ from typing import Any
 import numpy as np
 
 from ...outputs import save_figure
+from ..style import DPI, condition_label, style
+from .metrics import mean_ci
 from .results import PairedTest, ReachableSet, TaskResult, Trajectory
 
 JOINTS = ("MCP", "PIP")
+#: Each metric's name on an axis, with its unit.
+METRIC_LABELS = {
+    "torque_error": "torque error RMS(γ_r − γ_d)/RMS(γ_d)",
+    "pose_error": "pose error RMS(x − x_d)/RMS(x_d)",
+    "same_pose_error": "same-pose torque error (ratio)",
+    "delivered_energy": "energy delivered [J]",
+}
+
+
+def metric_label(metric: str) -> str:
+    """A metric's name on an axis (`METRIC_LABELS`), else its code name."""
+    return METRIC_LABELS.get(metric, metric.replace("_", " "))
 
 
 def _pyplot() -> Any:
@@ -25,13 +39,37 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(fig: Any, path: Path) -> None:
+    save_figure(fig, path, dpi=DPI)
+    _pyplot().close(fig)
+
+
+def _strip(ax: Any, x: float, values: Sequence[float], color: str = "k") -> None:
+    """Per-subject points spread around ``x`` (a fixed spread: the same figure each run)."""
+    v = np.asarray(values, dtype=np.float64)
+    spread = np.linspace(-0.12, 0.12, v.size) if v.size > 1 else np.zeros(v.size)
+    ax.scatter(x + spread, v, s=14, color=color, alpha=0.55, zorder=3, linewidths=0)
+
+
+def _mean_ci(ax: Any, x: float, values: Sequence[float], color: str = "C3") -> None:
+    """The mean and its confidence interval as a point with an error bar."""
+    mean, low, high = mean_ci(values)
+    ax.errorbar([x], [mean], yerr=[[mean - low], [high - mean]], fmt="D", color=color,
+                ms=6, capsize=4, zorder=4)
+
+
 def grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
     """Per condition (columns), for the traced subject: joint angles with the desired and
     proxy poses, then desired, proxy and rendered torque per joint (Fig. 6/7)."""
+    with style():
+        _grasp_traces(results, path)
+
+
+def _grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
     plt = _pyplot()
     traced = [r for r in results if r.trace is not None]
-    fig, axes = plt.subplots(3, len(traced), figsize=(3.4 * len(traced), 8), squeeze=False,
-                             sharex=True)
+    fig, axes = plt.subplots(3, len(traced), figsize=(3.6 * len(traced), 8.6), squeeze=False,
+                             sharex=True, layout="constrained")
     for col, r in enumerate(traced):
         tr = r.trace
         assert tr is not None
@@ -43,7 +81,7 @@ def grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
             if np.isfinite(tr.x_proxy[:, j]).any():
                 ax.plot(tr.t, np.degrees(tr.x_proxy[:, j]), ":", color=line.get_color(),
                         label=f"x* {name}")
-        ax.set_title(r.task.condition, fontsize=9)
+        ax.set_title(condition_label(r.task.condition).replace(", ", "\n", 1))
         ax.set_ylabel("angle [°]")
         for j, name in enumerate(JOINTS):
             ax = axes[1 + j, col]
@@ -55,61 +93,76 @@ def grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
                     label="γ* proxy")
             ax.set_ylabel(f"{name} torque [N·m]")
         axes[-1, col].set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=6)
-    axes[1, 0].legend(fontsize=6)
-    fig.suptitle(f"virtual grasp, subject {traced[0].subject.index if traced else ''}",
-                 fontsize=10)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+    if traced:  # one legend per row, under the figure: none covers a trace
+        for row, where, title in ((0, "outside lower left", "angles"),
+                                  (1, "outside lower right", "torques")):
+            handles: dict[str, Any] = {}
+            for ax in axes[row]:  # every label some panel draws (x* only where there is one)
+                for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                    handles.setdefault(label, handle)
+            fig.legend(list(handles.values()), list(handles), loc=where, ncol=6, title=title)
+    fig.suptitle(f"virtual grasp, subject {traced[0].subject.index if traced else ''}")
+    _save(fig, path)
 
 
 def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
                     path: Path) -> None:
-    """Net energy delivered per subject (bars: mean ± std, dots: subjects); the traced
-    subject's cumulative energy; and the rendered stiffness's symmetric-part eigenvalues."""
+    """Net energy delivered per subject (dots: subjects; diamond: mean with its 95 %
+    confidence interval); the traced subject's cumulative energy; and the rendered
+    stiffness's symmetric-part eigenvalues."""
+    with style():
+        _grasp_passivity(results, conditions, path)
+
+
+def _grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
+                     path: Path) -> None:
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     values = [[r.metrics["delivered_energy"] * 1e3 for r in results if r.task.condition == c]
               for c in conditions]
     xs = np.arange(len(conditions))
-    axes[0].bar(xs, [np.mean(v) for v in values], yerr=[np.std(v, ddof=1) for v in values],
-                capsize=3, color="0.8")
     for x, v in zip(xs, values, strict=True):
-        axes[0].scatter(np.full(len(v), x), v, s=10, color="k", zorder=3)
+        _strip(axes[0], float(x), v)
+        _mean_ci(axes[0], float(x), v)
     axes[0].axhline(0.0, color="k", lw=0.8)
-    axes[0].set_xticks(xs, conditions, rotation=30, ha="right", fontsize=7)
+    axes[0].set_xticks(xs, [condition_label(c) for c in conditions], rotation=25,
+                       ha="right")
     axes[0].set_ylabel("net energy [mJ]")
-    axes[0].set_title("energy the device delivered to the finger", fontsize=9)
+    axes[0].set_title("energy the device delivered to the finger")
     for r in results:
         if r.trace is None:
             continue
         tr = r.trace
-        axes[1].plot(tr.t, tr.energy * 1e3, label=r.task.condition)
+        axes[1].plot(tr.t, tr.energy * 1e3, label=condition_label(r.task.condition))
         t = tr.t[tr.eig_steps.astype(int)]
-        line = axes[2].plot(t, tr.eig_min, label=f"{r.task.condition} min")[0]
+        line = axes[2].plot(t, tr.eig_min, label=condition_label(r.task.condition))[0]
         axes[2].plot(t, tr.eig_max, ":", color=line.get_color())
     axes[1].set_xlabel("t [s]")
     axes[1].set_ylabel("cumulative energy [mJ]")
-    axes[1].set_title("traced subject: energy delivered so far", fontsize=9)
-    axes[1].legend(fontsize=6)
+    axes[1].set_title("traced subject: energy delivered so far")
+    axes[1].legend()
     axes[2].axhline(0.0, color="k", lw=0.8)
     axes[2].set_xlabel("t [s]")
     axes[2].set_ylabel("eigenvalue [N·m/rad]")
-    axes[2].set_title("eigenvalues of (R + Rᵀ)/2: solid min, dotted max", fontsize=9)
-    axes[2].legend(fontsize=6)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+    axes[2].set_title("eigenvalues of (R + Rᵀ)/2: solid min, dotted max")
+    axes[2].legend()
+    fig.suptitle(f"virtual grasp: energy and rendered stiffness ({len(values[0]) if values else 0}"
+                 " subjects; diamonds: mean with its 95 % CI)")
+    _save(fig, path)
 
 
 def fsr_check(results: Sequence[TaskResult], path: Path) -> None:
     """Pad-sensor torques against proxy torques for the traced subject (Fig. 9)."""
+    with style():
+        _fsr_check(results, path)
+
+
+def _fsr_check(results: Sequence[TaskResult], path: Path) -> None:
     plt = _pyplot()
     traced = [r for r in results if r.trace is not None
               and r.task.condition in ("force_space", "operational_space")]
-    fig, axes = plt.subplots(len(traced), 2, figsize=(10, 3 * max(len(traced), 1)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(traced), 2, figsize=(10, 3 * max(len(traced), 1) + 0.5),
+                             squeeze=False, layout="constrained")
     for row, r in enumerate(traced):
         tr = r.trace
         assert tr is not None
@@ -118,22 +171,27 @@ def fsr_check(results: Sequence[TaskResult], path: Path) -> None:
             ax.plot(tr.t, tr.gamma_star[:, j], label="γ* proxy")
             ax.plot(tr.t, tr.gamma_pads[:, j], lw=0.8, label="γ from pad sensors")
             err = r.metrics[f"fsr_error_j{j}"] * 100
-            ax.set_title(f"{r.task.condition}, {name}: RMS error {err:.1f} %", fontsize=9)
+            ax.set_title(f"{condition_label(r.task.condition)}, {name}: RMS error {err:.1f} %")
             ax.set_ylabel("torque [N·m]")
-        axes[row, 0].legend(fontsize=7)
+        axes[row, 0].legend()
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+    fig.suptitle("the pad sensors' torque against the proxy torque (traced subject)")
+    _save(fig, path)
 
 
 def reachable(curve: ReachableSet, trajectories: dict[str, Trajectory],
               results: Sequence[TaskResult], path: Path) -> None:
     """The reachable curve, the two desired trajectories and the traced subject's paths."""
+    with style():
+        _reachable(curve, trajectories, results, path)
+
+
+def _reachable(curve: ReachableSet, trajectories: dict[str, Trajectory],
+               results: Sequence[TaskResult], path: Path) -> None:
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 5),
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(trajectories), figsize=(6 * len(trajectories), 5.4),
+                             squeeze=False, layout="constrained")
     phase = np.linspace(0, 2 * np.pi, 200)
     for ax, (name, trajectory) in zip(axes[0], trajectories.items(), strict=True):
         center, amplitude = trajectory.center, trajectory.amplitude
@@ -147,21 +205,26 @@ def reachable(curve: ReachableSet, trajectories: dict[str, Trajectory],
             if r.trace is not None and r.task.trajectory == name:
                 ax.plot(np.degrees(r.trace.x_true[:, 0]), np.degrees(r.trace.x_true[:, 1]),
                         lw=0.8,
-                        label=r.task.condition)
+                        label=condition_label(r.task.condition))
         ax.set_xlabel("MCP [°]")
         ax.set_ylabel("PIP [°]")
-        ax.set_title(f"trajectory '{name}'", fontsize=10)
-        ax.legend(fontsize=6)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+        ax.set_title(f"trajectory '{name}'")
+        ax.legend()
+    fig.suptitle("tracking: the poses a relaxed finger can hold, the targets and the "
+                 "traced subject's paths")
+    _save(fig, path)
 
 
 def tracking_traces(results: Sequence[TaskResult], trajectory: str, path: Path) -> None:
     """x and x_d over time for the traced subject, per condition (Fig. 10)."""
+    with style():
+        _tracking_traces(results, trajectory, path)
+
+
+def _tracking_traces(results: Sequence[TaskResult], trajectory: str, path: Path) -> None:
     plt = _pyplot()
     traced = [r for r in results if r.trace is not None and r.task.trajectory == trajectory]
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.4), sharex=True, layout="constrained")
     for j, name in enumerate(JOINTS):
         ax = axes[j]
         if traced:
@@ -171,31 +234,38 @@ def tracking_traces(results: Sequence[TaskResult], trajectory: str, path: Path) 
         for r in traced:
             assert r.trace is not None
             ax.plot(r.trace.t, np.degrees(r.trace.x_true[:, j]), lw=0.9,
-                    label=r.task.condition)
+                    label=condition_label(r.task.condition))
         ax.set_ylabel(f"{name} [°]")
-    axes[0].legend(fontsize=7, ncol=4)
+    axes[0].legend(ncol=3)
     axes[1].set_xlabel("t [s]")
-    fig.suptitle(f"trajectory tracking '{trajectory}'", fontsize=10)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+    fig.suptitle(f"trajectory tracking '{trajectory}' (traced subject)")
+    _save(fig, path)
 
 
 def error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[PairedTest]],
                title: str, path: Path) -> None:
-    """Bars (mean ± std over subjects) per metric and condition, with brackets over the
-    pairs a paired t-test separates (* adjusted p < 0.05, ** < 0.01; see
+    """Per metric and condition: each subject's value (dots) and the mean with its 95 %
+    confidence interval (diamond), with brackets over the pairs a paired t-test separates
+    (* adjusted p < 0.05, ** < 0.01; see
     [`stars`][qprender.app.study.metrics.PairedTest.stars]) (Fig. 11/12)."""
+    with style():
+        _error_bars(values, tests, title, path)
+
+
+def _error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[PairedTest]],
+                title: str, path: Path) -> None:
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(values), figsize=(5.5 * len(values), 4.5), squeeze=False)
+    fig, axes = plt.subplots(1, len(values), figsize=(5.6 * len(values), 5.0), squeeze=False,
+                             layout="constrained")
     for ax, (metric, by_condition) in zip(axes[0], values.items(), strict=True):
         names = list(by_condition)
-        means = [float(np.mean(v)) for v in by_condition.values()]
-        stds = [float(np.std(v, ddof=1)) for v in by_condition.values()]
         xs = np.arange(len(names))
-        ax.bar(xs, means, yerr=stds, capsize=3, color="0.75")
-        top = max((m + s for m, s in zip(means, stds, strict=True)), default=1.0)
-        step = 0.07 * (top if top > 0 else 1.0)
+        for x, v in zip(xs, by_condition.values(), strict=True):
+            _strip(ax, float(x), v)
+            _mean_ci(ax, float(x), v)
+        top = max((float(np.nanmax(v)) for v in by_condition.values() if len(v)),
+                  default=1.0)
+        step = 0.07 * (abs(top) if top else 1.0)
         level = top + step
         for t in tests.get(metric, []):
             if not t.stars:
@@ -203,32 +273,114 @@ def error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[
             a, b = names.index(t.a), names.index(t.b)
             ax.plot([a, a, b, b], [level - step / 3, level, level, level - step / 3], "k",
                     lw=0.8)
-            ax.text((a + b) / 2, level, t.stars, ha="center", va="bottom", fontsize=8)
+            ax.text((a + b) / 2, level, t.stars, ha="center", va="bottom")
             level += step
-        ax.set_xticks(xs, names, rotation=30, ha="right", fontsize=7)
-        ax.set_ylabel(f"{metric} (RMS(e)/RMS(ref))")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+        ax.set_xticks(xs, [condition_label(n) for n in names], rotation=25, ha="right")
+        ax.set_ylabel(metric_label(metric))
+    fig.suptitle(f"{title}\ndots: subjects; diamonds: mean with its 95 % CI")
+    _save(fig, path)
+
+
+def headline(values: dict[str, dict[str, dict[str, list[float]]]],
+             tests: dict[str, dict[str, list[PairedTest]]], reference: str, title: str,
+             path: Path) -> None:
+    """The comparison a paper would print, per trajectory (rows of two): each condition's
+    torque and pose error with every subject's value and the mean's 95 % CI; under it,
+    each condition's per-subject difference from ``reference`` with the mean difference's
+    CI (the paired test's) and its adjusted p-value.
+
+    Args:
+        values: trajectory → metric → condition → per-subject values (subject order).
+        tests: trajectory → metric → the study's paired tests of that metric.
+        reference: the condition the differences are taken against.
+    """
+    with style():
+        _headline(values, tests, reference, title, path)
+
+
+def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
+              tests: dict[str, dict[str, list[PairedTest]]], reference: str, title: str,
+              path: Path) -> None:
+    plt = _pyplot()
+    metrics = ("torque_error", "pose_error")
+    rows = 2 * len(values)
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.6 * rows + 0.6), squeeze=False,
+                             layout="constrained")
+    for k, (trajectory, by_metric) in enumerate(values.items()):
+        for col, metric in enumerate(metrics):
+            by_condition = by_metric[metric]
+            names = list(by_condition)
+            xs = np.arange(len(names))
+            ax = axes[2 * k, col]
+            for x, v in zip(xs, by_condition.values(), strict=True):
+                _strip(ax, float(x), v)
+                _mean_ci(ax, float(x), v)
+            ax.set_xticks(xs, [condition_label(n) for n in names], rotation=20, ha="right")
+            ax.set_ylabel(metric_label(metric).split(" RMS")[0] + " (ratio)")
+            ax.set_title(f"'{trajectory}': {metric_label(metric)}")
+            ax = axes[2 * k + 1, col]
+            others = [n for n in names if n != reference]
+            for i, name in enumerate(others):
+                d = np.asarray(by_condition[name]) - np.asarray(by_condition[reference])
+                _strip(ax, float(i), d.tolist())
+                test = next((t for t in tests.get(trajectory, {}).get(metric, [])
+                             if {t.a, t.b} == {name, reference}), None)
+                if test is None:
+                    continue
+                sign = 1.0 if test.a == name else -1.0  # the test's a − b, as name − ref
+                mean = sign * test.mean_difference
+                low, high = sorted((sign * test.ci_low, sign * test.ci_high))
+                ax.errorbar([i], [mean], yerr=[[mean - low], [high - mean]], fmt="D",
+                            color="C3", ms=6, capsize=4, zorder=4)
+                text = "identical" if test.identical else (
+                    f"p_adj {test.p_adjusted:.2g}{test.stars}")
+                top = max(high, float(np.max(d)))
+                ax.annotate(text, (i, top), textcoords="offset points", xytext=(0, 6),
+                            ha="center", va="bottom")
+            ax.axhline(0.0, color="k", lw=0.8)
+            ax.margins(y=0.18)  # room for the p-values above the highest point
+            ax.set_xticks(np.arange(len(others)), [condition_label(n) for n in others],
+                          rotation=20, ha="right")
+            ax.set_ylabel("difference (ratio)")
+            ax.set_title(f"'{trajectory}': paired difference from "
+                         f"{condition_label(reference)}")
+    fig.suptitle(f"{title}\ndots: subjects; diamonds: mean with its 95 % CI; p adjusted "
+                 "(Benjamini–Hochberg)")
+    _save(fig, path)
 
 
 def sweep(rows: list[dict[str, Any]], path: Path) -> None:
-    """Mean errors and delivered energy against the rendering stiffness k."""
+    """Errors and delivered energy against the rendering stiffness k: the mean over
+    subjects with its 95 % confidence interval, per condition."""
+    with style():
+        _sweep(rows, path)
+
+
+def _sweep(rows: list[dict[str, Any]], path: Path) -> None:
     plt = _pyplot()
     metrics = ("torque_error", "pose_error", "same_pose_error", "delivered_energy")
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4))
+    from matplotlib.ticker import FuncFormatter
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8.4), layout="constrained")
     conditions = list(dict.fromkeys(r["condition"] for r in rows))
     ks = sorted({r["stiffness"] for r in rows})
-    for ax, metric in zip(axes, metrics, strict=True):
-        for c in conditions:
-            mean = [np.mean([r[metric] for r in rows if r["condition"] == c
-                             and r["stiffness"] == k]) for k in ks]
-            ax.plot(ks, mean, "o-", label=c)
+    subjects = len({r["subject"] for r in rows})
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for ax, metric in zip(axes.ravel(), metrics, strict=True):
+        for i, c in enumerate(conditions):
+            cis = [mean_ci([r[metric] for r in rows if r["condition"] == c
+                            and r["stiffness"] == k]) for k in ks]
+            mean = np.array([m for m, _, _ in cis])
+            # each condition a little apart along k, so that no interval hides another
+            at = np.array(ks) * (1.0 + 0.025 * (i - (len(conditions) - 1) / 2))
+            ax.errorbar(at, mean, yerr=[mean - np.array([lo for _, lo, _ in cis]),
+                                        np.array([hi for _, _, hi in cis]) - mean],
+                        fmt="o-", capsize=3, label=condition_label(c))
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(plain)
+        ax.xaxis.set_minor_formatter(plain)
         ax.set_xlabel("rendering stiffness k [N·m/rad]")
-        ax.set_ylabel(metric + (" [J]" if metric == "delivered_energy" else ""))
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=90)
-    plt.close(fig)
+        ax.set_ylabel(metric_label(metric))
+    axes[0, 0].legend()
+    fig.suptitle(f"stiffness sweep: mean over {subjects} subjects with its 95 % CI")
+    _save(fig, path)

@@ -100,6 +100,20 @@ def paired_t(a: ArrayLike, b: ArrayLike, name_a: str = "a", name_b: str = "b",
                       mean / sd if sd > 0 else float("nan"), float(ci.low), float(ci.high), p)
 
 
+def mean_ci(values: ArrayLike) -> tuple[float, float, float]:
+    """The mean of per-subject values and its `CONFIDENCE` interval (Student's t over the
+    subjects; the interval is the mean itself for one subject, NaN for none)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    mean = float(np.mean(v))
+    if v.size < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, v.size - 1) * stats.sem(v))
+    return mean, mean - half, mean + half
+
+
 def adjust(tests: list[PairedTest]) -> list[PairedTest]:
     """The tests with ``p_adjusted`` for multiple comparisons over the whole list, by
     Benjamini–Hochberg (``scipy.stats.false_discovery_control``). Identical conditions and

@@ -97,9 +97,9 @@ def _fmt(values: list[float], scale: float = 1.0, digits: int = 3) -> str:
 
 #: The figures a complete report may draw (the tracking ones per trajectory): a partial
 #: report removes those of an earlier complete one, so the folder never mixes the two.
-FIGURES = ("grasp_traces.png", "grasp_passivity.png", "fsr_check.png", "reachable.png",
-           *(f"tracking_{name}_{kind}.png" for name in ("inside", "beyond")
-             for kind in ("errors", "traces")), "sweep.png")
+FIGURES = ("headline.png", "grasp_traces.png", "grasp_passivity.png", "fsr_check.png",
+           "reachable.png", *(f"tracking_{name}_{kind}.png" for name in ("inside", "beyond")
+                              for kind in ("errors", "traces")), "sweep.png")
 #: The tables of a complete report besides metrics.csv and summary.md.
 TABLES = ("metrics.parquet", "ttests.csv", "sweep.csv")
 #: The files a study writes besides its figures (`write()`): a folder holding one of
@@ -235,6 +235,8 @@ def _tracking(result: StudyResult, out: Path) -> Section:
     figures.reachable(result.reachable, result.trajectories, tracking, out / "reachable.png")
     md = ["## Trajectory tracking", ""]
     numbers: dict[str, Any] = {}
+    headline_values: dict[str, dict[str, dict[str, list[float]]]] = {}
+    headline_tests: dict[str, dict[str, list[Any]]] = {}
     for name, path in result.trajectories.items():
         md += [f"### '{name}': x_d = {np.degrees(path.center).round(2).tolist()}° + "
                f"{np.degrees(path.amplitude).round(2).tolist()}° sin(2πt/T); largest PIP "
@@ -255,6 +257,7 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                       f"{_fmt(joint['pose_error_j0'][c])} / "
                       f"{_fmt(joint['pose_error_j1'][c])} |")
         tests = {m: result.tests_of(f"{name}:{m}") for m in TRACKING_METRICS}
+        headline_values[name], headline_tests[name] = values, tests
         figures.error_bars(values, tests, f"tracking '{name}' ({spec.subjects} subjects)",
                            out / f"tracking_{name}_errors.png")
         figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
@@ -264,9 +267,17 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                               trajectory=name),
                *_identification_lines(table, "tracking", spec.tracking.conditions,
                                       trajectory=name)]
-    md += ["Figures: `reachable.png`, `tracking_*_errors.png` (bars: mean ± std; brackets: "
-           "paired t-test, * adjusted p < 0.05, ** < 0.01, drawn from "
-           f"{MIN_SUBJECTS_FOR_STARS} subjects up), `tracking_*_traces.png`.", ""]
+    reference = spec.tracking.conditions[0]
+    figures.headline(headline_values, headline_tests, reference,
+                     f"{result.study.path.name}: tracking, {spec.subjects} subjects, "
+                     f"k = {spec.stiffness:g} N·m/rad, solver {spec.solver}",
+                     out / "headline.png")
+    md += ["Figures: `headline.png` (each condition's torque and pose error, every subject "
+           f"and the mean's 95 % CI, and the paired difference from {reference} with its "
+           "adjusted p), `reachable.png`, `tracking_*_errors.png` (dots: subjects; "
+           "diamonds: mean with its 95 % CI; brackets: paired t-test, * adjusted p < 0.05, "
+           f"** < 0.01, drawn from {MIN_SUBJECTS_FOR_STARS} subjects up), "
+           "`tracking_*_traces.png`.", ""]
     return md, numbers
 
 
