@@ -1,10 +1,10 @@
 """The bench soak: real minutes on the two-process bench, with random targets, a random
 user stiffness and faults injected on the wire, every command and every reaction checked.
 
-The device side runs in a process of its own (the ``device`` command of :func:`main`): the
+The device side runs in a process of its own (the ``device`` command of `main()`): the
 firmware emulator on its own monotonic clock, served on a
 pseudo-terminal as an SLCAN adapter, as ``qprender emulate`` does. Between the emulator and
-the wire sits :class:`FaultyWire`, which injects what a real device and link do, on a
+the wire sits `FaultyWire`, which injects what a real device and link do, on a
 random schedule (``fault_rate`` per period, lasting 1–8 periods):
 
 - ``silence``: no STATE or PADS frames (a node that stops talking);
@@ -14,7 +14,7 @@ random schedule (``fault_rate`` per period, lasting 1–8 periods):
 - ``device_fault``: the firmware latches SENSOR_FAULT (a FAULT frame, zero force, until the
   host re-arms);
 - ``spoof``: a third node on the bus sends COMMAND frames of its own, enabled, with
-  :data:`SPOOF_FORCE` and the counter the firmware expects next (it sniffs the host's), each
+  `SPOOF_FORCE` and the counter the firmware expects next (it sniffs the host's), each
   after the host's frame of the period: the firmware may apply one until the host's next
   frame, which repeats that counter, and must then latch COMMAND_COUNTER (a FAULT frame);
 - ``replay``: a node replays the device's STATE frames 50–300 ms late, beside the fresh

@@ -63,7 +63,7 @@ class PacingRow:
 
 
 def control_steps(quick: bool = False) -> list[StepRow]:
-    """Time the controller step of every setup in :data:`SETUPS`."""
+    """Time the controller step of every setup in `SETUPS`."""
     steps = 400 if quick else 3000
     warmup = steps // 10
     rows = []

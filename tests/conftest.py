@@ -64,7 +64,7 @@ SLOW_PREFIXES = ("test_sim.py::test_every_scenario_runs_under_every_strategy[",)
 
 @pytest.hookimpl(tryfirst=True)  # before -k and -m deselect anything
 def pytest_collection_modifyitems(config, items):  # type: ignore[no-untyped-def]
-    """Mark the tests of :data:`SLOW_TESTS` ``slow``. When the whole suite is collected
+    """Mark the tests of `SLOW_TESTS` ``slow``. When the whole suite is collected
     (no paths given), a name that matches no test fails, so the list cannot go stale."""
     found = set()
     for item in items:

@@ -283,7 +283,7 @@ class OracleFinger(Kinematics):
 
     def pad_forces(self, gamma: ArrayLike, q: ArrayLike, x: ArrayLike) -> FloatArray:
         """The normal slider forces (F1, F2) [N] that transmit ``gamma`` [N·m]: the inverse
-        of :meth:`pad_torques`."""
+        of `pad_torques()`."""
         g = np.asarray(gamma, dtype=np.float64)
         xv = np.asarray(x, dtype=np.float64)
         c1, c2 = self.slider_travel(q, xv)
@@ -322,7 +322,7 @@ class OracleFinger(Kinematics):
         return theta, dtheta
 
     def _hinges(self, q_mm: FloatArray) -> Hinges:
-        """R1, R2 and their derivatives (:data:`HINGE_FIELDS`).
+        """R1, R2 and their derivatives (`HINGE_FIELDS`).
 
         They depend on q only, so the last q's are kept: every Newton iteration of a forward
         solve, and the Jacobian at the solution, reuse them."""

@@ -1,5 +1,5 @@
 """Every error inside a control step becomes a fault with a defined reaction (docs/safety.md):
-nothing escapes :meth:`Controller.step`, and device status bits are obeyed."""
+nothing escapes `Controller.step()`, and device status bits are obeyed."""
 
 from __future__ import annotations
 

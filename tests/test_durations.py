@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from qprender.control.durations import BINS_PER_DECADE, LOW, Durations
 
-#: One bin of :class:`Durations`, as a ratio.
+#: One bin of `Durations`, as a ratio.
 BIN = 10.0 ** (1.0 / BINS_PER_DECADE)
 durations = st.lists(st.floats(min_value=0.0, max_value=10.0, allow_nan=False), min_size=1,
                      max_size=400)

@@ -171,7 +171,7 @@ def test_the_headline_figure_draws_every_subject_and_each_paired_difference(
                                                  values[metric]["force_space"])))
             marker = [line for line in ax.get_lines() if line.get_marker() == "D"][k]
             assert marker.get_ydata()[0] == pytest.approx(expected, rel=1e-12)
-        assert sum(t.get_text().startswith("p_adj") for t in ax.texts) == 2
+        assert len([t for t in ax.texts if t.get_text()[0].isdigit()]) == 2  # adjusted p
 
 
 @pytest.mark.slow

@@ -87,7 +87,7 @@ def test_the_closed_form_backends_wrong_answer_is_rejected_by_its_kkt_certificat
 
 
 def kkt_error_oracle(qp: QP, z: np.ndarray) -> float:
-    """The numpy form of :func:`qprender.guard.kkt_error`, its oracle (np.linalg.lstsq
+    """The numpy form of `qprender.guard.kkt_error()`, its oracle (np.linalg.lstsq
     for the multipliers)."""
     g = qp.P @ z + qp.q
     terms = np.abs(qp.P) @ np.abs(z) + np.abs(qp.q)

@@ -49,7 +49,7 @@ def qprender(*args: str, **kw: Any) -> subprocess.Popen[str]:
 
 class Bench:
     """An emulator process serving a pseudo-terminal in ``folder``, and the config. The test
-    stops it (:meth:`stop`); ``seconds`` is only a backstop for a test that died, long
+    stops it (`stop()`); ``seconds`` is only a backstop for a test that died, long
     enough for three host starts on a loaded machine (a start took 20 s at load 8)."""
 
     def __init__(self, folder: Path, seconds: float = 300.0) -> None:

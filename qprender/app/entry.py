@@ -92,9 +92,9 @@ def provenance(cfg: Run, device: Any) -> dict[str, Any]:
 
 
 def load(config: ConfigLike | None, bus: BusOptions | None = None) -> Run:
-    """A configuration as :func:`run` takes it: a path, a shipped one's name, or a loaded
+    """A configuration as `run()` takes it: a path, a shipped one's name, or a loaded
     ``Run`` (returned as it is); ``None``: the shipped default. ``bus``: CAN options over
-    its device fields (:mod:`qprender.app.bus_options`).
+    its device fields ([`qprender.app.bus_options`][qprender.app.bus_options]).
 
     Raises:
         ConfigFileError: naming the file, the line and the field.
@@ -434,7 +434,7 @@ def plan_study(config: str | os.PathLike[str], store: TrialStore,
                fresh: bool = False) -> PlannedStudy:
     """Load a study (a path or a shipped one's name), set its subjects and cycles, and
     count its trials and those ``store`` already keeps, as ``qprender study`` and
-    :func:`run_study` announce them.
+    `run_study()` announce them.
 
     Raises:
         ConfigFileError: naming the file, the line and the field.

@@ -117,7 +117,7 @@ def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
 def _grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
                      path: Path) -> None:
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.4), layout="constrained")
     values = [[r.metrics["delivered_energy"] * 1e3 for r in results if r.task.condition == c]
               for c in conditions]
     xs = np.arange(len(conditions))
@@ -140,12 +140,12 @@ def _grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
     axes[1].set_xlabel("t [s]")
     axes[1].set_ylabel("cumulative energy [mJ]")
     axes[1].set_title("traced subject: energy delivered so far")
-    axes[1].legend()
     axes[2].axhline(0.0, color="k", lw=0.8)
     axes[2].set_xlabel("t [s]")
     axes[2].set_ylabel("eigenvalue [N·m/rad]")
     axes[2].set_title("eigenvalues of (R + Rᵀ)/2: solid min, dotted max")
-    axes[2].legend()
+    if axes[1].get_lines():  # one legend for both trace panels, under them: it hides none
+        fig.legend(*axes[1].get_legend_handles_labels(), loc="outside lower right", ncol=3)
     fig.suptitle(f"virtual grasp: energy and rendered stiffness ({len(values[0]) if values else 0}"
                  " subjects; diamonds: mean with its 95 % CI)")
     _save(fig, path)
@@ -304,7 +304,7 @@ def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
     plt = _pyplot()
     metrics = ("torque_error", "pose_error")
     rows = 2 * len(values)
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.6 * rows + 0.6), squeeze=False,
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 3.6 * rows + 0.6), squeeze=False,
                              layout="constrained")
     for k, (trajectory, by_metric) in enumerate(values.items()):
         for col, metric in enumerate(metrics):
@@ -333,19 +333,20 @@ def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
                 ax.errorbar([i], [mean], yerr=[[mean - low], [high - mean]], fmt="D",
                             color="C3", ms=6, capsize=4, zorder=4)
                 text = "identical" if test.identical else (
-                    f"p_adj {test.p_adjusted:.2g}{test.stars}")
+                    f"{test.p_adjusted:.2g}{test.stars}")
                 top = max(high, float(np.max(d)))
-                ax.annotate(text, (i, top), textcoords="offset points", xytext=(0, 6),
-                            ha="center", va="bottom")
+                # neighbours' labels at two heights: long p-values never run together
+                ax.annotate(text, (i, top), textcoords="offset points",
+                            xytext=(0, 5 + 13 * (i % 2)), ha="center", va="bottom")
             ax.axhline(0.0, color="k", lw=0.8)
-            ax.margins(y=0.18)  # room for the p-values above the highest point
+            ax.margins(y=0.25)  # room for the p-values above the highest point
             ax.set_xticks(np.arange(len(others)), [condition_label(n) for n in others],
                           rotation=20, ha="right")
             ax.set_ylabel("difference (ratio)")
             ax.set_title(f"'{trajectory}': paired difference from "
                          f"{condition_label(reference)}")
-    fig.suptitle(f"{title}\ndots: subjects; diamonds: mean with its 95 % CI; p adjusted "
-                 "(Benjamini–Hochberg)")
+    fig.suptitle(f"{title}\ndots: subjects; diamonds: mean with its 95 % CI; numbers: the "
+                 "paired t-test's p, adjusted (Benjamini–Hochberg)")
     _save(fig, path)
 
 
