@@ -156,7 +156,19 @@ def test_the_headline_figure_draws_every_subject_and_each_paired_difference(
                                                ci_low=-t.ci_high, ci_high=-t.ci_low)
                            for t in tests["pose_error"]]  # written as (b, a)
     path = tmp_path / "headline.png"
-    figures.headline({"inside": values}, {"inside": tests}, "force_space", "made up", path)
+    from qprender.app.study.analysis import study_intervals
+    from qprender.app.study.results import Interval
+
+    rows = [{"experiment": "tracking", "trajectory": "inside", "stiffness": 0.5,
+             "condition": c, **{m: values[m][c][s] for m in values}}
+            for c in conditions for s in range(6)]
+    computed = study_intervals(rows)
+
+    def interval(metric: str, condition: str) -> Interval:
+        return computed[("tracking", "inside", 0.5, metric, condition)]
+
+    figures.headline({"inside": values}, {"inside": tests}, {"inside": interval},
+                     "force_space", "made up", path)
     fig = saved["headline.png"]
     _inside(fig)
     _readable(fig, path)

@@ -538,3 +538,68 @@ def test_tracking_names_its_trajectories_once_each(tmp_path: Path) -> None:
         message = str(err.value)
         assert "tracking.trajectories" in message and says in message
         assert message.count("(got") <= 1
+
+
+def test_the_mean_confidence_interval_is_scipys_one_sample_interval() -> None:
+    """mean_ci against scipy's one-sample t-test's interval (another route to the same
+    interval, 1e-12); one subject gives the mean itself, none NaN; study_intervals groups
+    the table by experiment, trajectory, stiffness and condition."""
+    from qprender.app.study.analysis import study_intervals
+    from qprender.app.study.metrics import mean_ci
+
+    rng = np.random.default_rng(4)
+    for n in (2, 3, 8, 40):
+        v = rng.normal(0.3, 0.05, n)
+        mean, low, high = mean_ci(v)
+        ci = stats.ttest_1samp(v, 0.0).confidence_interval(0.95)
+        assert (mean, low, high) == pytest.approx((v.mean(), ci.low, ci.high), rel=1e-12)
+    assert mean_ci([0.7]) == (0.7, 0.7, 0.7)
+    assert all(math.isnan(x) for x in mean_ci([]))
+    rows = [{"experiment": "grasp", "trajectory": None, "stiffness": 0.5, "condition": c,
+             "torque_error": e, "delivered_energy": 1e-3 * e}
+            for c, errors in (("a", (0.1, 0.3)), ("b", (0.5, 0.7, 0.9))) for e in errors]
+    intervals = study_intervals(rows)
+    assert intervals[("grasp", "", 0.5, "torque_error", "a")].mean == pytest.approx(0.2)
+    assert intervals[("grasp", "", 0.5, "delivered_energy", "b")].mean == pytest.approx(7e-4)
+    assert ("grasp", "", 0.5, "pose_error", "a") not in intervals  # not in the rows
+
+
+def test_the_force_lag_is_a_study_setting_that_reaches_the_simulator(tmp_path: Path) -> None:
+    """force_lag_s (default: the simulator's own, 2 ms) is every trial's actuator lag, on
+    both engines; a lag of 0 gives a different trial (the force is the set-point)."""
+    from qprender.resources import devices_dir
+
+    from .helpers import TINY_GRASP_STUDY
+
+    text = TINY_GRASP_STUDY.format(device=devices_dir() / "index_finger" / "device.yaml")
+    (tmp_path / "lag.yaml").write_text(text + "force_lag_s: 0.0\n")
+    (tmp_path / "default.yaml").write_text(text)
+    default, lagless = load_study(tmp_path / "default.yaml"), load_study(tmp_path / "lag.yaml")
+    assert default.settings.force_lag == 2e-3 and lagless.settings.force_lag == 0.0
+    energies = []
+    for study in (default, lagless):
+        both = [run_tasks(study, tasks(study)[:1], engine=engine)[0].metrics["true_energy"]
+                for engine in ("trial", "batch")]
+        assert both[0] == pytest.approx(both[1], rel=1e-9)  # the engines agree
+        energies.append(both[0])
+    assert energies[0] != pytest.approx(energies[1], rel=1e-6)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text + "force_lag_s: -1.0\n")
+    with pytest.raises(Exception, match="force_lag_s"):
+        load_study(bad)
+
+
+def test_the_closed_cycle_energy_is_tested_against_zero_one_sided() -> None:
+    """above_zero: each condition's true net energy against 0 with scipy's one-sample
+    t-test (alternative: mean > 0); no spread, no test (NaN)."""
+    from qprender.app.study.analysis import above_zero
+
+    rows = [{"experiment": "cycle", "condition": c, "subject": s, "true_energy": e}
+            for c, values in (("active", (1e-4, 2e-4, 1.5e-4)), ("passive", (-1e-4, 0.0, 2e-5)),
+                              ("flat", (0.0, 0.0, 0.0)))
+            for s, e in enumerate(values)]
+    tests = {t.condition: t for t in above_zero(rows)}
+    expected = stats.ttest_1samp([1e-4, 2e-4, 1.5e-4], 0.0, alternative="greater")
+    assert tests["active"].p == pytest.approx(expected.pvalue, rel=1e-12)
+    assert tests["active"].p < 0.05 < tests["passive"].p
+    assert math.isnan(tests["flat"].p) and tests["flat"].subjects == 3

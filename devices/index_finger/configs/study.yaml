@@ -10,6 +10,7 @@ force_limit_N: 25.0       # actuator saturation (every condition)
 tank_capacity_J: 0.01     # EnergyTank of operational_space_rls_tank
 tank_initial_J: 0.0001    # 0.1 mJ to start: an empty tank gives no force, so never absorbs
 solver: daqp
+force_lag_s: 0.002        # the simulated actuator's force lag (time constant) [s]
 
 population:               # subjects are drawn uniformly from these (docs/simulator.md)
   stiffness: [0.03, 0.05] # passive joint stiffness [N·m/rad], per joint

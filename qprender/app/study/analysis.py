@@ -8,8 +8,16 @@ from collections.abc import Sequence
 from typing import Any
 
 from .config import Study
-from .metrics import adjust, all_pairs
-from .results import TRACKING_METRICS, PairedTest, by_condition
+from .metrics import adjust, all_pairs, mean_ci
+from .results import (
+    INTERVAL_METRICS,
+    TRACKING_METRICS,
+    Interval,
+    IntervalKey,
+    OneSampleTest,
+    PairedTest,
+    by_condition,
+)
 
 
 def tests_for(table: list[dict[str, Any]], metrics: Sequence[str],
@@ -38,3 +46,42 @@ def study_tests(study: Study, table: list[dict[str, Any]],
             for group in tt.values():
                 tests += [dataclasses.replace(t, metric=f"{name}:{t.metric}") for t in group]
     return adjust(tests)
+
+
+def study_intervals(table: list[dict[str, Any]]) -> dict[IntervalKey, Interval]:
+    """Each condition's mean over subjects with its confidence interval
+    ([`mean_ci`][qprender.app.study.metrics.mean_ci]), of every
+    [`INTERVAL_METRICS`][qprender.app.study.results.INTERVAL_METRICS] metric, per
+    experiment, trajectory and stiffness."""
+    groups: dict[tuple[str, str, float, str], list[dict[str, Any]]] = {}
+    for row in table:
+        key = (row["experiment"], row["trajectory"] or "", float(row["stiffness"]),
+               row["condition"])
+        groups.setdefault(key, []).append(row)
+    out: dict[IntervalKey, Interval] = {}
+    for (experiment, trajectory, stiffness, condition), rows in groups.items():
+        for metric in INTERVAL_METRICS:
+            if metric in rows[0]:
+                mean, low, high = mean_ci([float(r[metric]) for r in rows])
+                out[(experiment, trajectory, stiffness, metric, condition)] = Interval(
+                    mean, low, high)
+    return out
+
+
+def above_zero(table: list[dict[str, Any]], experiment: str = "cycle",
+               metric: str = "true_energy") -> list[OneSampleTest]:
+    """Each condition's per-subject ``metric`` of ``experiment`` tested against 0, one-sided
+    (``scipy.stats.ttest_1samp``, alternative mean > 0), in table order."""
+    from scipy import stats
+
+    values = by_condition(table, metric, experiment=experiment)
+    out = []
+    for condition, v in values.items():
+        mean, low, high = mean_ci(v)
+        nan = float("nan")
+        spread = len(v) > 1 and max(v) > min(v)
+        res = stats.ttest_1samp(v, 0.0, alternative="greater") if spread else None
+        out.append(OneSampleTest(experiment, metric, condition, mean, low, high,
+                                 nan if res is None else float(res.statistic),
+                                 nan if res is None else float(res.pvalue), len(v)))
+    return out

@@ -187,6 +187,8 @@ class StudyConfig(StrictModel):
     tank_capacity_J: Energy = _SETTINGS.tank_capacity
     tank_initial_J: NonNegativeEnergy = _SETTINGS.tank_initial
     solver: str = _SETTINGS.solver
+    #: the simulated actuator's force lag (time constant) [s]; 0: the force is the set-point
+    force_lag_s: Annotated[float, Field(ge=0, le=1.0)] = _SETTINGS.force_lag
     population: PopulationConfig = PopulationConfig()
     grasp: GraspConfig | None = GraspConfig()
     cycle: CycleConfig | None = CycleConfig()
@@ -303,7 +305,7 @@ def load_study(path: str | Path) -> Study:
     settings = Settings(stiffness=spec.stiffness, force_limit=spec.force_limit_N,
                         dt=1.0 / spec.rate_hz, tank_capacity=spec.tank_capacity_J,
                         tank_initial=spec.tank_initial_J,
-                        solver=spec.solver)
+                        solver=spec.solver, force_lag=spec.force_lag_s)
     conditions = builtin_conditions(settings)
     _check_conditions(p, spec, marks, conditions)
     conditions.update(spec.conditions)

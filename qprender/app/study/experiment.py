@@ -146,7 +146,7 @@ def trial_parts(base: DeviceDescription, subjects: Sequence[Subject], condition:
                                            user_stiffness)
     renderer = ObservedRenderer(strategy, constraints, settings)
     sim = Simulator(device, "force_source", finger, user=scenario.user(), dt=settings.dt,
-                    seed=subjects[0].seed)
+                    seed=subjects[0].seed, force_lag=settings.force_lag)
     records: list[StepRecord] = []  # a trial is short and its metrics need every step
     controller = Controller(sim, renderer, scenario, settings.dt,
                             SafetyFilter(SafetyLimits(settings.force_limit), kin.m, settings.dt),

@@ -4,7 +4,7 @@ the reachable set and the stiffness sweep. Each draws data a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -12,8 +12,12 @@ import numpy as np
 
 from ...outputs import save_figure
 from ..style import DPI, condition_label, style
-from .metrics import mean_ci
-from .results import PairedTest, ReachableSet, TaskResult, Trajectory
+from .results import Interval, PairedTest, ReachableSet, TaskResult, Trajectory
+
+#: A condition's interval of a metric, as the study computed it: (metric, condition) →
+#: its mean over subjects and confidence interval
+#: ([`StudyResult.interval`][qprender.app.study.results.StudyResult.interval]).
+IntervalOf = Callable[[str, str], Interval]
 
 JOINTS = ("MCP", "PIP")
 #: Each metric's name on an axis, with its unit.
@@ -51,9 +55,10 @@ def _strip(ax: Any, x: float, values: Sequence[float], color: str = "k") -> None
     ax.scatter(x + spread, v, s=14, color=color, alpha=0.55, zorder=3, linewidths=0)
 
 
-def _mean_ci(ax: Any, x: float, values: Sequence[float], color: str = "C3") -> None:
-    """The mean and its confidence interval as a point with an error bar."""
-    mean, low, high = mean_ci(values)
+def _mean_ci(ax: Any, x: float, interval: Interval, scale: float = 1.0,
+             color: str = "C3") -> None:
+    """A mean and its confidence interval (times ``scale``) as a point with an error bar."""
+    mean, low, high = (scale * v for v in (interval.mean, interval.low, interval.high))
     ax.errorbar([x], [mean], yerr=[[mean - low], [high - mean]], fmt="D", color=color,
                 ms=6, capsize=4, zorder=4)
 
@@ -106,24 +111,24 @@ def _grasp_traces(results: Sequence[TaskResult], path: Path) -> None:
 
 
 def grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
-                    path: Path) -> None:
+                    interval: IntervalOf, path: Path) -> None:
     """Net energy delivered per subject (dots: subjects; diamond: mean with its 95 %
     confidence interval); the traced subject's cumulative energy; and the rendered
     stiffness's symmetric-part eigenvalues."""
     with style():
-        _grasp_passivity(results, conditions, path)
+        _grasp_passivity(results, conditions, interval, path)
 
 
 def _grasp_passivity(results: Sequence[TaskResult], conditions: Sequence[str],
-                     path: Path) -> None:
+                     interval: IntervalOf, path: Path) -> None:
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 5.4), layout="constrained")
     values = [[r.metrics["delivered_energy"] * 1e3 for r in results if r.task.condition == c]
               for c in conditions]
     xs = np.arange(len(conditions))
-    for x, v in zip(xs, values, strict=True):
+    for x, v, c in zip(xs, values, conditions, strict=True):
         _strip(axes[0], float(x), v)
-        _mean_ci(axes[0], float(x), v)
+        _mean_ci(axes[0], float(x), interval("delivered_energy", c), scale=1e3)
     axes[0].axhline(0.0, color="k", lw=0.8)
     axes[0].set_xticks(xs, [condition_label(c) for c in conditions], rotation=25,
                        ha="right")
@@ -243,26 +248,26 @@ def _tracking_traces(results: Sequence[TaskResult], trajectory: str, path: Path)
 
 
 def error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[PairedTest]],
-               title: str, path: Path) -> None:
+               interval: IntervalOf, title: str, path: Path) -> None:
     """Per metric and condition: each subject's value (dots) and the mean with its 95 %
     confidence interval (diamond), with brackets over the pairs a paired t-test separates
     (* adjusted p < 0.05, ** < 0.01; see
     [`stars`][qprender.app.study.metrics.PairedTest.stars]) (Fig. 11/12)."""
     with style():
-        _error_bars(values, tests, title, path)
+        _error_bars(values, tests, interval, title, path)
 
 
 def _error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list[PairedTest]],
-                title: str, path: Path) -> None:
+                interval: IntervalOf, title: str, path: Path) -> None:
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(values), figsize=(5.6 * len(values), 5.0), squeeze=False,
                              layout="constrained")
     for ax, (metric, by_condition) in zip(axes[0], values.items(), strict=True):
         names = list(by_condition)
         xs = np.arange(len(names))
-        for x, v in zip(xs, by_condition.values(), strict=True):
+        for x, (c, v) in zip(xs, by_condition.items(), strict=True):
             _strip(ax, float(x), v)
-            _mean_ci(ax, float(x), v)
+            _mean_ci(ax, float(x), interval(metric, c))
         top = max((float(np.nanmax(v)) for v in by_condition.values() if len(v)),
                   default=1.0)
         step = 0.07 * (abs(top) if top else 1.0)
@@ -282,7 +287,8 @@ def _error_bars(values: dict[str, dict[str, list[float]]], tests: dict[str, list
 
 
 def headline(values: dict[str, dict[str, dict[str, list[float]]]],
-             tests: dict[str, dict[str, list[PairedTest]]], reference: str, title: str,
+             tests: dict[str, dict[str, list[PairedTest]]],
+             intervals: dict[str, IntervalOf], reference: str, title: str,
              path: Path) -> None:
     """The comparison a paper would print, per trajectory (rows of two): each condition's
     torque and pose error with every subject's value and the mean's 95 % CI; under it,
@@ -292,14 +298,16 @@ def headline(values: dict[str, dict[str, dict[str, list[float]]]],
     Args:
         values: trajectory → metric → condition → per-subject values (subject order).
         tests: trajectory → metric → the study's paired tests of that metric.
+        intervals: trajectory → the conditions' intervals of its metrics.
         reference: the condition the differences are taken against.
     """
     with style():
-        _headline(values, tests, reference, title, path)
+        _headline(values, tests, intervals, reference, title, path)
 
 
 def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
-              tests: dict[str, dict[str, list[PairedTest]]], reference: str, title: str,
+              tests: dict[str, dict[str, list[PairedTest]]],
+              intervals: dict[str, IntervalOf], reference: str, title: str,
               path: Path) -> None:
     plt = _pyplot()
     metrics = ("torque_error", "pose_error")
@@ -312,9 +320,9 @@ def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
             names = list(by_condition)
             xs = np.arange(len(names))
             ax = axes[2 * k, col]
-            for x, v in zip(xs, by_condition.values(), strict=True):
+            for x, (c, v) in zip(xs, by_condition.items(), strict=True):
                 _strip(ax, float(x), v)
-                _mean_ci(ax, float(x), v)
+                _mean_ci(ax, float(x), intervals[trajectory](metric, c))
             ax.set_xticks(xs, [condition_label(n) for n in names], rotation=20, ha="right")
             ax.set_ylabel(metric_label(metric).split(" RMS")[0] + " (ratio)")
             ax.set_title(f"'{trajectory}': {metric_label(metric)}")
@@ -350,14 +358,17 @@ def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
     _save(fig, path)
 
 
-def sweep(rows: list[dict[str, Any]], path: Path) -> None:
+def sweep(rows: list[dict[str, Any]], interval: Callable[[str, str, float], Interval],
+          path: Path) -> None:
     """Errors and delivered energy against the rendering stiffness k: the mean over
-    subjects with its 95 % confidence interval, per condition."""
+    subjects with its 95 % confidence interval, per condition (``interval``: (metric,
+    condition, k) → the study's interval)."""
     with style():
-        _sweep(rows, path)
+        _sweep(rows, interval, path)
 
 
-def _sweep(rows: list[dict[str, Any]], path: Path) -> None:
+def _sweep(rows: list[dict[str, Any]], interval: Callable[[str, str, float], Interval],
+           path: Path) -> None:
     plt = _pyplot()
     metrics = ("torque_error", "pose_error", "same_pose_error", "delivered_energy")
     from matplotlib.ticker import FuncFormatter
@@ -369,13 +380,12 @@ def _sweep(rows: list[dict[str, Any]], path: Path) -> None:
     plain = FuncFormatter(lambda v, _: f"{v:g}")
     for ax, metric in zip(axes.ravel(), metrics, strict=True):
         for i, c in enumerate(conditions):
-            cis = [mean_ci([r[metric] for r in rows if r["condition"] == c
-                            and r["stiffness"] == k]) for k in ks]
-            mean = np.array([m for m, _, _ in cis])
+            cis = [interval(metric, c, k) for k in ks]
+            mean = np.array([ci.mean for ci in cis])
             # each condition a little apart along k, so that no interval hides another
             at = np.array(ks) * (1.0 + 0.025 * (i - (len(conditions) - 1) / 2))
-            ax.errorbar(at, mean, yerr=[mean - np.array([lo for _, lo, _ in cis]),
-                                        np.array([hi for _, _, hi in cis]) - mean],
+            ax.errorbar(at, mean, yerr=[mean - np.array([ci.low for ci in cis]),
+                                        np.array([ci.high for ci in cis]) - mean],
                         fmt="o-", capsize=3, label=condition_label(c))
         ax.set_xscale("log")
         ax.xaxis.set_major_formatter(plain)

@@ -184,7 +184,8 @@ def _grasp(result: StudyResult, out: Path) -> Section:
     grasp = result.of("grasp")
     conds = spec.grasp.conditions
     figures.grasp_traces(grasp, out / "grasp_traces.png")
-    figures.grasp_passivity(grasp, conds, out / "grasp_passivity.png")
+    figures.grasp_passivity(grasp, conds, lambda m, c: result.interval("grasp", m, c),
+                            out / "grasp_passivity.png")
     figures.fsr_check(grasp, out / "fsr_check.png")
     md = ["## Virtual grasping", "",
           "| condition | net energy delivered [mJ] | true [mJ] | samples with an "
@@ -212,13 +213,17 @@ def _cycle(result: StudyResult, out: Path) -> Section:
           "passive rendering returns at most what it received, so the true net energy "
           "(the simulator's actuator work) is ≤ 0 up to the sensors' error. 'observed' is "
           "the same sum from the stroke sensor and the set-point (what a passivity "
-          "observer on the device sees).", "",
-          "| condition | true net energy [mJ] | largest over subjects [mJ] | "
+          "observer on the device sees). 'p (net > 0)' is a one-sample t-test of the true "
+          "net energy against 0, one-sided (mean > 0: the rendering gave more than it "
+          "received), not adjusted.", "",
+          "| condition | true net energy [mJ] | p (net > 0) | largest over subjects [mJ] | "
           "observed [mJ] | torque error | FSR error MCP [%] | FSR error PIP [%] |",
-          "|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|"]
     cycle_stats = _per_condition(table, "cycle", spec.cycle.conditions, CYCLE_METRICS)
+    above = {t.condition: t for t in result.above_zero}
     for c, vals in cycle_stats.items():
-        md.append(f"| {c} | {_fmt(vals['true_energy'], 1e3)} | "
+        p = above[c].p if c in above else float("nan")
+        md.append(f"| {c} | {_fmt(vals['true_energy'], 1e3)} | {p:.2g} | "
                   f"{1e3 * max(vals['true_energy'], default=float('nan')):.3g} | "
                   f"{_fmt(vals['delivered_energy'], 1e3)} | {_fmt(vals['torque_error'])} | "
                   f"{_fmt(vals['fsr_error_j0'], 100)} | {_fmt(vals['fsr_error_j1'], 100)} |")
@@ -237,6 +242,7 @@ def _tracking(result: StudyResult, out: Path) -> Section:
     numbers: dict[str, Any] = {}
     headline_values: dict[str, dict[str, dict[str, list[float]]]] = {}
     headline_tests: dict[str, dict[str, list[Any]]] = {}
+    headline_intervals: dict[str, Any] = {}
     for name, path in result.trajectories.items():
         md += [f"### '{name}': x_d = {np.degrees(path.center).round(2).tolist()}° + "
                f"{np.degrees(path.amplitude).round(2).tolist()}° sin(2πt/T); largest PIP "
@@ -258,7 +264,13 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                       f"{_fmt(joint['pose_error_j1'][c])} |")
         tests = {m: result.tests_of(f"{name}:{m}") for m in TRACKING_METRICS}
         headline_values[name], headline_tests[name] = values, tests
-        figures.error_bars(values, tests, f"tracking '{name}' ({spec.subjects} subjects)",
+
+        def interval(metric: str, condition: str, name: str = name) -> Any:
+            return result.interval("tracking", metric, condition, trajectory=name)
+
+        headline_intervals[name] = interval
+        figures.error_bars(values, tests, interval,
+                           f"tracking '{name}' ({spec.subjects} subjects)",
                            out / f"tracking_{name}_errors.png")
         figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
         numbers[f"tracking_{name}"] = values
@@ -268,7 +280,7 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                *_identification_lines(table, "tracking", spec.tracking.conditions,
                                       trajectory=name)]
     reference = spec.tracking.conditions[0]
-    figures.headline(headline_values, headline_tests, reference,
+    figures.headline(headline_values, headline_tests, headline_intervals, reference,
                      f"{result.study.path.name}: tracking, {spec.subjects} subjects, "
                      f"k = {spec.stiffness:g} N·m/rad, solver {spec.solver}",
                      out / "headline.png")
@@ -287,7 +299,9 @@ def _sweep(result: StudyResult, out: Path) -> Section:
         return [], {}
     sweep_rows = [r for r in result.table if r["experiment"] == "sweep"]
     write_csv(out / "sweep.csv", sweep_rows)
-    figures.sweep(sweep_rows, out / "sweep.png")
+    trajectory = spec.sweep.trajectory
+    figures.sweep(sweep_rows, lambda m, c, k: result.interval("sweep", m, c, trajectory, k),
+                  out / "sweep.png")
     md = [f"## Stiffness sweep ('{spec.sweep.trajectory}', {spec.sweep.cycles} cycle(s))",
           "", "| k [N·m/rad] | lowest torque error | lowest pose error | "
           "largest delivered energy |", "|---|---|---|---|"]

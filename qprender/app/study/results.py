@@ -227,6 +227,45 @@ class Trajectory:
     max_distance: float
 
 
+@dataclass(frozen=True)
+class Interval:
+    """A mean over subjects and its `CONFIDENCE` interval (Student's t)."""
+
+    mean: float
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class OneSampleTest:
+    """A one-sample t-test of a condition's per-subject values against 0, one-sided: is
+    the mean above 0 (the closed cycle's net energy: a passive rendering's is ≤ 0)?
+
+    Attributes:
+        mean, ci_low, ci_high: the mean and its two-sided `CONFIDENCE` interval.
+        p: the one-sided p-value of mean > 0 (NaN for fewer than 2 subjects or no
+            spread).
+    """
+
+    experiment: str
+    metric: str
+    condition: str
+    mean: float
+    ci_low: float
+    ci_high: float
+    t: float
+    p: float
+    subjects: int
+
+
+#: What an interval is of: (experiment, trajectory, stiffness, metric, condition); the
+#: trajectory is "" outside tracking and the sweep.
+IntervalKey = tuple[str, str, float, str, str]
+#: The metrics whose per-condition intervals a study computes (its figures draw them).
+INTERVAL_METRICS = ("torque_error", "pose_error", "same_pose_error", "delivered_energy",
+                    "true_energy")
+
+
 @dataclass
 class StudyResult:
     """Everything a study computed.
@@ -240,6 +279,10 @@ class StudyResult:
         reachable: the nominal subject's holdable curve (with tracking), else ``None``.
         tests: every paired t-test of the study, adjusted for multiple comparisons over
             all of them, in report order (tracking tests are named ``<trajectory>:<metric>``).
+        intervals: each condition's mean over subjects with its confidence interval, of
+            every `INTERVAL_METRICS` metric, per experiment, trajectory and stiffness.
+        above_zero: the closed cycle's true net energy of each condition tested against
+            0 (`OneSampleTest`).
     """
 
     study: Study
@@ -248,6 +291,14 @@ class StudyResult:
     trajectories: dict[str, Trajectory]
     reachable: ReachableSet | None
     tests: list[PairedTest]
+    intervals: dict[IntervalKey, Interval] = field(default_factory=dict)
+    above_zero: list[OneSampleTest] = field(default_factory=list)
+
+    def interval(self, experiment: str, metric: str, condition: str, trajectory: str = "",
+                 stiffness: float | None = None) -> Interval:
+        """The interval of a condition's metric (at the study's stiffness unless given)."""
+        k = self.study.spec.stiffness if stiffness is None else stiffness
+        return self.intervals[(experiment, trajectory, float(k), metric, condition)]
 
     @property
     def fingers(self) -> int:

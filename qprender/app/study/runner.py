@@ -25,7 +25,7 @@ from ...scenarios import Scenario, TrajectoryTracking
 from ...sim import FingerModel
 from ...yamlio import validate_file
 from ..config import BuildContext
-from .analysis import study_tests
+from .analysis import above_zero, study_intervals, study_tests
 from .config import Study
 from .experiment import finger_modules, simulate, trace_metrics
 from .reachable import reachable_set
@@ -291,7 +291,9 @@ def compute_study(study: Study, jobs: int = 1, backend: str = "joblib",
                 continue  # the sweep's alone: no tracking trials to report
             distance = curve.distance(center[None, :] + amplitude[None, :] * sine)
             paths[name] = Trajectory(center, amplitude, float(distance.max()))
-    return StudyResult(study, trials, table, paths, curve, study_tests(study, table, list(paths)))
+    return StudyResult(study, trials, table, paths, curve,
+                       study_tests(study, table, list(paths)), study_intervals(table),
+                       above_zero(table) if study.spec.cycle is not None else [])
 
 
 def run_tasks(study: Study, todo: Sequence[Task], jobs: int = 1, backend: str = "joblib",

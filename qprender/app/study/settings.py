@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ...sim import Simulator
+from ..schemas.base import default_of
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -18,6 +21,7 @@ class Settings:
             largest stroke per period, so an empty tank gives no force and never absorbs.
         passivity_every: analyse the rendered stiffness every this many steps.
         solver: the QP solver.
+        force_lag: the simulated force-source actuator's time constant [s] (0: none).
     """
 
     stiffness: float = 0.5
@@ -27,3 +31,4 @@ class Settings:
     tank_initial: float = 1e-4
     passivity_every: int = 10
     solver: str = "daqp"
+    force_lag: float = default_of(Simulator, "force_lag")
