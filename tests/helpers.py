@@ -99,3 +99,56 @@ def command(mode: CommandMode | str, value: ArrayLike, enable: bool = True) -> C
 def delivered_energy(records: Sequence[StepRecord]) -> float:
     """The actuators' work on the finger over a run [J]: the sum of ``delivered_works``."""
     return float(delivered_works(records).sum())
+
+
+def _strict_json(text: str) -> object:
+    """JSON as the standard has it: NaN and Infinity are not JSON."""
+    import json
+
+    def refuse(name: str) -> object:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def log_messages(path: Path) -> tuple[dict[str, int], dict[str, list[object]], list[str]]:
+    """Every message of an MCAP log checked against the schema the log stores for its
+    channel: a JSON channel's messages validated as strict JSON (jsonschema, draft
+    2020-12), a protobuf channel's decoded (mcap-protobuf-support). Returns the messages
+    per topic, the decoded protobuf messages per topic, and every failure (topic and
+    reason)."""
+    import jsonschema
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    counts: dict[str, int] = {}
+    decoded: dict[str, list[object]] = {}
+    failures: list[str] = []
+    factory = DecoderFactory()
+    validators: dict[int, Any] = {}
+    with path.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            topic = channel.topic
+            counts[topic] = counts.get(topic, 0) + 1
+            if schema is None:
+                failures.append(f"{topic}: no schema")
+            elif schema.encoding == "protobuf":
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                try:
+                    decoded.setdefault(topic, []).append(decode(message.data))  # type: ignore[misc]
+                except Exception as exc:  # a message its own schema cannot read
+                    failures.append(f"{topic}: {exc}")
+            elif schema.encoding == "jsonschema":
+                if schema.id not in validators:
+                    validators[schema.id] = jsonschema.Draft202012Validator(
+                        _strict_json(schema.data.decode()))
+                try:
+                    payload = _strict_json(message.data.decode())
+                except ValueError as exc:
+                    failures.append(f"{topic}: {exc}")
+                    continue
+                failures += [f"{topic}: {e.message}"
+                             for e in validators[schema.id].iter_errors(payload)]
+            else:
+                failures.append(f"{topic}: schema encoding {schema.encoding}")
+    return counts, decoded, failures

@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from .helpers import ROOT
+from .helpers import ROOT, log_messages
 
 CONFIG = ROOT / "devices" / "index_finger" / "configs" / "bench-slcan.yaml"
 DT = 1 / 200
@@ -150,6 +150,10 @@ def test_the_host_arms_ramps_up_and_ends_with_the_final_frame(tmp_path: Path) ->
     assert last["enable"] is False and last["value"] == 0.0
     lapses = [f for f in report["faults"] if f["code"] == "host_heartbeat_timeout"]
     assert all(f["t"] > last["t"] for f in lapses)
+    # the two-process bench's log: every message valid against its own schema
+    counts, _, failures = log_messages(folder / "run.mcap")
+    assert not failures, failures[:3]
+    assert counts["/control"] >= 0.9 * 2.0 / DT and counts["/device"] >= 1
 
 
 @pytest.mark.parametrize("signals", [["SIGINT"], ["SIGTERM"], ["SIGHUP"],
@@ -200,6 +204,12 @@ def test_a_silent_device_makes_the_host_go_safe(bench: Bench) -> None:
     out, err = host.communicate(timeout=30)
     assert host.returncode == 1, out + err
     assert "stale_measurement" in err or "link_lost" in err, err
+    # the faulted run's log: every message valid, the safe state in the Log panel too
+    counts, decoded, failures = log_messages(bench.folder / "run.mcap")
+    assert not failures, failures[:3]
+    assert counts["/safety"] >= 1
+    assert any(m.level == 4 and "safe state" in m.message  # type: ignore[attr-defined]
+               for m in decoded["/log"])
 
 
 def test_a_stalled_host_is_stopped_by_the_firmware_then_goes_safe(bench: Bench) -> None:

@@ -12,7 +12,7 @@ from qprender.control import Controller, SafetyFilter, SafetyLimits
 from qprender.scenarios import VirtualGrasp
 from qprender.sim import Simulator
 
-from .helpers import FINGER_DIR, FINGER_FILE
+from .helpers import FINGER_DIR, FINGER_FILE, log_messages
 
 DEVICE = qr.load_device(FINGER_FILE)
 
@@ -281,16 +281,6 @@ def test_a_log_whose_folder_was_removed_is_not_reported_as_written(tmp_path: Pat
     assert "removed" in log.lost()
 
 
-def _strict(text: str) -> object:
-    """JSON as the standard has it: NaN and Infinity are not JSON."""
-    import json
-
-    def refuse(name: str) -> object:
-        raise ValueError(f"{name} is not JSON")
-
-    return json.loads(text, parse_constant=refuse)
-
-
 def test_every_message_is_valid_against_its_own_schema(tmp_path: Path) -> None:
     """Every message of every JSON channel validates against the JSON schema the log itself
     stores for that channel (jsonschema, draft 2020-12), and is strict JSON; every message
@@ -301,10 +291,6 @@ def test_every_message_is_valid_against_its_own_schema(tmp_path: Path) -> None:
     events. Failed first: every /control message of a ForceSpace run failed its schema
     (x_star null where the schema had only arrays); a NaN time was written as NaN."""
     from dataclasses import replace
-
-    import jsonschema
-    from mcap.reader import make_reader
-    from mcap_protobuf.decoder import DecoderFactory
 
     from qprender.control import Fault
     from qprender.control.safety import SafetyEvent
@@ -331,23 +317,8 @@ def test_every_message_is_valid_against_its_own_schema(tmp_path: Path) -> None:
             log.event(SafetyEvent(float("nan"), Fault.LINK_LOST, "safe state",
                                   float("nan"), "no frame"))
             log.device_event(DeviceEvent(0.3, "final disable frame sent to every node"))
-        seen: dict[str, int] = {}
-        decoded: dict[str, list[object]] = {"/log": [], "/tf": [], "/scene": []}
-        factory = DecoderFactory()
-        with path.open("rb") as f:
-            for schema, channel, message in make_reader(f).iter_messages():
-                assert schema is not None
-                seen[channel.topic] = seen.get(channel.topic, 0) + 1
-                if schema.encoding == "protobuf":
-                    decode = factory.decoder_for(channel.message_encoding, schema)
-                    assert decode is not None, channel.topic
-                    decoded[channel.topic].append(decode(message.data))
-                    continue
-                assert schema.encoding == "jsonschema", channel.topic
-                validator = jsonschema.Draft202012Validator(_strict(schema.data.decode()))
-                payload = _strict(message.data.decode())
-                errors = [e.message for e in validator.iter_errors(payload)]
-                assert not errors, (name, channel.topic, errors[:3])
+        seen, decoded, failures = log_messages(path)
+        assert not failures, (name, failures[:3])
         assert seen["/control"] == 300 and seen["/safety"] >= 1 and seen["/device"] == 1
         assert seen["/solver"] == 299  # one per rendered step
         logs = decoded["/log"]
