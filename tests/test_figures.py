@@ -194,8 +194,9 @@ def test_the_study_figures(saved: dict[str, Figure], study_quick: Path,
     import shutil
 
     shutil.copytree(study_quick / "trials", tmp_path / "trials")
+    # one job: the figures are drawn in this process, where the fixture sees them
     result = CliRunner().invoke(app, ["study", str(CONFIGS / "study-quick.yaml"), "--jobs",
-                                      "2", "--out", str(tmp_path)])
+                                      "1", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert "all 64 trials already done" in " ".join(result.output.split())
     for name in ("grasp_passivity.png", "fsr_check.png", "reachable.png", "grasp_traces.png"):

@@ -66,7 +66,7 @@ def run_study(study: Study, out: Path, jobs: int = 1, backend: str = "joblib",
         write_partial(study, rows(stopped.trials), stopped.total, out)
         store.mark_partial(True)
         raise
-    summary = write(result, out)
+    summary = write(result, out, jobs)
     store.mark_partial(False)
     return summary
 

@@ -5,7 +5,7 @@ Nothing here computes a result (the runner did): this module formats and draws."
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -135,13 +135,17 @@ def write_partial(study: Study, table: list[dict[str, Any]], total: int,
 
 #: A section of the summary: its markdown lines, and what it adds to the returned summary.
 Section = tuple[list[str], dict[str, Any]]
+#: What a section hands a figure to: the figure's function and its arguments.
+Draw = Callable[..., None]
 
 
-def write(result: StudyResult, out: Path) -> dict[str, Any]:
+def write(result: StudyResult, out: Path, jobs: int = 1) -> dict[str, Any]:
     """Write metrics.csv (+ .parquet when pyarrow is installed), ttests.csv, sweep.csv,
-    every figure and summary.md into ``out``. Returns the summary's numbers (``rows``: one
-    per trial, as in metrics.csv; ``tests``: as in ttests.csv; per section, condition →
-    metric → values per subject)."""
+    every figure and summary.md into ``out``. The figures are drawn once the tables are
+    written, on ``jobs`` processes (joblib) when there is more than one: they take most of
+    a report's time. Returns the summary's numbers (``rows``: one per trial, as in
+    metrics.csv; ``tests``: as in ttests.csv; per section, condition → metric → values per
+    subject)."""
     out.mkdir(parents=True, exist_ok=True)
     table = result.table
     write_csv(out / "metrics.csv", table)
@@ -155,12 +159,31 @@ def write(result: StudyResult, out: Path) -> dict[str, Any]:
             pq.write_table(pa.Table.from_pylist(table), tmp)
     summary: dict[str, Any] = {"tests": {}, "rows": table}
     md = _heading(result)
+    drawings: list[tuple[Callable[..., None], tuple[Any, ...]]] = []
+
+    def draw(figure: Callable[..., None], *args: Any) -> None:
+        drawings.append((figure, args))
+
     for section in (_grasp, _cycle, _tracking, _sweep, _tests):
-        lines, numbers = section(result, out)
+        lines, numbers = section(result, out, draw)
         md += lines
         summary.update(numbers)
     write_text(out / "summary.md", "\n".join(md) + "\n")
+    _draw_all(drawings, jobs)
     return summary
+
+
+def _draw_all(drawings: list[tuple[Callable[..., None], tuple[Any, ...]]], jobs: int) -> None:
+    """Each figure, in this process or over ``jobs`` (joblib's processes, the trials'
+    own when they are still up)."""
+    if jobs == 1 or len(drawings) < 2:
+        for figure, args in drawings:
+            figure(*args)
+        return
+    from joblib import Parallel, delayed
+
+    Parallel(n_jobs=min(jobs, len(drawings)))(delayed(figure)(*args)
+                                              for figure, args in drawings)
 
 
 def _heading(result: StudyResult) -> list[str]:
@@ -177,16 +200,16 @@ def _heading(result: StudyResult) -> list[str]:
             "Values are mean ± standard deviation over subjects.", ""]
 
 
-def _grasp(result: StudyResult, out: Path) -> Section:
+def _grasp(result: StudyResult, out: Path, draw: Draw) -> Section:
     spec, table = result.study.spec, result.table
     if spec.grasp is None:
         return [], {}
     grasp = result.of("grasp")
     conds = spec.grasp.conditions
-    figures.grasp_traces(grasp, out / "grasp_traces.png")
-    figures.grasp_passivity(grasp, conds, lambda m, c: result.interval("grasp", m, c),
-                            out / "grasp_passivity.png")
-    figures.fsr_check(grasp, out / "fsr_check.png")
+    draw(figures.grasp_traces, grasp, out / "grasp_traces.png")
+    draw(figures.grasp_passivity, grasp, conds, result.lookup("grasp"),
+         out / "grasp_passivity.png")
+    draw(figures.fsr_check, grasp, out / "fsr_check.png")
     md = ["## Virtual grasping", "",
           "| condition | net energy delivered [mJ] | true [mJ] | samples with an "
           "active R | min eig (R+Rᵀ)/2 | max ‖(R−Rᵀ)/2‖ | torque error | FSR error MCP "
@@ -204,7 +227,7 @@ def _grasp(result: StudyResult, out: Path) -> Section:
     return md, {"grasp": grasp_stats}
 
 
-def _cycle(result: StudyResult, out: Path) -> Section:
+def _cycle(result: StudyResult, out: Path, draw: Draw) -> Section:
     spec, table = result.study.spec, result.table
     if spec.cycle is None:
         return [], {}
@@ -232,12 +255,13 @@ def _cycle(result: StudyResult, out: Path) -> Section:
     return md, {"cycle": cycle_stats}
 
 
-def _tracking(result: StudyResult, out: Path) -> Section:
+def _tracking(result: StudyResult, out: Path, draw: Draw) -> Section:
     spec, table = result.study.spec, result.table
     if spec.tracking is None or result.reachable is None:
         return [], {}
     tracking = result.of("tracking")
-    figures.reachable(result.reachable, result.trajectories, tracking, out / "reachable.png")
+    draw(figures.reachable, result.reachable, result.trajectories, tracking,
+         out / "reachable.png")
     md = ["## Trajectory tracking", ""]
     numbers: dict[str, Any] = {}
     headline_values: dict[str, dict[str, dict[str, list[float]]]] = {}
@@ -264,15 +288,11 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                       f"{_fmt(joint['pose_error_j1'][c])} |")
         tests = {m: result.tests_of(f"{name}:{m}") for m in TRACKING_METRICS}
         headline_values[name], headline_tests[name] = values, tests
-
-        def interval(metric: str, condition: str, name: str = name) -> Any:
-            return result.interval("tracking", metric, condition, trajectory=name)
-
-        headline_intervals[name] = interval
-        figures.error_bars(values, tests, interval,
-                           f"tracking '{name}' ({spec.subjects} subjects)",
-                           out / f"tracking_{name}_errors.png")
-        figures.tracking_traces(tracking, name, out / f"tracking_{name}_traces.png")
+        headline_intervals[name] = interval = result.lookup("tracking", name)
+        draw(figures.error_bars, values, tests, interval,
+             f"tracking '{name}' ({spec.subjects} subjects)",
+             out / f"tracking_{name}_errors.png")
+        draw(figures.tracking_traces, tracking, name, out / f"tracking_{name}_traces.png")
         numbers[f"tracking_{name}"] = values
         md += ["", _best_lines(values), "",
                *_finger_lines(table, "tracking", spec.tracking.conditions, result.fingers,
@@ -280,10 +300,9 @@ def _tracking(result: StudyResult, out: Path) -> Section:
                *_identification_lines(table, "tracking", spec.tracking.conditions,
                                       trajectory=name)]
     reference = spec.tracking.conditions[0]
-    figures.headline(headline_values, headline_tests, headline_intervals, reference,
-                     f"{result.study.path.name}: tracking, {spec.subjects} subjects, "
-                     f"k = {spec.stiffness:g} N·m/rad, solver {spec.solver}",
-                     out / "headline.png")
+    draw(figures.headline, headline_values, headline_tests, headline_intervals, reference,
+         f"{result.study.path.name}: tracking, {spec.subjects} subjects, "
+         f"k = {spec.stiffness:g} N·m/rad, solver {spec.solver}", out / "headline.png")
     md += ["Figures: `headline.png` (each condition's torque and pose error, every subject "
            f"and the mean's 95 % CI, and the paired difference from {reference} with its "
            "adjusted p), `reachable.png`, `tracking_*_errors.png` (dots: subjects; "
@@ -293,15 +312,14 @@ def _tracking(result: StudyResult, out: Path) -> Section:
     return md, numbers
 
 
-def _sweep(result: StudyResult, out: Path) -> Section:
+def _sweep(result: StudyResult, out: Path, draw: Draw) -> Section:
     spec = result.study.spec
     if spec.sweep is None:
         return [], {}
     sweep_rows = [r for r in result.table if r["experiment"] == "sweep"]
     write_csv(out / "sweep.csv", sweep_rows)
-    trajectory = spec.sweep.trajectory
-    figures.sweep(sweep_rows, lambda m, c, k: result.interval("sweep", m, c, trajectory, k),
-                  out / "sweep.png")
+    draw(figures.sweep, sweep_rows, result.lookup("sweep", spec.sweep.trajectory),
+         out / "sweep.png")
     md = [f"## Stiffness sweep ('{spec.sweep.trajectory}', {spec.sweep.cycles} cycle(s))",
           "", "| k [N·m/rad] | lowest torque error | lowest pose error | "
           "largest delivered energy |", "|---|---|---|---|"]
@@ -320,7 +338,7 @@ def _sweep(result: StudyResult, out: Path) -> Section:
     return md, {}
 
 
-def _tests(result: StudyResult, out: Path) -> Section:
+def _tests(result: StudyResult, out: Path, draw: Draw) -> Section:
     tests, spec = result.tests, result.study.spec
     test_rows = [{"metric": t.metric, "a": t.a, "b": t.b, "mean_difference": t.mean_difference,
                   "ci95_low": t.ci_low, "ci95_high": t.ci_high, "effect_size_dz": t.effect_size,

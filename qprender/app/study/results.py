@@ -266,6 +266,22 @@ INTERVAL_METRICS = ("torque_error", "pose_error", "same_pose_error", "delivered_
                     "true_energy")
 
 
+@dataclass(frozen=True)
+class IntervalLookup:
+    """The intervals of one experiment and trajectory, looked up by (metric, condition[,
+    stiffness]): what a figure is handed (small, and sent to a drawing process whole)."""
+
+    intervals: dict[IntervalKey, Interval]
+    experiment: str
+    trajectory: str
+    stiffness: float
+
+    def __call__(self, metric: str, condition: str, stiffness: float | None = None
+                 ) -> Interval:
+        k = self.stiffness if stiffness is None else float(stiffness)
+        return self.intervals[(self.experiment, self.trajectory, k, metric, condition)]
+
+
 @dataclass
 class StudyResult:
     """Everything a study computed.
@@ -297,8 +313,14 @@ class StudyResult:
     def interval(self, experiment: str, metric: str, condition: str, trajectory: str = "",
                  stiffness: float | None = None) -> Interval:
         """The interval of a condition's metric (at the study's stiffness unless given)."""
-        k = self.study.spec.stiffness if stiffness is None else stiffness
-        return self.intervals[(experiment, trajectory, float(k), metric, condition)]
+        return self.lookup(experiment, trajectory)(metric, condition, stiffness)
+
+    def lookup(self, experiment: str, trajectory: str = "") -> IntervalLookup:
+        """The intervals of one experiment and trajectory (at the study's stiffness unless
+        a lookup names another)."""
+        return IntervalLookup({k: v for k, v in self.intervals.items()
+                               if k[0] == experiment and k[1] == trajectory},
+                              experiment, trajectory, float(self.study.spec.stiffness))
 
     @property
     def fingers(self) -> int:

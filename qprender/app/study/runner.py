@@ -54,14 +54,29 @@ def tasks(study: Study) -> list[Task]:
     return out
 
 
+#: Reachable sets already computed, by what they depend on (a study plans, then runs and
+#: reports: one computation, not three), and how many are kept.
+_REACHABLE: dict[tuple[str, str, float], ReachableSet] = {}
+_REACHABLE_KEPT = 8
+
+
 def nominal_reachable(study: Study) -> ReachableSet:
     """The reachable curve of the population's nominal subject (relaxed, at rest pose), on
-    the device's first finger module (every module of a hand has the same geometry)."""
-    kin = finger_modules(study.device.kinematics)[0]
-    lo, hi = kin.x_range
-    nominal = study.spec.population.build().nominal(kin.n)
-    rest = FingerModel.default(kin.n, lo, hi).rest
-    return reachable_set(kin, nominal.stiffness_matrix, rest, study.settings.force_limit)
+    the device's first finger module (every module of a hand has the same geometry).
+    Computed once per device description, population and force limit."""
+    key = (study.device.path.read_text(encoding="utf-8") if study.device.path.is_file()
+           else str(study.device.path), study.spec.population.model_dump_json(),
+           float(study.settings.force_limit))
+    if key not in _REACHABLE:
+        kin = finger_modules(study.device.kinematics)[0]
+        lo, hi = kin.x_range
+        nominal = study.spec.population.build().nominal(kin.n)
+        rest = FingerModel.default(kin.n, lo, hi).rest
+        if len(_REACHABLE) >= _REACHABLE_KEPT:
+            _REACHABLE.pop(next(iter(_REACHABLE)))
+        _REACHABLE[key] = reachable_set(kin, nominal.stiffness_matrix, rest,
+                                        study.settings.force_limit)
+    return _REACHABLE[key]
 
 
 def inside_trajectory(study: Study, curve: ReachableSet) -> tuple[FloatArray, FloatArray]:
