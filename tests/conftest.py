@@ -60,11 +60,25 @@ SLOW_TESTS = frozenset({
 })
 #: Every parameter of these tests is slow.
 SLOW_PREFIXES = ("test_sim.py::test_every_scenario_runs_under_every_strategy[",)
+#: Tests that keep a real-time promise (a period, a reaction within periods) on the wall
+#: clock: marked ``realtime``. README's test command runs them after the others, on one
+#: process, so that a second test process never takes the CPU they were promised (seen:
+#: a spoof applied for 2 periods, not 1, while the other process compiled its kernels).
+REALTIME_FILES = frozenset({
+    "test_bench_soak.py", "test_hil_bench.py", "test_bench_starts.py",
+    "test_signal_trials.py", "test_runner.py", "test_scheduling.py", "test_slcan_peer.py",
+    "test_can_emulator.py",
+})
+REALTIME_TESTS = frozenset({
+    "test_bench.py::test_quick_bench_runs_every_cell_and_every_cell_agrees",
+    "test_bench.py::test_the_live_bench_times_the_three_ways_and_its_client_receives",
+})
 
 
 @pytest.hookimpl(tryfirst=True)  # before -k and -m deselect anything
 def pytest_collection_modifyitems(config, items):  # type: ignore[no-untyped-def]
-    """Mark the tests of `SLOW_TESTS` ``slow``. When the whole suite is collected
+    """Mark the tests of `SLOW_TESTS` ``slow`` and those of `REALTIME_FILES` and
+    `REALTIME_TESTS` ``realtime``. When the whole suite is collected
     (no paths given), a name that matches no test fails, so the list cannot go stale."""
     found = set()
     for item in items:
@@ -72,7 +86,10 @@ def pytest_collection_modifyitems(config, items):  # type: ignore[no-untyped-def
         if key in SLOW_TESTS or key.startswith(SLOW_PREFIXES):
             item.add_marker(pytest.mark.slow)
             found.add(key)
-    missing = SLOW_TESTS - found
+        if item.path.name in REALTIME_FILES or key in REALTIME_TESTS:
+            item.add_marker(pytest.mark.realtime)
+            found.add(key)
+    missing = (SLOW_TESTS | REALTIME_TESTS) - found
     if missing and config.args_source is pytest.Config.ArgsSource.TESTPATHS:
         raise pytest.UsageError(f"conftest.SLOW_TESTS names tests that do not exist: "
                                 f"{sorted(missing)}")
