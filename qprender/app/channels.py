@@ -25,6 +25,7 @@ import math
 import re
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import foxglove
@@ -155,6 +156,18 @@ SCENE_RATE = 50.0
 SCENE_REFRESH = 1.0
 
 
+@dataclass
+class _Every:
+    """Due once ``period`` of device time has passed since it was last taken, or when the
+    clock went back; never at a NaN time."""
+
+    period: float
+    last: float = -math.inf
+
+    def due(self, t: float) -> bool:
+        return t - self.last >= self.period or t < self.last
+
+
 class RunChannels(Listener):
     """The run's channels in a foxglove-sdk `Context` of their own (so that two runs in one
     process never mix): as a controller's listener it publishes every step and event to
@@ -175,8 +188,7 @@ class RunChannels(Listener):
         for name, rate in (("scene_rate", scene_rate), ("step_rate", step_rate)):
             if rate is not None and not (math.isfinite(rate) and rate > 0):
                 raise ValueError(f"{name}: must be finite and > 0 Hz (got {rate!r})")
-        self._step_period = 0.0 if step_rate is None else 1.0 / step_rate
-        self._step_t = -math.inf
+        self._steps = None if step_rate is None else _Every(1.0 / step_rate)
         self.context = foxglove.Context()
         self._json = {topic: foxglove.Channel(topic, schema=schema, context=self.context)
                       for topic, schema in SCHEMAS.items()}
@@ -184,9 +196,8 @@ class RunChannels(Listener):
         self.chains = chains
         self._tf = FrameTransformsChannel("/tf", context=self.context)
         self._scene = SceneUpdateChannel("/scene", context=self.context)
-        self._pose_period = 1.0 / scene_rate
-        self._pose_t = -math.inf
-        self._scene_t = -math.inf
+        self._poses = _Every(1.0 / scene_rate)
+        self._drawing = _Every(SCENE_REFRESH)
         self._drawn: tuple[str, ...] = ()
         self._origin = time.time_ns()  # the wall-clock date of the run's first message
         self._t0: float | None = None  # the first message's measurement time
@@ -229,10 +240,10 @@ class RunChannels(Listener):
         """Publish one control step (and its solver timing, and the scene when due); with
         a ``step_rate``, only a step that comes a step period after the last published
         (a step without a time, or whose clock went back, is published)."""
-        if self._step_period:
-            if math.isfinite(r.t) and self._step_t <= r.t < self._step_t + self._step_period:
+        if self._steps is not None and math.isfinite(r.t):
+            if not self._steps.due(r.t):
                 return
-            self._step_t = r.t if math.isfinite(r.t) else self._step_t
+            self._steps.last = r.t
         self._json_message("/control", r.t, control_payload(r))
         p = r.proxy
         if p is not None:
@@ -241,27 +252,22 @@ class RunChannels(Listener):
                 "iterations": p.iterations, "build_time_us": p.build_time * 1e6,
                 "solve_time_us": p.solve_time * 1e6, "compute_time_us": r.compute_time * 1e6,
             })
-        if self.chains and self._scene_due(r.t):
+        if self.chains and self._poses.due(r.t):
             poses = {"finger": r.x, "target": r.x_d}
             if p is not None and p.x is not None:
                 poses["proxy"] = p.x
             if all(np.all(np.isfinite(v)) for v in poses.values()) and self._open():
                 self._publish_pose(r.t, poses)
 
-    def _scene_due(self, t: float) -> bool:
-        """A pose is due a pose period after the last (or when the clock went back)."""
-        return math.isfinite(t) and (t - self._pose_t >= self._pose_period
-                                     or t < self._pose_t)
-
     def _publish_pose(self, t: float, poses: dict[str, Any]) -> None:
         """The joints' frames; with them, the drawing and the fixed frames when they are due
         (every `SCENE_REFRESH` s, or when a pose appears)."""
-        self._pose_t = t
+        self._poses.last = t
         ns = self._time(t)
         transforms = scene.joint_transforms(self.chains, poses, ns)
         names = tuple(poses)
-        if names != self._drawn or not t - SCENE_REFRESH < self._scene_t <= t:
-            self._scene_t, self._drawn = t, names
+        if names != self._drawn or self._drawing.due(t):
+            self._drawing.last, self._drawn = t, names
             transforms += scene.static_transforms(self.chains, names, ns)
             self._scene.log(scene.scene(self.chains, names, ns), log_time=ns)
         self._tf.log(FrameTransforms(transforms=transforms), log_time=ns)
