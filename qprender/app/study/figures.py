@@ -338,8 +338,7 @@ def _headline(values: dict[str, dict[str, dict[str, list[float]]]],
                 sign = 1.0 if test.a == name else -1.0  # the test's a − b, as name − ref
                 mean = sign * test.mean_difference
                 low, high = sorted((sign * test.ci_low, sign * test.ci_high))
-                ax.errorbar([i], [mean], yerr=[[mean - low], [high - mean]], fmt="D",
-                            color="C3", ms=6, capsize=4, zorder=4)
+                _mean_ci(ax, float(i), Interval(mean, low, high))
                 text = "identical" if test.identical else (
                     f"{test.p_adjusted:.2g}{test.stars}")
                 top = max(high, float(np.max(d)))
